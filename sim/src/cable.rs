@@ -1,0 +1,323 @@
+//! The three cables of section 6, advanced for `L` environments in lock step.
+//!
+//! Layout: one array of rows, each row holding one coordinate of one node for all `L` lanes
+//! (environments), so every loop over lanes is a contiguous run the compiler vectorises, and
+//! with `L = 1` the loops over rows vectorise instead. Rows, with n_x = N_AB + N_BC − 1:
+//!
+//! - `0 .. n_x`: x of the chain A … B … C (surface nodes 0..N_AB, then underwater nodes 1..N_BC,
+//!   B shared),
+//! - `n_x .. 2·n_x`: y of the same chain,
+//! - `2·n_x .. 2·n_x + N_BC`: z of the underwater chain.
+//!
+//! Every junction between the stacked chains is a pinned node (A, B, C), so one second
+//! difference over all rows is exactly the chains' Laplacians; pinned rows get zero coefficients
+//! and never move by themselves. The state kept per node is W = h·v (the substep displacement):
+//! `v ← (v + h·a)/(1 + C·h); x ← x + h·v` becomes `W ← W·c1 + lap·c2 + c3; x ← x + W` with
+//! c1 = 1/(1 + C·h), c2 = h²K/(1 + C·h) and c3 = −h²g_w/(1 + C·h) on the z chain.
+//!
+//! Cost per environment step: `substeps × rows × ~8` flops (10 × 66 × 8 ≈ 5k for the spec),
+//! then `2·(N_AB + N_BC)` square roots for the lengths.
+
+use crate::config::EnvConfig;
+
+/// Cable lengths after a step (section 6 outputs).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CableLengths {
+    /// L_AB: horizontal length of the surface cable.
+    pub ab: f64,
+    /// L_BC(A): horizontal length of the underwater cable.
+    pub bc_horizontal: f64,
+    /// L_BC(L): vertical length of the underwater cable, Σ|Δz|.
+    pub bc_vertical: f64,
+    /// ‖R_BC‖: true 3-D length of the underwater cable.
+    pub bc_3d: f64,
+    /// Winch tension: K · length of the first surface segment.
+    pub winch_tension: f64,
+}
+
+impl CableLengths {
+    /// l_t = [L_AB, L_BC(A), L_BC(L)], the winch model's target.
+    pub fn l(&self) -> [f64; 3] {
+        [self.ab, self.bc_horizontal, self.bc_vertical]
+    }
+}
+
+/// The moving end points of one environment: the buoy B (at z = 0) and the robot C.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CableEnds {
+    /// Buoy (x, y).
+    pub b: [f64; 2],
+    /// Robot (x, y, z), z = −h_r.
+    pub c: [f64; 3],
+}
+
+/// Row indices of the stacked layout.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Layout {
+    n_ab: usize,
+    n_bc: usize,
+    n_x: usize,
+    rows: usize,
+}
+
+impl Layout {
+    fn new(n_ab: usize, n_bc: usize) -> Self {
+        let n_x = n_ab + n_bc - 1;
+        Self {
+            n_ab,
+            n_bc,
+            n_x,
+            rows: 2 * n_x + n_bc,
+        }
+    }
+    fn a_x(&self) -> usize {
+        0
+    }
+    fn b_x(&self) -> usize {
+        self.n_ab - 1
+    }
+    fn c_x(&self) -> usize {
+        self.n_x - 1
+    }
+    fn a_y(&self) -> usize {
+        self.n_x
+    }
+    fn b_y(&self) -> usize {
+        self.n_x + self.n_ab - 1
+    }
+    fn c_y(&self) -> usize {
+        2 * self.n_x - 1
+    }
+    fn b_z(&self) -> usize {
+        2 * self.n_x
+    }
+    fn c_z(&self) -> usize {
+        self.rows - 1
+    }
+    fn pinned(&self) -> [usize; 8] {
+        [
+            self.a_x(),
+            self.b_x(),
+            self.c_x(),
+            self.a_y(),
+            self.b_y(),
+            self.c_y(),
+            self.b_z(),
+            self.c_z(),
+        ]
+    }
+}
+
+/// The cables of `L` environments.
+#[derive(Clone, Debug)]
+pub struct CableBlock<const L: usize> {
+    layout: Layout,
+    /// Node coordinates, `[rows][L]`.
+    x: Vec<[f64; L]>,
+    /// h · node velocity, `[rows][L]`; zero on pinned rows.
+    w: Vec<[f64; L]>,
+    /// Scratch for the Laplacian, `[rows][L]`.
+    lap: Vec<[f64; L]>,
+    c1: f64,
+    /// Per row: h²K/(1 + C·h), 0 on pinned rows.
+    c2: Vec<f64>,
+    /// Per row: −h²g_w/(1 + C·h) on interior z rows, else 0.
+    c3: Vec<f64>,
+    substeps: u32,
+    k_spring: f64,
+    winch: [f64; 2],
+}
+
+fn straight(p0: f64, p1: f64, i: usize, n: usize) -> f64 {
+    let s = i as f64 / (n - 1) as f64;
+    (1.0 - s) * p0 + s * p1
+}
+
+impl<const L: usize> CableBlock<L> {
+    /// Cables for `L` environments, all lanes laid straight from A to the origin until reset.
+    pub fn new(cfg: &EnvConfig) -> Self {
+        let layout = Layout::new(cfg.n_ab, cfg.n_bc);
+        let h = cfg.substep_s();
+        let inv = 1.0 / (1.0 + cfg.c_drag * h);
+        let mut c2 = vec![h * h * cfg.k_spring * inv; layout.rows];
+        let mut c3 = vec![0.0; layout.rows];
+        for z in c3.iter_mut().skip(layout.b_z()) {
+            *z = -(h * h * inv) * cfg.g_w;
+        }
+        for r in layout.pinned() {
+            c2[r] = 0.0;
+            c3[r] = 0.0;
+        }
+        let mut block = Self {
+            layout,
+            x: vec![[0.0; L]; layout.rows],
+            w: vec![[0.0; L]; layout.rows],
+            lap: vec![[0.0; L]; layout.rows],
+            c1: inv,
+            c2,
+            c3,
+            substeps: cfg.substeps,
+            k_spring: cfg.k_spring,
+            winch: [cfg.winch[0], cfg.winch[1]],
+        };
+        for lane in 0..L {
+            block.reset_lane(lane, &CableEnds::default());
+        }
+        block
+    }
+
+    /// Lays lane `lane`'s cables straight between their end points, at rest (section 4).
+    pub fn reset_lane(&mut self, lane: usize, ends: &CableEnds) {
+        let lo = self.layout;
+        let a = self.winch;
+        for i in 0..lo.n_ab {
+            self.x[i][lane] = straight(a[0], ends.b[0], i, lo.n_ab);
+            self.x[lo.n_x + i][lane] = straight(a[1], ends.b[1], i, lo.n_ab);
+        }
+        for j in 0..lo.n_bc {
+            let r = lo.n_ab - 1 + j;
+            self.x[r][lane] = straight(ends.b[0], ends.c[0], j, lo.n_bc);
+            self.x[lo.n_x + r][lane] = straight(ends.b[1], ends.c[1], j, lo.n_bc);
+            self.x[lo.b_z() + j][lane] = straight(0.0, ends.c[2], j, lo.n_bc);
+        }
+        for row in self.w.iter_mut() {
+            row[lane] = 0.0;
+        }
+    }
+
+    fn place_pins(&mut self, lane: usize, e: &CableEnds) {
+        let lo = self.layout;
+        self.x[lo.b_x()][lane] = e.b[0];
+        self.x[lo.b_y()][lane] = e.b[1];
+        self.x[lo.c_x()][lane] = e.c[0];
+        self.x[lo.c_y()][lane] = e.c[1];
+        self.x[lo.c_z()][lane] = e.c[2];
+    }
+
+    /// Advances every lane by one environment step while its end points move from `from` to
+    /// `to` (interpolated linearly across the substeps; exactly `to` at the last one).
+    pub fn step(&mut self, from: &[CableEnds; L], to: &[CableEnds; L]) {
+        let n = self.substeps;
+        let rows = self.layout.rows;
+        for k in 1..=n {
+            for lane in 0..L {
+                let e = if k < n {
+                    let s = f64::from(k) / f64::from(n);
+                    let (a, b) = (&from[lane], &to[lane]);
+                    let lerp = |p: f64, q: f64| p + s * (q - p);
+                    CableEnds {
+                        b: [lerp(a.b[0], b.b[0]), lerp(a.b[1], b.b[1])],
+                        c: [
+                            lerp(a.c[0], b.c[0]),
+                            lerp(a.c[1], b.c[1]),
+                            lerp(a.c[2], b.c[2]),
+                        ],
+                    }
+                } else {
+                    to[lane]
+                };
+                self.place_pins(lane, &e);
+            }
+            // Jacobi order: the whole Laplacian from the positions at the start of the substep.
+            let prev = &self.x[..rows - 2];
+            let inner = &self.x[1..rows - 1];
+            let next = &self.x[2..];
+            for (((lap, p), c), q) in self.lap[1..rows - 1]
+                .iter_mut()
+                .zip(prev)
+                .zip(inner)
+                .zip(next)
+            {
+                for l in 0..L {
+                    lap[l] = (p[l] + q[l]) - 2.0 * c[l];
+                }
+            }
+            let c1 = self.c1;
+            for (((x, w), lap), (&c2, &c3)) in self.x[1..rows - 1]
+                .iter_mut()
+                .zip(&mut self.w[1..rows - 1])
+                .zip(&self.lap[1..rows - 1])
+                .zip(self.c2[1..rows - 1].iter().zip(&self.c3[1..rows - 1]))
+            {
+                for l in 0..L {
+                    w[l] = w[l] * c1 + lap[l] * c2 + c3;
+                    x[l] += w[l];
+                }
+            }
+        }
+    }
+
+    /// Lengths and winch tension of every lane.
+    pub fn lengths(&self) -> [CableLengths; L] {
+        let lo = self.layout;
+        let (xs, rest) = self.x.split_at(lo.n_x);
+        let (ys, zs) = rest.split_at(lo.n_x);
+        let mut ab = [0.0; L];
+        let mut bch = [0.0; L];
+        let mut bcv = [0.0; L];
+        let mut bc3 = [0.0; L];
+        let mut first = [0.0; L];
+        for i in 0..lo.n_x - 1 {
+            let (x0, x1, y0, y1) = (&xs[i], &xs[i + 1], &ys[i], &ys[i + 1]);
+            if i < lo.n_ab - 1 {
+                for l in 0..L {
+                    let dx = x1[l] - x0[l];
+                    let dy = y1[l] - y0[l];
+                    let d = (dx * dx + dy * dy).sqrt();
+                    ab[l] += d;
+                    if i == 0 {
+                        first[l] = d;
+                    }
+                }
+            } else {
+                let j = i - (lo.n_ab - 1);
+                let (z0, z1) = (&zs[j], &zs[j + 1]);
+                for l in 0..L {
+                    let dx = x1[l] - x0[l];
+                    let dy = y1[l] - y0[l];
+                    let dz = z1[l] - z0[l];
+                    let hxy2 = dx * dx + dy * dy;
+                    bch[l] += hxy2.sqrt();
+                    bcv[l] += dz.abs();
+                    bc3[l] += (hxy2 + dz * dz).sqrt();
+                }
+            }
+        }
+        std::array::from_fn(|l| CableLengths {
+            ab: ab[l],
+            bc_horizontal: bch[l],
+            bc_vertical: bcv[l],
+            bc_3d: bc3[l],
+            winch_tension: self.k_spring * first[l],
+        })
+    }
+
+    /// Surface cable nodes (x, y) of one lane, A first.
+    pub fn surface_nodes(&self, lane: usize) -> Vec<[f64; 2]> {
+        let lo = self.layout;
+        (0..lo.n_ab)
+            .map(|i| [self.x[i][lane], self.x[lo.n_x + i][lane]])
+            .collect()
+    }
+
+    /// Underwater cable nodes (x, y, z) of one lane, B first.
+    pub fn underwater_nodes(&self, lane: usize) -> Vec<[f64; 3]> {
+        let lo = self.layout;
+        (0..lo.n_bc)
+            .map(|j| {
+                let r = lo.n_ab - 1 + j;
+                [
+                    self.x[r][lane],
+                    self.x[lo.n_x + r][lane],
+                    self.x[lo.b_z() + j][lane],
+                ]
+            })
+            .collect()
+    }
+
+    /// Largest speed of any node coordinate (world units per second) of one lane: how far the
+    /// cables are from rest.
+    pub fn max_node_speed(&self, lane: usize, substep_s: f64) -> f64 {
+        self.w.iter().map(|w| w[lane].abs()).fold(0.0, f64::max) / substep_s
+    }
+}

@@ -1,0 +1,43 @@
+//! The one error type of the simulator crate.
+
+/// Everything the simulator can refuse.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum SimError {
+    /// A config field holds a value the physics cannot run with.
+    #[error("invalid config: `{field}` {reason}")]
+    InvalidConfig {
+        /// The offending field, dotted for nested sections.
+        field: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The config text is not valid TOML for `EnvConfig`, or could not be read.
+    #[error("cannot read config: {0}")]
+    ConfigParse(String),
+    /// An action outside 0..5.
+    #[error("action must be in 0..5, got {action}")]
+    InvalidAction {
+        /// The rejected action.
+        action: u32,
+    },
+    /// `step` after the episode was truncated, without a `reset` in between.
+    #[error("episode is over after {horizon} steps; call reset()")]
+    EpisodeOver {
+        /// The configured horizon.
+        horizon: u32,
+    },
+    /// A batch of actions whose length is not the number of environments.
+    #[error("expected {expected} actions (one per environment), got {got}")]
+    WrongBatch {
+        /// Number of environments.
+        expected: usize,
+        /// Number of actions given.
+        got: usize,
+    },
+    /// An unknown environment mode name.
+    #[error("unknown environment `{0}` (expected env1, env2, path1 or path2)")]
+    UnknownMode(String),
+    /// A thread pool could not be built.
+    #[error("cannot build a thread pool: {0}")]
+    ThreadPool(String),
+}

@@ -1,0 +1,37 @@
+//! `buoy-sim`: the buoy–winch environment of `shared/docs/environment.md`.
+//!
+//! An MPE-style particle world: a winch A fixed on the shore, a buoy B on the surface driven by
+//! the agent's five discrete actions, an underwater robot C (fixed in Env1, a sticky random walk
+//! in Env2, kinematic on the evaluation paths), and three simulated cables between them
+//! (zero-rest-length spring chains with implicit drag). Physics is `f64`; what learning sees is
+//! converted to `f32` at the edge.
+//!
+//! - [`Env`] steps one environment; [`VecEnv`] steps many with auto-reset on rayon.
+//! - [`controllers`] holds the scripted references (`random`, `greedy`, `mpc`).
+//! - [`metrics`] computes the tracking, steady, settled and hit-rate figures of section 9.
+//!
+//! Both `Env` and `VecEnv` run the same code: per-environment scalar state ([`env`]) and a cable
+//! kernel generic over the number of environments it advances in lock step ([`cable`]), so a
+//! `VecEnv` trajectory is bit-identical to the `Env` with the same seed.
+
+pub mod cable;
+pub mod config;
+pub mod controllers;
+pub mod env;
+mod error;
+pub mod metrics;
+pub mod particle;
+pub mod paths;
+pub mod reward;
+pub mod vec_env;
+
+pub use cable::CableLengths;
+pub use config::{
+    BonusCondition, EnvConfig, HeadingFeature, IntegrationOrder, NUM_ACTIONS, OBS_DIM,
+    WINCH_INPUT_DIM,
+};
+pub use env::{Env, Mode, Observation, Step};
+pub use error::SimError;
+pub use metrics::EpisodeMetrics;
+pub use reward::Reward;
+pub use vec_env::{VecEnv, VecStep};

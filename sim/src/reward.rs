@@ -1,0 +1,49 @@
+//! The reward of section 8, computed from the post-step state.
+
+use crate::cable::CableLengths;
+use crate::config::{BonusCondition, EnvConfig, OBS_DIM};
+
+/// The reward components of one step (Eq. 2–5).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Reward {
+    /// r_base = −(|x_b − x_r| + |y_b − y_r|), Eq. (2).
+    pub base: f64,
+    /// r^B = μ·n inside a streak of n in-tolerance steps (μ·min(n, cap) with a cap), Eq. (3).
+    pub bonus: f64,
+    /// r_rope = −rope_coef · (L_AB + ‖R_BC‖), Eq. (4).
+    pub rope: f64,
+    /// r = reward_scale · (r_base + r^B + r_rope), Eq. (5); reward_scale is 1 in the spec.
+    pub total: f64,
+}
+
+impl Reward {
+    /// Computes the reward from the post-step observation `obs` and cable lengths, advancing the
+    /// bonus streak counter `streak` (reset to 0 when the gate is not met).
+    pub fn compute(
+        cfg: &EnvConfig,
+        obs: &[f64; OBS_DIM],
+        lengths: &CableLengths,
+        streak: &mut u32,
+    ) -> Self {
+        let base = -((obs[0] - obs[2]).abs() + (obs[1] - obs[3]).abs());
+        let gate = match cfg.bonus_condition {
+            BonusCondition::Distance => obs[4],
+            BonusCondition::Speed => obs[9],
+        };
+        let bonus = if gate <= cfg.hit_radius {
+            *streak += 1;
+            let n = cfg.bonus_cap.map_or(*streak, |cap| (*streak).min(cap));
+            cfg.mu * f64::from(n)
+        } else {
+            *streak = 0;
+            0.0
+        };
+        let rope = -cfg.rope_coef * (lengths.ab + lengths.bc_3d);
+        Self {
+            base,
+            bonus,
+            rope,
+            total: cfg.reward_scale * (base + bonus + rope),
+        }
+    }
+}

@@ -1,0 +1,146 @@
+//! The command line: subcommands and their flags (clap derive).
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+/// Trains and evaluates the buoy–winch collaborative control system.
+#[derive(Debug, Parser)]
+#[command(name = "buoy", version, about, propagate_version = true)]
+pub struct Cli {
+    /// What to run.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Top-level subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the simulator on its own.
+    Sim {
+        /// Simulator subcommand.
+        #[command(subcommand)]
+        command: SimCommand,
+    },
+    /// Measure speed (prints numbers, never pass/fail).
+    Bench {
+        /// What to measure.
+        #[command(subcommand)]
+        command: BenchCommand,
+    },
+}
+
+/// `buoy sim …`
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// Run one episode with a scripted controller or a replayed action sequence.
+    Rollout(RolloutArgs),
+}
+
+/// `buoy bench …`
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Environment steps per second: one environment, and a VecEnv.
+    Sim(BenchSimArgs),
+}
+
+/// Environment mode on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ModeArg {
+    /// Stationary robot (training environment 1).
+    Env1,
+    /// Random-walking robot (training environment 2).
+    Env2,
+    /// Evaluation path 1 (waypoints).
+    Path1,
+    /// Evaluation path 2 (circle).
+    Path2,
+}
+
+impl From<ModeArg> for buoy_sim::Mode {
+    fn from(m: ModeArg) -> Self {
+        match m {
+            ModeArg::Env1 => Self::Env1,
+            ModeArg::Env2 => Self::Env2,
+            ModeArg::Path1 => Self::Path1,
+            ModeArg::Path2 => Self::Path2,
+        }
+    }
+}
+
+/// Scripted controller on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ControllerArg {
+    /// Uniformly random actions.
+    Random,
+    /// Coast-predicting bang-bang.
+    Greedy,
+    /// Exhaustive receding-horizon search (branch and bound).
+    Mpc,
+}
+
+impl From<ControllerArg> for buoy_sim::controllers::ControllerKind {
+    fn from(c: ControllerArg) -> Self {
+        match c {
+            ControllerArg::Random => Self::Random,
+            ControllerArg::Greedy => Self::Greedy,
+            ControllerArg::Mpc => Self::Mpc,
+        }
+    }
+}
+
+/// Flags of `buoy sim rollout`.
+#[derive(Debug, Args)]
+pub struct RolloutArgs {
+    /// Environment to run.
+    #[arg(long, value_enum, default_value = "path1")]
+    pub env: ModeArg,
+    /// Scripted controller (ignored with --actions).
+    #[arg(long, value_enum, default_value = "mpc")]
+    pub controller: ControllerArg,
+    /// Replay this action sequence (one integer 0..=4 per line; `#` starts a comment) instead of
+    /// a controller.
+    #[arg(long, value_name = "FILE")]
+    pub actions: Option<PathBuf>,
+    /// Seed of the environment (start positions, Env2's walk) and of the random controller.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Bonus weight μ (overrides the config).
+    #[arg(long, allow_negative_numbers = true)]
+    pub mu: Option<f64>,
+    /// MPC search horizon in steps.
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u16).range(1..=12))]
+    pub mpc_horizon: u16,
+    /// TOML config file; its `[env]` section sets the environment.
+    #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
+    pub config: Option<PathBuf>,
+    /// Print one JSON object instead of a summary.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the per-step trajectory as CSV.
+    #[arg(long, value_name = "FILE")]
+    pub csv: Option<PathBuf>,
+}
+
+/// Flags of `buoy bench sim`.
+#[derive(Debug, Args)]
+pub struct BenchSimArgs {
+    /// Environments in the VecEnv.
+    #[arg(long, default_value_t = 1024, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    pub envs: u32,
+    /// Threads stepping the VecEnv.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=256))]
+    pub threads: u16,
+    /// Environment mode to step.
+    #[arg(long, value_enum, default_value = "env2")]
+    pub env: ModeArg,
+    /// Seconds per timed repetition.
+    #[arg(long, default_value_t = 1.0)]
+    pub seconds: f64,
+    /// Timed repetitions per figure (the median is reported).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u16).range(1..=100))]
+    pub reps: u16,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
