@@ -112,16 +112,16 @@ impl Layout {
 #[derive(Clone, Debug)]
 pub struct CableBlock<const L: usize> {
     layout: Layout,
-    /// Node coordinates, `[rows][L]`.
-    x: Vec<[f64; L]>,
-    /// h · node velocity, `[rows][L]`; zero on pinned rows.
-    w: Vec<[f64; L]>,
-    /// Scratch for the Laplacian, `[rows][L]`.
-    lap: Vec<[f64; L]>,
+    /// Node coordinates, flat `[rows][L]` (index `row · L + lane`).
+    x: Vec<f64>,
+    /// The next substep's coordinates (double buffer: the Jacobi update reads `x`, writes here).
+    x_next: Vec<f64>,
+    /// h · node velocity, flat `[rows][L]`; zero on pinned rows.
+    w: Vec<f64>,
     c1: f64,
-    /// Per row: h²K/(1 + C·h), 0 on pinned rows.
+    /// Per element: h²K/(1 + C·h), 0 on pinned rows.
     c2: Vec<f64>,
-    /// Per row: −h²g_w/(1 + C·h) on interior z rows, else 0.
+    /// Per element: −h²g_w/(1 + C·h) on interior z rows, else 0.
     c3: Vec<f64>,
     substeps: u32,
     k_spring: f64,
@@ -139,20 +139,20 @@ impl<const L: usize> CableBlock<L> {
         let layout = Layout::new(cfg.n_ab, cfg.n_bc);
         let h = cfg.substep_s();
         let inv = 1.0 / (1.0 + cfg.c_drag * h);
-        let mut c2 = vec![h * h * cfg.k_spring * inv; layout.rows];
-        let mut c3 = vec![0.0; layout.rows];
-        for z in c3.iter_mut().skip(layout.b_z()) {
+        let mut c2 = vec![h * h * cfg.k_spring * inv; layout.rows * L];
+        let mut c3 = vec![0.0; layout.rows * L];
+        for z in c3.iter_mut().skip(layout.b_z() * L) {
             *z = -(h * h * inv) * cfg.g_w;
         }
         for r in layout.pinned() {
-            c2[r] = 0.0;
-            c3[r] = 0.0;
+            c2[r * L..(r + 1) * L].fill(0.0);
+            c3[r * L..(r + 1) * L].fill(0.0);
         }
         let mut block = Self {
             layout,
-            x: vec![[0.0; L]; layout.rows],
-            w: vec![[0.0; L]; layout.rows],
-            lap: vec![[0.0; L]; layout.rows],
+            x: vec![0.0; layout.rows * L],
+            x_next: vec![0.0; layout.rows * L],
+            w: vec![0.0; layout.rows * L],
             c1: inv,
             c2,
             c3,
@@ -170,95 +170,109 @@ impl<const L: usize> CableBlock<L> {
     pub fn reset_lane(&mut self, lane: usize, ends: &CableEnds) {
         let lo = self.layout;
         let a = self.winch;
+        let x = &mut self.x;
         for i in 0..lo.n_ab {
-            self.x[i][lane] = straight(a[0], ends.b[0], i, lo.n_ab);
-            self.x[lo.n_x + i][lane] = straight(a[1], ends.b[1], i, lo.n_ab);
+            x[i * L + lane] = straight(a[0], ends.b[0], i, lo.n_ab);
+            x[(lo.n_x + i) * L + lane] = straight(a[1], ends.b[1], i, lo.n_ab);
         }
         for j in 0..lo.n_bc {
             let r = lo.n_ab - 1 + j;
-            self.x[r][lane] = straight(ends.b[0], ends.c[0], j, lo.n_bc);
-            self.x[lo.n_x + r][lane] = straight(ends.b[1], ends.c[1], j, lo.n_bc);
-            self.x[lo.b_z() + j][lane] = straight(0.0, ends.c[2], j, lo.n_bc);
+            x[r * L + lane] = straight(ends.b[0], ends.c[0], j, lo.n_bc);
+            x[(lo.n_x + r) * L + lane] = straight(ends.b[1], ends.c[1], j, lo.n_bc);
+            x[(lo.b_z() + j) * L + lane] = straight(0.0, ends.c[2], j, lo.n_bc);
         }
-        for row in self.w.iter_mut() {
-            row[lane] = 0.0;
+        for r in 0..lo.rows {
+            self.w[r * L + lane] = 0.0;
+            // Rows the update never writes (A and the last row) must agree in both buffers.
+            self.x_next[r * L + lane] = self.x[r * L + lane];
         }
-    }
-
-    fn place_pins(&mut self, lane: usize, e: &CableEnds) {
-        let lo = self.layout;
-        self.x[lo.b_x()][lane] = e.b[0];
-        self.x[lo.b_y()][lane] = e.b[1];
-        self.x[lo.c_x()][lane] = e.c[0];
-        self.x[lo.c_y()][lane] = e.c[1];
-        self.x[lo.c_z()][lane] = e.c[2];
     }
 
     /// Advances every lane by one environment step while its end points move from `from` to
     /// `to` (interpolated linearly across the substeps; exactly `to` at the last one).
+    ///
+    /// Uses AVX2 when the CPU has it (checked once, at run time). Without fused multiply-add
+    /// contraction the arithmetic is the same IEEE operations either way, so results are
+    /// bit-identical with and without it.
     pub fn step(&mut self, from: &[CableEnds; L], to: &[CableEnds; L]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            #[allow(unsafe_code)]
+            // SAFETY: `step_avx2` only requires AVX2, which the CPU was just checked to have.
+            unsafe {
+                self.step_avx2(from, to)
+            };
+            return;
+        }
+        self.step_kernel(from, to);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn step_avx2(&mut self, from: &[CableEnds; L], to: &[CableEnds; L]) {
+        self.step_kernel(from, to);
+    }
+
+    #[inline(always)]
+    fn step_kernel(&mut self, from: &[CableEnds; L], to: &[CableEnds; L]) {
+        let lo = self.layout;
         let n = self.substeps;
-        let rows = self.layout.rows;
+        let c1 = self.c1;
+        // The five moving pins, [pin][lane]: B_x, B_y, C_x, C_y, C_z.
+        let pin_rows = [lo.b_x(), lo.b_y(), lo.c_x(), lo.c_y(), lo.c_z()];
+        let coord = |e: &CableEnds, p: usize| [e.b[0], e.b[1], e.c[0], e.c[1], e.c[2]][p];
+        let p0: [[f64; L]; 5] =
+            std::array::from_fn(|p| std::array::from_fn(|l| coord(&from[l], p)));
+        let p1: [[f64; L]; 5] = std::array::from_fn(|p| std::array::from_fn(|l| coord(&to[l], p)));
+        let end = (lo.rows - 1) * L;
         for k in 1..=n {
-            for lane in 0..L {
-                let e = if k < n {
-                    let s = f64::from(k) / f64::from(n);
-                    let (a, b) = (&from[lane], &to[lane]);
-                    let lerp = |p: f64, q: f64| p + s * (q - p);
-                    CableEnds {
-                        b: [lerp(a.b[0], b.b[0]), lerp(a.b[1], b.b[1])],
-                        c: [
-                            lerp(a.c[0], b.c[0]),
-                            lerp(a.c[1], b.c[1]),
-                            lerp(a.c[2], b.c[2]),
-                        ],
+            let s = f64::from(k) / f64::from(n);
+            for (p, &row) in pin_rows.iter().enumerate() {
+                let dst = &mut self.x[row * L..(row + 1) * L];
+                if k < n {
+                    for ((d, &a), &b) in dst.iter_mut().zip(&p0[p]).zip(&p1[p]) {
+                        *d = a + s * (b - a);
                     }
                 } else {
-                    to[lane]
-                };
-                self.place_pins(lane, &e);
-            }
-            // Jacobi order: the whole Laplacian from the positions at the start of the substep.
-            let prev = &self.x[..rows - 2];
-            let inner = &self.x[1..rows - 1];
-            let next = &self.x[2..];
-            for (((lap, p), c), q) in self.lap[1..rows - 1]
-                .iter_mut()
-                .zip(prev)
-                .zip(inner)
-                .zip(next)
-            {
-                for l in 0..L {
-                    lap[l] = (p[l] + q[l]) - 2.0 * c[l];
+                    dst.copy_from_slice(&p1[p]);
                 }
             }
-            let c1 = self.c1;
-            for (((x, w), lap), (&c2, &c3)) in self.x[1..rows - 1]
+            // Jacobi order: every node is updated from the positions at the start of the
+            // substep, read from `x` and written to `x_next`; one flat pass over all interior
+            // elements, which the compiler vectorises whatever L is.
+            let x = &self.x;
+            let (left, mid, right) = (&x[..end - L], &x[L..end], &x[2 * L..]);
+            for (((((xn, w), &c2), &c3), (&l, &c)), &r) in self.x_next[L..end]
                 .iter_mut()
-                .zip(&mut self.w[1..rows - 1])
-                .zip(&self.lap[1..rows - 1])
-                .zip(self.c2[1..rows - 1].iter().zip(&self.c3[1..rows - 1]))
+                .zip(&mut self.w[L..end])
+                .zip(&self.c2[L..end])
+                .zip(&self.c3[L..end])
+                .zip(left.iter().zip(mid))
+                .zip(right)
             {
-                for l in 0..L {
-                    w[l] = w[l] * c1 + lap[l] * c2 + c3;
-                    x[l] += w[l];
-                }
+                let lap = (l + r) - 2.0 * c;
+                *w = *w * c1 + lap * c2 + c3;
+                *xn = c + *w;
             }
+            // The last row (C_z) is a pin the pass does not write: carry it over.
+            let (cur, next) = (&self.x[end..], &mut self.x_next[end..]);
+            next.copy_from_slice(cur);
+            std::mem::swap(&mut self.x, &mut self.x_next);
         }
     }
 
     /// Lengths and winch tension of every lane.
     pub fn lengths(&self) -> [CableLengths; L] {
         let lo = self.layout;
-        let (xs, rest) = self.x.split_at(lo.n_x);
-        let (ys, zs) = rest.split_at(lo.n_x);
+        let row = |r: usize| -> &[f64] { &self.x[r * L..(r + 1) * L] };
         let mut ab = [0.0; L];
         let mut bch = [0.0; L];
         let mut bcv = [0.0; L];
         let mut bc3 = [0.0; L];
         let mut first = [0.0; L];
         for i in 0..lo.n_x - 1 {
-            let (x0, x1, y0, y1) = (&xs[i], &xs[i + 1], &ys[i], &ys[i + 1]);
+            let (x0, x1) = (row(i), row(i + 1));
+            let (y0, y1) = (row(lo.n_x + i), row(lo.n_x + i + 1));
             if i < lo.n_ab - 1 {
                 for l in 0..L {
                     let dx = x1[l] - x0[l];
@@ -271,7 +285,7 @@ impl<const L: usize> CableBlock<L> {
                 }
             } else {
                 let j = i - (lo.n_ab - 1);
-                let (z0, z1) = (&zs[j], &zs[j + 1]);
+                let (z0, z1) = (row(lo.b_z() + j), row(lo.b_z() + j + 1));
                 for l in 0..L {
                     let dx = x1[l] - x0[l];
                     let dy = y1[l] - y0[l];
@@ -295,22 +309,18 @@ impl<const L: usize> CableBlock<L> {
     /// Surface cable nodes (x, y) of one lane, A first.
     pub fn surface_nodes(&self, lane: usize) -> Vec<[f64; 2]> {
         let lo = self.layout;
-        (0..lo.n_ab)
-            .map(|i| [self.x[i][lane], self.x[lo.n_x + i][lane]])
-            .collect()
+        let at = |r: usize| self.x[r * L + lane];
+        (0..lo.n_ab).map(|i| [at(i), at(lo.n_x + i)]).collect()
     }
 
     /// Underwater cable nodes (x, y, z) of one lane, B first.
     pub fn underwater_nodes(&self, lane: usize) -> Vec<[f64; 3]> {
         let lo = self.layout;
+        let at = |r: usize| self.x[r * L + lane];
         (0..lo.n_bc)
             .map(|j| {
                 let r = lo.n_ab - 1 + j;
-                [
-                    self.x[r][lane],
-                    self.x[lo.n_x + r][lane],
-                    self.x[lo.b_z() + j][lane],
-                ]
+                [at(r), at(lo.n_x + r), at(lo.b_z() + j)]
             })
             .collect()
     }
@@ -318,6 +328,12 @@ impl<const L: usize> CableBlock<L> {
     /// Largest speed of any node coordinate (world units per second) of one lane: how far the
     /// cables are from rest.
     pub fn max_node_speed(&self, lane: usize, substep_s: f64) -> f64 {
-        self.w.iter().map(|w| w[lane].abs()).fold(0.0, f64::max) / substep_s
+        self.w
+            .iter()
+            .skip(lane)
+            .step_by(L)
+            .map(|w| w.abs())
+            .fold(0.0, f64::max)
+            / substep_s
     }
 }
