@@ -4,10 +4,12 @@
 //! The table is plain synchronous code and not thread-safe; the server serialises access to
 //! it. Costs per operation are on each method of [`ReplayTable`].
 
+mod checkpoint;
 mod rate_limiter;
 mod sum_tree;
 mod table;
 
+pub use checkpoint::CheckpointStats;
 pub use rate_limiter::{RateLimiter, RateLimiterConfig, RateLimiterState};
 pub use sum_tree::SumTree;
 pub use table::{InsertOutcome, ReplayTable, SampledItems, SamplerConfig, TableConfig, TableInfo};
@@ -25,6 +27,23 @@ pub enum ReplayError {
     /// lengths.
     #[error("invalid priorities: {0}")]
     InvalidPriorities(String),
+    /// A checkpoint file that cannot be loaded: corrupt, truncated, or for another table
+    /// shape. Nothing is loaded from it.
+    #[error("checkpoint {path}: {reason}")]
+    Checkpoint {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A file-system failure while writing or reading a checkpoint.
+    #[error("checkpoint {path}: {cause}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The I/O error, as text (so the error stays `Clone`).
+        cause: String,
+    },
     /// A sample request the table cannot serve now (empty table, zero batch size).
     #[error("cannot sample: {0}")]
     CannotSample(String),

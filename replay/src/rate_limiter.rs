@@ -97,6 +97,16 @@ impl RateLimiter {
         }
     }
 
+    /// A limiter that has already seen `inserts` inserted and `samples` sampled items (a
+    /// restored checkpoint).
+    pub(crate) fn with_counts(cfg: RateLimiterConfig, inserts: u64, samples: u64) -> Self {
+        Self {
+            inserts,
+            samples,
+            ..Self::new(cfg)
+        }
+    }
+
     /// The settings.
     pub fn config(&self) -> &RateLimiterConfig {
         &self.cfg

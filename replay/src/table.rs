@@ -173,22 +173,22 @@ pub struct TableInfo {
 /// The table.
 #[derive(Clone, Debug)]
 pub struct ReplayTable {
-    cfg: TableConfig,
-    obs: Vec<f32>,
-    next_obs: Vec<f32>,
-    action: Vec<u32>,
-    reward: Vec<f32>,
+    pub(crate) cfg: TableConfig,
+    pub(crate) obs: Vec<f32>,
+    pub(crate) next_obs: Vec<f32>,
+    pub(crate) action: Vec<u32>,
+    pub(crate) reward: Vec<f32>,
     /// Bit 0: terminated, bit 1: truncated.
-    flags: Vec<u8>,
-    policy_version: Vec<u64>,
-    size: u64,
-    next_key: u64,
-    priorities: Option<SumTree>,
-    max_priority: f64,
-    limiter: RateLimiter,
-    rng: Pcg64,
-    removed_total: u64,
-    rejected_batches: u64,
+    pub(crate) flags: Vec<u8>,
+    pub(crate) policy_version: Vec<u64>,
+    pub(crate) size: u64,
+    pub(crate) next_key: u64,
+    pub(crate) priorities: Option<SumTree>,
+    pub(crate) max_priority: f64,
+    pub(crate) limiter: RateLimiter,
+    pub(crate) rng: Pcg64,
+    pub(crate) removed_total: u64,
+    pub(crate) rejected_batches: u64,
 }
 
 impl ReplayTable {
@@ -251,7 +251,7 @@ impl ReplayTable {
         self.limiter.timeouts += 1;
     }
 
-    fn slot(&self, key: u64) -> usize {
+    pub(crate) fn slot(&self, key: u64) -> usize {
         (key % self.cfg.capacity as u64) as usize
     }
 
@@ -424,7 +424,7 @@ impl ReplayTable {
 
 impl TableConfig {
     /// The sum-tree leaf value of priority `p`: (p + eps)^α.
-    fn sampler_leaf(&self, p: f64) -> f64 {
+    pub(crate) fn sampler_leaf(&self, p: f64) -> f64 {
         match self.sampler {
             SamplerConfig::Uniform => 0.0,
             SamplerConfig::Prioritized { alpha, eps, .. } => (p + eps).powf(alpha),
