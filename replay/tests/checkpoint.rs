@@ -115,7 +115,7 @@ fn restore_into_a_larger_table_keeps_keys_and_rows() {
     );
 }
 
-fn refusal(path: &PathBuf, c: TableConfig) -> String {
+fn refusal(path: &std::path::Path, c: TableConfig) -> String {
     match ReplayTable::restore(c, path) {
         Err(ReplayError::Checkpoint { reason, .. }) => reason,
         other => panic!("expected a refusal, got {:?}", other.map(|t| t.info())),
