@@ -6,6 +6,7 @@
 
 mod checkpoint;
 mod rate_limiter;
+pub mod service;
 mod sum_tree;
 mod table;
 

@@ -246,6 +246,11 @@ impl ReplayTable {
         }
     }
 
+    /// Counts a batch refused before it reached the table (undecodable on the wire).
+    pub fn record_rejected(&mut self) {
+        self.rejected_batches += 1;
+    }
+
     /// Counts a wait that ran out of time.
     pub fn record_timeout(&mut self) {
         self.limiter.timeouts += 1;

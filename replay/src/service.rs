@@ -1,0 +1,316 @@
+//! The `buoy.v1.Replay` gRPC service over one [`ReplayTable`].
+//!
+//! The table sits behind a mutex held only for the table operation itself; waits on the rate
+//! limiter happen outside it, on a `Notify` that every insert and sample signals, and always
+//! end: at the request's deadline the RPC fails with `DEADLINE_EXCEEDED` and the limiter counts
+//! a timeout. Streaming replies are fed by a spawned task through a bounded channel, so a slow
+//! client slows the producer (back-pressure) and a failed send means the client left.
+
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use buoy_proto::{Transitions, wire};
+use tokio::sync::{Notify, mpsc};
+use tokio::time::Instant;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status, Streaming};
+
+use crate::{ReplayError, ReplayTable, SampledItems};
+
+impl From<ReplayError> for Status {
+    fn from(e: ReplayError) -> Self {
+        match e {
+            ReplayError::InvalidBatch(_)
+            | ReplayError::InvalidPriorities(_)
+            | ReplayError::CannotSample(_) => Status::invalid_argument(e.to_string()),
+            ReplayError::Config(_) => Status::failed_precondition(e.to_string()),
+            ReplayError::Checkpoint { .. } | ReplayError::Io { .. } => {
+                Status::internal(e.to_string())
+            }
+        }
+    }
+}
+
+/// Service settings.
+#[derive(Clone, Debug)]
+pub struct ServiceConfig {
+    /// How long an insert or a sampled batch may wait for the rate limiter when the request
+    /// does not say.
+    pub default_timeout: Duration,
+    /// Where `Checkpoint` writes; `None` refuses checkpoint requests.
+    pub checkpoint_path: Option<PathBuf>,
+    /// Most batches one `Sample` request may ask for.
+    pub max_batches_per_request: u32,
+    /// Most rows in one sampled batch.
+    pub max_sample_batch: u32,
+}
+
+impl Default for ServiceConfig {
+    fn default() -> Self {
+        Self {
+            default_timeout: Duration::from_secs(30),
+            checkpoint_path: None,
+            max_batches_per_request: 1_000_000,
+            max_sample_batch: 65_536,
+        }
+    }
+}
+
+struct Shared {
+    table: Mutex<ReplayTable>,
+    changed: Notify,
+    cfg: ServiceConfig,
+}
+
+impl Shared {
+    fn lock(&self) -> Result<std::sync::MutexGuard<'_, ReplayTable>, Status> {
+        self.table
+            .lock()
+            .map_err(|_| Status::internal("replay table lock poisoned"))
+    }
+
+    /// Runs `op` on the table once `ready` holds, waiting at most until `deadline`.
+    async fn when_ready<R>(
+        &self,
+        insert: bool,
+        deadline: Instant,
+        op: impl FnOnce(&mut ReplayTable) -> Result<R, ReplayError>,
+    ) -> Result<R, Status> {
+        let mut waited = false;
+        loop {
+            let notified = self.changed.notified();
+            tokio::pin!(notified);
+            // Register before checking, so a change between the check and the wait is not missed.
+            notified.as_mut().enable();
+            {
+                let mut t = self.lock()?;
+                let ready = if insert {
+                    t.can_insert()
+                } else {
+                    t.can_sample()
+                };
+                if ready {
+                    let r = op(&mut t).map_err(Status::from);
+                    drop(t);
+                    self.changed.notify_waiters();
+                    return r;
+                }
+                if !waited {
+                    t.record_wait(insert);
+                    waited = true;
+                }
+            }
+            if tokio::time::timeout_at(deadline, notified).await.is_err() {
+                self.lock()?.record_timeout();
+                let side = if insert { "insert" } else { "sample" };
+                return Err(Status::deadline_exceeded(format!(
+                    "rate limiter did not admit the {side} in time (see Info.rate_limiter)"
+                )));
+            }
+        }
+    }
+}
+
+/// The gRPC service. Cheap to clone; clones share the table.
+#[derive(Clone)]
+pub struct ReplayService {
+    shared: Arc<Shared>,
+}
+
+impl ReplayService {
+    /// Serves `table` with `cfg`.
+    pub fn new(table: ReplayTable, cfg: ServiceConfig) -> Self {
+        Self {
+            shared: Arc::new(Shared {
+                table: Mutex::new(table),
+                changed: Notify::new(),
+                cfg,
+            }),
+        }
+    }
+
+    /// Writes a checkpoint to the configured path (also used on shutdown).
+    pub fn checkpoint(&self) -> Result<crate::CheckpointStats, Status> {
+        let path =
+            self.shared.cfg.checkpoint_path.clone().ok_or_else(|| {
+                Status::failed_precondition("the server has no checkpoint directory")
+            })?;
+        let t = self.shared.lock()?;
+        t.write_checkpoint(&path).map_err(Status::from)
+    }
+
+    /// The table's counters.
+    pub fn info(&self) -> Result<crate::TableInfo, Status> {
+        Ok(self.shared.lock()?.info())
+    }
+}
+
+fn sampled_to_wire(s: SampledItems, table_size: u64) -> wire::SampledBatch {
+    wire::SampledBatch {
+        batch: Some(wire::TransitionBatch::from(&s.transitions)),
+        keys: s.keys,
+        probability: s.probability,
+        weight: s.weight,
+        table_size,
+    }
+}
+
+#[tonic::async_trait]
+impl wire::replay_server::Replay for ReplayService {
+    type InsertStream = ReceiverStream<Result<wire::InsertAck, Status>>;
+    type SampleStream = ReceiverStream<Result<wire::SampledBatch, Status>>;
+
+    async fn insert(
+        &self,
+        request: Request<Streaming<wire::TransitionBatch>>,
+    ) -> Result<Response<Self::InsertStream>, Status> {
+        let mut incoming = request.into_inner();
+        let (tx, rx) = mpsc::channel(16);
+        let shared = self.shared.clone();
+        tokio::spawn(async move {
+            loop {
+                let msg = match incoming.message().await {
+                    Ok(Some(m)) => m,
+                    Ok(None) => break,
+                    Err(status) => {
+                        tracing::debug!(%status, "insert stream ended by the client");
+                        break;
+                    }
+                };
+                let deadline = Instant::now() + shared.cfg.default_timeout;
+                let result = match Transitions::try_from(msg) {
+                    Ok(t) => {
+                        shared
+                            .when_ready(true, deadline, |table| table.insert(&t))
+                            .await
+                    }
+                    Err(e) => {
+                        if let Ok(mut t) = shared.lock() {
+                            t.record_rejected();
+                        }
+                        Err(Status::from(e))
+                    }
+                };
+                let ack = result.map(|o| wire::InsertAck {
+                    first_key: o.first_key,
+                    items: o.items,
+                    table_size: o.table_size,
+                });
+                let failed = ack.is_err();
+                if tx.send(ack).await.is_err() || failed {
+                    break;
+                }
+            }
+        });
+        Ok(Response::new(ReceiverStream::new(rx)))
+    }
+
+    async fn sample(
+        &self,
+        request: Request<wire::SampleRequest>,
+    ) -> Result<Response<Self::SampleStream>, Status> {
+        let r = request.into_inner();
+        let cfg = &self.shared.cfg;
+        if r.batch_size == 0 || r.batch_size > cfg.max_sample_batch {
+            return Err(Status::invalid_argument(format!(
+                "batch_size must be in 1..={}, got {}",
+                cfg.max_sample_batch, r.batch_size
+            )));
+        }
+        if r.num_batches == 0 || r.num_batches > cfg.max_batches_per_request {
+            return Err(Status::invalid_argument(format!(
+                "num_batches must be in 1..={}, got {}",
+                cfg.max_batches_per_request, r.num_batches
+            )));
+        }
+        let timeout = if r.timeout_ms == 0 {
+            cfg.default_timeout
+        } else {
+            Duration::from_millis(u64::from(r.timeout_ms))
+        };
+        let (tx, rx) = mpsc::channel(4);
+        let shared = self.shared.clone();
+        tokio::spawn(async move {
+            for _ in 0..r.num_batches {
+                let deadline = Instant::now() + timeout;
+                let batch = shared
+                    .when_ready(false, deadline, |t| {
+                        let s = t.sample(r.batch_size as usize)?;
+                        Ok(sampled_to_wire(s, t.size()))
+                    })
+                    .await;
+                let failed = batch.is_err();
+                if tx.send(batch).await.is_err() || failed {
+                    break;
+                }
+            }
+        });
+        Ok(Response::new(ReceiverStream::new(rx)))
+    }
+
+    async fn update_priorities(
+        &self,
+        request: Request<wire::UpdatePrioritiesRequest>,
+    ) -> Result<Response<wire::UpdatePrioritiesResponse>, Status> {
+        let r = request.into_inner();
+        let (updated, missing) = self
+            .shared
+            .lock()?
+            .update_priorities(&r.keys, &r.priorities)?;
+        Ok(Response::new(wire::UpdatePrioritiesResponse {
+            updated,
+            missing,
+        }))
+    }
+
+    async fn info(
+        &self,
+        _request: Request<wire::InfoRequest>,
+    ) -> Result<Response<wire::InfoResponse>, Status> {
+        let t = self.shared.lock()?;
+        let i = t.info();
+        let rl = t.config().rate_limiter;
+        Ok(Response::new(wire::InfoResponse {
+            size: i.size,
+            capacity: i.capacity,
+            obs_dim: i.obs_dim,
+            sampler: i.sampler.to_string(),
+            inserted_total: i.inserted_total,
+            sampled_total: i.sampled_total,
+            removed_total: i.removed_total,
+            rejected_batches: i.rejected_batches,
+            next_key: i.next_key,
+            rate_limiter: Some(wire::RateLimiterInfo {
+                samples_per_insert: rl.samples_per_insert.unwrap_or(0.0),
+                min_size: rl.min_size,
+                error_buffer: rl.error_buffer,
+                can_insert: i.rate_limiter.can_insert,
+                can_sample: i.rate_limiter.can_sample,
+                insert_waits: i.rate_limiter.insert_waits,
+                sample_waits: i.rate_limiter.sample_waits,
+                timeouts: i.rate_limiter.timeouts,
+                diff: i.rate_limiter.diff,
+            }),
+        }))
+    }
+
+    async fn checkpoint(
+        &self,
+        _request: Request<wire::CheckpointRequest>,
+    ) -> Result<Response<wire::CheckpointResponse>, Status> {
+        let stats = self.checkpoint()?;
+        let path = self
+            .shared
+            .cfg
+            .checkpoint_path
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_default();
+        Ok(Response::new(wire::CheckpointResponse {
+            path,
+            items: stats.items,
+            bytes: stats.bytes,
+        }))
+    }
+}
