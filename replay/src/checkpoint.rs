@@ -83,6 +83,12 @@ impl Reader<'_> {
 impl ReplayTable {
     /// Writes every live item and the counters to `path` atomically. O(size · obs_dim).
     pub fn write_checkpoint(&self, path: &Path) -> Result<CheckpointStats, ReplayError> {
+        write_atomically(path, &self.encode_checkpoint())
+    }
+
+    /// The checkpoint file's bytes (see the module docs), in memory only, so a server can
+    /// encode under its lock and write after releasing it. O(size · obs_dim).
+    pub fn encode_checkpoint(&self) -> CheckpointImage {
         let d = self.cfg.obs_dim;
         let with_priorities = self.priorities.is_some();
         let per_item = 8 * d + 4 + 4 + 1 + 8 + if with_priorities { 8 } else { 0 };
@@ -122,25 +128,10 @@ impl ReplayTable {
         }
         let crc = crc32fast::hash(&buf);
         buf.extend_from_slice(&crc.to_le_bytes());
-
-        let mut tmp_name = path.as_os_str().to_owned();
-        tmp_name.push(".tmp");
-        let tmp = std::path::PathBuf::from(tmp_name);
-        let mut f = std::fs::File::create(&tmp).map_err(|e| io(&tmp, e))?;
-        f.write_all(&buf).map_err(|e| io(&tmp, e))?;
-        f.sync_all().map_err(|e| io(&tmp, e))?;
-        drop(f);
-        std::fs::rename(&tmp, path).map_err(|e| io(path, e))?;
-        if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty())
-            && let Ok(d) = std::fs::File::open(dir)
-        {
-            // Persist the rename itself; failure here only weakens durability.
-            let _ = d.sync_all();
-        }
-        Ok(CheckpointStats {
+        CheckpointImage {
+            bytes: buf,
             items: self.size,
-            bytes: buf.len() as u64,
-        })
+        }
     }
 
     /// Builds a table with `cfg` from the checkpoint at `path`. The file must hold items of
@@ -274,4 +265,38 @@ impl ReplayTable {
         t.limiter = RateLimiter::with_counts(cfg.rate_limiter, inserted, sampled);
         Ok(t)
     }
+}
+
+/// An encoded checkpoint, ready to be written.
+#[derive(Clone, Debug)]
+pub struct CheckpointImage {
+    bytes: Vec<u8>,
+    items: u64,
+}
+
+/// Writes `image` to `<path>.tmp`, syncs it and renames it over `path`, so a crash leaves either
+/// the old file or the new one.
+pub fn write_atomically(
+    path: &Path,
+    image: &CheckpointImage,
+) -> Result<CheckpointStats, ReplayError> {
+    let buf = &image.bytes;
+    let mut tmp_name = path.as_os_str().to_owned();
+    tmp_name.push(".tmp");
+    let tmp = std::path::PathBuf::from(tmp_name);
+    let mut f = std::fs::File::create(&tmp).map_err(|e| io(&tmp, e))?;
+    f.write_all(buf).map_err(|e| io(&tmp, e))?;
+    f.sync_all().map_err(|e| io(&tmp, e))?;
+    drop(f);
+    std::fs::rename(&tmp, path).map_err(|e| io(path, e))?;
+    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty())
+        && let Ok(d) = std::fs::File::open(dir)
+    {
+        // Persist the rename itself; failure here only weakens durability.
+        let _ = d.sync_all();
+    }
+    Ok(CheckpointStats {
+        items: image.items,
+        bytes: buf.len() as u64,
+    })
 }

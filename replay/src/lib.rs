@@ -4,13 +4,13 @@
 //! The table is plain synchronous code and not thread-safe; the server serialises access to
 //! it. Costs per operation are on each method of [`ReplayTable`].
 
-mod checkpoint;
+pub mod checkpoint;
 mod rate_limiter;
 pub mod service;
 mod sum_tree;
 mod table;
 
-pub use checkpoint::CheckpointStats;
+pub use checkpoint::{CheckpointImage, CheckpointStats, write_atomically};
 pub use rate_limiter::{RateLimiter, RateLimiterConfig, RateLimiterState};
 pub use sum_tree::SumTree;
 pub use table::{InsertOutcome, ReplayTable, SampledItems, SamplerConfig, TableConfig, TableInfo};

@@ -136,8 +136,9 @@ impl ReplayService {
             self.shared.cfg.checkpoint_path.clone().ok_or_else(|| {
                 Status::failed_precondition("the server has no checkpoint directory")
             })?;
-        let t = self.shared.lock()?;
-        t.write_checkpoint(&path).map_err(Status::from)
+        // Only the encoding holds the table lock; the file is written after it is released.
+        let image = self.shared.lock()?.encode_checkpoint();
+        crate::checkpoint::write_atomically(&path, &image).map_err(Status::from)
     }
 
     /// The table's counters.
@@ -236,10 +237,11 @@ impl wire::replay_server::Replay for ReplayService {
                 let deadline = Instant::now() + timeout;
                 let batch = shared
                     .when_ready(false, deadline, |t| {
-                        let s = t.sample(r.batch_size as usize)?;
-                        Ok(sampled_to_wire(s, t.size()))
+                        Ok((t.sample(r.batch_size as usize)?, t.size()))
                     })
-                    .await;
+                    .await
+                    // Encoding to the wire form happens after the table lock is released.
+                    .map(|(s, size)| sampled_to_wire(s, size));
                 let failed = batch.is_err();
                 if tx.send(batch).await.is_err() || failed {
                     break;

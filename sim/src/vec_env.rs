@@ -56,15 +56,11 @@ impl Block {
         let mut from = [CableEnds::default(); LANES];
         let mut to = from;
         let mut prev_heading = [None; LANES];
-        // Padding lanes of a partial last block keep their (all-zero) ends and just relax.
+        // Padding lanes of a partial last block keep all-zero ends and just relax.
         for (lane, (core, &a)) in self.cores.iter_mut().zip(actions).enumerate() {
             from[lane] = core.ends();
             prev_heading[lane] = core.advance(cfg, a);
             to[lane] = core.ends();
-        }
-        for lane in self.cores.len()..LANES {
-            from[lane] = CableEnds::default();
-            to[lane] = from[lane];
         }
         self.cables.step(&from, &to);
         let lengths = self.cables.lengths();
