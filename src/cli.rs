@@ -1,5 +1,6 @@
 //! The command line: subcommands and their flags (clap derive).
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -22,6 +23,8 @@ pub enum Command {
         #[command(subcommand)]
         command: SimCommand,
     },
+    /// Run a replay-buffer server.
+    Replay(Box<ReplayArgs>),
     /// Measure speed (prints numbers, never pass/fail).
     Bench {
         /// What to measure.
@@ -143,4 +146,69 @@ pub struct BenchSimArgs {
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Sampler on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SamplerArg {
+    /// Every item equally likely.
+    Uniform,
+    /// Proportional to priority^alpha (see --alpha, --beta).
+    Prioritized,
+}
+
+/// Flags of `buoy replay` (each overrides the config's `[replay]` section).
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// gRPC listen address.
+    #[arg(long)]
+    pub listen: Option<SocketAddr>,
+    /// Items held at most; the oldest are removed first.
+    #[arg(long)]
+    pub capacity: Option<usize>,
+    /// How items are drawn.
+    #[arg(long, value_enum)]
+    pub sampler: Option<SamplerArg>,
+    /// Priority exponent of the prioritized sampler.
+    #[arg(long, default_value_t = 0.6)]
+    pub alpha: f64,
+    /// Importance-weight exponent of the prioritized sampler.
+    #[arg(long, default_value_t = 0.4)]
+    pub beta: f64,
+    /// Enforce this many sampled items per inserted item (with --min-size and the buffer).
+    #[arg(long)]
+    pub samples_per_insert: Option<f64>,
+    /// Slack of the samples-per-insert ratio, in items.
+    #[arg(long)]
+    pub error_buffer: Option<f64>,
+    /// Items needed before sampling starts.
+    #[arg(long)]
+    pub min_size: Option<u64>,
+    /// Directory of the checkpoint file (replay.ckpt).
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint_dir: Option<PathBuf>,
+    /// Seconds between periodic checkpoints (0: only on request and at shutdown).
+    #[arg(long)]
+    pub checkpoint_every_s: Option<u64>,
+    /// Load the checkpoint in --checkpoint-dir at start (refused if missing or corrupt).
+    #[arg(long)]
+    pub restore: bool,
+    /// File whose first line is the shared auth token.
+    #[arg(long, value_name = "FILE")]
+    pub auth_token_file: Option<PathBuf>,
+    /// Server certificate chain (PEM).
+    #[arg(long, value_name = "FILE", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// Server private key (PEM).
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Require client certificates signed by this CA (PEM).
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    pub tls_client_ca: Option<PathBuf>,
+    /// Prometheus metrics listen address (GET /metrics).
+    #[arg(long)]
+    pub metrics_listen: Option<SocketAddr>,
+    /// TOML config file (`[env]` sets the observation size, `[replay]` the server).
+    #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
+    pub config: Option<PathBuf>,
 }

@@ -2,6 +2,7 @@
 
 use std::path::Path;
 
+use buoy_replay::ReplayServerConfig;
 use buoy_sim::EnvConfig;
 use serde::{Deserialize, Serialize};
 
@@ -13,6 +14,8 @@ use crate::usage;
 pub struct Config {
     /// The environment (`shared/docs/environment.md`).
     pub env: EnvConfig,
+    /// The replay server.
+    pub replay: ReplayServerConfig,
 }
 
 impl Config {
@@ -31,6 +34,11 @@ impl Config {
 
     /// Checks every section.
     pub fn validate(&self) -> anyhow::Result<()> {
-        self.env.validate().map_err(|e| usage(e.to_string()))
+        self.env.validate().map_err(|e| usage(e.to_string()))?;
+        self.replay.validate().map_err(|e| usage(e.to_string()))?;
+        self.replay
+            .table_config(self.env.policy_obs_dim(), buoy_sim::NUM_ACTIONS as u32)
+            .validate()
+            .map_err(|e| usage(e.to_string()))
     }
 }

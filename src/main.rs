@@ -6,6 +6,7 @@
 mod bench;
 mod cli;
 mod config;
+mod replay;
 mod rollout;
 
 use std::process::ExitCode;
@@ -54,6 +55,7 @@ fn main() -> ExitCode {
         Command::Sim {
             command: SimCommand::Rollout(args),
         } => rollout::run(&args),
+        Command::Replay(args) => replay::run(&args),
         Command::Bench {
             command: BenchCommand::Sim(args),
         } => bench::sim(&args),

@@ -5,12 +5,17 @@
 //! it. Costs per operation are on each method of [`ReplayTable`].
 
 pub mod checkpoint;
+pub mod client;
+mod config;
+pub mod metrics;
 mod rate_limiter;
+pub mod server;
 pub mod service;
 mod sum_tree;
 mod table;
 
 pub use checkpoint::{CheckpointImage, CheckpointStats, write_atomically};
+pub use config::ReplayServerConfig;
 pub use rate_limiter::{RateLimiter, RateLimiterConfig, RateLimiterState};
 pub use sum_tree::SumTree;
 pub use table::{InsertOutcome, ReplayTable, SampledItems, SamplerConfig, TableConfig, TableInfo};
@@ -45,6 +50,9 @@ pub enum ReplayError {
         /// The I/O error, as text (so the error stays `Clone`).
         cause: String,
     },
+    /// The server could not start or run (TLS files, listeners).
+    #[error("replay server: {0}")]
+    Server(String),
     /// A sample request the table cannot serve now (empty table, zero batch size).
     #[error("cannot sample: {0}")]
     CannotSample(String),

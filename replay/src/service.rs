@@ -11,11 +11,12 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use buoy_proto::{Transitions, wire};
-use tokio::sync::{Notify, mpsc};
+use tokio::sync::{Notify, mpsc, watch};
 use tokio::time::Instant;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 
+use crate::metrics::RpcMetrics;
 use crate::{ReplayError, ReplayTable, SampledItems};
 
 impl From<ReplayError> for Status {
@@ -25,7 +26,7 @@ impl From<ReplayError> for Status {
             | ReplayError::InvalidPriorities(_)
             | ReplayError::CannotSample(_) => Status::invalid_argument(e.to_string()),
             ReplayError::Config(_) => Status::failed_precondition(e.to_string()),
-            ReplayError::Checkpoint { .. } | ReplayError::Io { .. } => {
+            ReplayError::Checkpoint { .. } | ReplayError::Io { .. } | ReplayError::Server(_) => {
                 Status::internal(e.to_string())
             }
         }
@@ -51,7 +52,7 @@ impl Default for ServiceConfig {
         Self {
             default_timeout: Duration::from_secs(30),
             checkpoint_path: None,
-            max_batches_per_request: 1_000_000,
+            max_batches_per_request: u32::MAX,
             max_sample_batch: 65_536,
         }
     }
@@ -61,9 +62,27 @@ struct Shared {
     table: Mutex<ReplayTable>,
     changed: Notify,
     cfg: ServiceConfig,
+    rpc: RpcMetrics,
+    /// Set once at shutdown: open streams end with `UNAVAILABLE` so that clients reconnect
+    /// (and resend what was not acknowledged) instead of holding the server open.
+    closing: watch::Sender<bool>,
+}
+
+fn closing_status() -> Status {
+    Status::unavailable("replay server is shutting down")
 }
 
 impl Shared {
+    fn is_closing(&self) -> bool {
+        *self.closing.borrow()
+    }
+
+    /// Resolves once shutdown has begun.
+    async fn closed(&self) {
+        let mut rx = self.closing.subscribe();
+        let _ = rx.wait_for(|c| *c).await;
+    }
+
     fn lock(&self) -> Result<std::sync::MutexGuard<'_, ReplayTable>, Status> {
         self.table
             .lock()
@@ -83,6 +102,9 @@ impl Shared {
             tokio::pin!(notified);
             // Register before checking, so a change between the check and the wait is not missed.
             notified.as_mut().enable();
+            if self.is_closing() {
+                return Err(closing_status());
+            }
             {
                 let mut t = self.lock()?;
                 let ready = if insert {
@@ -126,6 +148,8 @@ impl ReplayService {
                 table: Mutex::new(table),
                 changed: Notify::new(),
                 cfg,
+                rpc: RpcMetrics::default(),
+                closing: watch::Sender::new(false),
             }),
         }
     }
@@ -141,9 +165,27 @@ impl ReplayService {
         crate::checkpoint::write_atomically(&path, &image).map_err(Status::from)
     }
 
+    /// Ends every open stream with `UNAVAILABLE` and refuses new work, so a graceful shutdown
+    /// does not wait on clients that keep their streams open.
+    pub fn begin_shutdown(&self) {
+        self.shared.closing.send_replace(true);
+        self.shared.changed.notify_waiters();
+    }
+
+    /// Whether checkpoints have somewhere to go.
+    pub fn has_checkpoint_path(&self) -> bool {
+        self.shared.cfg.checkpoint_path.is_some()
+    }
+
     /// The table's counters.
     pub fn info(&self) -> Result<crate::TableInfo, Status> {
         Ok(self.shared.lock()?.info())
+    }
+
+    /// The Prometheus text exposition of the table and the RPC latencies.
+    pub fn metrics_text(&self) -> Result<String, Status> {
+        let info = self.info()?;
+        Ok(crate::metrics::render(&info, &self.shared.rpc))
     }
 }
 
@@ -171,15 +213,26 @@ impl wire::replay_server::Replay for ReplayService {
         let shared = self.shared.clone();
         tokio::spawn(async move {
             loop {
-                let msg = match incoming.message().await {
-                    Ok(Some(m)) => m,
-                    Ok(None) => break,
-                    Err(status) => {
-                        tracing::debug!(%status, "insert stream ended by the client");
+                let next = tokio::select! {
+                    m = incoming.message() => m,
+                    () = shared.closed() => {
+                        let _ = tx.send(Err(closing_status())).await;
                         break;
                     }
                 };
-                let deadline = Instant::now() + shared.cfg.default_timeout;
+                let msg = match next {
+                    Ok(Some(m)) => m,
+                    Ok(None) => break,
+                    Err(status) => {
+                        // A transport or decoding failure (e.g. a message over the size
+                        // limit): tell the client why, if it is still there.
+                        tracing::debug!(%status, "insert stream failed");
+                        let _ = tx.send(Err(status)).await;
+                        break;
+                    }
+                };
+                let started = Instant::now();
+                let deadline = started + shared.cfg.default_timeout;
                 let result = match Transitions::try_from(msg) {
                     Ok(t) => {
                         shared
@@ -193,6 +246,7 @@ impl wire::replay_server::Replay for ReplayService {
                         Err(Status::from(e))
                     }
                 };
+                shared.rpc.insert.observe(started.elapsed());
                 let ack = result.map(|o| wire::InsertAck {
                     first_key: o.first_key,
                     items: o.items,
@@ -234,7 +288,8 @@ impl wire::replay_server::Replay for ReplayService {
         let shared = self.shared.clone();
         tokio::spawn(async move {
             for _ in 0..r.num_batches {
-                let deadline = Instant::now() + timeout;
+                let started = Instant::now();
+                let deadline = started + timeout;
                 let batch = shared
                     .when_ready(false, deadline, |t| {
                         Ok((t.sample(r.batch_size as usize)?, t.size()))
@@ -242,8 +297,16 @@ impl wire::replay_server::Replay for ReplayService {
                     .await
                     // Encoding to the wire form happens after the table lock is released.
                     .map(|(s, size)| sampled_to_wire(s, size));
+                shared.rpc.sample.observe(started.elapsed());
                 let failed = batch.is_err();
-                if tx.send(batch).await.is_err() || failed {
+                let sent = tokio::select! {
+                    r = tx.send(batch) => r.is_ok(),
+                    () = shared.closed() => {
+                        let _ = tx.try_send(Err(closing_status()));
+                        false
+                    }
+                };
+                if !sent || failed {
                     break;
                 }
             }
@@ -301,7 +364,12 @@ impl wire::replay_server::Replay for ReplayService {
         &self,
         _request: Request<wire::CheckpointRequest>,
     ) -> Result<Response<wire::CheckpointResponse>, Status> {
-        let stats = self.checkpoint()?;
+        let started = Instant::now();
+        let svc = self.clone();
+        let stats = tokio::task::spawn_blocking(move || svc.checkpoint())
+            .await
+            .map_err(|e| Status::internal(format!("checkpoint task failed: {e}")))??;
+        self.shared.rpc.checkpoint.observe(started.elapsed());
         let path = self
             .shared
             .cfg

@@ -1,0 +1,576 @@
+//! [`ReplayClient`]: what actors and the learner use to talk to one or more replay shards.
+//!
+//! - Writers: an [`InsertWriter`] streams batches to the shard picked by the actor id, keeps
+//!   every batch until the server has acknowledged it (bounded by `max_in_flight`, which is the
+//!   back-pressure), and on `UNAVAILABLE` reconnects with exponential backoff and jitter and
+//!   resends what was not acknowledged, in order. Any other error is returned at once.
+//! - Samplers: a [`SampleStream`] keeps one server stream per shard, each prefetching into a
+//!   bounded channel, and draws each batch from a shard chosen in proportion to the shards'
+//!   sizes (refreshed from `Info`).
+//! - Unary calls retry on `UNAVAILABLE` the same way.
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use buoy_proto::auth::AttachBearer;
+use buoy_proto::{MAX_MESSAGE_BYTES, Transitions, wire};
+use tokio::sync::mpsc;
+use tonic::Code;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
+
+type Grpc = wire::replay_client::ReplayClient<InterceptedService<Channel, AttachBearer>>;
+
+/// What a replay client can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayClientError {
+    /// The server refused the call (anything but a retried `UNAVAILABLE`).
+    #[error("replay {endpoint}: {status}")]
+    Rpc {
+        /// The shard.
+        endpoint: String,
+        /// What it said.
+        status: tonic::Status,
+    },
+    /// Bad client settings (endpoint URL, token, TLS files).
+    #[error("replay client: {0}")]
+    Config(String),
+    /// A reply that does not decode.
+    #[error("replay {endpoint}: malformed reply: {reason}")]
+    Malformed {
+        /// The shard.
+        endpoint: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+impl ReplayClientError {
+    /// The gRPC code, when the server answered.
+    pub fn code(&self) -> Option<Code> {
+        match self {
+            Self::Rpc { status, .. } => Some(status.code()),
+            _ => None,
+        }
+    }
+}
+
+/// Exponential backoff with full jitter.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Backoff {
+    /// First delay.
+    pub initial: Duration,
+    /// Largest delay.
+    pub max: Duration,
+    /// Give up after this long of consecutive failures.
+    pub give_up_after: Duration,
+}
+
+impl Default for Backoff {
+    fn default() -> Self {
+        Self {
+            initial: Duration::from_millis(50),
+            max: Duration::from_secs(2),
+            give_up_after: Duration::from_secs(60),
+        }
+    }
+}
+
+impl Backoff {
+    /// The delay before retry `attempt` (0-based): uniform in [0, min(max, initial·2^attempt)].
+    pub fn delay(&self, attempt: u32, jitter: &mut u64) -> Duration {
+        let cap = self
+            .initial
+            .saturating_mul(1u32 << attempt.min(20))
+            .min(self.max);
+        // xorshift: jitter needs no cryptographic quality.
+        *jitter ^= *jitter << 13;
+        *jitter ^= *jitter >> 7;
+        *jitter ^= *jitter << 17;
+        cap.mul_f64((*jitter >> 11) as f64 / (1u64 << 53) as f64)
+    }
+}
+
+/// Client settings.
+#[derive(Clone, Debug, Default)]
+pub struct ClientOptions {
+    /// Shard addresses (`http://host:port`, or `https://` with TLS).
+    pub endpoints: Vec<String>,
+    /// Bearer token sent on every call.
+    pub auth_token: Option<String>,
+    /// CA certificate (PEM) that signed the servers' certificates; enables TLS.
+    pub tls_ca: Option<PathBuf>,
+    /// Client certificate and key (PEM) for mutual TLS.
+    pub tls_identity: Option<(PathBuf, PathBuf)>,
+    /// Server name to verify (defaults to the endpoint's host).
+    pub tls_domain: Option<String>,
+    /// Retry policy for `UNAVAILABLE`.
+    pub backoff: Backoff,
+}
+
+#[derive(Clone, Debug)]
+struct Shard {
+    endpoint: String,
+    grpc: Grpc,
+}
+
+/// A client of one or more replay shards. Cheap to clone.
+#[derive(Clone, Debug)]
+pub struct ReplayClient {
+    shards: Vec<Shard>,
+    backoff: Backoff,
+}
+
+fn read(path: &PathBuf) -> Result<Vec<u8>, ReplayClientError> {
+    std::fs::read(path)
+        .map_err(|e| ReplayClientError::Config(format!("cannot read {}: {e}", path.display())))
+}
+
+impl ReplayClient {
+    /// A client of `opts.endpoints`. Connections are made lazily, so servers may start later;
+    /// calls to a server that is not up fail with `UNAVAILABLE` and are retried.
+    pub fn new(opts: &ClientOptions) -> Result<Self, ReplayClientError> {
+        if opts.endpoints.is_empty() {
+            return Err(ReplayClientError::Config("no replay endpoints".into()));
+        }
+        let auth = AttachBearer::new(opts.auth_token.as_deref())
+            .map_err(|e| ReplayClientError::Config(e.to_string()))?;
+        let tls = match &opts.tls_ca {
+            None => None,
+            Some(ca) => {
+                let mut t = ClientTlsConfig::new().ca_certificate(Certificate::from_pem(read(ca)?));
+                if let Some((cert, key)) = &opts.tls_identity {
+                    t = t.identity(tonic::transport::Identity::from_pem(
+                        read(cert)?,
+                        read(key)?,
+                    ));
+                }
+                if let Some(d) = &opts.tls_domain {
+                    t = t.domain_name(d.clone());
+                }
+                Some(t)
+            }
+        };
+        let shards = opts
+            .endpoints
+            .iter()
+            .map(|url| {
+                let bad = |e: tonic::transport::Error| {
+                    ReplayClientError::Config(format!("endpoint {url}: {e}"))
+                };
+                let mut ep = Endpoint::from_shared(url.clone())
+                    .map_err(bad)?
+                    .connect_timeout(Duration::from_secs(5))
+                    .tcp_nodelay(true);
+                if let Some(t) = &tls {
+                    ep = ep.tls_config(t.clone()).map_err(bad)?;
+                }
+                let grpc = wire::replay_client::ReplayClient::with_interceptor(
+                    ep.connect_lazy(),
+                    auth.clone(),
+                )
+                .max_decoding_message_size(MAX_MESSAGE_BYTES)
+                .max_encoding_message_size(MAX_MESSAGE_BYTES);
+                Ok(Shard {
+                    endpoint: url.clone(),
+                    grpc,
+                })
+            })
+            .collect::<Result<Vec<_>, ReplayClientError>>()?;
+        Ok(Self {
+            shards,
+            backoff: opts.backoff,
+        })
+    }
+
+    /// Number of shards.
+    pub fn shards(&self) -> usize {
+        self.shards.len()
+    }
+
+    /// The shard a writer with `actor_id` uses.
+    pub fn shard_for_actor(&self, actor_id: u64) -> usize {
+        (actor_id % self.shards.len() as u64) as usize
+    }
+
+    fn rpc_error(&self, shard: usize, status: tonic::Status) -> ReplayClientError {
+        ReplayClientError::Rpc {
+            endpoint: self.shards[shard].endpoint.clone(),
+            status,
+        }
+    }
+
+    /// Runs a unary call against `shard`, retrying `UNAVAILABLE` with backoff.
+    async fn unary<R, F, Fut>(&self, shard: usize, mut call: F) -> Result<R, ReplayClientError>
+    where
+        F: FnMut(Grpc) -> Fut,
+        Fut: Future<Output = Result<tonic::Response<R>, tonic::Status>>,
+    {
+        let started = tokio::time::Instant::now();
+        let mut jitter = 0x9E37_79B9_7F4A_7C15 ^ shard as u64;
+        for attempt in 0.. {
+            match call(self.shards[shard].grpc.clone()).await {
+                Ok(r) => return Ok(r.into_inner()),
+                Err(s)
+                    if s.code() == Code::Unavailable
+                        && started.elapsed() < self.backoff.give_up_after =>
+                {
+                    tracing::debug!(endpoint = %self.shards[shard].endpoint, attempt, "replay unavailable, retrying");
+                    tokio::time::sleep(self.backoff.delay(attempt, &mut jitter)).await;
+                }
+                Err(s) => return Err(self.rpc_error(shard, s)),
+            }
+        }
+        unreachable!("the retry loop only ends by returning")
+    }
+
+    /// `Info` of one shard.
+    pub async fn info(&self, shard: usize) -> Result<wire::InfoResponse, ReplayClientError> {
+        self.unary(
+            shard,
+            |mut g| async move { g.info(wire::InfoRequest {}).await },
+        )
+        .await
+    }
+
+    /// Asks one shard to checkpoint now.
+    pub async fn checkpoint(
+        &self,
+        shard: usize,
+    ) -> Result<wire::CheckpointResponse, ReplayClientError> {
+        self.unary(shard, |mut g| async move {
+            g.checkpoint(wire::CheckpointRequest {}).await
+        })
+        .await
+    }
+
+    /// New priorities for keys of one shard (as returned in [`SampledBatch::shard`]).
+    pub async fn update_priorities(
+        &self,
+        shard: usize,
+        keys: Vec<u64>,
+        priorities: Vec<f64>,
+    ) -> Result<wire::UpdatePrioritiesResponse, ReplayClientError> {
+        self.unary(shard, |mut g| {
+            let req = wire::UpdatePrioritiesRequest {
+                keys: keys.clone(),
+                priorities: priorities.clone(),
+            };
+            async move { g.update_priorities(req).await }
+        })
+        .await
+    }
+
+    /// A writer for `actor_id`'s shard with at most `max_in_flight` unacknowledged batches.
+    pub fn writer(&self, actor_id: u64, max_in_flight: usize) -> InsertWriter {
+        InsertWriter {
+            client: self.clone(),
+            shard: self.shard_for_actor(actor_id),
+            max_in_flight: max_in_flight.max(1),
+            pending: VecDeque::new(),
+            stream: None,
+            jitter: 0x2545_F491_4F6C_DD1D ^ actor_id,
+        }
+    }
+
+    /// Streams batches of `batch_size` from every shard, prefetching `prefetch` batches per
+    /// shard; each batch may wait `timeout` for the rate limiter.
+    pub async fn sample_stream(
+        &self,
+        batch_size: u32,
+        prefetch: usize,
+        timeout: Duration,
+    ) -> Result<SampleStream, ReplayClientError> {
+        let mut feeds = Vec::with_capacity(self.shards.len());
+        for shard in 0..self.shards.len() {
+            let (tx, rx) = mpsc::channel(prefetch.max(1));
+            let client = self.clone();
+            tokio::spawn(async move { client.feed_shard(shard, batch_size, timeout, tx).await });
+            feeds.push(rx);
+        }
+        let mut s = SampleStream {
+            client: self.clone(),
+            feeds,
+            sizes: vec![1; self.shards.len()],
+            drawn: 0,
+            rng: 0x5851_F42D_4C95_7F2D,
+        };
+        s.refresh_sizes().await;
+        Ok(s)
+    }
+
+    /// Keeps one shard's sample stream open, reconnecting on `UNAVAILABLE`, until the
+    /// consumer goes away or a non-retryable error is delivered.
+    async fn feed_shard(
+        &self,
+        shard: usize,
+        batch_size: u32,
+        timeout: Duration,
+        tx: mpsc::Sender<Result<SampledBatch, ReplayClientError>>,
+    ) {
+        let timeout_ms = timeout.as_millis().clamp(1, u128::from(u32::MAX)) as u32;
+        let mut jitter = 0xDA3E_39CB_94B9_5BDB ^ shard as u64;
+        let mut attempt = 0;
+        let mut failing_since = None;
+        loop {
+            let req = wire::SampleRequest {
+                batch_size,
+                num_batches: u32::MAX,
+                timeout_ms,
+            };
+            let status = match self.shards[shard].grpc.clone().sample(req).await {
+                Ok(resp) => {
+                    let mut stream = resp.into_inner();
+                    loop {
+                        match stream.message().await {
+                            Ok(Some(b)) => {
+                                attempt = 0;
+                                failing_since = None;
+                                let item = SampledBatch::from_wire(shard, b).map_err(|reason| {
+                                    ReplayClientError::Malformed {
+                                        endpoint: self.shards[shard].endpoint.clone(),
+                                        reason,
+                                    }
+                                });
+                                if tx.send(item).await.is_err() {
+                                    return;
+                                }
+                            }
+                            Ok(None) => break tonic::Status::unavailable("sample stream ended"),
+                            Err(s) => break s,
+                        }
+                    }
+                }
+                Err(s) => s,
+            };
+            let since = *failing_since.get_or_insert_with(tokio::time::Instant::now);
+            if status.code() != Code::Unavailable || since.elapsed() >= self.backoff.give_up_after {
+                let _ = tx.send(Err(self.rpc_error(shard, status))).await;
+                return;
+            }
+            tokio::time::sleep(self.backoff.delay(attempt, &mut jitter)).await;
+            attempt += 1;
+        }
+    }
+}
+
+/// One sampled batch and where it came from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SampledBatch {
+    /// The shard it was drawn from (for [`ReplayClient::update_priorities`]).
+    pub shard: usize,
+    /// The rows.
+    pub transitions: Transitions,
+    /// Keys on that shard.
+    pub keys: Vec<u64>,
+    /// Draw probabilities.
+    pub probability: Vec<f64>,
+    /// Importance weights.
+    pub weight: Vec<f32>,
+}
+
+impl SampledBatch {
+    fn from_wire(shard: usize, b: wire::SampledBatch) -> Result<Self, String> {
+        let t =
+            Transitions::try_from(b.batch.ok_or("missing batch")?).map_err(|e| e.to_string())?;
+        if b.keys.len() != t.rows() || b.probability.len() != t.rows() || b.weight.len() != t.rows()
+        {
+            return Err("keys, probabilities and weights do not match the rows".into());
+        }
+        Ok(Self {
+            shard,
+            transitions: t,
+            keys: b.keys,
+            probability: b.probability,
+            weight: b.weight,
+        })
+    }
+}
+
+/// Batches from all shards, mixed in proportion to the shards' sizes.
+#[derive(Debug)]
+pub struct SampleStream {
+    client: ReplayClient,
+    feeds: Vec<mpsc::Receiver<Result<SampledBatch, ReplayClientError>>>,
+    sizes: Vec<u64>,
+    drawn: u64,
+    rng: u64,
+}
+
+impl SampleStream {
+    /// Sizes are re-read from `Info` every this many batches.
+    const REFRESH_EVERY: u64 = 256;
+
+    async fn refresh_sizes(&mut self) {
+        if self.feeds.len() == 1 {
+            return;
+        }
+        for shard in 0..self.feeds.len() {
+            if let Ok(info) = self.client.info(shard).await {
+                self.sizes[shard] = info.size;
+            }
+        }
+    }
+
+    /// The next batch. A shard's non-retryable error is returned once and ends that shard.
+    pub async fn next(&mut self) -> Option<Result<SampledBatch, ReplayClientError>> {
+        if self.drawn.is_multiple_of(Self::REFRESH_EVERY) && self.drawn > 0 {
+            self.refresh_sizes().await;
+        }
+        self.drawn += 1;
+        let shard = if self.feeds.len() == 1 {
+            0
+        } else {
+            let total: u64 = self.sizes.iter().sum::<u64>().max(1);
+            self.rng ^= self.rng << 13;
+            self.rng ^= self.rng >> 7;
+            self.rng ^= self.rng << 17;
+            let mut pick = self.rng % total;
+            let mut chosen = 0;
+            for (i, &s) in self.sizes.iter().enumerate() {
+                if pick < s {
+                    chosen = i;
+                    break;
+                }
+                pick -= s;
+            }
+            chosen
+        };
+        self.feeds[shard].recv().await
+    }
+}
+
+/// A batched insert stream to one shard with acknowledgement tracking (see the module docs).
+#[derive(Debug)]
+pub struct InsertWriter {
+    client: ReplayClient,
+    shard: usize,
+    max_in_flight: usize,
+    /// Sent (or to be sent) and not yet acknowledged, oldest first.
+    pending: VecDeque<wire::TransitionBatch>,
+    stream: Option<(
+        mpsc::Sender<wire::TransitionBatch>,
+        tonic::Streaming<wire::InsertAck>,
+    )>,
+    jitter: u64,
+}
+
+impl InsertWriter {
+    /// Batches sent but not yet acknowledged.
+    pub fn in_flight(&self) -> usize {
+        self.pending.len()
+    }
+
+    /// The shard it writes to.
+    pub fn shard(&self) -> usize {
+        self.shard
+    }
+
+    async fn open(&mut self) -> Result<(), tonic::Status> {
+        let (tx, rx) = mpsc::channel(self.max_in_flight + 1);
+        for b in &self.pending {
+            // The channel holds max_in_flight + 1, and pending never exceeds max_in_flight.
+            let _ = tx.try_send(b.clone());
+        }
+        let outbound = tokio_stream::wrappers::ReceiverStream::new(rx);
+        let acks = self.client.shards[self.shard]
+            .grpc
+            .clone()
+            .insert(outbound)
+            .await?
+            .into_inner();
+        self.stream = Some((tx, acks));
+        Ok(())
+    }
+
+    /// Handles a stream failure: `Ok` when it is worth retrying after the backoff.
+    async fn recover(
+        &mut self,
+        status: tonic::Status,
+        attempt: &mut u32,
+        since: tokio::time::Instant,
+    ) -> Result<(), ReplayClientError> {
+        self.stream = None;
+        if status.code() == Code::Unavailable && since.elapsed() < self.client.backoff.give_up_after
+        {
+            tracing::debug!(endpoint = %self.client.shards[self.shard].endpoint, attempt = *attempt, pending = self.pending.len(), "insert stream lost, resending");
+            tokio::time::sleep(self.client.backoff.delay(*attempt, &mut self.jitter)).await;
+            *attempt += 1;
+            return Ok(());
+        }
+        if status.code() == Code::InvalidArgument {
+            // The server refused the oldest unacknowledged batch; the rest are resent later.
+            self.pending.pop_front();
+        }
+        Err(self.client.rpc_error(self.shard, status))
+    }
+
+    /// Waits for acknowledgements until at most `keep` batches are in flight.
+    async fn drain_to(&mut self, keep: usize) -> Result<Vec<wire::InsertAck>, ReplayClientError> {
+        let since = tokio::time::Instant::now();
+        let mut attempt = 0;
+        let mut acks = Vec::new();
+        while self.pending.len() > keep {
+            if self.stream.is_none()
+                && let Err(s) = self.open().await
+            {
+                self.recover(s, &mut attempt, since).await?;
+                continue;
+            }
+            let Some((_, incoming)) = self.stream.as_mut() else {
+                continue;
+            };
+            match incoming.message().await {
+                Ok(Some(ack)) => {
+                    self.pending.pop_front();
+                    acks.push(ack);
+                }
+                Ok(None) => {
+                    self.recover(
+                        tonic::Status::unavailable("insert stream closed"),
+                        &mut attempt,
+                        since,
+                    )
+                    .await?
+                }
+                Err(s) => self.recover(s, &mut attempt, since).await?,
+            }
+        }
+        Ok(acks)
+    }
+
+    /// Queues `batch` for the shard; waits for acknowledgements while `max_in_flight` batches
+    /// are outstanding. Returns the acknowledgements received meanwhile.
+    pub async fn send(
+        &mut self,
+        batch: &Transitions,
+    ) -> Result<Vec<wire::InsertAck>, ReplayClientError> {
+        let acks = self.drain_to(self.max_in_flight - 1).await?;
+        let msg = wire::TransitionBatch::from(batch);
+        self.pending.push_back(msg.clone());
+        match &self.stream {
+            // Opening a stream sends everything pending, this batch included.
+            None => {
+                if let Err(s) = self.open().await
+                    && s.code() != Code::Unavailable
+                {
+                    self.stream = None;
+                    return Err(self.client.rpc_error(self.shard, s));
+                }
+            }
+            Some((tx, _)) => {
+                if tx.send(msg).await.is_err() {
+                    // The stream is gone; the batch is in `pending` and goes out on the next one.
+                    self.stream = None;
+                }
+            }
+        }
+        Ok(acks)
+    }
+
+    /// Waits until every queued batch is acknowledged.
+    pub async fn flush(&mut self) -> Result<Vec<wire::InsertAck>, ReplayClientError> {
+        self.drain_to(0).await
+    }
+}
