@@ -45,6 +45,8 @@ pub enum SimCommand {
 pub enum BenchCommand {
     /// Environment steps per second: one environment, and a VecEnv.
     Sim(BenchSimArgs),
+    /// Replay server insert/sample throughput, latency and memory per item.
+    Replay(BenchReplayArgs),
 }
 
 /// Environment mode on the command line.
@@ -211,4 +213,30 @@ pub struct ReplayArgs {
     /// TOML config file (`[env]` sets the observation size, `[replay]` the server).
     #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
     pub config: Option<PathBuf>,
+}
+
+/// Flags of `buoy bench replay`.
+#[derive(Debug, Args)]
+pub struct BenchReplayArgs {
+    /// Concurrent writer clients, and as many sampler clients.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub clients: u16,
+    /// Rows per inserted and per sampled batch.
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=65536))]
+    pub batch: u32,
+    /// Seconds of the insert phase, and of the sample phase.
+    #[arg(long, default_value_t = 5.0)]
+    pub seconds: f64,
+    /// Observation length (16 matches the Reverb baseline's 137-byte transition).
+    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub obs_dim: u32,
+    /// Capacity of the server started for the bench.
+    #[arg(long, default_value_t = 1_000_000)]
+    pub capacity: usize,
+    /// Drive this running server instead of starting one (its memory is then not measured).
+    #[arg(long, value_name = "URL")]
+    pub target: Option<String>,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
 }

@@ -4,6 +4,7 @@
 //! Exit codes: 0 success, 64 bad arguments or config (with a one-line cause), 1 runtime failure.
 
 mod bench;
+mod bench_replay;
 mod cli;
 mod config;
 mod replay;
@@ -59,6 +60,9 @@ fn main() -> ExitCode {
         Command::Bench {
             command: BenchCommand::Sim(args),
         } => bench::sim(&args),
+        Command::Bench {
+            command: BenchCommand::Replay(args),
+        } => bench_replay::replay(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -18,6 +18,9 @@ pub struct ReplayServerConfig {
     pub metrics_listen: Option<SocketAddr>,
     /// Items held at most (FIFO removal beyond).
     pub capacity: usize,
+    /// Observation length of the stored transitions; unset, the environment's policy
+    /// observation size (11, or 12 with the streak).
+    pub obs_dim: Option<usize>,
     /// Most rows accepted in one inserted batch.
     pub max_batch_rows: usize,
     /// Sampler.
@@ -50,6 +53,7 @@ impl Default for ReplayServerConfig {
             listen: SocketAddr::from(([127, 0, 0, 1], 50051)),
             metrics_listen: None,
             capacity: 1_000_000,
+            obs_dim: None,
             max_batch_rows: 65_536,
             sampler: SamplerConfig::Uniform,
             rate_limiter: RateLimiterConfig::default(),
@@ -67,11 +71,12 @@ impl Default for ReplayServerConfig {
 }
 
 impl ReplayServerConfig {
-    /// The table this server holds, for observations of `obs_dim` and `num_actions` actions.
-    pub fn table_config(&self, obs_dim: usize, num_actions: u32) -> TableConfig {
+    /// The table this server holds: observations of `self.obs_dim` or else `env_obs_dim`
+    /// values, `num_actions` actions.
+    pub fn table_config(&self, env_obs_dim: usize, num_actions: u32) -> TableConfig {
         TableConfig {
             capacity: self.capacity,
-            obs_dim,
+            obs_dim: self.obs_dim.unwrap_or(env_obs_dim),
             num_actions,
             max_batch_rows: self.max_batch_rows,
             sampler: self.sampler,

@@ -557,3 +557,80 @@ async fn writers_split_by_actor_id_and_samples_come_from_both_shards() {
     .await
     .expect("within the time limit");
 }
+
+#[tokio::test]
+async fn over_grpc_fifo_removal_and_prioritized_frequencies_and_weights() {
+    tokio::time::timeout(LIMIT, async {
+        let (alpha, beta) = (1.0, 0.5);
+        let table = ReplayTable::new(TableConfig {
+            capacity: 4,
+            sampler: SamplerConfig::Prioritized {
+                alpha,
+                beta,
+                eps: 1e-9,
+            },
+            ..table_cfg()
+        })
+        .expect("valid");
+        let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
+        let s = start_on(
+            listener,
+            table,
+            ServiceConfig::default(),
+            ServerOptions::default(),
+        )
+        .await;
+        let c = client(s.addr, None);
+        let mut w = c.writer(0, 4);
+        w.send(&rows(0, 6)).await.expect("sent");
+        w.flush().await.expect("acked");
+        let info = c.info(0).await.expect("info");
+        assert_eq!(
+            (info.size, info.removed_total, info.next_key),
+            (4, 2, 6),
+            "keys 0 and 1 removed first"
+        );
+        let r = c
+            .update_priorities(0, vec![2, 3, 4, 5, 0], vec![1.0, 2.0, 3.0, 4.0, 9.0])
+            .await
+            .expect("updated");
+        assert_eq!((r.updated, r.missing), (4, 1), "key 0 is gone");
+        let mut stream = c
+            .sample_stream(500, 2, Duration::from_secs(5))
+            .await
+            .expect("stream");
+        let mut counts = [0usize; 4];
+        let draws = 40;
+        for _ in 0..draws {
+            let b = stream.next().await.expect("open").expect("batch");
+            for (r, &k) in b.keys.iter().enumerate() {
+                assert!((2..6).contains(&k), "only live keys: {k}");
+                assert_eq!(b.transitions.obs[r * D], k as f32);
+                counts[k as usize - 2] += 1;
+                let p = (k - 1) as f64 / 10.0;
+                assert!((b.probability[r] - p).abs() < 1e-6, "P(key {k})");
+                // (N·P)^-β over the batch's largest weight, the least likely key present.
+                let w_max = b
+                    .probability
+                    .iter()
+                    .map(|q| (4.0 * q).powf(-beta))
+                    .fold(0.0, f64::max);
+                let want = (4.0 * p).powf(-beta) / w_max;
+                assert!(
+                    (f64::from(b.weight[r]) - want).abs() < 1e-5,
+                    "weight of key {k}"
+                );
+            }
+        }
+        drop(stream);
+        // 20k draws: P = 0.1, 0.2, 0.3, 0.4; 4σ ≤ 0.014.
+        for (i, n) in counts.iter().enumerate() {
+            let f = *n as f64 / (draws * 500) as f64;
+            let want = (i + 1) as f64 / 10.0;
+            assert!((f - want).abs() < 0.014, "key {}: {f} vs {want}", i + 2);
+        }
+        s.shutdown().await;
+    })
+    .await
+    .expect("within the time limit");
+}

@@ -1,0 +1,221 @@
+//! `buoy replay` as a real process: it serves, checkpoints on SIGTERM, restores with
+//! `--restore`, refuses a corrupt checkpoint, and rejects bad flags with exit code 64.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use buoy_proto::Transitions;
+use buoy_replay::client::{ClientOptions, ReplayClient};
+
+struct Server {
+    child: Child,
+    addr: String,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn start(args: &[&str]) -> Server {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_buoy"))
+        .arg("replay")
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("buoy runs");
+    let stdout = child.stdout.take().expect("stdout");
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut line = String::new();
+        let _ = BufReader::new(stdout).read_line(&mut line);
+        let _ = tx.send(line);
+    });
+    let line = rx
+        .recv_timeout(Duration::from_secs(20))
+        .expect("the server reports its address");
+    let ready: serde_json::Value = serde_json::from_str(line.trim()).expect("one JSON line");
+    let addr = format!("http://{}", ready["listening"].as_str().expect("address"));
+    Server { child, addr }
+}
+
+fn wait_exit(child: &mut Child, limit: Duration) -> Option<i32> {
+    let deadline = Instant::now() + limit;
+    while Instant::now() < deadline {
+        if let Ok(Some(status)) = child.try_wait() {
+            return status.code();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    None
+}
+
+fn sigterm(child: &Child) {
+    let ok = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(ok.success());
+}
+
+fn rows(n: usize) -> Transitions {
+    let mut t = Transitions::with_obs_dim(11);
+    for i in 0..n {
+        let f = i as f32;
+        t.push(&[f; 11], (i % 5) as u32, f, &[f + 1.0; 11], false, false);
+    }
+    t
+}
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("runtime")
+}
+
+fn info(addr: &str) -> buoy_proto::wire::InfoResponse {
+    rt().block_on(async {
+        let c = ReplayClient::new(&ClientOptions {
+            endpoints: vec![addr.to_string()],
+            ..Default::default()
+        })
+        .expect("client");
+        tokio::time::timeout(Duration::from_secs(20), c.info(0))
+            .await
+            .expect("in time")
+            .expect("info")
+    })
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("buoy-replay-proc-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("dir");
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+#[test]
+fn sigterm_checkpoints_and_restore_brings_every_item_back() {
+    let dir = temp_dir("restore");
+    let args = [
+        "--listen",
+        "127.0.0.1:0",
+        "--capacity",
+        "1000",
+        "--min-size",
+        "1",
+        "--checkpoint-dir",
+        s(&dir),
+    ];
+    let mut server = start(&args);
+    rt().block_on(async {
+        let c = ReplayClient::new(&ClientOptions {
+            endpoints: vec![server.addr.clone()],
+            ..Default::default()
+        })
+        .expect("client");
+        let mut w = c.writer(3, 4);
+        for _ in 0..3 {
+            w.send(&rows(40)).await.expect("sent");
+        }
+        tokio::time::timeout(Duration::from_secs(20), w.flush())
+            .await
+            .expect("in time")
+            .expect("acked");
+    });
+    let before = info(&server.addr);
+    assert_eq!(before.size, 120);
+    sigterm(&server.child);
+    assert_eq!(
+        wait_exit(&mut server.child, Duration::from_secs(20)),
+        Some(0),
+        "graceful exit"
+    );
+    assert!(
+        dir.join("replay.ckpt").exists(),
+        "checkpoint written at shutdown"
+    );
+
+    let mut restored_args = args.to_vec();
+    restored_args.push("--restore");
+    let restored = start(&restored_args);
+    let after = info(&restored.addr);
+    assert_eq!(
+        (after.size, after.next_key, after.inserted_total),
+        (before.size, before.next_key, before.inserted_total)
+    );
+    drop(restored);
+
+    let path = dir.join("replay.ckpt");
+    let mut bytes = std::fs::read(&path).expect("read");
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x01;
+    std::fs::write(&path, bytes).expect("write");
+    let out = Command::new(env!("CARGO_BIN_EXE_buoy"))
+        .arg("replay")
+        .args(&restored_args)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("runs");
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "a corrupt checkpoint is a runtime failure"
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("checksum"), "says why: {err}");
+}
+
+#[test]
+fn bad_replay_flags_exit_64() {
+    let dir = temp_dir("flags");
+    let cases: Vec<Vec<String>> = vec![
+        vec!["--tls-cert".into(), "/nonexistent.pem".into()],
+        vec!["--restore".into()],
+        vec!["--capacity".into(), "0".into()],
+        vec![
+            "--samples-per-insert".into(),
+            "8".into(),
+            "--error-buffer".into(),
+            "1".into(),
+            "--min-size".into(),
+            "1".into(),
+        ],
+        vec![
+            "--auth-token-file".into(),
+            s(&dir.join("missing-token")).into(),
+        ],
+        vec![
+            "--tls-cert".into(),
+            "/nonexistent.pem".into(),
+            "--tls-key".into(),
+            "/nonexistent.key".into(),
+        ],
+    ];
+    for args in cases {
+        let out = Command::new(env!("CARGO_BIN_EXE_buoy"))
+            .arg("replay")
+            .args(["--listen", "127.0.0.1:0"])
+            .args(&args)
+            .env("RUST_LOG", "warn")
+            .output()
+            .expect("runs");
+        assert_eq!(
+            out.status.code(),
+            Some(64),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
