@@ -634,3 +634,45 @@ async fn over_grpc_fifo_removal_and_prioritized_frequencies_and_weights() {
     .await
     .expect("within the time limit");
 }
+
+#[tokio::test]
+async fn reflection_lists_the_replay_service() {
+    use tonic_reflection::pb::v1::ServerReflectionRequest;
+    use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
+    use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
+    use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
+    tokio::time::timeout(LIMIT, async {
+        let s = start(ServerOptions::default()).await;
+        let channel = tonic::transport::Endpoint::from_shared(format!("http://{}", s.addr))
+            .expect("url")
+            .connect()
+            .await
+            .expect("connect");
+        let req = ServerReflectionRequest {
+            host: String::new(),
+            message_request: Some(MessageRequest::ListServices(String::new())),
+        };
+        let mut replies = ServerReflectionClient::new(channel)
+            .server_reflection_info(tokio_stream::iter(vec![req]))
+            .await
+            .expect("reflection answers")
+            .into_inner();
+        let reply = replies
+            .message()
+            .await
+            .expect("reply")
+            .expect("one message");
+        let Some(MessageResponse::ListServicesResponse(list)) = reply.message_response else {
+            panic!("unexpected reply {reply:?}");
+        };
+        let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+        assert!(names.contains(&"buoy.v1.Replay".to_string()), "{names:?}");
+        assert!(
+            names.contains(&"grpc.health.v1.Health".to_string()),
+            "{names:?}"
+        );
+        s.shutdown().await;
+    })
+    .await
+    .expect("within the time limit");
+}
