@@ -1,0 +1,6 @@
+//! `buoy-learner`: discrete soft actor-critic (Christodoulou 2019; the paper's Eq. 6–9).
+//!
+//! - [`losses`]: the losses as pure functions of tensors, each checked against hand-computed
+//!   values.
+
+pub mod losses;

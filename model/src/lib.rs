@@ -1,0 +1,29 @@
+//! `buoy-model`: the candle networks of the buoy controller, shared by actors (inference) and
+//! the learner (training), so that an actor never links the learner.
+//!
+//! - [`Mlp`]: ReLU multilayer perceptron, the building block.
+//! - [`PolicyNet`]: observation → 5 action logits.
+//! - [`TwinQ`]: observation → 5 Q-values for each of two critics.
+//! - [`weights`]: a `VarMap` ↔ safetensors bytes carrying a policy version.
+//!
+//! Parameter names mirror the struct tree (`policy.layers.0.weight`, `q1.layers.1.bias`, …)
+//! through `VarBuilder::pp`, so files are readable from Python's `safetensors` as they are.
+
+mod mlp;
+pub mod weights;
+
+pub use mlp::{Mlp, MlpConfig, PolicyNet, TwinQ};
+
+/// Everything the model crate can refuse.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// A candle failure (shapes, dtypes).
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+    /// Safetensors bytes that do not decode, or lack what is needed.
+    #[error("weights: {0}")]
+    Weights(String),
+    /// Bad network sizes.
+    #[error("invalid network config: {0}")]
+    Config(String),
+}

@@ -1,0 +1,128 @@
+//! The multilayer perceptron and the two networks built from it.
+
+use candle_core::{Module, Tensor};
+use candle_nn::{Linear, VarBuilder};
+use serde::{Deserialize, Serialize};
+
+use crate::ModelError;
+
+/// Sizes of an MLP.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MlpConfig {
+    /// Input width (the policy observation size).
+    pub input: usize,
+    /// Hidden layer widths, each followed by a ReLU.
+    pub hidden: Vec<usize>,
+    /// Output width (the number of actions).
+    pub output: usize,
+}
+
+impl Default for MlpConfig {
+    fn default() -> Self {
+        Self {
+            input: 11,
+            hidden: vec![256, 256],
+            output: 5,
+        }
+    }
+}
+
+impl MlpConfig {
+    /// Checks the sizes.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        if self.input == 0 || self.output == 0 || self.hidden.contains(&0) {
+            return Err(ModelError::Config(format!(
+                "every layer needs a width >= 1: {self:?}"
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Linear layers with ReLU between them (none after the last).
+#[derive(Clone, Debug)]
+pub struct Mlp {
+    layers: Vec<Linear>,
+}
+
+impl Mlp {
+    /// Creates (or loads) the layers under `vb` as `layers.{i}.weight` / `layers.{i}.bias`.
+    pub fn new(cfg: &MlpConfig, vb: VarBuilder) -> Result<Self, ModelError> {
+        cfg.validate()?;
+        let widths: Vec<usize> = std::iter::once(cfg.input)
+            .chain(cfg.hidden.iter().copied())
+            .chain(std::iter::once(cfg.output))
+            .collect();
+        let vb = vb.pp("layers");
+        let layers = widths
+            .windows(2)
+            .enumerate()
+            .map(|(i, w)| candle_nn::linear(w[0], w[1], vb.pp(i.to_string())))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self { layers })
+    }
+}
+
+impl Module for Mlp {
+    fn forward(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
+        let mut h = xs.clone();
+        for (i, layer) in self.layers.iter().enumerate() {
+            h = layer.forward(&h)?;
+            if i + 1 < self.layers.len() {
+                h = h.relu()?;
+            }
+        }
+        Ok(h)
+    }
+}
+
+/// The discrete policy: `obs: [batch, obs_dim]` → logits `[batch, actions]`.
+#[derive(Clone, Debug)]
+pub struct PolicyNet {
+    mlp: Mlp,
+}
+
+impl PolicyNet {
+    /// Parameters under `vb.pp("policy")`.
+    pub fn new(cfg: &MlpConfig, vb: VarBuilder) -> Result<Self, ModelError> {
+        Ok(Self {
+            mlp: Mlp::new(cfg, vb.pp("policy"))?,
+        })
+    }
+
+    /// Action logits, `[batch, actions]`.
+    pub fn logits(&self, obs: &Tensor) -> Result<Tensor, ModelError> {
+        Ok(self.mlp.forward(obs)?)
+    }
+
+    /// The most likely action of each row (greedy evaluation).
+    pub fn greedy(&self, obs: &Tensor) -> Result<Vec<u32>, ModelError> {
+        Ok(self
+            .logits(obs)?
+            .argmax(candle_core::D::Minus1)?
+            .to_vec1::<u32>()?)
+    }
+}
+
+/// Two independent critics: `obs: [batch, obs_dim]` → `([batch, actions], [batch, actions])`.
+#[derive(Clone, Debug)]
+pub struct TwinQ {
+    q1: Mlp,
+    q2: Mlp,
+}
+
+impl TwinQ {
+    /// Parameters under `vb.pp("q1")` and `vb.pp("q2")`.
+    pub fn new(cfg: &MlpConfig, vb: VarBuilder) -> Result<Self, ModelError> {
+        Ok(Self {
+            q1: Mlp::new(cfg, vb.pp("q1"))?,
+            q2: Mlp::new(cfg, vb.pp("q2"))?,
+        })
+    }
+
+    /// Both critics' Q-values for every action.
+    pub fn forward(&self, obs: &Tensor) -> Result<(Tensor, Tensor), ModelError> {
+        Ok((self.q1.forward(obs)?, self.q2.forward(obs)?))
+    }
+}

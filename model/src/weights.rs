@@ -1,0 +1,133 @@
+//! Weights ↔ safetensors bytes. The file's metadata carries the format and the policy version,
+//! so a weight update on the wire is self-describing.
+
+use std::collections::HashMap;
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarMap;
+
+use crate::ModelError;
+
+/// Metadata key of the format name.
+pub const FORMAT_KEY: &str = "format";
+/// Format name of policy weights.
+pub const FORMAT: &str = "buoy-weights-v1";
+/// Metadata key of the version.
+pub const VERSION_KEY: &str = "policy_version";
+
+/// Serialises every variable of `vars` whose name starts with `prefix` (all with `""`), as f32,
+/// with `version` in the metadata.
+pub fn to_safetensors(vars: &VarMap, prefix: &str, version: u64) -> Result<Vec<u8>, ModelError> {
+    let data = vars
+        .data()
+        .lock()
+        .map_err(|_| ModelError::Weights("variable map lock poisoned".into()))?;
+    let mut tensors: Vec<(String, Tensor)> = data
+        .iter()
+        .filter(|(name, _)| name.starts_with(prefix))
+        .map(|(name, var)| Ok((name.clone(), var.as_tensor().to_dtype(DType::F32)?)))
+        .collect::<Result<_, candle_core::Error>>()?;
+    tensors.sort_by(|a, b| a.0.cmp(&b.0));
+    let views = tensors
+        .iter()
+        .map(|(name, t)| {
+            let shape = t.dims().to_vec();
+            let bytes: Vec<u8> = t
+                .flatten_all()?
+                .to_vec1::<f32>()?
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect();
+            Ok((name.clone(), shape, bytes))
+        })
+        .collect::<Result<Vec<_>, candle_core::Error>>()?;
+    let owned: Vec<(String, safetensors::tensor::TensorView<'_>)> = views
+        .iter()
+        .map(|(name, shape, bytes)| {
+            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
+                .map(|v| (name.clone(), v))
+                .map_err(|e| ModelError::Weights(e.to_string()))
+        })
+        .collect::<Result<_, _>>()?;
+    let metadata: HashMap<String, String> = HashMap::from([
+        (FORMAT_KEY.into(), FORMAT.into()),
+        (VERSION_KEY.into(), version.to_string()),
+    ]);
+    safetensors::serialize(owned, Some(metadata)).map_err(|e| ModelError::Weights(e.to_string()))
+}
+
+/// Decoded weights: tensors by name and the policy version.
+#[derive(Debug)]
+pub struct Weights {
+    /// Tensors by parameter name.
+    pub tensors: HashMap<String, Tensor>,
+    /// The policy version they belong to.
+    pub version: u64,
+}
+
+/// Decodes safetensors bytes written by [`to_safetensors`].
+pub fn from_safetensors(bytes: &[u8], device: &Device) -> Result<Weights, ModelError> {
+    let bad = |m: String| ModelError::Weights(m);
+    let (_, meta) =
+        safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(e.to_string()))?;
+    let meta = meta.metadata().clone().unwrap_or_default();
+    if meta.get(FORMAT_KEY).map(String::as_str) != Some(FORMAT) {
+        return Err(bad(format!(
+            "not {FORMAT} weights (format {:?})",
+            meta.get(FORMAT_KEY)
+        )));
+    }
+    let version = meta
+        .get(VERSION_KEY)
+        .and_then(|v| v.parse().ok())
+        .ok_or_else(|| bad("missing or malformed policy_version".into()))?;
+    let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(e.to_string()))?;
+    let mut tensors = HashMap::new();
+    for (name, view) in st.tensors() {
+        if view.dtype() != safetensors::Dtype::F32 {
+            return Err(bad(format!(
+                "{name}: dtype {:?}, expected F32",
+                view.dtype()
+            )));
+        }
+        let values: Vec<f32> = view
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        if values.iter().any(|v| !v.is_finite()) {
+            return Err(bad(format!("{name}: non-finite weight")));
+        }
+        tensors.insert(name, Tensor::from_vec(values, view.shape(), device)?);
+    }
+    Ok(Weights { tensors, version })
+}
+
+/// Copies `weights` into the matching variables of `vars`. Every variable under `prefix` must
+/// be present with the same shape; nothing is changed unless all are.
+pub fn load_into(vars: &VarMap, prefix: &str, weights: &Weights) -> Result<(), ModelError> {
+    let data = vars
+        .data()
+        .lock()
+        .map_err(|_| ModelError::Weights("variable map lock poisoned".into()))?;
+    let targets: Vec<_> = data.iter().filter(|(n, _)| n.starts_with(prefix)).collect();
+    for (name, var) in &targets {
+        let t = weights
+            .tensors
+            .get(*name)
+            .ok_or_else(|| ModelError::Weights(format!("missing tensor {name}")))?;
+        if t.dims() != var.dims() {
+            return Err(ModelError::Weights(format!(
+                "{name}: shape {:?}, expected {:?}",
+                t.dims(),
+                var.dims()
+            )));
+        }
+    }
+    for (name, var) in targets {
+        if let Some(t) = weights.tensors.get(name) {
+            var.set(&t.to_dtype(var.dtype())?)?;
+        }
+    }
+    Ok(())
+}
