@@ -47,6 +47,8 @@ pub enum BenchCommand {
     Sim(BenchSimArgs),
     /// Replay server insert/sample throughput, latency and memory per item.
     Replay(BenchReplayArgs),
+    /// Discrete-SAC updates per second and policy inference latency.
+    Learner(BenchLearnerArgs),
 }
 
 /// Environment mode on the command line.
@@ -236,6 +238,30 @@ pub struct BenchReplayArgs {
     /// Drive this running server instead of starting one (its memory is then not measured).
     #[arg(long, value_name = "URL")]
     pub target: Option<String>,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Flags of `buoy bench learner`.
+#[derive(Debug, Args)]
+pub struct BenchLearnerArgs {
+    /// Transitions per update.
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=65536))]
+    pub batch: u32,
+    /// Observation length (16 matches the PyTorch reference).
+    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub obs_dim: u32,
+    /// Size of rayon's global pool, which candle's CPU kernels run on (set RAYON_NUM_THREADS to
+    /// the same value so candle splits its work that many ways).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=256))]
+    pub threads: u16,
+    /// Seconds per timed repetition.
+    #[arg(long, default_value_t = 2.0)]
+    pub seconds: f64,
+    /// Timed repetitions (the median is reported).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u16).range(1..=100))]
+    pub reps: u16,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,

@@ -4,6 +4,7 @@
 //! Exit codes: 0 success, 64 bad arguments or config (with a one-line cause), 1 runtime failure.
 
 mod bench;
+mod bench_learner;
 mod bench_replay;
 mod cli;
 mod config;
@@ -63,6 +64,9 @@ fn main() -> ExitCode {
         Command::Bench {
             command: BenchCommand::Replay(args),
         } => bench_replay::replay(&args),
+        Command::Bench {
+            command: BenchCommand::Learner(args),
+        } => bench_learner::learner(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,5 +2,10 @@
 //!
 //! - [`losses`]: the losses as pure functions of tensors, each checked against hand-computed
 //!   values.
+//! - [`SacAgent`]: networks, optimisers and the update; [`SacConfig`] documents every
+//!   hyperparameter.
 
 pub mod losses;
+pub mod sac;
+
+pub use sac::{SacAgent, SacBatch, SacConfig, UpdateStats};

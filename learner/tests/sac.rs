@@ -1,0 +1,117 @@
+//! The SAC update on tiny problems whose answers are known.
+
+use buoy_learner::{SacAgent, SacBatch, SacConfig};
+use candle_core::{Device, Tensor};
+
+/// Two one-step "episodes" (terminated, so y = r): in state A action 3 pays 1, in state B
+/// action 1 pays 1, everything else pays 0. Every (state, action) pair appears.
+fn bandit_batch() -> SacBatch {
+    let dev = Device::Cpu;
+    let (mut obs, mut actions, mut rewards) = (Vec::new(), Vec::new(), Vec::new());
+    for rep in 0..4 {
+        for (state, best) in [(0.0f32, 3u32), (1.0, 1)] {
+            for a in 0..5u32 {
+                obs.extend_from_slice(&[state, 1.0 - state, 0.1 * rep as f32]);
+                actions.push(a);
+                rewards.push(if a == best { 1.0f32 } else { 0.0 });
+            }
+        }
+    }
+    let n = actions.len();
+    let obs = Tensor::from_vec(obs, (n, 3), &dev).expect("obs");
+    SacBatch {
+        next_obs: obs.clone(),
+        obs,
+        actions: Tensor::from_vec(actions, n, &dev).expect("actions"),
+        rewards: Tensor::from_vec(rewards, n, &dev).expect("rewards"),
+        terminated: Tensor::ones(n, candle_core::DType::F32, &dev).expect("ones"),
+    }
+}
+
+fn small() -> SacConfig {
+    SacConfig {
+        lr: 3e-3,
+        hidden: vec![32, 32],
+        batch_size: 40,
+        ..SacConfig::default()
+    }
+}
+
+fn flat(t: &Tensor) -> Vec<f32> {
+    t.flatten_all()
+        .expect("flat")
+        .to_vec1::<f32>()
+        .expect("vec")
+}
+
+#[test]
+fn targets_start_as_copies_of_the_critics() {
+    let agent = SacAgent::new(small(), 3, 5).expect("agent");
+    let b = bandit_batch();
+    let (q1, q2) = agent.critics().forward(&b.obs).expect("q");
+    let (t1, t2) = agent.targets().forward(&b.obs).expect("targets");
+    assert_eq!(flat(&q1), flat(&t1));
+    assert_eq!(flat(&q2), flat(&t2));
+}
+
+#[test]
+fn one_update_moves_every_policy_and_critic_parameter() {
+    let mut agent = SacAgent::new(small(), 3, 5).expect("agent");
+    let snapshot = |vars: &candle_nn::VarMap| -> Vec<(String, Vec<f32>)> {
+        let mut v: Vec<_> = vars
+            .data()
+            .lock()
+            .expect("lock")
+            .iter()
+            .map(|(n, var)| (n.clone(), flat(var.as_tensor())))
+            .collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    };
+    let (p0, c0) = (snapshot(agent.actor_vars()), snapshot(agent.critic_vars()));
+    agent.update(&bandit_batch()).expect("update");
+    let (p1, c1) = (snapshot(agent.actor_vars()), snapshot(agent.critic_vars()));
+    for ((name, before), (_, after)) in p0.iter().zip(&p1).chain(c0.iter().zip(&c1)) {
+        assert_ne!(before, after, "{name} received no gradient");
+    }
+}
+
+#[test]
+fn updates_learn_the_rewards_and_the_best_actions() {
+    let mut agent = SacAgent::new(small(), 3, 5).expect("agent");
+    let b = bandit_batch();
+    let first = agent.update(&b).expect("update");
+    let mut last = first;
+    for _ in 0..400 {
+        last = agent.update(&b).expect("update");
+    }
+    assert!(
+        last.q1_loss < 0.1 * first.q1_loss,
+        "critic loss {} → {}",
+        first.q1_loss,
+        last.q1_loss
+    );
+    assert!(last.q2_loss < 0.1 * first.q2_loss);
+    let probe = Tensor::from_vec(vec![0.0f32, 1.0, 0.0, 1.0, 0.0, 0.0], (2, 3), &Device::Cpu)
+        .expect("probe");
+    assert_eq!(
+        agent.policy().greedy(&probe).expect("greedy"),
+        vec![3, 1],
+        "the paying action in each state"
+    );
+    let (q1, _) = agent.critics().forward(&probe).expect("q");
+    let q = q1.to_vec2::<f32>().expect("q");
+    assert!(
+        (q[0][3] - 1.0).abs() < 0.15 && q[0][0].abs() < 0.15,
+        "Q ≈ r: {:?}",
+        q[0]
+    );
+    assert!(
+        last.entropy < first.entropy,
+        "entropy {} → {}",
+        first.entropy,
+        last.entropy
+    );
+    assert_eq!(agent.updates(), 401);
+    assert!(last.alpha.is_finite() && last.alpha > 0.0);
+}
