@@ -2,7 +2,7 @@
 //! services plus a file descriptor set for gRPC reflection.
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let files = ["proto/buoy/v1/replay.proto"];
+    let files = ["proto/buoy/v1/replay.proto", "proto/buoy/v1/policy.proto"];
     for f in files {
         println!("cargo:rerun-if-changed={f}");
     }

@@ -5,7 +5,8 @@
 //! - [`SacAgent`]: networks, optimisers and the update; [`SacConfig`] documents every
 //!   hyperparameter.
 
+pub mod adam;
 pub mod losses;
 pub mod sac;
 
-pub use sac::{SacAgent, SacBatch, SacConfig, UpdateStats};
+pub use sac::{AgentState, SacAgent, SacBatch, SacConfig, UpdateStats};

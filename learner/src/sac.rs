@@ -1,10 +1,14 @@
 //! The discrete-SAC agent: networks, optimisers, and one update that reads top to bottom.
 
-use buoy_model::{MlpConfig, PolicyNet, TwinQ};
+use std::collections::HashMap;
+
+use buoy_model::weights::{decode_tensors, encode_tensors, from_safetensors, load_into};
+use buoy_model::{MlpConfig, PolicyNet, TwinQ, default_input_scale, is_trainable, set_input_scale};
 use candle_core::{DType, Device, Tensor, Var};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
+use crate::adam::{Adam, AdamParams, AdamState};
 use crate::losses;
 
 /// Every hyperparameter of the learner, one line each.
@@ -29,6 +33,55 @@ pub struct SacConfig {
     pub autotune_alpha: bool,
     /// Hidden widths of the policy and of each critic.
     pub hidden: Vec<usize>,
+    /// Clip each network's global gradient norm to this (none: no clipping).
+    pub max_grad_norm: Option<f64>,
+    /// Scale velocities by 1/v_max at the networks' input (see `buoy_model::default_input_scale`).
+    pub scale_inputs: bool,
+    /// "Revisiting Discrete SAC": the actor maximises the mean of the twin Q instead of the min.
+    pub avg_q_actor: bool,
+}
+
+impl SacConfig {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), String> {
+        let bad = |m: String| Err(m);
+        if !(self.gamma > 0.0 && self.gamma < 1.0) {
+            return bad(format!("gamma must be in (0, 1), got {}", self.gamma));
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite()) {
+            return bad(format!("lr must be positive, got {}", self.lr));
+        }
+        if !(self.adam_eps > 0.0) {
+            return bad(format!("adam_eps must be positive, got {}", self.adam_eps));
+        }
+        if self.batch_size == 0 {
+            return bad("batch_size must be at least 1".into());
+        }
+        if !(self.target_entropy_ratio >= 0.0 && self.target_entropy_ratio <= 1.0) {
+            return bad(format!(
+                "target_entropy_ratio must be in [0, 1], got {}",
+                self.target_entropy_ratio
+            ));
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return bad(format!("tau must be in (0, 1], got {}", self.tau));
+        }
+        if !(self.initial_alpha > 0.0 && self.initial_alpha.is_finite()) {
+            return bad(format!(
+                "initial_alpha must be positive, got {}",
+                self.initial_alpha
+            ));
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad(format!("hidden widths must be >= 1, got {:?}", self.hidden));
+        }
+        if let Some(c) = self.max_grad_norm
+            && !(c > 0.0)
+        {
+            return bad(format!("max_grad_norm must be positive, got {c}"));
+        }
+        Ok(())
+    }
 }
 
 impl Default for SacConfig {
@@ -43,6 +96,9 @@ impl Default for SacConfig {
             initial_alpha: 0.2,
             autotune_alpha: true,
             hidden: vec![256, 256],
+            max_grad_norm: None,
+            scale_inputs: true,
+            avg_q_actor: false,
         }
     }
 }
@@ -61,6 +117,30 @@ pub struct SacBatch {
     pub next_obs: Tensor,
     /// 1 where the episode terminated (never for this task; truncation bootstraps).
     pub terminated: Tensor,
+}
+
+impl SacBatch {
+    /// A batch from host columns: `obs`/`next_obs` row-major `[rows, obs_dim]`; terminated
+    /// rows become 1.0.
+    pub fn from_host(
+        obs_dim: usize,
+        obs: &[f32],
+        actions: &[u32],
+        rewards: &[f32],
+        next_obs: &[f32],
+        terminated: &[bool],
+        device: &Device,
+    ) -> candle_core::Result<Self> {
+        let rows = actions.len();
+        let term: Vec<f32> = terminated.iter().map(|&t| f32::from(u8::from(t))).collect();
+        Ok(Self {
+            obs: Tensor::from_slice(obs, (rows, obs_dim), device)?,
+            actions: Tensor::from_slice(actions, rows, device)?,
+            rewards: Tensor::from_slice(rewards, rows, device)?,
+            next_obs: Tensor::from_slice(next_obs, (rows, obs_dim), device)?,
+            terminated: Tensor::from_vec(term, rows, device)?,
+        })
+    }
 }
 
 /// What one update measured.
@@ -91,11 +171,20 @@ pub struct SacAgent {
     critics: TwinQ,
     targets: TwinQ,
     log_alpha: Var,
-    actor_opt: AdamW,
-    critic_opt: AdamW,
-    alpha_opt: AdamW,
+    actor_opt: Adam,
+    critic_opt: Adam,
+    alpha_opt: Adam,
     target_entropy: f64,
     updates: u64,
+}
+
+impl std::fmt::Debug for SacAgent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SacAgent")
+            .field("cfg", &self.cfg)
+            .field("updates", &self.updates)
+            .finish()
+    }
 }
 
 impl SacAgent {
@@ -127,16 +216,29 @@ impl SacAgent {
             VarBuilder::from_varmap(&target_vars, DType::F32, &device),
         )
         .map_err(to_candle)?;
+        if cfg.scale_inputs {
+            let scale = default_input_scale(obs_dim);
+            for vars in [&actor_vars, &critic_vars, &target_vars] {
+                set_input_scale(vars, &scale).map_err(to_candle)?;
+            }
+        }
         let log_alpha = Var::new(cfg.initial_alpha.ln() as f32, &device)?;
-        let params = ParamsAdamW {
+        let params = AdamParams {
             lr: cfg.lr,
+            beta1: 0.9,
+            beta2: 0.999,
             eps: cfg.adam_eps,
-            weight_decay: 0.0,
-            ..ParamsAdamW::default()
+            max_grad_norm: cfg.max_grad_norm,
         };
-        let actor_opt = AdamW::new(actor_vars.all_vars(), params.clone())?;
-        let critic_opt = AdamW::new(critic_vars.all_vars(), params.clone())?;
-        let alpha_opt = AdamW::new(vec![log_alpha.clone()], params)?;
+        let actor_opt = Adam::new(trainable(&actor_vars)?, params);
+        let critic_opt = Adam::new(trainable(&critic_vars)?, params);
+        let alpha_opt = Adam::new(
+            vec![("log_alpha".into(), log_alpha.clone())],
+            AdamParams {
+                max_grad_norm: None,
+                ..params
+            },
+        );
         let target_entropy = cfg.target_entropy_ratio * (actions as f64).ln();
         let agent = Self {
             cfg,
@@ -212,12 +314,21 @@ impl SacAgent {
             .data()
             .lock()
             .map_err(|_| candle_core::Error::Msg("poisoned".into()))?;
+        let tau = tau as f32;
         for (name, target) in targets.iter() {
             let critic = critics
                 .get(name)
                 .ok_or_else(|| candle_core::Error::Msg(format!("no critic var {name}")))?;
-            let mixed = ((critic.as_tensor() * tau)? + (target.as_tensor() * (1.0 - tau))?)?;
-            target.set(&mixed)?;
+            if tau == 1.0 {
+                target.set(critic.as_tensor())?;
+                continue;
+            }
+            let c = critic.flatten_all()?.to_vec1::<f32>()?;
+            let mut t = target.flatten_all()?.to_vec1::<f32>()?;
+            for (t, c) in t.iter_mut().zip(&c) {
+                *t += tau * (c - *t);
+            }
+            target.set(&Tensor::from_vec(t, target.shape(), target.device())?)?;
         }
         Ok(())
     }
@@ -242,7 +353,11 @@ impl SacAgent {
         // Actor, against the critics as they are now, held constant.
         let (p, lp) = losses::policy_distribution(&self.policy.logits(&b.obs).map_err(m)?)?;
         let (q1, q2) = self.critics.forward(&b.obs).map_err(m)?;
-        let q_min = q1.minimum(&q2)?.detach();
+        let q_min = if self.cfg.avg_q_actor {
+            ((&q1 + &q2)? * 0.5)?.detach()
+        } else {
+            q1.minimum(&q2)?.detach()
+        };
         let policy_loss = losses::actor_loss(&p, &lp, &q_min, alpha)?;
         self.actor_opt.backward_step(&policy_loss)?;
 
@@ -265,6 +380,152 @@ impl SacAgent {
             entropy: losses::entropy(&p, &lp)?.mean_all()?.to_scalar()?,
         })
     }
+}
+
+/// Everything needed to continue training exactly: the four networks' weights, the three
+/// optimisers' moments and steps, log α and the update count, as safetensors bytes.
+#[derive(Clone, Debug)]
+pub struct AgentState {
+    /// Policy weights (`buoy-weights-v1`, carrying the policy version).
+    pub policy: Vec<u8>,
+    /// Online critics.
+    pub critics: Vec<u8>,
+    /// Target critics.
+    pub targets: Vec<u8>,
+    /// Optimiser moments, with steps, log α and the update count in the metadata.
+    pub optim: Vec<u8>,
+}
+
+const OPT_GROUPS: [&str; 3] = ["actor", "critic", "alpha"];
+
+impl SacAgent {
+    /// The policy's weights as safetensors bytes tagged with `version` (what actors load).
+    pub fn policy_safetensors(&self, version: u64) -> Result<Vec<u8>, buoy_model::ModelError> {
+        buoy_model::weights::to_safetensors(&self.actor_vars, "policy.", version)
+    }
+
+    /// The state to checkpoint; `version` tags the policy weights.
+    pub fn state(&self, version: u64) -> Result<AgentState, buoy_model::ModelError> {
+        let mut tensors = Vec::new();
+        let mut meta = HashMap::from([
+            ("format".to_string(), "buoy-sac-optim-v1".to_string()),
+            ("updates".to_string(), self.updates.to_string()),
+            ("log_alpha".to_string(), {
+                let la: f32 = self.log_alpha.as_tensor().to_scalar()?;
+                la.to_bits().to_string()
+            }),
+        ]);
+        for (group, opt) in
+            OPT_GROUPS
+                .iter()
+                .zip([&self.actor_opt, &self.critic_opt, &self.alpha_opt])
+        {
+            let st = opt.state();
+            meta.insert(format!("{group}.step"), st.step.to_string());
+            for (name, m, v) in st.moments {
+                let n = m.len();
+                tensors.push((
+                    format!("{group}/m/{name}"),
+                    Tensor::from_vec(m, n, &self.device)?,
+                ));
+                tensors.push((
+                    format!("{group}/v/{name}"),
+                    Tensor::from_vec(v, n, &self.device)?,
+                ));
+            }
+        }
+        Ok(AgentState {
+            policy: self.policy_safetensors(version)?,
+            critics: buoy_model::weights::to_safetensors(&self.critic_vars, "", version)?,
+            targets: buoy_model::weights::to_safetensors(&self.target_vars, "", version)?,
+            optim: encode_tensors(&tensors, meta)?,
+        })
+    }
+
+    /// An agent continuing from `state` (saved with the same `cfg` sizes). Any missing,
+    /// mis-shaped or non-finite tensor is an error.
+    pub fn restore(
+        cfg: SacConfig,
+        obs_dim: usize,
+        actions: usize,
+        state: &AgentState,
+    ) -> Result<Self, buoy_model::ModelError> {
+        let bad = |m: String| buoy_model::ModelError::Weights(m);
+        let mut agent = Self::new(cfg, obs_dim, actions)?;
+        let dev = agent.device.clone();
+        load_into(
+            &agent.actor_vars,
+            "",
+            &from_safetensors(&state.policy, &dev)?,
+        )?;
+        load_into(
+            &agent.critic_vars,
+            "",
+            &from_safetensors(&state.critics, &dev)?,
+        )?;
+        load_into(
+            &agent.target_vars,
+            "",
+            &from_safetensors(&state.targets, &dev)?,
+        )?;
+        let (tensors, meta) = decode_tensors(&state.optim, &dev)?;
+        if meta.get("format").map(String::as_str) != Some("buoy-sac-optim-v1") {
+            return Err(bad("optimiser state: not buoy-sac-optim-v1".into()));
+        }
+        let num = |k: &str| -> Result<u64, buoy_model::ModelError> {
+            meta.get(k)
+                .and_then(|v| v.parse().ok())
+                .ok_or_else(|| bad(format!("optimiser state: missing {k}")))
+        };
+        agent.updates = num("updates")?;
+        let log_alpha = f32::from_bits(num("log_alpha")? as u32);
+        if !log_alpha.is_finite() {
+            return Err(bad("optimiser state: non-finite log_alpha".into()));
+        }
+        agent.log_alpha.set(&Tensor::new(log_alpha, &dev)?)?;
+        let vec_of = |k: &str| -> Result<Vec<f32>, buoy_model::ModelError> {
+            Ok(tensors
+                .get(k)
+                .ok_or_else(|| bad(format!("optimiser state: missing {k}")))?
+                .flatten_all()?
+                .to_vec1::<f32>()?)
+        };
+        for (group, opt) in OPT_GROUPS.iter().zip([
+            &mut agent.actor_opt,
+            &mut agent.critic_opt,
+            &mut agent.alpha_opt,
+        ]) {
+            let names: Vec<String> = opt.state().moments.into_iter().map(|(n, _, _)| n).collect();
+            let mut moments = Vec::with_capacity(names.len());
+            for name in names {
+                let m = vec_of(&format!("{group}/m/{name}"))?;
+                let v = vec_of(&format!("{group}/v/{name}"))?;
+                moments.push((name, m, v));
+            }
+            opt.load_state(&AdamState {
+                step: num(&format!("{group}.step"))?,
+                moments,
+            })?;
+        }
+        Ok(agent)
+    }
+
+    /// The config.
+    pub fn config(&self) -> &SacConfig {
+        &self.cfg
+    }
+}
+
+/// The trainable variables of `vars` with their names.
+fn trainable(vars: &VarMap) -> candle_core::Result<Vec<(String, Var)>> {
+    Ok(vars
+        .data()
+        .lock()
+        .map_err(|_| candle_core::Error::Msg("poisoned".into()))?
+        .iter()
+        .filter(|(n, _)| is_trainable(n))
+        .map(|(n, v)| (n.clone(), v.clone()))
+        .collect())
 }
 
 fn m(e: buoy_model::ModelError) -> candle_core::Error {

@@ -63,6 +63,7 @@ fn one_update_moves_every_policy_and_critic_parameter() {
             .lock()
             .expect("lock")
             .iter()
+            .filter(|(n, _)| buoy_model::is_trainable(n))
             .map(|(n, var)| (n.clone(), flat(var.as_tensor())))
             .collect();
         v.sort_by(|a, b| a.0.cmp(&b.0));
@@ -114,4 +115,56 @@ fn updates_learn_the_rewards_and_the_best_actions() {
     );
     assert_eq!(agent.updates(), 401);
     assert!(last.alpha.is_finite() && last.alpha > 0.0);
+}
+
+#[test]
+fn the_input_scale_is_fixed_and_saved_with_the_policy() {
+    let mut agent = SacAgent::new(small(), 3, 5).expect("agent");
+    agent.update(&bandit_batch()).expect("update");
+    let bytes = agent.policy_safetensors(7).expect("bytes");
+    let w = buoy_model::weights::from_safetensors(&bytes, &Device::Cpu).expect("decode");
+    assert_eq!(w.version, 7);
+    let scale = flat(&w.tensors["policy.input_scale"]);
+    assert_eq!(scale, buoy_model::default_input_scale(3));
+    let runner = buoy_model::PolicyRunner::from_bytes(&bytes).expect("runner");
+    let obs = [0.0f32, 1.0, 0.0, 1.0, 0.0, 0.3];
+    let b = Tensor::from_slice(&obs, (2, 3), &Device::Cpu).expect("t");
+    assert_eq!(
+        runner.greedy(&obs, 2).expect("greedy"),
+        agent.policy().greedy(&b).expect("greedy")
+    );
+    assert_eq!(runner.config().hidden, vec![32, 32]);
+}
+
+#[test]
+fn a_restored_agent_continues_exactly() {
+    let b = bandit_batch();
+    let mut a = SacAgent::new(small(), 3, 5).expect("agent");
+    for _ in 0..5 {
+        a.update(&b).expect("update");
+    }
+    let state = a.state(3).expect("state");
+    let mut r = SacAgent::restore(small(), 3, 5, &state).expect("restore");
+    assert_eq!(r.updates(), 5);
+    assert_eq!(r.alpha().expect("alpha"), a.alpha().expect("alpha"));
+    // Same state, same batch: the next update must give identical results.
+    let sa = a.update(&b).expect("update");
+    let sr = r.update(&b).expect("update");
+    assert_eq!(sa, sr);
+    let (qa, _) = a.critics().forward(&b.obs).expect("q");
+    let (qr, _) = r.critics().forward(&b.obs).expect("q");
+    assert_eq!(flat(&qa), flat(&qr));
+}
+
+#[test]
+fn a_corrupt_optimiser_state_is_refused() {
+    let a = SacAgent::new(small(), 3, 5).expect("agent");
+    let mut state = a.state(1).expect("state");
+    let n = state.optim.len();
+    state.optim.truncate(n / 2);
+    let err = SacAgent::restore(small(), 3, 5, &state).expect_err("refused");
+    assert!(err.to_string().contains("weights"), "{err}");
+    let mut state = a.state(1).expect("state");
+    state.critics = a.state(1).expect("state").policy;
+    assert!(SacAgent::restore(small(), 3, 5, &state).is_err());
 }

@@ -5,14 +5,20 @@
 //! - [`PolicyNet`]: observation → 5 action logits.
 //! - [`TwinQ`]: observation → 5 Q-values for each of two critics.
 //! - [`weights`]: a `VarMap` ↔ safetensors bytes carrying a policy version.
+//! - [`PolicyRunner`]: inference on plain slices for actors and evaluation.
 //!
 //! Parameter names mirror the struct tree (`policy.layers.0.weight`, `q1.layers.1.bias`, …)
 //! through `VarBuilder::pp`, so files are readable from Python's `safetensors` as they are.
 
 mod mlp;
+pub mod runner;
 pub mod weights;
 
-pub use mlp::{Mlp, MlpConfig, PolicyNet, TwinQ};
+pub use mlp::{
+    INPUT_SCALE, Mlp, MlpConfig, PolicyNet, TwinQ, default_input_scale, is_trainable,
+    set_input_scale,
+};
+pub use runner::PolicyRunner;
 
 /// Everything the model crate can refuse.
 #[derive(Debug, thiserror::Error)]

@@ -40,33 +40,76 @@ impl MlpConfig {
     }
 }
 
-/// Linear layers with ReLU between them (none after the last).
+/// Name of the fixed per-feature input multiplier every MLP holds (`{prefix}.input_scale`).
+/// It is saved with the weights, so a policy carries its own observation scaling, and it is
+/// never trained (see [`is_trainable`]).
+pub const INPUT_SCALE: &str = "input_scale";
+
+/// Whether the variable `name` is a trained parameter (everything but the input scale).
+pub fn is_trainable(name: &str) -> bool {
+    !name.ends_with(INPUT_SCALE)
+}
+
+/// The input multiplier that brings the 11 spec observation values to comparable ranges:
+/// velocities times 1/v_max (buoy 0.5, robot 0.2), positions, distance and heading as they are.
+/// Extra inputs (the streak feature) stay unscaled.
+pub fn default_input_scale(input: usize) -> Vec<f32> {
+    const SPEC: [f32; 11] = [1.0, 1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 5.0, 5.0, 2.0, 1.0];
+    (0..input)
+        .map(|i| SPEC.get(i).copied().unwrap_or(1.0))
+        .collect()
+}
+
+/// Sets every `input_scale` variable of `vars` to `scale`.
+pub fn set_input_scale(vars: &candle_nn::VarMap, scale: &[f32]) -> Result<(), ModelError> {
+    let data = vars
+        .data()
+        .lock()
+        .map_err(|_| ModelError::Weights("variable map lock poisoned".into()))?;
+    for (name, var) in data.iter().filter(|(n, _)| !is_trainable(n)) {
+        if var.elem_count() != scale.len() {
+            return Err(ModelError::Config(format!(
+                "{name}: {} inputs, scale has {}",
+                var.elem_count(),
+                scale.len()
+            )));
+        }
+        var.set(&Tensor::from_slice(scale, var.shape(), var.device())?)?;
+    }
+    Ok(())
+}
+
+/// Linear layers with ReLU between them (none after the last), after a fixed per-feature
+/// input scale.
 #[derive(Clone, Debug)]
 pub struct Mlp {
+    scale: Tensor,
     layers: Vec<Linear>,
 }
 
 impl Mlp {
-    /// Creates (or loads) the layers under `vb` as `layers.{i}.weight` / `layers.{i}.bias`.
+    /// Creates (or loads) the layers under `vb` as `input_scale` and `layers.{i}.weight` /
+    /// `layers.{i}.bias`.
     pub fn new(cfg: &MlpConfig, vb: VarBuilder) -> Result<Self, ModelError> {
         cfg.validate()?;
         let widths: Vec<usize> = std::iter::once(cfg.input)
             .chain(cfg.hidden.iter().copied())
             .chain(std::iter::once(cfg.output))
             .collect();
+        let scale = vb.get_with_hints(cfg.input, INPUT_SCALE, candle_nn::Init::Const(1.0))?;
         let vb = vb.pp("layers");
         let layers = widths
             .windows(2)
             .enumerate()
             .map(|(i, w)| candle_nn::linear(w[0], w[1], vb.pp(i.to_string())))
             .collect::<Result<Vec<_>, _>>()?;
-        Ok(Self { layers })
+        Ok(Self { scale, layers })
     }
 }
 
 impl Module for Mlp {
     fn forward(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
-        let mut h = xs.clone();
+        let mut h = xs.broadcast_mul(&self.scale)?;
         for (i, layer) in self.layers.iter().enumerate() {
             h = layer.forward(&h)?;
             if i + 1 < self.layers.len() {

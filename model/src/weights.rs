@@ -22,17 +22,31 @@ pub fn to_safetensors(vars: &VarMap, prefix: &str, version: u64) -> Result<Vec<u
         .data()
         .lock()
         .map_err(|_| ModelError::Weights("variable map lock poisoned".into()))?;
-    let mut tensors: Vec<(String, Tensor)> = data
+    let tensors: Vec<(String, Tensor)> = data
         .iter()
         .filter(|(name, _)| name.starts_with(prefix))
-        .map(|(name, var)| Ok((name.clone(), var.as_tensor().to_dtype(DType::F32)?)))
-        .collect::<Result<_, candle_core::Error>>()?;
-    tensors.sort_by(|a, b| a.0.cmp(&b.0));
-    let views = tensors
+        .map(|(name, var)| (name.clone(), var.as_tensor().clone()))
+        .collect();
+    drop(data);
+    let metadata: HashMap<String, String> = HashMap::from([
+        (FORMAT_KEY.into(), FORMAT.into()),
+        (VERSION_KEY.into(), version.to_string()),
+    ]);
+    encode_tensors(&tensors, metadata)
+}
+
+/// Serialises named tensors (as f32, sorted by name) with `metadata`: the safetensors layout
+/// shared by weights and the learner's checkpoint files.
+pub fn encode_tensors(
+    tensors: &[(String, Tensor)],
+    metadata: HashMap<String, String>,
+) -> Result<Vec<u8>, ModelError> {
+    let mut views = tensors
         .iter()
         .map(|(name, t)| {
             let shape = t.dims().to_vec();
             let bytes: Vec<u8> = t
+                .to_dtype(DType::F32)?
                 .flatten_all()?
                 .to_vec1::<f32>()?
                 .iter()
@@ -41,6 +55,7 @@ pub fn to_safetensors(vars: &VarMap, prefix: &str, version: u64) -> Result<Vec<u
             Ok((name.clone(), shape, bytes))
         })
         .collect::<Result<Vec<_>, candle_core::Error>>()?;
+    views.sort_by(|a, b| a.0.cmp(&b.0));
     let owned: Vec<(String, safetensors::tensor::TensorView<'_>)> = views
         .iter()
         .map(|(name, shape, bytes)| {
@@ -49,38 +64,18 @@ pub fn to_safetensors(vars: &VarMap, prefix: &str, version: u64) -> Result<Vec<u
                 .map_err(|e| ModelError::Weights(e.to_string()))
         })
         .collect::<Result<_, _>>()?;
-    let metadata: HashMap<String, String> = HashMap::from([
-        (FORMAT_KEY.into(), FORMAT.into()),
-        (VERSION_KEY.into(), version.to_string()),
-    ]);
     safetensors::serialize(owned, Some(metadata)).map_err(|e| ModelError::Weights(e.to_string()))
 }
 
-/// Decoded weights: tensors by name and the policy version.
-#[derive(Debug)]
-pub struct Weights {
-    /// Tensors by parameter name.
-    pub tensors: HashMap<String, Tensor>,
-    /// The policy version they belong to.
-    pub version: u64,
-}
-
-/// Decodes safetensors bytes written by [`to_safetensors`].
-pub fn from_safetensors(bytes: &[u8], device: &Device) -> Result<Weights, ModelError> {
+/// Decodes safetensors bytes of finite f32 tensors: tensors by name, and the metadata.
+pub fn decode_tensors(
+    bytes: &[u8],
+    device: &Device,
+) -> Result<(HashMap<String, Tensor>, HashMap<String, String>), ModelError> {
     let bad = |m: String| ModelError::Weights(m);
     let (_, meta) =
         safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(e.to_string()))?;
     let meta = meta.metadata().clone().unwrap_or_default();
-    if meta.get(FORMAT_KEY).map(String::as_str) != Some(FORMAT) {
-        return Err(bad(format!(
-            "not {FORMAT} weights (format {:?})",
-            meta.get(FORMAT_KEY)
-        )));
-    }
-    let version = meta
-        .get(VERSION_KEY)
-        .and_then(|v| v.parse().ok())
-        .ok_or_else(|| bad("missing or malformed policy_version".into()))?;
     let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(e.to_string()))?;
     let mut tensors = HashMap::new();
     for (name, view) in st.tensors() {
@@ -96,10 +91,36 @@ pub fn from_safetensors(bytes: &[u8], device: &Device) -> Result<Weights, ModelE
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect();
         if values.iter().any(|v| !v.is_finite()) {
-            return Err(bad(format!("{name}: non-finite weight")));
+            return Err(bad(format!("{name}: non-finite value")));
         }
         tensors.insert(name, Tensor::from_vec(values, view.shape(), device)?);
     }
+    Ok((tensors, meta))
+}
+
+/// Decoded weights: tensors by name and the policy version.
+#[derive(Debug)]
+pub struct Weights {
+    /// Tensors by parameter name.
+    pub tensors: HashMap<String, Tensor>,
+    /// The policy version they belong to.
+    pub version: u64,
+}
+
+/// Decodes safetensors bytes written by [`to_safetensors`].
+pub fn from_safetensors(bytes: &[u8], device: &Device) -> Result<Weights, ModelError> {
+    let bad = |m: String| ModelError::Weights(m);
+    let (tensors, meta) = decode_tensors(bytes, device)?;
+    if meta.get(FORMAT_KEY).map(String::as_str) != Some(FORMAT) {
+        return Err(bad(format!(
+            "not {FORMAT} weights (format {:?})",
+            meta.get(FORMAT_KEY)
+        )));
+    }
+    let version = meta
+        .get(VERSION_KEY)
+        .and_then(|v| v.parse().ok())
+        .ok_or_else(|| bad("missing or malformed policy_version".into()))?;
     Ok(Weights { tensors, version })
 }
 

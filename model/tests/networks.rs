@@ -41,10 +41,11 @@ fn outputs_have_one_value_per_action_and_names_mirror_the_structs() {
         "{names:?}"
     );
     assert!(names.contains(&"q2.layers.2.bias".to_string()), "{names:?}");
+    assert!(names.contains(&"q1.input_scale".to_string()), "{names:?}");
     assert_eq!(
         names.len(),
-        3 * 6,
-        "three MLPs of three layers, weight and bias each"
+        3 * 7,
+        "three MLPs of three layers, weight and bias each, and an input scale"
     );
     let greedy = policy.greedy(&obs(4)).expect("greedy");
     assert!(greedy.iter().all(|&a| a < 5));
@@ -61,7 +62,7 @@ fn weights_round_trip_through_safetensors_with_their_version() {
     let bytes = to_safetensors(&src, "policy.", 42).expect("serialise");
     let w = from_safetensors(&bytes, &Device::Cpu).expect("decode");
     assert_eq!(w.version, 42);
-    assert_eq!(w.tensors.len(), 6);
+    assert_eq!(w.tensors.len(), 7);
 
     let dst = VarMap::new();
     let copy = PolicyNet::new(

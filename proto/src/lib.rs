@@ -1,4 +1,5 @@
-//! `buoy-proto`: the `buoy.v1` gRPC protocol shared by actors, replay servers and the learner.
+//! `buoy-proto`: the `buoy.v1` gRPC protocol shared by actors, replay servers and the learner
+//! (`Replay` in `replay.proto`, the learner's `Policy` in `policy.proto`).
 //!
 //! - [`wire`]: the prost/tonic code generated from `proto/buoy/v1/*.proto`. Only service edges
 //!   touch it; everything else works with the domain types here.

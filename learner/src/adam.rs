@@ -1,0 +1,154 @@
+//! Adam whose state can be saved and restored (candle-nn's optimisers keep theirs private,
+//! and a resumed run must continue with the same moments).
+//!
+//! The update runs on plain `f32` slices, one pass per variable, instead of the dozen
+//! tensor-sized temporaries a tensor-op formulation allocates per variable.
+
+use candle_core::{Result, Tensor, Var};
+
+/// Adam hyperparameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamParams {
+    /// Learning rate.
+    pub lr: f64,
+    /// First-moment decay.
+    pub beta1: f64,
+    /// Second-moment decay.
+    pub beta2: f64,
+    /// Denominator ε.
+    pub eps: f64,
+    /// Clip the global gradient norm of the group to this, when set.
+    pub max_grad_norm: Option<f64>,
+}
+
+/// One optimiser over a named group of variables.
+pub struct Adam {
+    params: AdamParams,
+    vars: Vec<(String, Var)>,
+    m: Vec<Vec<f32>>,
+    v: Vec<Vec<f32>>,
+    step: u64,
+}
+
+impl std::fmt::Debug for Adam {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Adam")
+            .field("params", &self.params)
+            .field("vars", &self.vars.len())
+            .field("step", &self.step)
+            .finish()
+    }
+}
+
+/// The saved state of an [`Adam`]: moments by variable name and the step count.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdamState {
+    /// Steps taken.
+    pub step: u64,
+    /// (name, first moment, second moment) per variable.
+    pub moments: Vec<(String, Vec<f32>, Vec<f32>)>,
+}
+
+impl Adam {
+    /// An optimiser of `vars` (sorted by name, so state files are stable).
+    pub fn new(mut vars: Vec<(String, Var)>, params: AdamParams) -> Self {
+        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        let zeros = |v: &Var| vec![0.0f32; v.elem_count()];
+        Self {
+            m: vars.iter().map(|(_, v)| zeros(v)).collect(),
+            v: vars.iter().map(|(_, v)| zeros(v)).collect(),
+            params,
+            vars,
+            step: 0,
+        }
+    }
+
+    /// Steps taken.
+    pub fn step_count(&self) -> u64 {
+        self.step
+    }
+
+    /// Backpropagates `loss` and takes one step. Variables without a gradient are left alone.
+    pub fn backward_step(&mut self, loss: &Tensor) -> Result<()> {
+        let grads = loss.backward()?;
+        let mut flat: Vec<Option<Vec<f32>>> = Vec::with_capacity(self.vars.len());
+        for (_, var) in &self.vars {
+            flat.push(match grads.get(var.as_tensor()) {
+                Some(g) => Some(g.flatten_all()?.to_vec1::<f32>()?),
+                None => None,
+            });
+        }
+        let mut scale = 1.0f64;
+        if let Some(max) = self.params.max_grad_norm {
+            let sq: f64 = flat
+                .iter()
+                .flatten()
+                .flat_map(|g| g.iter())
+                .map(|&x| f64::from(x) * f64::from(x))
+                .sum();
+            let norm = sq.sqrt();
+            if norm > max {
+                scale = max / (norm + 1e-12);
+            }
+        }
+        self.step += 1;
+        let p = self.params;
+        let bc1 = 1.0 - p.beta1.powf(self.step as f64);
+        let bc2 = 1.0 - p.beta2.powf(self.step as f64);
+        let step_size = (p.lr / bc1) as f32;
+        let bc2_sqrt = bc2.sqrt() as f32;
+        let (b1, b2, eps, scale) = (p.beta1 as f32, p.beta2 as f32, p.eps as f32, scale as f32);
+        for (i, g) in flat.into_iter().enumerate() {
+            let Some(g) = g else { continue };
+            let var = &self.vars[i].1;
+            let mut w = var.flatten_all()?.to_vec1::<f32>()?;
+            let (m, v) = (&mut self.m[i], &mut self.v[i]);
+            for (((w, &g), m), v) in w.iter_mut().zip(&g).zip(m.iter_mut()).zip(v.iter_mut()) {
+                let g = g * scale;
+                *m = b1 * *m + (1.0 - b1) * g;
+                *v = b2 * *v + (1.0 - b2) * g * g;
+                *w -= step_size * *m / (v.sqrt() / bc2_sqrt + eps);
+            }
+            var.set(&Tensor::from_vec(w, var.shape(), var.device())?)?;
+        }
+        Ok(())
+    }
+
+    /// The state to save.
+    pub fn state(&self) -> AdamState {
+        AdamState {
+            step: self.step,
+            moments: self
+                .vars
+                .iter()
+                .zip(self.m.iter().zip(&self.v))
+                .map(|((n, _), (m, v))| (n.clone(), m.clone(), v.clone()))
+                .collect(),
+        }
+    }
+
+    /// Restores a saved state; every variable must be present with the right size, and
+    /// nothing changes unless all are.
+    pub fn load_state(&mut self, state: &AdamState) -> Result<()> {
+        let mut m = Vec::with_capacity(self.vars.len());
+        let mut v = Vec::with_capacity(self.vars.len());
+        for (name, var) in &self.vars {
+            let (_, sm, sv) = state
+                .moments
+                .iter()
+                .find(|(n, _, _)| n == name)
+                .ok_or_else(|| candle_core::Error::Msg(format!("optimiser state lacks {name}")))?;
+            if sm.len() != var.elem_count() || sv.len() != var.elem_count() {
+                return Err(candle_core::Error::Msg(format!(
+                    "optimiser state of {name} has the wrong size"
+                )));
+            }
+            m.push(sm.clone());
+            v.push(sv.clone());
+        }
+        self.m = m;
+        self.v = v;
+        self.step = state.step;
+        Ok(())
+    }
+}
