@@ -67,11 +67,14 @@ pub fn encode_tensors(
     safetensors::serialize(owned, Some(metadata)).map_err(|e| ModelError::Weights(e.to_string()))
 }
 
+/// Tensors by name.
+pub type NamedTensors = HashMap<String, Tensor>;
+
 /// Decodes safetensors bytes of finite f32 tensors: tensors by name, and the metadata.
 pub fn decode_tensors(
     bytes: &[u8],
     device: &Device,
-) -> Result<(HashMap<String, Tensor>, HashMap<String, String>), ModelError> {
+) -> Result<(NamedTensors, HashMap<String, String>), ModelError> {
     let bad = |m: String| ModelError::Weights(m);
     let (_, meta) =
         safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(e.to_string()))?;
