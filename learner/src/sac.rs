@@ -51,7 +51,7 @@ impl SacConfig {
         if !(self.lr > 0.0 && self.lr.is_finite()) {
             return bad(format!("lr must be positive, got {}", self.lr));
         }
-        if !(self.adam_eps > 0.0) {
+        if !(self.adam_eps > 0.0 && self.adam_eps.is_finite()) {
             return bad(format!("adam_eps must be positive, got {}", self.adam_eps));
         }
         if self.batch_size == 0 {
@@ -76,7 +76,7 @@ impl SacConfig {
             return bad(format!("hidden widths must be >= 1, got {:?}", self.hidden));
         }
         if let Some(c) = self.max_grad_norm
-            && !(c > 0.0)
+            && !(c > 0.0 && c.is_finite())
         {
             return bad(format!("max_grad_norm must be positive, got {c}"));
         }
