@@ -17,6 +17,15 @@ pub struct Cli {
 /// Top-level subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Train the buoy controller: replay server, learner and actors in one process, over
+    /// loopback gRPC (the main job).
+    Train(Box<TrainArgs>),
+    /// Run a learner process (discrete SAC, policy service, evaluation, checkpoints).
+    Learner(Box<LearnerArgs>),
+    /// Run an actor process (environment copies, policy inference, transition stream).
+    Actor(Box<ActorArgs>),
+    /// Evaluate a saved policy on path1, path2 and seeded Env1/Env2 episodes.
+    Eval(EvalArgs),
     /// Run the simulator on its own.
     Sim {
         /// Simulator subcommand.
@@ -262,6 +271,151 @@ pub struct BenchLearnerArgs {
     /// Timed repetitions (the median is reported).
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u16).range(1..=100))]
     pub reps: u16,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Training environment on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum TrainEnvArg {
+    /// Stationary robot.
+    Env1,
+    /// Random-walking robot.
+    Env2,
+}
+
+impl TrainEnvArg {
+    /// The config's name for it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Env1 => "env1",
+            Self::Env2 => "env2",
+        }
+    }
+}
+
+/// Flags of `buoy train` (each overrides the config).
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Training environment.
+    #[arg(long, value_enum)]
+    pub env: Option<TrainEnvArg>,
+    /// Bonus weight μ.
+    #[arg(long, allow_negative_numbers = true)]
+    pub mu: Option<f64>,
+    /// Starting configuration: `paper` (the paper's reward and hyperparameters) or `default`
+    /// (the fastest configuration found that meets the targets).
+    #[arg(long, value_enum, default_value = "default")]
+    pub preset: crate::config::Preset,
+    /// Actors started.
+    #[arg(long)]
+    pub actors: Option<usize>,
+    /// Training budget in environment steps.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Stop early once both path errors are at or below this.
+    #[arg(long)]
+    pub stop_error: Option<f64>,
+    /// Run folder (default: runs/<date>-<time>-<env>-<preset>).
+    #[arg(long, value_name = "DIR")]
+    pub run_dir: Option<PathBuf>,
+    /// Continue the run whose folder (or checkpoint) this is.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
+    /// Base seed of the actors' environments.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// TOML config file merged over the preset.
+    #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
+    pub config: Option<PathBuf>,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Flags of `buoy learner` (each overrides the config's `[learner]` section).
+#[derive(Debug, Args)]
+pub struct LearnerArgs {
+    /// Policy service listen address.
+    #[arg(long)]
+    pub listen: Option<SocketAddr>,
+    /// Replay shard to sample from (repeat for several).
+    #[arg(long = "replay", value_name = "URL")]
+    pub replay: Vec<String>,
+    /// Run folder for metrics, evaluations and checkpoints.
+    #[arg(long, value_name = "DIR", default_value = "runs/learner")]
+    pub run_dir: PathBuf,
+    /// Continue from this checkpoint or run folder.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
+    /// Stop after this many updates.
+    #[arg(long)]
+    pub max_updates: Option<u64>,
+    /// Stop after actors report this many environment steps.
+    #[arg(long)]
+    pub max_env_steps: Option<u64>,
+    /// Prometheus metrics listen address (GET /metrics).
+    #[arg(long)]
+    pub metrics_listen: Option<SocketAddr>,
+    /// File whose first line is the shared auth token.
+    #[arg(long, value_name = "FILE")]
+    pub auth_token_file: Option<PathBuf>,
+    /// Starting configuration.
+    #[arg(long, value_enum, default_value = "default")]
+    pub preset: crate::config::Preset,
+    /// TOML config file merged over the preset.
+    #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
+    pub config: Option<PathBuf>,
+}
+
+/// Flags of `buoy actor` (each overrides the config's `[actor]` section).
+#[derive(Debug, Args)]
+pub struct ActorArgs {
+    /// Replay shard (repeat for several; the actor writes to one chosen by its id).
+    #[arg(long = "replay", value_name = "URL")]
+    pub replay: Vec<String>,
+    /// The learner's policy service.
+    #[arg(long, value_name = "URL")]
+    pub learner: Option<String>,
+    /// This actor's id.
+    #[arg(long)]
+    pub actor_id: Option<u64>,
+    /// Environment copies.
+    #[arg(long)]
+    pub envs: Option<usize>,
+    /// Training environment.
+    #[arg(long, value_enum)]
+    pub env: Option<TrainEnvArg>,
+    /// Base seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Greedy actions (evaluation mode).
+    #[arg(long)]
+    pub greedy: bool,
+    /// Stop after this many environment steps.
+    #[arg(long)]
+    pub max_env_steps: Option<u64>,
+    /// File whose first line is the shared auth token.
+    #[arg(long, value_name = "FILE")]
+    pub auth_token_file: Option<PathBuf>,
+    /// Starting configuration.
+    #[arg(long, value_enum, default_value = "default")]
+    pub preset: crate::config::Preset,
+    /// TOML config file merged over the preset.
+    #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
+    pub config: Option<PathBuf>,
+}
+
+/// Flags of `buoy eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// A run folder (its best policy), a checkpoint folder, or a `best/` folder.
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint: PathBuf,
+    /// Seeded Env1 and Env2 episodes each.
+    #[arg(long)]
+    pub episodes: Option<usize>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,

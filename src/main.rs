@@ -8,8 +8,11 @@ mod bench_learner;
 mod bench_replay;
 mod cli;
 mod config;
+mod eval;
+mod learner;
 mod replay;
 mod rollout;
+mod train;
 
 use std::process::ExitCode;
 
@@ -36,7 +39,24 @@ pub fn usage(msg: impl Into<String>) -> anyhow::Error {
 
 const EXIT_USAGE: u8 = 64;
 
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+/// candle's CPU kernels split matrix products over `RAYON_NUM_THREADS` threads (all cores when
+/// unset). The networks here are small, and on a few cores a multi-threaded product contends
+/// with the environment and network threads and runs slower than a single-threaded one, so
+/// every role defaults to one tensor thread; set the variable to override.
+#[allow(unsafe_code)]
+fn default_tensor_threads() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: called first thing in `main`, before any other thread exists, so nothing
+        // can read the environment concurrently.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
+}
+
 fn main() -> ExitCode {
+    default_tensor_threads();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => {
@@ -54,6 +74,10 @@ fn main() -> ExitCode {
     };
     init_logging();
     let result = match cli.command {
+        Command::Train(args) => train::run(&args),
+        Command::Learner(args) => learner::run_learner(&args),
+        Command::Actor(args) => learner::run_actor(&args),
+        Command::Eval(args) => eval::run(&args),
         Command::Sim {
             command: SimCommand::Rollout(args),
         } => rollout::run(&args),

@@ -4,9 +4,19 @@
 //!   values.
 //! - [`SacAgent`]: networks, optimisers and the update; [`SacConfig`] documents every
 //!   hyperparameter.
+//! - [`process`]: the learner process (prefetch, training thread, publication, evaluation,
+//!   metrics, checkpoints); [`policy_service`] is its gRPC face, [`checkpoint`] its files,
+//!   [`eval`] the evaluator, [`metrics`] and [`tfevents`] its logs.
 
 pub mod adam;
+pub mod checkpoint;
+pub mod eval;
 pub mod losses;
+pub mod metrics;
+pub mod policy_service;
+pub mod process;
 pub mod sac;
+pub mod tfevents;
 
+pub use process::{LearnerConfig, LearnerError, LearnerRun, LearnerSummary, run};
 pub use sac::{AgentState, SacAgent, SacBatch, SacConfig, UpdateStats};

@@ -350,9 +350,10 @@ impl SacAgent {
         let q2_loss = losses::critic_loss(&q2, &b.actions, &y)?;
         self.critic_opt.backward_step(&(&q1_loss + &q2_loss)?)?;
 
-        // Actor, against the critics as they are now, held constant.
+        // Actor, against the critics' values from before their step, held constant: one
+        // Adam step earlier than re-evaluating them, which saves two of the eight forward
+        // passes of an update.
         let (p, lp) = losses::policy_distribution(&self.policy.logits(&b.obs).map_err(m)?)?;
-        let (q1, q2) = self.critics.forward(&b.obs).map_err(m)?;
         let q_min = if self.cfg.avg_q_actor {
             ((&q1 + &q2)? * 0.5)?.detach()
         } else {

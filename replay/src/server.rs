@@ -76,7 +76,7 @@ async fn checkpoint_now(svc: &ReplayService, why: &str) {
 
 /// Accepted connections with Nagle's algorithm off: small acks and batches go out at once
 /// instead of waiting for the peer's delayed ACK (≈ 40 ms per round trip otherwise).
-fn incoming(
+pub fn incoming(
     listener: TcpListener,
 ) -> impl tokio_stream::Stream<Item = std::io::Result<tokio::net::TcpStream>> {
     use tokio_stream::StreamExt;

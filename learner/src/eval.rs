@@ -1,0 +1,224 @@
+//! The evaluator: the greedy policy on the paper's two test paths and on a fixed set of seeded
+//! Env1/Env2 episodes, all stepped together so each step is one batched forward pass.
+
+use std::sync::Arc;
+
+use buoy_sim::{Env, EnvConfig, EpisodeMetrics, Mode};
+use serde::{Deserialize, Serialize};
+
+/// What the evaluator runs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvalConfig {
+    /// Seeded episodes of Env1 and of Env2 each.
+    pub episodes: usize,
+    /// Seed of episode k is `seed + k` (the same set every evaluation).
+    pub seed: u64,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self {
+            episodes: 10,
+            seed: 1_000_000,
+        }
+    }
+}
+
+/// Mean figures over a mode's episodes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModeScore {
+    /// Mean tracking error (mean e_t over the whole episode).
+    pub tracking_error: f64,
+    /// Mean e_t over t ≥ 21.
+    pub steady_error: f64,
+    /// Mean e_t over t ≥ 51.
+    pub settled_error: f64,
+    /// Fraction of settled steps within the hit radius.
+    pub hit_rate: f64,
+}
+
+impl ModeScore {
+    fn mean(ms: &[EpisodeMetrics]) -> Self {
+        let n = ms.len().max(1) as f64;
+        let avg = |f: fn(&EpisodeMetrics) -> f64| ms.iter().map(f).sum::<f64>() / n;
+        Self {
+            tracking_error: avg(|m| m.tracking_error),
+            steady_error: avg(|m| m.steady_error),
+            settled_error: avg(|m| m.settled_error),
+            hit_rate: avg(|m| m.hit_rate),
+        }
+    }
+}
+
+/// One evaluation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// Path tracking error on path1 (the paper's figure).
+    pub path1_error: f64,
+    /// Path tracking error on path2.
+    pub path2_error: f64,
+    /// path1 in full.
+    pub path1: ModeScore,
+    /// path2 in full.
+    pub path2: ModeScore,
+    /// Seeded Env1 episodes.
+    pub env1: ModeScore,
+    /// Seeded Env2 episodes.
+    pub env2: ModeScore,
+    /// Env1 settled error.
+    pub env1_settled_error: f64,
+    /// Env2 settled error.
+    pub env2_settled_error: f64,
+    /// Env2 hit rate.
+    pub env2_hit_rate: f64,
+    /// Per-step errors on path1 (for plots).
+    pub path1_errors: Vec<f64>,
+    /// Per-step errors on path2.
+    pub path2_errors: Vec<f64>,
+}
+
+impl EvalReport {
+    /// The larger of the two path errors (what "reaches the target" is judged on).
+    pub fn worst_path_error(&self) -> f64 {
+        self.path1_error.max(self.path2_error)
+    }
+}
+
+/// Runs the evaluation with `greedy(obs, rows)`, which maps row-major policy observations
+/// `[rows, policy_obs_dim]` to one action per row.
+pub fn evaluate<E: std::fmt::Display>(
+    env_cfg: &Arc<EnvConfig>,
+    cfg: &EvalConfig,
+    mut greedy: impl FnMut(&[f32], usize) -> Result<Vec<u32>, E>,
+) -> Result<EvalReport, String> {
+    let mut modes = vec![(Mode::Path1, 0u64), (Mode::Path2, 0)];
+    for mode in [Mode::Env1, Mode::Env2] {
+        modes.extend((0..cfg.episodes as u64).map(|k| (mode, cfg.seed + k)));
+    }
+    let mut envs = modes
+        .iter()
+        .map(|&(m, s)| Env::new(env_cfg.clone(), m, s))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| e.to_string())?;
+    let dim = env_cfg.policy_obs_dim();
+    let rows = envs.len();
+    let mut obs = vec![0.0f32; rows * dim];
+    let mut streaks = vec![0u32; rows];
+    let mut errors = vec![Vec::with_capacity(env_cfg.horizon as usize); rows];
+    for _ in 0..env_cfg.horizon {
+        for ((env, row), &streak) in envs.iter().zip(obs.chunks_mut(dim)).zip(&streaks) {
+            buoy_sim::env::write_policy_obs(env_cfg, &env.observation(), streak, row);
+        }
+        let actions = greedy(&obs, rows).map_err(|e| format!("policy failed: {e}"))?;
+        if actions.len() != rows {
+            return Err(format!(
+                "policy gave {} actions for {rows} rows",
+                actions.len()
+            ));
+        }
+        for (i, env) in envs.iter_mut().enumerate() {
+            let step = env.step(actions[i]).map_err(|e| e.to_string())?;
+            streaks[i] = step.streak;
+            errors[i].push(step.error());
+        }
+    }
+    let metrics: Vec<EpisodeMetrics> = errors
+        .iter()
+        .map(|e| EpisodeMetrics::from_errors(e, env_cfg))
+        .collect();
+    let of = |mode: Mode| -> Vec<EpisodeMetrics> {
+        modes
+            .iter()
+            .zip(&metrics)
+            .filter(|((m, _), _)| *m == mode)
+            .map(|(_, x)| *x)
+            .collect()
+    };
+    let (p1, p2, e1, e2) = (
+        ModeScore::mean(&of(Mode::Path1)),
+        ModeScore::mean(&of(Mode::Path2)),
+        ModeScore::mean(&of(Mode::Env1)),
+        ModeScore::mean(&of(Mode::Env2)),
+    );
+    Ok(EvalReport {
+        path1_error: p1.tracking_error,
+        path2_error: p2.tracking_error,
+        env1_settled_error: e1.settled_error,
+        env2_settled_error: e2.settled_error,
+        env2_hit_rate: e2.hit_rate,
+        path1: p1,
+        path2: p2,
+        env1: e1,
+        env2: e2,
+        path1_errors: errors[0].clone(),
+        path2_errors: errors[1].clone(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use buoy_sim::controllers::{Controller, GreedyController};
+
+    #[test]
+    fn a_constant_policy_scores_what_the_simulator_says() {
+        let env_cfg = Arc::new(EnvConfig::default());
+        let cfg = EvalConfig {
+            episodes: 2,
+            seed: 5,
+        };
+        let r = evaluate(&env_cfg, &cfg, |_, rows| Ok::<_, String>(vec![0; rows])).expect("eval");
+        // The same episode stepped by hand.
+        let mut env = Env::new(env_cfg.clone(), Mode::Path1, 0).expect("env");
+        let errs: Vec<f64> = (0..env_cfg.horizon)
+            .map(|_| env.step(0).expect("step").error())
+            .collect();
+        let m = EpisodeMetrics::from_errors(&errs, &env_cfg);
+        assert_eq!(r.path1_error, m.tracking_error);
+        assert_eq!(r.path1_errors, errs);
+        let mut env = Env::new(env_cfg.clone(), Mode::Env2, 6).expect("env");
+        let errs: Vec<f64> = (0..env_cfg.horizon)
+            .map(|_| env.step(0).expect("step").error())
+            .collect();
+        let m6 = EpisodeMetrics::from_errors(&errs, &env_cfg);
+        let mut env = Env::new(env_cfg.clone(), Mode::Env2, 5).expect("env");
+        let errs: Vec<f64> = (0..env_cfg.horizon)
+            .map(|_| env.step(0).expect("step").error())
+            .collect();
+        let m5 = EpisodeMetrics::from_errors(&errs, &env_cfg);
+        let want = (m5.settled_error + m6.settled_error) / 2.0;
+        assert!((r.env2_settled_error - want).abs() < 1e-15);
+        // Idle buoy: nowhere near the target.
+        assert!(r.worst_path_error() > 0.1, "{r:?}");
+    }
+
+    #[test]
+    fn the_scripted_greedy_controller_scores_well_through_the_evaluator() {
+        let env_cfg = Arc::new(EnvConfig::default());
+        let mut ctl = GreedyController::new(&env_cfg);
+        let r = evaluate(&env_cfg, &EvalConfig::default(), |obs, rows| {
+            Ok::<_, String>(
+                obs.chunks(obs.len() / rows)
+                    .map(|row| {
+                        let o: buoy_sim::Observation = std::array::from_fn(|i| f64::from(row[i]));
+                        ctl.act(&o)
+                    })
+                    .collect(),
+            )
+        })
+        .expect("eval");
+        assert!(r.worst_path_error() < 0.04, "{r:?}");
+        assert!(r.env2_hit_rate > 0.9, "{r:?}");
+    }
+
+    #[test]
+    fn a_wrong_number_of_actions_is_an_error() {
+        let env_cfg = Arc::new(EnvConfig::default());
+        let err = evaluate(&env_cfg, &EvalConfig::default(), |_, _| {
+            Ok::<_, String>(vec![0; 3])
+        })
+        .expect_err("refused");
+        assert!(err.contains("3 actions"), "{err}");
+    }
+}

@@ -1,0 +1,369 @@
+//! The learner's `Policy` service: versioned weights for actors (`Get`, `Watch`), the
+//! actors' episode reports, and the learner's status.
+//!
+//! The training thread publishes into a [`PolicyHub`]; the gRPC side only reads it, so a slow
+//! or misbehaving client never holds up training.
+
+use std::collections::VecDeque;
+use std::pin::Pin;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use buoy_proto::auth::RequireBearer;
+use buoy_proto::{FILE_DESCRIPTOR_SET, MAX_MESSAGE_BYTES, wire};
+use bytes::Bytes;
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+use tonic::service::interceptor::InterceptedService;
+use tonic::{Request, Response, Status};
+
+/// One published policy.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Published {
+    /// Version (1, 2, … across resumes).
+    pub version: u64,
+    /// Updates done when published.
+    pub updates: u64,
+    /// Safetensors bytes.
+    pub weights: Bytes,
+}
+
+/// One episode an actor reported.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReportedEpisode {
+    /// The reporting actor.
+    pub actor_id: u64,
+    /// Its statistics.
+    pub stats: wire::EpisodeStats,
+}
+
+/// The learner's status as the service reports it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StatusView {
+    /// Updates done.
+    pub updates: u64,
+    /// Temperature.
+    pub alpha: f64,
+    /// Last evaluation's path errors.
+    pub last_path_errors: Option<(f64, f64)>,
+}
+
+/// Shared between the training thread and the service.
+#[derive(Debug)]
+pub struct PolicyHub {
+    current: watch::Sender<Option<Arc<Published>>>,
+    recent: Mutex<VecDeque<ReportedEpisode>>,
+    pending: Mutex<Vec<ReportedEpisode>>,
+    env_steps: AtomicU64,
+    episodes: AtomicU64,
+    finished: AtomicBool,
+    closing: watch::Sender<bool>,
+    status: Mutex<StatusView>,
+}
+
+/// Episodes kept for the status view.
+const RECENT_EPISODES: usize = 1000;
+/// Episodes held for the training thread at most (older ones are dropped from the queue; the
+/// counters still count them).
+const PENDING_EPISODES: usize = 100_000;
+
+impl PolicyHub {
+    /// A hub with nothing published; `env_steps` and `episodes` continue a resumed run's counts.
+    pub fn new(env_steps: u64, episodes: u64) -> Arc<Self> {
+        Arc::new(Self {
+            current: watch::channel(None).0,
+            recent: Mutex::new(VecDeque::new()),
+            pending: Mutex::new(Vec::new()),
+            env_steps: AtomicU64::new(env_steps),
+            episodes: AtomicU64::new(episodes),
+            finished: AtomicBool::new(false),
+            closing: watch::channel(false).0,
+            status: Mutex::new(StatusView::default()),
+        })
+    }
+
+    /// Publishes a new policy. Versions must grow; an older or equal one is refused.
+    pub fn publish(&self, p: Published) -> Result<(), String> {
+        let mut result = Ok(());
+        self.current.send_if_modified(|cur| match cur {
+            Some(c) if c.version >= p.version => {
+                result = Err(format!(
+                    "policy version {} is not newer than {}",
+                    p.version, c.version
+                ));
+                false
+            }
+            _ => {
+                *cur = Some(Arc::new(p.clone()));
+                true
+            }
+        });
+        result
+    }
+
+    /// The newest policy.
+    pub fn current(&self) -> Option<Arc<Published>> {
+        self.current.borrow().clone()
+    }
+
+    /// Environment steps reported so far.
+    pub fn env_steps(&self) -> u64 {
+        self.env_steps.load(Ordering::Relaxed)
+    }
+
+    /// Episodes reported so far.
+    pub fn episodes(&self) -> u64 {
+        self.episodes.load(Ordering::Relaxed)
+    }
+
+    /// Takes the episodes reported since the last call.
+    pub fn take_episodes(&self) -> Vec<ReportedEpisode> {
+        self.pending
+            .lock()
+            .map(|mut p| std::mem::take(&mut *p))
+            .unwrap_or_default()
+    }
+
+    /// Updates the status view.
+    pub fn set_status(&self, s: StatusView) {
+        if let Ok(mut g) = self.status.lock() {
+            *g = s;
+        }
+    }
+
+    /// Marks training finished: reports are answered with `stop`, watches end.
+    pub fn finish(&self) {
+        self.finished.store(true, Ordering::SeqCst);
+        let _ = self.closing.send(true);
+    }
+
+    /// Whether training has finished.
+    pub fn is_finished(&self) -> bool {
+        self.finished.load(Ordering::SeqCst)
+    }
+
+    fn record(&self, report: wire::EpisodeReport) {
+        self.env_steps
+            .fetch_add(report.env_steps, Ordering::Relaxed);
+        self.episodes
+            .fetch_add(report.episodes.len() as u64, Ordering::Relaxed);
+        let eps: Vec<ReportedEpisode> = report
+            .episodes
+            .into_iter()
+            .map(|stats| ReportedEpisode {
+                actor_id: report.actor_id,
+                stats,
+            })
+            .collect();
+        if let Ok(mut r) = self.recent.lock() {
+            r.extend(eps.iter().cloned());
+            while r.len() > RECENT_EPISODES {
+                r.pop_front();
+            }
+        }
+        if let Ok(mut p) = self.pending.lock() {
+            p.extend(eps);
+            let over = p.len().saturating_sub(PENDING_EPISODES);
+            p.drain(..over);
+        }
+    }
+}
+
+fn to_wire(p: &Published) -> wire::PolicyWeights {
+    wire::PolicyWeights {
+        version: p.version,
+        safetensors: p.weights.clone(),
+        updates: p.updates,
+    }
+}
+
+/// The tonic service over a hub.
+#[derive(Clone, Debug)]
+pub struct PolicyService {
+    hub: Arc<PolicyHub>,
+    default_timeout: Duration,
+}
+
+impl PolicyService {
+    /// A service over `hub`; `Get` waits at most `default_timeout` unless the request says.
+    pub fn new(hub: Arc<PolicyHub>, default_timeout: Duration) -> Self {
+        Self {
+            hub,
+            default_timeout,
+        }
+    }
+}
+
+type WatchStream =
+    Pin<Box<dyn tokio_stream::Stream<Item = Result<wire::PolicyWeights, Status>> + Send>>;
+
+/// Episodes accepted in one report at most.
+pub const MAX_REPORT_EPISODES: usize = 100_000;
+
+fn check_stats(s: &wire::EpisodeStats) -> Result<(), Status> {
+    let vals = [
+        s.episode_return,
+        s.tracking_error,
+        s.settled_error,
+        s.hit_rate,
+    ];
+    if vals.iter().any(|v| !v.is_finite()) {
+        return Err(Status::invalid_argument(
+            "episode statistics must be finite",
+        ));
+    }
+    if !(0.0..=1.0).contains(&s.hit_rate) || s.tracking_error < 0.0 || s.settled_error < 0.0 {
+        return Err(Status::invalid_argument(
+            "hit_rate must be in [0, 1] and errors non-negative",
+        ));
+    }
+    Ok(())
+}
+
+#[tonic::async_trait]
+impl wire::policy_server::Policy for PolicyService {
+    async fn get(
+        &self,
+        req: Request<wire::GetPolicyRequest>,
+    ) -> Result<Response<wire::PolicyWeights>, Status> {
+        let req = req.into_inner();
+        let timeout = if req.timeout_ms == 0 {
+            self.default_timeout
+        } else {
+            Duration::from_millis(u64::from(req.timeout_ms))
+        };
+        let mut rx = self.hub.current.subscribe();
+        let wait = rx.wait_for(|p| {
+            p.as_ref()
+                .is_some_and(|p| p.version >= req.min_version.max(1))
+        });
+        match tokio::time::timeout(timeout, wait).await {
+            Ok(Ok(p)) => match p.as_ref() {
+                Some(p) => Ok(Response::new(to_wire(p))),
+                None => Err(Status::internal("no policy")),
+            },
+            Ok(Err(_)) => Err(Status::unavailable("learner is shutting down")),
+            Err(_) => Err(Status::deadline_exceeded(format!(
+                "no policy version >= {} within {} ms",
+                req.min_version,
+                timeout.as_millis()
+            ))),
+        }
+    }
+
+    type WatchStream = WatchStream;
+
+    async fn watch(
+        &self,
+        req: Request<wire::WatchPolicyRequest>,
+    ) -> Result<Response<Self::WatchStream>, Status> {
+        let mut after = req.into_inner().after_version;
+        let mut rx = self.hub.current.subscribe();
+        let mut closing = self.hub.closing.subscribe();
+        let (tx, out) = tokio::sync::mpsc::channel(2);
+        tokio::spawn(async move {
+            loop {
+                let next = rx.borrow_and_update().clone();
+                if let Some(p) = next
+                    && p.version > after
+                {
+                    after = p.version;
+                    if tx.send(Ok(to_wire(&p))).await.is_err() {
+                        return;
+                    }
+                }
+                if *closing.borrow() {
+                    return;
+                }
+                tokio::select! {
+                    r = rx.changed() => if r.is_err() { return },
+                    _ = closing.changed() => {},
+                    _ = tx.closed() => return,
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(out),
+        )))
+    }
+
+    async fn report_episodes(
+        &self,
+        req: Request<wire::EpisodeReport>,
+    ) -> Result<Response<wire::EpisodeReportAck>, Status> {
+        let report = req.into_inner();
+        if report.episodes.len() > MAX_REPORT_EPISODES {
+            return Err(Status::invalid_argument(format!(
+                "at most {MAX_REPORT_EPISODES} episodes per report"
+            )));
+        }
+        for s in &report.episodes {
+            check_stats(s)?;
+        }
+        self.hub.record(report);
+        Ok(Response::new(wire::EpisodeReportAck {
+            env_steps_total: self.hub.env_steps(),
+            stop: self.hub.is_finished(),
+        }))
+    }
+
+    async fn status(
+        &self,
+        _req: Request<wire::LearnerStatusRequest>,
+    ) -> Result<Response<wire::LearnerStatus>, Status> {
+        let s = self
+            .hub
+            .status
+            .lock()
+            .map(|s| s.clone())
+            .unwrap_or_default();
+        let (p1, p2) = s.last_path_errors.unwrap_or((f64::NAN, f64::NAN));
+        Ok(Response::new(wire::LearnerStatus {
+            updates: s.updates,
+            policy_version: self.hub.current().map_or(0, |p| p.version),
+            env_steps: self.hub.env_steps(),
+            episodes: self.hub.episodes(),
+            alpha: s.alpha,
+            last_path1_error: p1,
+            last_path2_error: p2,
+            finished: self.hub.is_finished(),
+        }))
+    }
+}
+
+/// Serves the policy service (with health and reflection) on `listener` until `shutdown`.
+pub async fn serve(
+    hub: Arc<PolicyHub>,
+    listener: TcpListener,
+    auth_token: Option<String>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), String> {
+    let (health, health_svc) = tonic_health::server::health_reporter();
+    health
+        .set_serving::<wire::policy_server::PolicyServer<PolicyService>>()
+        .await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()
+        .map_err(|e| format!("reflection: {e}"))?;
+    let auth = RequireBearer::new(auth_token.as_deref());
+    let svc = wire::policy_server::PolicyServer::new(PolicyService::new(
+        hub.clone(),
+        Duration::from_secs(30),
+    ))
+    .max_decoding_message_size(MAX_MESSAGE_BYTES)
+    .max_encoding_message_size(MAX_MESSAGE_BYTES);
+    tonic::transport::Server::builder()
+        .add_service(health_svc)
+        .add_service(InterceptedService::new(reflection, auth.clone()))
+        .add_service(InterceptedService::new(svc, auth))
+        .serve_with_incoming_shutdown(buoy_replay::server::incoming(listener), async move {
+            shutdown.await;
+            // Watch streams end so the graceful shutdown does not wait on them.
+            let _ = hub.closing.send(true);
+        })
+        .await
+        .map_err(|e| format!("policy server: {e}"))
+}

@@ -1,0 +1,727 @@
+//! The learner process: prefetches batches from the replay servers, trains on its own thread,
+//! publishes policies, evaluates, logs and checkpoints.
+//!
+//! ```text
+//! replay shards ──Sample streams──► prefetch task ──bounded channel──► training thread
+//!                                                                      │ SacAgent::update
+//!                       actors ◄──Watch── policy service ◄── PolicyHub ◄┘ publish / status
+//! ```
+//!
+//! tokio owns only the network edges; the training thread runs candle synchronously and never
+//! waits on a client.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use buoy_proto::Transitions;
+use buoy_replay::client::{ClientOptions, ReplayClient};
+use buoy_sim::{EnvConfig, NUM_ACTIONS};
+use candle_core::Tensor;
+use serde::{Deserialize, Serialize};
+use tokio::net::TcpListener;
+use tokio::sync::{mpsc, watch};
+
+use crate::checkpoint::{self, Checkpoint, CheckpointError, LearnerState};
+use crate::eval::{EvalConfig, EvalReport, evaluate};
+use crate::metrics::{Gauges, ScalarLog};
+use crate::policy_service::{PolicyHub, Published, StatusView};
+use crate::sac::{SacAgent, SacBatch, SacConfig};
+
+/// `[learner]`: the learner process's settings. Every field has a default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LearnerConfig {
+    /// Policy service listen address.
+    pub listen: SocketAddr,
+    /// Prometheus `/metrics` listen address; none by default.
+    pub metrics_listen: Option<SocketAddr>,
+    /// Replay shards to sample from.
+    pub replay: Vec<String>,
+    /// File holding the shared auth token (first line), used as client and server.
+    pub auth_token_file: Option<PathBuf>,
+    /// Batches fetched ahead of the training thread, per shard.
+    pub prefetch: usize,
+    /// How long one sampled batch may wait for the replay's rate limiter (ms).
+    pub sample_timeout_ms: u64,
+    /// Publish the policy every this many updates.
+    pub publish_every: u64,
+    /// Log training scalars every this many updates.
+    pub log_every: u64,
+    /// Evaluate every this many updates.
+    pub eval_every: u64,
+    /// Checkpoint every this many updates (and always at the end and on SIGINT/SIGTERM).
+    pub checkpoint_every: u64,
+    /// Checkpoints kept.
+    pub keep_checkpoints: usize,
+    /// Stop after this many updates.
+    pub max_updates: Option<u64>,
+    /// Stop once actors have reported this many environment steps.
+    pub max_env_steps: Option<u64>,
+    /// Both path errors at or below this count as "target reached" (time to target).
+    pub target_error: f64,
+    /// Stop once both path errors are at or below this.
+    pub stop_error: Option<f64>,
+    /// What the evaluator runs.
+    pub eval: EvalConfig,
+}
+
+impl Default for LearnerConfig {
+    fn default() -> Self {
+        Self {
+            listen: SocketAddr::from(([127, 0, 0, 1], 50061)),
+            metrics_listen: None,
+            replay: vec!["http://127.0.0.1:50051".into()],
+            auth_token_file: None,
+            prefetch: 16,
+            sample_timeout_ms: 1000,
+            publish_every: 20,
+            log_every: 100,
+            eval_every: 1000,
+            checkpoint_every: 10_000,
+            keep_checkpoints: 3,
+            max_updates: None,
+            max_env_steps: None,
+            target_error: 0.05,
+            stop_error: None,
+            eval: EvalConfig::default(),
+        }
+    }
+}
+
+impl LearnerConfig {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.replay.is_empty() {
+            return Err("learner.replay needs at least one endpoint".into());
+        }
+        for (name, v) in [
+            ("publish_every", self.publish_every),
+            ("log_every", self.log_every),
+            ("eval_every", self.eval_every),
+            ("checkpoint_every", self.checkpoint_every),
+            ("sample_timeout_ms", self.sample_timeout_ms),
+        ] {
+            if v == 0 {
+                return Err(format!("learner.{name} must be at least 1"));
+            }
+        }
+        if self.prefetch == 0 || self.keep_checkpoints == 0 {
+            return Err("learner.prefetch and learner.keep_checkpoints must be at least 1".into());
+        }
+        if !(self.target_error > 0.0 && self.target_error.is_finite()) {
+            return Err("learner.target_error must be positive".into());
+        }
+        if self.stop_error.is_some_and(|e| !(e > 0.0 && e.is_finite())) {
+            return Err("learner.stop_error must be positive".into());
+        }
+        Ok(())
+    }
+}
+
+/// Errors that end a learner run.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnerError {
+    /// Bad settings.
+    #[error("{0}")]
+    Config(String),
+    /// A checkpoint could not be read or written.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// The replay servers failed for good.
+    #[error("replay: {0}")]
+    Replay(String),
+    /// Training itself failed.
+    #[error("training: {0}")]
+    Train(String),
+    /// A file could not be written.
+    #[error("{0}")]
+    Io(String),
+}
+
+/// Everything a learner run needs besides its sockets.
+#[derive(Clone, Debug)]
+pub struct LearnerRun {
+    /// `[learner]`.
+    pub learner: LearnerConfig,
+    /// `[sac]`.
+    pub sac: SacConfig,
+    /// `[env]` (rewards and observation size; the evaluator's environments).
+    pub env: Arc<EnvConfig>,
+    /// The run folder (metrics, eval/, checkpoints/).
+    pub run_dir: PathBuf,
+    /// Continue from this checkpoint (or run folder).
+    pub resume: Option<PathBuf>,
+    /// The effective config as TOML, saved with every checkpoint.
+    pub config_toml: String,
+    /// Replay client settings (endpoints, auth, TLS).
+    pub replay_client: ClientOptions,
+    /// Token the policy service requires.
+    pub auth_token: Option<String>,
+}
+
+/// When the target was first reached.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TargetReached {
+    /// Training wall time.
+    pub wall_s: f64,
+    /// Environment steps.
+    pub env_steps: u64,
+    /// Updates.
+    pub updates: u64,
+}
+
+/// How a learner run ended.
+#[derive(Clone, Debug, Serialize)]
+pub struct LearnerSummary {
+    /// Why it stopped.
+    pub stop_reason: String,
+    /// Updates done (in total, across resumes).
+    pub updates: u64,
+    /// Newest policy version.
+    pub policy_version: u64,
+    /// Environment steps actors reported.
+    pub env_steps: u64,
+    /// Episodes actors reported.
+    pub episodes: u64,
+    /// Training wall time (across resumes).
+    pub wall_s: f64,
+    /// When both path errors first reached `target_error`.
+    pub target_reached: Option<TargetReached>,
+    /// The last evaluation.
+    pub final_eval: Option<EvalReport>,
+    /// The best evaluation (lowest worse-path error); its policy is `checkpoints/best`.
+    pub best_eval: Option<EvalReport>,
+    /// Update count at the best evaluation.
+    pub best_updates: Option<u64>,
+    /// The last checkpoint written.
+    pub checkpoint: Option<PathBuf>,
+}
+
+/// Serves the learner's `/metrics` until `stop`.
+async fn serve_metrics(
+    listener: TcpListener,
+    gauges: Arc<Gauges>,
+    mut stop: watch::Receiver<bool>,
+) {
+    let app = axum::Router::new().route(
+        "/metrics",
+        axum::routing::get(move || {
+            let g = gauges.clone();
+            async move { g.render() }
+        }),
+    );
+    let stopped = async move {
+        let _ = stop.wait_for(|s| *s).await;
+    };
+    if let Err(e) = axum::serve(listener, app)
+        .with_graceful_shutdown(stopped)
+        .await
+    {
+        tracing::error!(error = %e, "metrics server failed");
+    }
+}
+
+/// Resolves once `stop` is true (or its sender is gone).
+async fn stopped(stop: &mut watch::Receiver<bool>) {
+    let _ = stop.wait_for(|s| *s).await.map(|_| ());
+}
+
+/// Streams sampled batches into `tx` until `stop`, reconnecting through replay outages.
+async fn prefetch(
+    client: ReplayClient,
+    batch_size: u32,
+    per_shard: usize,
+    timeout: Duration,
+    tx: mpsc::Sender<Result<Transitions, String>>,
+    mut stop: watch::Receiver<bool>,
+) {
+    loop {
+        let mut stream = tokio::select! {
+            s = client.sample_stream(batch_size, per_shard, timeout) => match s {
+                Ok(s) => s,
+                Err(e) => { let _ = tx.send(Err(e.to_string())).await; return; }
+            },
+            _ = stopped(&mut stop) => return,
+        };
+        loop {
+            let next = tokio::select! {
+                n = stream.next() => n,
+                _ = stopped(&mut stop) => return,
+            };
+            match next {
+                Some(Ok(b)) => {
+                    if tx.send(Ok(b.transitions)).await.is_err() {
+                        return;
+                    }
+                }
+                Some(Err(e)) => match e.code() {
+                    // The rate limiter held the batch back (actors slower than training), or
+                    // the shard stayed away past the client's patience: keep asking.
+                    Some(tonic::Code::DeadlineExceeded) => break,
+                    Some(tonic::Code::Unavailable) => {
+                        tracing::warn!(error = %e, "replay unavailable; retrying");
+                        tokio::time::sleep(Duration::from_secs(1)).await;
+                        break;
+                    }
+                    _ => {
+                        let _ = tx.send(Err(e.to_string())).await;
+                        return;
+                    }
+                },
+                None => break,
+            }
+        }
+    }
+}
+
+/// Runs a learner until its budget is spent, its stop error is reached, `shutdown` resolves,
+/// or the replay fails for good. `listener` carries the policy service.
+pub async fn run(
+    run: LearnerRun,
+    listener: TcpListener,
+    metrics: Option<TcpListener>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<LearnerSummary, LearnerError> {
+    run.learner.validate().map_err(LearnerError::Config)?;
+    run.sac.validate().map_err(LearnerError::Config)?;
+    let obs_dim = run.env.policy_obs_dim();
+    let (agent, state) = match &run.resume {
+        Some(path) => {
+            let (dir, ck) = checkpoint::load(path)?;
+            let agent = SacAgent::restore(run.sac.clone(), obs_dim, NUM_ACTIONS, &ck.agent)
+                .map_err(|e| {
+                    LearnerError::Checkpoint(CheckpointError::Invalid {
+                        path: dir.clone(),
+                        reason: e.to_string(),
+                    })
+                })?;
+            tracing::info!(checkpoint = %dir.display(), updates = ck.state.updates, policy_version = ck.state.policy_version, "resuming");
+            (agent, ck.state)
+        }
+        None => {
+            let agent = SacAgent::new(run.sac.clone(), obs_dim, NUM_ACTIONS)
+                .map_err(|e| LearnerError::Train(e.to_string()))?;
+            let state = LearnerState {
+                updates: 0,
+                policy_version: 0,
+                env_steps: 0,
+                episodes: 0,
+                wall_s: 0.0,
+                best_score: None,
+                target_reached: None,
+            };
+            (agent, state)
+        }
+    };
+    std::fs::create_dir_all(&run.run_dir)
+        .map_err(|e| LearnerError::Io(format!("cannot create {}: {e}", run.run_dir.display())))?;
+    let client =
+        ReplayClient::new(&run.replay_client).map_err(|e| LearnerError::Config(e.to_string()))?;
+    let hub = PolicyHub::new(state.env_steps, state.episodes);
+    let gauges = Arc::new(Gauges::default());
+    let log = ScalarLog::open(&run.run_dir, gauges.clone())
+        .map_err(|e| LearnerError::Io(format!("cannot open the metrics files: {e}")))?;
+
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let (server_stop_tx, server_stop_rx) = watch::channel(false);
+    let server = tokio::spawn(crate::policy_service::serve(
+        hub.clone(),
+        listener,
+        run.auth_token.clone(),
+        {
+            let mut rx = server_stop_rx.clone();
+            async move {
+                let _ = rx.wait_for(|s| *s).await;
+            }
+        },
+    ));
+    let metrics_task =
+        metrics.map(|l| tokio::spawn(serve_metrics(l, gauges.clone(), server_stop_rx.clone())));
+    let (tx, rx) = mpsc::channel(run.learner.prefetch * client.shards());
+    let fetch = tokio::spawn(prefetch(
+        client,
+        run.sac.batch_size as u32,
+        run.learner.prefetch,
+        Duration::from_millis(run.learner.sample_timeout_ms),
+        tx,
+        stop_rx.clone(),
+    ));
+    tokio::spawn({
+        let stop_tx = stop_tx.clone();
+        async move {
+            shutdown.await;
+            let _ = stop_tx.send(true);
+        }
+    });
+
+    let trainer = Trainer {
+        agent,
+        state,
+        hub: hub.clone(),
+        log,
+        env: run.env.clone(),
+        cfg: run.learner.clone(),
+        run_dir: run.run_dir.clone(),
+        config_toml: run.config_toml.clone(),
+        stop: stop_rx,
+        obs_dim,
+        best_eval: None,
+        best_updates: None,
+        final_eval: None,
+        last_checkpoint: None,
+        published_at: None,
+    };
+    let result = tokio::task::spawn_blocking(move || trainer.train(rx))
+        .await
+        .map_err(|e| LearnerError::Train(format!("training thread: {e}")))?;
+    let _ = stop_tx.send(true);
+    hub.finish();
+    // Actors learn that training is over from their next report; give them a moment.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let _ = server_stop_tx.send(true);
+    let _ = fetch.await;
+    match server.await {
+        Ok(Err(e)) => tracing::error!(error = %e, "policy service failed"),
+        Err(e) => tracing::error!(error = %e, "policy service task failed"),
+        Ok(Ok(())) => {}
+    }
+    if let Some(t) = metrics_task {
+        let _ = t.await;
+    }
+    result
+}
+
+struct Trainer {
+    agent: SacAgent,
+    state: LearnerState,
+    hub: Arc<PolicyHub>,
+    log: ScalarLog,
+    env: Arc<EnvConfig>,
+    cfg: LearnerConfig,
+    run_dir: PathBuf,
+    config_toml: String,
+    stop: watch::Receiver<bool>,
+    obs_dim: usize,
+    best_eval: Option<EvalReport>,
+    best_updates: Option<u64>,
+    final_eval: Option<EvalReport>,
+    last_checkpoint: Option<PathBuf>,
+    /// Updates at the last publication.
+    published_at: Option<u64>,
+}
+
+impl Trainer {
+    fn wall_s(&self, start: Instant, base: f64) -> f64 {
+        base + start.elapsed().as_secs_f64()
+    }
+
+    fn publish(&mut self) -> Result<(), LearnerError> {
+        if self.published_at == Some(self.state.updates) {
+            return Ok(());
+        }
+        let version = self.state.policy_version + 1;
+        let bytes = self
+            .agent
+            .policy_safetensors(version)
+            .map_err(|e| LearnerError::Train(e.to_string()))?;
+        self.hub
+            .publish(Published {
+                version,
+                updates: self.state.updates,
+                weights: bytes.into(),
+            })
+            .map_err(LearnerError::Train)?;
+        self.state.policy_version = version;
+        self.published_at = Some(self.state.updates);
+        Ok(())
+    }
+
+    fn checkpoint(&mut self) -> Result<(), LearnerError> {
+        self.publish()?;
+        let agent = self
+            .agent
+            .state(self.state.policy_version)
+            .map_err(|e| LearnerError::Train(e.to_string()))?;
+        let dir = checkpoint::save(
+            &self.run_dir.join("checkpoints"),
+            &Checkpoint {
+                agent,
+                state: self.state.clone(),
+                config_toml: self.config_toml.clone(),
+            },
+            self.cfg.keep_checkpoints,
+        )?;
+        tracing::info!(checkpoint = %dir.display(), updates = self.state.updates, "checkpoint written");
+        self.last_checkpoint = Some(dir);
+        Ok(())
+    }
+
+    fn evaluate(&mut self, wall_s: f64) -> Result<EvalReport, LearnerError> {
+        let dev = self.agent.device().clone();
+        let dim = self.obs_dim;
+        let policy = self.agent.policy().clone();
+        let report = evaluate(&self.env, &self.cfg.eval, |obs, rows| {
+            let x = Tensor::from_slice(obs, (rows, dim), &dev).map_err(|e| e.to_string())?;
+            policy.greedy(&x).map_err(|e| e.to_string())
+        })
+        .map_err(LearnerError::Train)?;
+        let u = self.state.updates;
+        self.log
+            .write(
+                u,
+                wall_s,
+                &[
+                    ("eval/path1_error", report.path1_error),
+                    ("eval/path2_error", report.path2_error),
+                    ("eval/env1_tracking_error", report.env1.tracking_error),
+                    ("eval/env2_tracking_error", report.env2.tracking_error),
+                    ("eval/env1_settled_error", report.env1_settled_error),
+                    ("eval/env2_settled_error", report.env2_settled_error),
+                    ("eval/env1_hit_rate", report.env1.hit_rate),
+                    ("eval/env2_hit_rate", report.env2_hit_rate),
+                ],
+            )
+            .map_err(|e| LearnerError::Io(format!("metrics: {e}")))?;
+        let eval_dir = self.run_dir.join("eval");
+        let json = serde_json::json!({
+            "updates": u,
+            "env_steps": self.hub.env_steps(),
+            "wall_s": wall_s,
+            "policy_version": self.state.policy_version,
+            "report": &report,
+        });
+        std::fs::create_dir_all(&eval_dir)
+            .and_then(|_| {
+                std::fs::write(
+                    eval_dir.join(format!("{}.json", checkpoint::checkpoint_name(u))),
+                    serde_json::to_vec_pretty(&json).unwrap_or_default(),
+                )
+            })
+            .map_err(|e| LearnerError::Io(format!("eval report: {e}")))?;
+        let score = report.worst_path_error();
+        if self.state.target_reached.is_none() && score <= self.cfg.target_error {
+            self.state.target_reached = Some((wall_s, self.hub.env_steps(), u));
+            tracing::info!(
+                wall_s,
+                env_steps = self.hub.env_steps(),
+                updates = u,
+                path1 = report.path1_error,
+                path2 = report.path2_error,
+                "target reached"
+            );
+        }
+        if self.state.best_score.is_none_or(|b| score < b) {
+            self.state.best_score = Some(score);
+            self.publish()?;
+            let bytes = self
+                .agent
+                .policy_safetensors(self.state.policy_version)
+                .map_err(|e| LearnerError::Train(e.to_string()))?;
+            let eval = serde_json::to_vec_pretty(&json).unwrap_or_default();
+            checkpoint::write_folder(
+                &self.run_dir.join("checkpoints").join("best"),
+                &[
+                    ("policy.safetensors", &bytes),
+                    ("eval.json", &eval),
+                    ("config.toml", self.config_toml.as_bytes()),
+                ],
+            )?;
+            self.best_eval = Some(report.clone());
+            self.best_updates = Some(u);
+        }
+        self.hub.set_status(StatusView {
+            updates: u,
+            alpha: self.agent.alpha().unwrap_or(f64::NAN),
+            last_path_errors: Some((report.path1_error, report.path2_error)),
+        });
+        self.final_eval = Some(report.clone());
+        Ok(report)
+    }
+
+    fn train(
+        mut self,
+        mut rx: mpsc::Receiver<Result<Transitions, String>>,
+    ) -> Result<LearnerSummary, LearnerError> {
+        let start = Instant::now();
+        let base_wall = self.state.wall_s;
+        let dev = self.agent.device().clone();
+        self.publish()?;
+        let mut last_log = (Instant::now(), self.state.updates, self.hub.env_steps());
+        let mut waited = Duration::ZERO;
+        let mut last_stats = None;
+        let stop_reason;
+        loop {
+            if *self.stop.borrow() {
+                stop_reason = "shutdown requested".to_string();
+                break;
+            }
+            if let Some(m) = self.cfg.max_updates
+                && self.state.updates >= m
+            {
+                stop_reason = format!("max_updates {m} reached");
+                break;
+            }
+            if let Some(m) = self.cfg.max_env_steps
+                && self.hub.env_steps() >= m
+            {
+                stop_reason = format!("max_env_steps {m} reached");
+                break;
+            }
+            let t_wait = Instant::now();
+            let Some(batch) = rx.blocking_recv() else {
+                stop_reason = "shutdown requested".to_string();
+                break;
+            };
+            waited += t_wait.elapsed();
+            let b = batch.map_err(LearnerError::Replay)?;
+            if b.obs_dim != self.obs_dim {
+                return Err(LearnerError::Config(format!(
+                    "the replay holds observations of {} values, the learner's environment has {}",
+                    b.obs_dim, self.obs_dim
+                )));
+            }
+            let batch = SacBatch::from_host(
+                b.obs_dim,
+                &b.obs,
+                &b.action,
+                &b.reward,
+                &b.next_obs,
+                &b.terminated,
+                &dev,
+            )
+            .map_err(|e| LearnerError::Train(e.to_string()))?;
+            let stats = self
+                .agent
+                .update(&batch)
+                .map_err(|e| LearnerError::Train(e.to_string()))?;
+            if !(stats.q1_loss.is_finite() && stats.policy_loss.is_finite()) {
+                return Err(LearnerError::Train(format!(
+                    "losses became non-finite at update {}: {stats:?}",
+                    self.state.updates + 1
+                )));
+            }
+            last_stats = Some(stats);
+            self.state.updates += 1;
+            let u = self.state.updates;
+            if u.is_multiple_of(self.cfg.publish_every) {
+                self.publish()?;
+            }
+            if u.is_multiple_of(self.cfg.log_every) {
+                let wall = self.wall_s(start, base_wall);
+                let dt = last_log.0.elapsed().as_secs_f64().max(1e-9);
+                let env_steps = self.hub.env_steps();
+                let episodes = self.hub.take_episodes();
+                let mut values = vec![
+                    ("loss/q1", f64::from(stats.q1_loss)),
+                    ("loss/q2", f64::from(stats.q2_loss)),
+                    ("loss/policy", f64::from(stats.policy_loss)),
+                    ("loss/alpha", f64::from(stats.alpha_loss)),
+                    ("alpha", f64::from(stats.alpha)),
+                    ("entropy", f64::from(stats.entropy)),
+                    ("perf/updates_per_s", (u - last_log.1) as f64 / dt),
+                    (
+                        "perf/env_steps_per_s",
+                        env_steps.saturating_sub(last_log.2) as f64 / dt,
+                    ),
+                    ("perf/batch_wait_fraction", waited.as_secs_f64() / dt),
+                    ("progress/env_steps", env_steps as f64),
+                    ("progress/policy_version", self.state.policy_version as f64),
+                    ("progress/episodes", self.hub.episodes() as f64),
+                ];
+                if !episodes.is_empty() {
+                    let n = episodes.len() as f64;
+                    let mean = |f: fn(&crate::policy_service::ReportedEpisode) -> f64| {
+                        episodes.iter().map(f).sum::<f64>() / n
+                    };
+                    values.push(("train/episode_return", mean(|e| e.stats.episode_return)));
+                    values.push(("train/tracking_error", mean(|e| e.stats.tracking_error)));
+                    values.push(("train/settled_error", mean(|e| e.stats.settled_error)));
+                }
+                self.log
+                    .write(u, wall, &values)
+                    .map_err(|e| LearnerError::Io(format!("metrics: {e}")))?;
+                let _ = self.log.flush();
+                let last_eval = self
+                    .final_eval
+                    .as_ref()
+                    .map(|r| (r.path1_error, r.path2_error));
+                self.hub.set_status(StatusView {
+                    updates: u,
+                    alpha: f64::from(stats.alpha),
+                    last_path_errors: last_eval,
+                });
+                last_log = (Instant::now(), u, env_steps);
+                waited = Duration::ZERO;
+            }
+            if u.is_multiple_of(self.cfg.eval_every) {
+                let wall = self.wall_s(start, base_wall);
+                let r = self.evaluate(wall)?;
+                tracing::info!(
+                    updates = u,
+                    env_steps = self.hub.env_steps(),
+                    path1 = r.path1_error,
+                    path2 = r.path2_error,
+                    env2_settled = r.env2_settled_error,
+                    alpha = stats.alpha,
+                    "evaluated"
+                );
+                if let Some(e) = self.cfg.stop_error
+                    && r.worst_path_error() <= e
+                {
+                    stop_reason = format!("both path errors <= stop_error {e}");
+                    break;
+                }
+            }
+            if u.is_multiple_of(self.cfg.checkpoint_every) {
+                self.state.env_steps = self.hub.env_steps();
+                self.state.episodes = self.hub.episodes();
+                self.state.wall_s = self.wall_s(start, base_wall);
+                self.checkpoint()?;
+            }
+        }
+        let wall = self.wall_s(start, base_wall);
+        if self.state.updates > 0
+            && self.best_updates != Some(self.state.updates)
+            && self
+                .final_eval
+                .as_ref()
+                .is_none_or(|_| !self.state.updates.is_multiple_of(self.cfg.eval_every))
+        {
+            self.evaluate(wall)?;
+        }
+        self.state.env_steps = self.hub.env_steps();
+        self.state.episodes = self.hub.episodes();
+        self.state.wall_s = self.wall_s(start, base_wall);
+        self.checkpoint()?;
+        let _ = self.log.flush();
+        let _ = last_stats;
+        tracing::info!(reason = %stop_reason, updates = self.state.updates, "learner finished");
+        Ok(LearnerSummary {
+            stop_reason,
+            updates: self.state.updates,
+            policy_version: self.state.policy_version,
+            env_steps: self.state.env_steps,
+            episodes: self.state.episodes,
+            wall_s: self.state.wall_s,
+            target_reached: self
+                .state
+                .target_reached
+                .map(|(wall_s, env_steps, updates)| TargetReached {
+                    wall_s,
+                    env_steps,
+                    updates,
+                }),
+            final_eval: self.final_eval,
+            best_eval: self.best_eval,
+            best_updates: self.best_updates,
+            checkpoint: self.last_checkpoint,
+        })
+    }
+}
+
+/// Where a run's best policy is kept.
+pub fn best_policy_dir(run_dir: &Path) -> PathBuf {
+    run_dir.join("checkpoints").join("best")
+}

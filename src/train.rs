@@ -1,0 +1,450 @@
+//! `buoy train`: the embedded training job. A replay server, a learner and N actors run in
+//! this one process and talk real gRPC over loopback on ephemeral ports, exactly as separate
+//! processes would. It ends when the budget is spent or the stop error is reached, then
+//! writes `summary.json` into the run folder and prints it.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use buoy_learner::{LearnerRun, LearnerSummary};
+use buoy_proto::wire;
+use buoy_replay::client::ClientOptions;
+use buoy_replay::server::{ServerOptions, serve};
+use buoy_replay::service::{ReplayService, ServiceConfig};
+use buoy_replay::{RateLimiterConfig, ReplayTable};
+use serde_json::json;
+use tokio::sync::watch;
+
+use crate::cli::TrainArgs;
+use crate::config::{Config, Preset};
+use crate::usage;
+
+/// `YYYYmmdd-HHMMSS` in UTC.
+pub fn utc_stamp() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
+}
+
+/// A watch-based stop signal: `fut()` resolves once `fire()` was called.
+#[derive(Clone)]
+pub struct Stop(watch::Sender<bool>);
+
+impl Stop {
+    /// Not fired.
+    pub fn new() -> Self {
+        Self(watch::channel(false).0)
+    }
+
+    /// Fires it.
+    pub fn fire(&self) {
+        let _ = self.0.send(true);
+    }
+
+    /// Resolves once fired.
+    pub fn fut(&self) -> impl Future<Output = ()> + Send + 'static {
+        let mut rx = self.0.subscribe();
+        async move {
+            let _ = rx.wait_for(|s| *s).await.map(|_| ());
+        }
+    }
+}
+
+fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
+    let (mut cfg, run_dir) = match &args.resume {
+        Some(dir) => {
+            let run_dir = if dir.join("config.toml").is_file() && dir.join("checkpoints").is_dir() {
+                dir.clone()
+            } else {
+                return Err(usage(format!(
+                    "--resume {}: not a run folder (needs config.toml and checkpoints/)",
+                    dir.display()
+                )));
+            };
+            let text = std::fs::read_to_string(run_dir.join("config.toml")).with_context(|| {
+                format!("cannot read {}", run_dir.join("config.toml").display())
+            })?;
+            let cfg = Config::from_toml_over(Config::default(), &text)
+                .map_err(|e| usage(format!("{}: {e}", run_dir.join("config.toml").display())))?;
+            let cfg = match &args.config {
+                Some(p) => {
+                    let text = std::fs::read_to_string(p)
+                        .map_err(|e| usage(format!("cannot read config {}: {e}", p.display())))?;
+                    Config::from_toml_over(cfg, &text)
+                        .map_err(|e| usage(format!("config {}: {e}", p.display())))?
+                }
+                None => cfg,
+            };
+            (cfg, run_dir)
+        }
+        None => {
+            let cfg = Config::load_over(args.preset.config(), args.config.as_deref())?;
+            let env = args
+                .env
+                .map_or(cfg.actor.env.clone(), |e| e.name().to_string());
+            let preset = match args.preset {
+                Preset::Paper => "paper",
+                Preset::Default => "default",
+            };
+            let run_dir = args.run_dir.clone().unwrap_or_else(|| {
+                cfg.train
+                    .runs_dir
+                    .join(format!("{}-{env}-{preset}", utc_stamp()))
+            });
+            (cfg, run_dir)
+        }
+    };
+    if let Some(e) = args.env {
+        cfg.actor.env = e.name().into();
+    }
+    if let Some(mu) = args.mu {
+        cfg.env.mu = mu;
+    }
+    if let Some(n) = args.actors {
+        cfg.train.actors = n;
+    }
+    if let Some(n) = args.steps {
+        cfg.train.env_steps = n;
+    }
+    if let Some(s) = args.seed {
+        cfg.train.seed = s;
+    }
+    if let Some(e) = args.stop_error {
+        cfg.learner.stop_error = Some(e);
+    }
+    cfg.learner.max_env_steps = Some(cfg.train.env_steps);
+    cfg.validate()?;
+    Ok((cfg, run_dir))
+}
+
+/// The replay rate limiter that holds training to `updates_per_step`.
+pub fn train_rate_limiter(cfg: &Config) -> RateLimiterConfig {
+    let spi = cfg.train.updates_per_step * cfg.sac.batch_size as f64;
+    RateLimiterConfig {
+        min_size: cfg.train.learning_starts.max(cfg.sac.batch_size as u64),
+        samples_per_insert: Some(spi),
+        error_buffer: (spi * cfg.train.ratio_slack as f64).max(spi.max(1.0)),
+    }
+}
+
+fn fmt_err(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.4}")
+    } else {
+        "-".into()
+    }
+}
+
+/// Prints progress from the learner's `Status` until `stop`.
+async fn progress(addr: String, stop: Stop, started: Instant) {
+    let Ok(ch) = tonic::transport::Endpoint::from_shared(addr) else {
+        return;
+    };
+    let mut client = wire::policy_client::PolicyClient::new(ch.connect_lazy());
+    let tty = std::io::stderr().is_terminal();
+    let every = if tty {
+        Duration::from_secs(1)
+    } else {
+        Duration::from_secs(10)
+    };
+    let mut last: Option<(Instant, u64, u64)> = None;
+    let mut stopped = Box::pin(stop.fut());
+    loop {
+        tokio::select! {
+            _ = tokio::time::sleep(every) => {},
+            _ = &mut stopped => break,
+        }
+        let Ok(s) = client.status(wire::LearnerStatusRequest {}).await else {
+            continue;
+        };
+        let s = s.into_inner();
+        let now = Instant::now();
+        let (sps, ups) = match last {
+            Some((t, e, u)) => {
+                let dt = now.duration_since(t).as_secs_f64().max(1e-9);
+                (
+                    s.env_steps.saturating_sub(e) as f64 / dt,
+                    s.updates.saturating_sub(u) as f64 / dt,
+                )
+            }
+            None => (f64::NAN, f64::NAN),
+        };
+        last = Some((now, s.env_steps, s.updates));
+        let line = format!(
+            "[{:>6.1}s] env steps {:>8} ({:>6.0}/s)  updates {:>7} ({:>5.0}/s)  policy v{}  alpha {:.4}  path1 {}  path2 {}",
+            started.elapsed().as_secs_f64(),
+            s.env_steps,
+            sps,
+            s.updates,
+            ups,
+            s.policy_version,
+            s.alpha,
+            fmt_err(s.last_path1_error),
+            fmt_err(s.last_path2_error),
+        );
+        if tty {
+            eprint!("\r{line}\x1b[K");
+        } else {
+            eprintln!("{line}");
+        }
+    }
+    if tty {
+        eprintln!();
+    }
+}
+
+/// The summary fields of a finished run.
+pub fn summary_json(
+    cfg: &Config,
+    run_dir: &Path,
+    s: &LearnerSummary,
+    actors: &[serde_json::Value],
+) -> serde_json::Value {
+    let best = s.best_eval.as_ref().or(s.final_eval.as_ref());
+    let pick = |f: fn(&buoy_learner::eval::EvalReport) -> f64| best.map(f);
+    json!({
+        "run_dir": run_dir.display().to_string(),
+        "env": cfg.actor.env,
+        "mu": cfg.env.mu,
+        "seed": cfg.train.seed,
+        "path1_error": pick(|r| r.path1_error),
+        "path2_error": pick(|r| r.path2_error),
+        "env1_settled_error": pick(|r| r.env1_settled_error),
+        "env2_settled_error": pick(|r| r.env2_settled_error),
+        "env2_hit_rate": pick(|r| r.env2_hit_rate),
+        "env_steps": s.env_steps,
+        "updates": s.updates,
+        "wall_s": s.wall_s,
+        "policy_version": s.policy_version,
+        "target_error": cfg.learner.target_error,
+        "time_to_target_s": s.target_reached.map(|t| t.wall_s),
+        "steps_to_target": s.target_reached.map(|t| t.env_steps),
+        "updates_to_target": s.target_reached.map(|t| t.updates),
+        "best_updates": s.best_updates,
+        "best_policy": run_dir.join("checkpoints").join("best").display().to_string(),
+        "final_eval": s.final_eval.as_ref().map(|r| json!({
+            "path1_error": r.path1_error,
+            "path2_error": r.path2_error,
+            "env1_settled_error": r.env1_settled_error,
+            "env2_settled_error": r.env2_settled_error,
+            "env2_hit_rate": r.env2_hit_rate,
+        })),
+        "episodes": s.episodes,
+        "updates_per_s": s.updates as f64 / s.wall_s.max(1e-9),
+        "env_steps_per_s": s.env_steps as f64 / s.wall_s.max(1e-9),
+        "stop_reason": s.stop_reason,
+        "checkpoint": s.checkpoint.as_ref().map(|p| p.display().to_string()),
+        "actors": actors,
+    })
+}
+
+/// Runs `buoy train`.
+pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
+    let (cfg, run_dir) = resolve_config(args)?;
+    std::fs::create_dir_all(&run_dir)
+        .with_context(|| format!("cannot create {}", run_dir.display()))?;
+    let config_toml = cfg.to_toml();
+    std::fs::write(run_dir.join("config.toml"), &config_toml)
+        .with_context(|| format!("cannot write {}", run_dir.join("config.toml").display()))?;
+    tracing::info!(run_dir = %run_dir.display(), env = %cfg.actor.env, actors = cfg.train.actors, env_steps = cfg.train.env_steps, "training");
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .max_blocking_threads(cfg.train.actors + 8)
+        .thread_name("buoy-train")
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    let started = Instant::now();
+    let resume = args.resume.clone();
+    let summary = rt.block_on(train(
+        cfg.clone(),
+        run_dir.clone(),
+        config_toml,
+        resume,
+        started,
+    ))?;
+    std::fs::write(
+        run_dir.join("summary.json"),
+        serde_json::to_vec_pretty(&summary)?,
+    )
+    .with_context(|| format!("cannot write {}", run_dir.join("summary.json").display()))?;
+    if args.json {
+        println!("{summary}");
+    } else {
+        print_summary(&summary);
+    }
+    Ok(())
+}
+
+fn print_summary(s: &serde_json::Value) {
+    let f = |k: &str| {
+        s.get(k)
+            .and_then(|v| v.as_f64())
+            .map_or("-".into(), |v| format!("{v:.4}"))
+    };
+    let n = |k: &str| {
+        s.get(k)
+            .and_then(|v| v.as_u64())
+            .map_or("-".into(), |v| v.to_string())
+    };
+    println!("run folder        {}", s["run_dir"].as_str().unwrap_or(""));
+    println!(
+        "stopped because   {}",
+        s["stop_reason"].as_str().unwrap_or("")
+    );
+    println!(
+        "best policy       path1 {}  path2 {}  env1 settled {}  env2 settled {}  env2 hit rate {}",
+        f("path1_error"),
+        f("path2_error"),
+        f("env1_settled_error"),
+        f("env2_settled_error"),
+        f("env2_hit_rate")
+    );
+    println!(
+        "time to target    {} s ({} env steps, {} updates) for both path errors <= {}",
+        f("time_to_target_s"),
+        n("steps_to_target"),
+        n("updates_to_target"),
+        f("target_error")
+    );
+    println!(
+        "totals            {} env steps, {} updates, {} s, policy version {}",
+        n("env_steps"),
+        n("updates"),
+        f("wall_s"),
+        n("policy_version")
+    );
+}
+
+async fn train(
+    cfg: Config,
+    run_dir: PathBuf,
+    config_toml: String,
+    resume: Option<PathBuf>,
+    started: Instant,
+) -> anyhow::Result<serde_json::Value> {
+    let env = Arc::new(cfg.env.clone());
+    let replay_l = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+    let learner_l = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+    let replay_url = format!("http://{}", replay_l.local_addr()?);
+    let learner_url = format!("http://{}", learner_l.local_addr()?);
+
+    let mut replay_cfg = cfg.replay.clone();
+    replay_cfg.rate_limiter = train_rate_limiter(&cfg);
+    replay_cfg.capacity = replay_cfg.capacity.max(cfg.sac.batch_size);
+    let table = ReplayTable::new(
+        replay_cfg.table_config(env.policy_obs_dim(), buoy_sim::NUM_ACTIONS as u32),
+    )
+    .map_err(|e| usage(e.to_string()))?;
+    let svc = ReplayService::new(table, ServiceConfig::default());
+    let replay_stop = Stop::new();
+    let replay = tokio::spawn(serve(
+        svc,
+        replay_l,
+        ServerOptions::default(),
+        replay_stop.fut(),
+    ));
+
+    let learner_stop = Stop::new();
+    let learner = tokio::spawn(buoy_learner::run(
+        LearnerRun {
+            learner: cfg.learner.clone(),
+            sac: cfg.sac.clone(),
+            env: env.clone(),
+            run_dir: run_dir.clone(),
+            resume,
+            config_toml,
+            replay_client: ClientOptions {
+                endpoints: vec![replay_url.clone()],
+                ..ClientOptions::default()
+            },
+            auth_token: None,
+        },
+        learner_l,
+        None,
+        learner_stop.fut(),
+    ));
+
+    let actor_stop = Stop::new();
+    let mut actors = Vec::new();
+    for k in 0..cfg.train.actors {
+        let mut a = cfg.actor.clone();
+        a.actor_id = k as u64;
+        a.envs = cfg.train.envs_per_actor;
+        a.seed = cfg.train.seed;
+        a.replay = vec![replay_url.clone()];
+        a.learner = learner_url.clone();
+        a.max_env_steps = None;
+        actors.push(tokio::spawn(buoy_actor::run(
+            a,
+            env.clone(),
+            None,
+            ClientOptions {
+                endpoints: vec![replay_url.clone()],
+                ..ClientOptions::default()
+            },
+            actor_stop.fut(),
+        )));
+    }
+    let progress_stop = Stop::new();
+    let bar = tokio::spawn(progress(learner_url, progress_stop.clone(), started));
+
+    let mut learner = learner;
+    let summary = tokio::select! {
+        r = &mut learner => r,
+        _ = crate::replay::shutdown_signal() => {
+            eprintln!();
+            tracing::info!("stopping: checkpointing the learner");
+            learner_stop.fire();
+            learner.await
+        }
+    };
+    progress_stop.fire();
+    actor_stop.fire();
+    let mut actor_json = Vec::new();
+    for a in actors {
+        match tokio::time::timeout(Duration::from_secs(15), a).await {
+            Ok(Ok(Ok(s))) => actor_json.push(serde_json::to_value(&s)?),
+            Ok(Ok(Err(e))) => {
+                tracing::warn!(error = %e, "actor failed");
+                actor_json.push(json!({ "error": e.to_string() }));
+            }
+            Ok(Err(e)) => actor_json.push(json!({ "error": e.to_string() })),
+            Err(_) => actor_json.push(json!({ "error": "did not stop within 15 s" })),
+        }
+    }
+    replay_stop.fire();
+    let _ = bar.await;
+    match replay.await {
+        Ok(Err(e)) => tracing::warn!(error = %e, "replay server failed"),
+        Err(e) => tracing::warn!(error = %e, "replay task failed"),
+        Ok(Ok(())) => {}
+    }
+    let summary = summary.context("learner task")?.map_err(|e| match e {
+        buoy_learner::LearnerError::Config(m) => usage(m),
+        buoy_learner::LearnerError::Checkpoint(c) => usage(c.to_string()),
+        other => anyhow::anyhow!(other),
+    })?;
+    Ok(summary_json(&cfg, &run_dir, &summary, &actor_json))
+}

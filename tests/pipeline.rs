@@ -1,0 +1,241 @@
+//! The whole training pipeline over real gRPC on 127.0.0.1:0, with networks small enough to
+//! run in seconds: transitions reach the replay server, the learner's policy version advances,
+//! actors adopt new weights and report episodes, checkpoints are written, and a resumed
+//! learner continues from its update count and policy version.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+
+use buoy_actor::{ActorConfig, ActorSummary};
+use buoy_learner::eval::EvalConfig;
+use buoy_learner::{LearnerConfig, LearnerRun, LearnerSummary, SacConfig};
+use buoy_replay::client::{ClientOptions, ReplayClient};
+use buoy_replay::server::{ServerOptions, serve};
+use buoy_replay::service::{ReplayService, ServiceConfig};
+use buoy_replay::{RateLimiterConfig, ReplayTable, SamplerConfig, TableConfig};
+use buoy_sim::EnvConfig;
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+
+fn stop_future(rx: &watch::Receiver<bool>) -> impl Future<Output = ()> + Send + 'static {
+    let mut rx = rx.clone();
+    async move {
+        let _ = rx.wait_for(|s| *s).await.map(|_| ());
+    }
+}
+
+struct Replay {
+    url: String,
+    stop: watch::Sender<bool>,
+    task: tokio::task::JoinHandle<Result<(), buoy_replay::ReplayError>>,
+}
+
+async fn start_replay(batch: usize) -> Replay {
+    let table = ReplayTable::new(TableConfig {
+        capacity: 100_000,
+        obs_dim: buoy_sim::OBS_DIM,
+        num_actions: 5,
+        max_batch_rows: 4096,
+        sampler: SamplerConfig::Uniform,
+        rate_limiter: RateLimiterConfig {
+            min_size: 64,
+            // A quarter update per environment step.
+            samples_per_insert: Some(batch as f64 * 0.25),
+            error_buffer: batch as f64 * 0.25 * 256.0,
+        },
+        seed: 3,
+    })
+    .expect("table");
+    let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
+    let url = format!("http://{}", listener.local_addr().expect("addr"));
+    let (stop, rx) = watch::channel(false);
+    let task = tokio::spawn(serve(
+        ReplayService::new(table, ServiceConfig::default()),
+        listener,
+        ServerOptions::default(),
+        stop_future(&rx),
+    ));
+    Replay { url, stop, task }
+}
+
+fn learner_run(
+    run_dir: &Path,
+    replay: &str,
+    max_updates: u64,
+    resume: Option<PathBuf>,
+) -> LearnerRun {
+    LearnerRun {
+        learner: LearnerConfig {
+            replay: vec![replay.to_string()],
+            prefetch: 4,
+            publish_every: 10,
+            log_every: 50,
+            eval_every: 100,
+            checkpoint_every: 100,
+            keep_checkpoints: 2,
+            max_updates: Some(max_updates),
+            eval: EvalConfig {
+                episodes: 1,
+                seed: 7,
+            },
+            ..LearnerConfig::default()
+        },
+        sac: SacConfig {
+            batch_size: 32,
+            hidden: vec![32, 32],
+            lr: 1e-3,
+            ..SacConfig::default()
+        },
+        env: Arc::new(EnvConfig::default()),
+        run_dir: run_dir.to_path_buf(),
+        resume,
+        config_toml: "# test\n".into(),
+        replay_client: ClientOptions {
+            endpoints: vec![replay.to_string()],
+            ..ClientOptions::default()
+        },
+        auth_token: None,
+    }
+}
+
+async fn start_actors(
+    replay: &str,
+    learner: &str,
+    stop: &watch::Receiver<bool>,
+) -> Vec<tokio::task::JoinHandle<Result<ActorSummary, buoy_actor::ActorError>>> {
+    (0..2u64)
+        .map(|k| {
+            let cfg = ActorConfig {
+                actor_id: k,
+                envs: 4,
+                env: if k == 0 { "env2" } else { "env1" }.into(),
+                replay: vec![replay.to_string()],
+                learner: learner.to_string(),
+                insert_rows: 16,
+                report_every_ms: 100,
+                ..ActorConfig::default()
+            };
+            tokio::spawn(buoy_actor::run(
+                cfg,
+                Arc::new(EnvConfig::default()),
+                None,
+                ClientOptions {
+                    endpoints: vec![replay.to_string()],
+                    ..ClientOptions::default()
+                },
+                stop_future(stop),
+            ))
+        })
+        .collect()
+}
+
+/// One learner run with two actors; returns the learner's and the actors' summaries.
+async fn train_once(
+    replay: &Replay,
+    run_dir: &Path,
+    max_updates: u64,
+    resume: Option<PathBuf>,
+) -> (LearnerSummary, Vec<ActorSummary>) {
+    let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
+    let learner_url = format!("http://{}", listener.local_addr().expect("addr"));
+    let (_learner_stop, learner_rx) = watch::channel(false);
+    let learner = tokio::spawn(buoy_learner::run(
+        learner_run(run_dir, &replay.url, max_updates, resume),
+        listener,
+        None,
+        stop_future(&learner_rx),
+    ));
+    let (actor_stop, actor_rx) = watch::channel(false);
+    let actors = start_actors(&replay.url, &learner_url, &actor_rx).await;
+    let summary = learner.await.expect("learner task").expect("learner run");
+    let _ = actor_stop.send(true);
+    let mut out = Vec::new();
+    for a in actors {
+        out.push(a.await.expect("actor task").expect("actor run"));
+    }
+    (summary, out)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn actors_learner_and_replay_train_checkpoint_and_resume() {
+    tokio::time::timeout(Duration::from_secs(240), async {
+        let dir = std::env::temp_dir().join(format!("buoy-pipeline-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let replay = start_replay(32).await;
+
+        let (first, actors) = train_once(&replay, &dir, 300, None).await;
+        assert_eq!(first.updates, 300);
+        assert!(
+            first.stop_reason.contains("max_updates"),
+            "{}",
+            first.stop_reason
+        );
+        // Published at start, every 10 updates, and before checkpoints/best copies.
+        assert!(
+            first.policy_version >= 31,
+            "version {}",
+            first.policy_version
+        );
+        for a in &actors {
+            assert!(a.inserted > 0, "{a:?}");
+            assert!(a.policy_updates >= 2, "actor adopted new weights: {a:?}");
+            assert!(a.policy_version > 1, "{a:?}");
+        }
+        assert!(first.env_steps > 0 && first.episodes > 0, "{first:?}");
+        let eval = first.final_eval.as_ref().expect("evaluated");
+        assert!(eval.path1_error.is_finite() && eval.path2_error.is_finite());
+
+        // Transitions arrived: the replay counted what the actors had acknowledged.
+        let client = ReplayClient::new(&ClientOptions {
+            endpoints: vec![replay.url.clone()],
+            ..ClientOptions::default()
+        })
+        .expect("client");
+        let info = client.info(0).await.expect("info");
+        let acked: u64 = actors.iter().map(|a| a.inserted).sum();
+        assert!(
+            info.inserted_total >= acked && acked > 0,
+            "{info:?} vs {acked}"
+        );
+        assert!(info.sampled_total >= 300 * 32, "{info:?}");
+
+        // Checkpoints: `latest` names the final one, with the counters.
+        let ckpt = first.checkpoint.clone().expect("checkpoint written");
+        assert!(ckpt.ends_with("update-000000000300"), "{ckpt:?}");
+        let (_, saved) = buoy_learner::checkpoint::load(&dir).expect("load");
+        assert_eq!(saved.state.updates, 300);
+        assert_eq!(saved.state.policy_version, first.policy_version);
+        assert!(dir.join("checkpoints/best/policy.safetensors").is_file());
+        assert!(dir.join("metrics.csv").is_file());
+        let csv = std::fs::read_to_string(dir.join("metrics.csv")).expect("csv");
+        assert!(csv.contains(",loss/q1,") && csv.contains(",eval/path1_error,"));
+
+        // Resume: the update count and the policy version continue from the checkpoint.
+        let (second, actors) = train_once(&replay, &dir, 400, Some(dir.clone())).await;
+        assert_eq!(second.updates, 400);
+        assert!(
+            second.policy_version > first.policy_version,
+            "{} -> {}",
+            first.policy_version,
+            second.policy_version
+        );
+        assert!(
+            second.env_steps > first.env_steps,
+            "{} -> {}",
+            first.env_steps,
+            second.env_steps
+        );
+        for a in &actors {
+            assert!(a.policy_version > first.policy_version, "{a:?}");
+        }
+        let (_, saved) = buoy_learner::checkpoint::load(&dir).expect("load");
+        assert_eq!(saved.state.updates, 400);
+
+        let _ = replay.stop.send(true);
+        replay.task.await.expect("replay task").expect("replay");
+        let _ = std::fs::remove_dir_all(&dir);
+    })
+    .await
+    .expect("pipeline finished in time");
+}
