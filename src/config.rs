@@ -42,8 +42,8 @@ impl Default for TrainConfig {
         Self {
             actors: 2,
             envs_per_actor: 8,
-            env_steps: 100_000,
-            updates_per_step: 0.25,
+            env_steps: 400_000,
+            updates_per_step: 0.0625,
             learning_starts: 2000,
             ratio_slack: 4096,
             runs_dir: PathBuf::from("runs"),
@@ -108,15 +108,14 @@ impl Preset {
                 c.sac.lr = 1e-4;
                 c.sac.batch_size = 64;
                 c.sac.gamma = 0.99;
-                c.train.updates_per_step = 0.25;
             }
             Preset::Default => {
-                c.sac.lr = 3e-4;
+                c.sac.lr = 1e-3;
                 c.sac.adam_eps = 1e-4;
-                c.sac.batch_size = 128;
+                c.sac.batch_size = 64;
                 c.sac.target_entropy_ratio = 0.5;
-                c.train.updates_per_step = 0.25;
                 c.env.bonus_cap = Some(10);
+                c.learner.eval_every = 500;
             }
         }
         c

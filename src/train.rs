@@ -344,6 +344,16 @@ async fn train(
     resume: Option<PathBuf>,
     started: Instant,
 ) -> anyhow::Result<serde_json::Value> {
+    // The budget is split between the actors, so the run takes the steps it was given (the
+    // replay's rate limiter lets actors run ahead of the learner by `ratio_slack` transitions).
+    let done = match &resume {
+        Some(dir) => buoy_learner::checkpoint::load(dir)
+            .map(|(_, c)| c.state.env_steps)
+            .map_err(|e| usage(e.to_string()))?,
+        None => 0,
+    };
+    let remaining = cfg.train.env_steps.saturating_sub(done);
+    let per_actor = remaining.div_ceil(cfg.train.actors as u64);
     let env = Arc::new(cfg.env.clone());
     let replay_l = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
     let learner_l = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
@@ -373,7 +383,7 @@ async fn train(
             sac: cfg.sac.clone(),
             env: env.clone(),
             run_dir: run_dir.clone(),
-            resume,
+            resume: resume.clone(),
             config_toml,
             replay_client: ClientOptions {
                 endpoints: vec![replay_url.clone()],
@@ -395,7 +405,7 @@ async fn train(
         a.seed = cfg.train.seed;
         a.replay = vec![replay_url.clone()];
         a.learner = learner_url.clone();
-        a.max_env_steps = None;
+        a.max_env_steps = Some(per_actor);
         actors.push(tokio::spawn(buoy_actor::run(
             a,
             env.clone(),

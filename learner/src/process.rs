@@ -228,20 +228,31 @@ async fn stopped(stop: &mut watch::Receiver<bool>) {
     let _ = stop.wait_for(|s| *s).await.map(|_| ());
 }
 
+/// What the prefetch task hands the training thread.
+enum Fetched {
+    /// A sampled batch.
+    Batch(Transitions),
+    /// No batch within the sample timeout (the rate limiter is waiting for actors): the
+    /// training thread re-checks its stop conditions.
+    Idle,
+    /// The replay failed for good.
+    Failed(String),
+}
+
 /// Streams sampled batches into `tx` until `stop`, reconnecting through replay outages.
 async fn prefetch(
     client: ReplayClient,
     batch_size: u32,
     per_shard: usize,
     timeout: Duration,
-    tx: mpsc::Sender<Result<Transitions, String>>,
+    tx: mpsc::Sender<Fetched>,
     mut stop: watch::Receiver<bool>,
 ) {
     loop {
         let mut stream = tokio::select! {
             s = client.sample_stream(batch_size, per_shard, timeout) => match s {
                 Ok(s) => s,
-                Err(e) => { let _ = tx.send(Err(e.to_string())).await; return; }
+                Err(e) => { let _ = tx.send(Fetched::Failed(e.to_string())).await; return; }
             },
             _ = stopped(&mut stop) => return,
         };
@@ -252,21 +263,24 @@ async fn prefetch(
             };
             match next {
                 Some(Ok(b)) => {
-                    if tx.send(Ok(b.transitions)).await.is_err() {
+                    if tx.send(Fetched::Batch(b.transitions)).await.is_err() {
                         return;
                     }
                 }
                 Some(Err(e)) => match e.code() {
                     // The rate limiter held the batch back (actors slower than training), or
                     // the shard stayed away past the client's patience: keep asking.
-                    Some(tonic::Code::DeadlineExceeded) => break,
+                    Some(tonic::Code::DeadlineExceeded) => {
+                        let _ = tx.try_send(Fetched::Idle);
+                        break;
+                    }
                     Some(tonic::Code::Unavailable) => {
                         tracing::warn!(error = %e, "replay unavailable; retrying");
                         tokio::time::sleep(Duration::from_secs(1)).await;
                         break;
                     }
                     _ => {
-                        let _ = tx.send(Err(e.to_string())).await;
+                        let _ = tx.send(Fetched::Failed(e.to_string())).await;
                         return;
                     }
                 },
@@ -542,7 +556,7 @@ impl Trainer {
 
     fn train(
         mut self,
-        mut rx: mpsc::Receiver<Result<Transitions, String>>,
+        mut rx: mpsc::Receiver<Fetched>,
     ) -> Result<LearnerSummary, LearnerError> {
         let start = Instant::now();
         let base_wall = self.state.wall_s;
@@ -575,7 +589,11 @@ impl Trainer {
                 break;
             };
             waited += t_wait.elapsed();
-            let b = batch.map_err(LearnerError::Replay)?;
+            let b = match batch {
+                Fetched::Batch(b) => b,
+                Fetched::Idle => continue,
+                Fetched::Failed(e) => return Err(LearnerError::Replay(e)),
+            };
             if b.obs_dim != self.obs_dim {
                 return Err(LearnerError::Config(format!(
                     "the replay holds observations of {} values, the learner's environment has {}",

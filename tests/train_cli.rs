@@ -1,0 +1,153 @@
+//! `buoy train`, `buoy eval` and `--resume` as a user runs them, with networks small enough
+//! to train for a few hundred updates in seconds.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn buoy(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_buoy"))
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("the buoy binary runs")
+}
+
+fn stdout_json(out: &Output) -> Value {
+    assert!(
+        out.status.success(),
+        "failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(text.lines().last().expect("a line")).expect("the last line is JSON")
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("buoy-train-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+const TINY: &str = r#"
+[sac]
+hidden = [16, 16]
+batch_size = 16
+lr = 1e-3
+
+[train]
+envs_per_actor = 2
+learning_starts = 100
+updates_per_step = 0.5
+
+[learner]
+eval_every = 100
+checkpoint_every = 100
+log_every = 50
+
+[learner.eval]
+episodes = 1
+"#;
+
+fn s<'a>(p: &'a Path) -> &'a str {
+    p.to_str().expect("utf-8 path")
+}
+
+#[test]
+fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
+    let dir = temp_dir("run");
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(&cfg, TINY).expect("config");
+    let run = dir.join("run");
+    let first = stdout_json(&buoy(&[
+        "train",
+        "--config",
+        s(&cfg),
+        "--steps",
+        "1200",
+        "--run-dir",
+        s(&run),
+        "--json",
+    ]));
+    for key in [
+        "path1_error",
+        "path2_error",
+        "env1_settled_error",
+        "env2_settled_error",
+        "env2_hit_rate",
+        "env_steps",
+        "updates",
+        "wall_s",
+        "policy_version",
+    ] {
+        assert!(!first[key].is_null(), "summary lacks {key}: {first}");
+    }
+    assert!(first["env_steps"].as_u64().expect("steps") >= 1200, "{first}");
+    let updates = first["updates"].as_u64().expect("updates");
+    let version = first["policy_version"].as_u64().expect("version");
+    assert!(updates > 0 && version > 1, "{first}");
+    assert_eq!(first["actors"].as_array().map(Vec::len), Some(2), "{first}");
+    for f in [
+        "summary.json",
+        "config.toml",
+        "metrics.csv",
+        "checkpoints/latest",
+        "checkpoints/best/policy.safetensors",
+    ] {
+        assert!(run.join(f).is_file(), "missing {f}");
+    }
+    let events = std::fs::read_dir(&run)
+        .expect("ls")
+        .filter_map(|e| e.ok())
+        .any(|e| e.file_name().to_string_lossy().starts_with("events.out.tfevents."));
+    assert!(events, "no TensorBoard event file");
+    let saved: Value =
+        serde_json::from_slice(&std::fs::read(run.join("summary.json")).expect("read"))
+            .expect("json");
+    assert_eq!(saved["updates"], first["updates"]);
+
+    // The evaluation is deterministic: eval of the run's best policy reproduces the summary.
+    let eval = stdout_json(&buoy(&["eval", "--checkpoint", s(&run), "--json"]));
+    assert_eq!(eval["path1_error"], first["path1_error"], "{eval}");
+    assert_eq!(eval["path2_error"], first["path2_error"], "{eval}");
+
+    // Resume continues the counters and the policy versions.
+    let second = stdout_json(&buoy(&[
+        "train", "--resume", s(&run), "--steps", "2000", "--json",
+    ]));
+    assert!(second["updates"].as_u64().expect("u") > updates, "{second}");
+    assert!(second["policy_version"].as_u64().expect("v") > version, "{second}");
+    assert!(second["env_steps"].as_u64().expect("s") >= 2000, "{second}");
+
+    // A corrupted checkpoint is refused with the file named, exit code 64.
+    let latest = std::fs::read_to_string(run.join("checkpoints/latest")).expect("latest");
+    let ckpt = run.join("checkpoints").join(latest.trim());
+    std::fs::write(ckpt.join("policy.safetensors"), b"not weights").expect("corrupt");
+    let out = buoy(&["eval", "--checkpoint", s(&ckpt)]);
+    assert_eq!(out.status.code(), Some(64));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("policy.safetensors is corrupt"), "{err}");
+    let out = buoy(&["train", "--resume", s(&run), "--steps", "3000"]);
+    assert_eq!(out.status.code(), Some(64), "{}", String::from_utf8_lossy(&out.stderr));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_training_config_exits_64_before_anything_starts() {
+    let dir = temp_dir("bad");
+    let cfg = dir.join("bad.toml");
+    std::fs::write(&cfg, "[sac]\ngamma = 1.5\n").expect("config");
+    let out = buoy(&["train", "--config", s(&cfg), "--run-dir", s(&dir.join("run"))]);
+    assert_eq!(out.status.code(), Some(64));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("gamma"));
+    assert!(!dir.join("run").exists(), "nothing is created for a bad config");
+    std::fs::write(&cfg, "[learner]\nno_such_field = 1\n").expect("config");
+    let out = buoy(&["train", "--config", s(&cfg)]);
+    assert_eq!(out.status.code(), Some(64));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no_such_field"));
+    let out = buoy(&["eval", "--checkpoint", s(&dir)]);
+    assert_eq!(out.status.code(), Some(64));
+    let _ = std::fs::remove_dir_all(&dir);
+}
