@@ -51,7 +51,7 @@ log_every = 50
 episodes = 1
 "#;
 
-fn s<'a>(p: &'a Path) -> &'a str {
+fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
 
@@ -84,7 +84,10 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
     ] {
         assert!(!first[key].is_null(), "summary lacks {key}: {first}");
     }
-    assert!(first["env_steps"].as_u64().expect("steps") >= 1200, "{first}");
+    assert!(
+        first["env_steps"].as_u64().expect("steps") >= 1200,
+        "{first}"
+    );
     let updates = first["updates"].as_u64().expect("updates");
     let version = first["policy_version"].as_u64().expect("version");
     assert!(updates > 0 && version > 1, "{first}");
@@ -101,7 +104,11 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
     let events = std::fs::read_dir(&run)
         .expect("ls")
         .filter_map(|e| e.ok())
-        .any(|e| e.file_name().to_string_lossy().starts_with("events.out.tfevents."));
+        .any(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with("events.out.tfevents.")
+        });
     assert!(events, "no TensorBoard event file");
     let saved: Value =
         serde_json::from_slice(&std::fs::read(run.join("summary.json")).expect("read"))
@@ -115,10 +122,18 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
 
     // Resume continues the counters and the policy versions.
     let second = stdout_json(&buoy(&[
-        "train", "--resume", s(&run), "--steps", "2000", "--json",
+        "train",
+        "--resume",
+        s(&run),
+        "--steps",
+        "2000",
+        "--json",
     ]));
     assert!(second["updates"].as_u64().expect("u") > updates, "{second}");
-    assert!(second["policy_version"].as_u64().expect("v") > version, "{second}");
+    assert!(
+        second["policy_version"].as_u64().expect("v") > version,
+        "{second}"
+    );
     assert!(second["env_steps"].as_u64().expect("s") >= 2000, "{second}");
 
     // A corrupted checkpoint is refused with the file named, exit code 64.
@@ -130,7 +145,12 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("policy.safetensors is corrupt"), "{err}");
     let out = buoy(&["train", "--resume", s(&run), "--steps", "3000"]);
-    assert_eq!(out.status.code(), Some(64), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        out.status.code(),
+        Some(64),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -139,10 +159,19 @@ fn bad_training_config_exits_64_before_anything_starts() {
     let dir = temp_dir("bad");
     let cfg = dir.join("bad.toml");
     std::fs::write(&cfg, "[sac]\ngamma = 1.5\n").expect("config");
-    let out = buoy(&["train", "--config", s(&cfg), "--run-dir", s(&dir.join("run"))]);
+    let out = buoy(&[
+        "train",
+        "--config",
+        s(&cfg),
+        "--run-dir",
+        s(&dir.join("run")),
+    ]);
     assert_eq!(out.status.code(), Some(64));
     assert!(String::from_utf8_lossy(&out.stderr).contains("gamma"));
-    assert!(!dir.join("run").exists(), "nothing is created for a bad config");
+    assert!(
+        !dir.join("run").exists(),
+        "nothing is created for a bad config"
+    );
     std::fs::write(&cfg, "[learner]\nno_such_field = 1\n").expect("config");
     let out = buoy(&["train", "--config", s(&cfg)]);
     assert_eq!(out.status.code(), Some(64));

@@ -554,10 +554,7 @@ impl Trainer {
         Ok(report)
     }
 
-    fn train(
-        mut self,
-        mut rx: mpsc::Receiver<Fetched>,
-    ) -> Result<LearnerSummary, LearnerError> {
+    fn train(mut self, mut rx: mpsc::Receiver<Fetched>) -> Result<LearnerSummary, LearnerError> {
         let start = Instant::now();
         let base_wall = self.state.wall_s;
         let dev = self.agent.device().clone();
