@@ -13,6 +13,13 @@ use crate::config::Config;
 use crate::replay::{read_token, shutdown_signal};
 use crate::usage;
 
+/// Prints a result line; a closed stdout (the reader only wanted the ready line) is not an
+/// error worth failing a finished run for.
+fn print_line(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stdout(), "{line}");
+}
+
 fn runtime(name: &str) -> anyhow::Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -103,7 +110,7 @@ pub fn run_learner(args: &LearnerArgs) -> anyhow::Result<()> {
                 buoy_learner::LearnerError::Checkpoint(c) => usage(c.to_string()),
                 other => anyhow::anyhow!(other),
             })?;
-        println!("{}", serde_json::to_string(&summary)?);
+        print_line(&serde_json::to_string(&summary)?);
         anyhow::Ok(())
     })
 }
@@ -167,7 +174,7 @@ pub fn run_actor(args: &ActorArgs) -> anyhow::Result<()> {
                 buoy_actor::ActorError::Config(m) => usage(m),
                 other => anyhow::anyhow!(other),
             })?;
-        println!("{}", serde_json::to_string(&s)?);
+        print_line(&serde_json::to_string(&s)?);
         anyhow::Ok(())
     })
 }

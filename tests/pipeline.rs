@@ -139,15 +139,39 @@ async fn train_once(
 ) -> (LearnerSummary, Vec<ActorSummary>) {
     let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
     let learner_url = format!("http://{}", listener.local_addr().expect("addr"));
+    let metrics = TcpListener::bind("127.0.0.1:0").await.expect("bind");
+    let metrics_addr = metrics.local_addr().expect("addr");
     let (_learner_stop, learner_rx) = watch::channel(false);
     let learner = tokio::spawn(buoy_learner::run(
         learner_run(run_dir, &replay.url, max_updates, resume),
         listener,
-        None,
+        Some(metrics),
         stop_future(&learner_rx),
     ));
+    // Prometheus text appears once the first scalars are logged.
+    let scrape = tokio::spawn(async move {
+        loop {
+            if let Ok(mut conn) = tokio::net::TcpStream::connect(metrics_addr).await {
+                use tokio::io::{AsyncReadExt, AsyncWriteExt};
+                let _ = conn
+                    .write_all(b"GET /metrics HTTP/1.0\r\nHost: x\r\n\r\n")
+                    .await;
+                let mut text = String::new();
+                let _ = conn.read_to_string(&mut text).await;
+                if text.contains("buoy_learner_loss_q1 ") {
+                    return text;
+                }
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    });
     let (actor_stop, actor_rx) = watch::channel(false);
     let actors = start_actors(&replay.url, &learner_url, &actor_rx).await;
+    let text = tokio::time::timeout(Duration::from_secs(60), scrape)
+        .await
+        .expect("metrics served")
+        .expect("scrape task");
+    assert!(text.contains("# TYPE buoy_learner_alpha gauge"), "{text}");
     let summary = learner.await.expect("learner task").expect("learner run");
     let _ = actor_stop.send(true);
     let mut out = Vec::new();

@@ -132,9 +132,13 @@ impl PolicyHub {
         }
     }
 
-    /// Marks training finished: reports are answered with `stop`, watches end.
-    pub fn finish(&self) {
-        self.finished.store(true, Ordering::SeqCst);
+    /// Ends the watch streams. With `training_over`, reports are answered with `stop` so
+    /// actors finish too; without (the learner is only stopping, to be resumed), actors keep
+    /// their data and reconnect to the next learner.
+    pub fn finish(&self, training_over: bool) {
+        if training_over {
+            self.finished.store(true, Ordering::SeqCst);
+        }
         let _ = self.closing.send(true);
     }
 

@@ -390,8 +390,9 @@ pub async fn run(
     let result = tokio::task::spawn_blocking(move || trainer.train(rx))
         .await
         .map_err(|e| LearnerError::Train(format!("training thread: {e}")))?;
+    let interrupted = *stop_tx.borrow();
     let _ = stop_tx.send(true);
-    hub.finish();
+    hub.finish(!interrupted && result.is_ok());
     // Actors learn that training is over from their next report; give them a moment.
     tokio::time::sleep(Duration::from_millis(300)).await;
     let _ = server_stop_tx.send(true);
