@@ -30,6 +30,8 @@ fn median(mut xs: Vec<f64>) -> f64 {
 
 /// Runs `buoy bench learner`.
 pub fn learner(args: &BenchLearnerArgs) -> anyhow::Result<()> {
+    // As the learner's training thread runs.
+    buoy_model::flush_denormals_to_zero();
     if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 600.0) {
         return Err(usage(format!(
             "--seconds must be in (0, 600], got {}",

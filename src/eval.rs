@@ -12,6 +12,8 @@ use crate::usage;
 
 /// Runs `buoy eval`.
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
+    // Inference as the learner's evaluator runs it.
+    buoy_model::flush_denormals_to_zero();
     let files = load_policy(&args.checkpoint).map_err(|e| usage(e.to_string()))?;
     let cfg = Config::from_toml_over(Config::default(), &files.config_toml)
         .map_err(|e| usage(format!("{}/config.toml: {e}", files.dir.display())))?;

@@ -321,6 +321,7 @@ fn step_loop(
     out: mpsc::Sender<Transitions>,
     shared: Arc<Shared>,
 ) -> Result<String, ActorError> {
+    buoy_model::flush_denormals_to_zero();
     let mode = cfg.mode()?;
     let mut envs = VecEnv::new(
         env_cfg.clone(),

@@ -556,6 +556,7 @@ impl Trainer {
     }
 
     fn train(mut self, mut rx: mpsc::Receiver<Fetched>) -> Result<LearnerSummary, LearnerError> {
+        buoy_model::flush_denormals_to_zero();
         let start = Instant::now();
         let base_wall = self.state.wall_s;
         let dev = self.agent.device().clone();

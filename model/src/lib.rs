@@ -10,10 +10,12 @@
 //! Parameter names mirror the struct tree (`policy.layers.0.weight`, `q1.layers.1.bias`, …)
 //! through `VarBuilder::pp`, so files are readable from Python's `safetensors` as they are.
 
+mod denormals;
 mod mlp;
 pub mod runner;
 pub mod weights;
 
+pub use denormals::flush_denormals_to_zero;
 pub use mlp::{
     INPUT_SCALE, Mlp, MlpConfig, PolicyNet, TwinQ, default_input_scale, is_trainable,
     set_input_scale,
