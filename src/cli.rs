@@ -26,6 +26,8 @@ pub enum Command {
     Actor(Box<ActorArgs>),
     /// Evaluate a saved policy on path1, path2 and seeded Env1/Env2 episodes.
     Eval(EvalArgs),
+    /// Record a trained policy's greedy rollouts as the winch model's dataset.
+    Collect(CollectArgs),
     /// Run the simulator on its own.
     Sim {
         /// Simulator subcommand.
@@ -416,6 +418,26 @@ pub struct EvalArgs {
     /// Seeded Env1 and Env2 episodes each.
     #[arg(long)]
     pub episodes: Option<usize>,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Flags of `buoy collect`.
+#[derive(Debug, Args)]
+pub struct CollectArgs {
+    /// A run folder (its best policy), a checkpoint folder, or a `best/` folder.
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint: PathBuf,
+    /// Episodes of Env1 and of Env2 each (100 steps each; the paper: 800 + 800).
+    #[arg(long, default_value_t = 800)]
+    pub episodes: usize,
+    /// Seed of the first episode (episode k uses seed + k).
+    #[arg(long, default_value_t = 2_000_000)]
+    pub seed: u64,
+    /// Output folder (default: the run folder's dataset/, else ./dataset).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,

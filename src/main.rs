@@ -7,6 +7,7 @@ mod bench;
 mod bench_learner;
 mod bench_replay;
 mod cli;
+mod collect;
 mod config;
 mod eval;
 mod learner;
@@ -78,6 +79,7 @@ fn main() -> ExitCode {
         Command::Learner(args) => learner::run_learner(&args),
         Command::Actor(args) => learner::run_actor(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Collect(args) => collect::run(&args),
         Command::Sim {
             command: SimCommand::Rollout(args),
         } => rollout::run(&args),

@@ -120,6 +120,32 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
     assert_eq!(eval["path1_error"], first["path1_error"], "{eval}");
     assert_eq!(eval["path2_error"], first["path2_error"], "{eval}");
 
+    // The policy's rollouts become a dataset; replaying its actions reproduces every row.
+    let data = dir.join("data");
+    let c = stdout_json(&buoy(&[
+        "collect",
+        "--checkpoint",
+        s(&run),
+        "--episodes",
+        "3",
+        "--out",
+        s(&data),
+        "--json",
+    ]));
+    assert_eq!(c["sources"]["env2"]["rows"], 3 * 101, "{c}");
+    let p1 = buoy_dataset::Rollouts::read(&data.join("path1.safetensors")).expect("path1");
+    assert_eq!(p1.rows(), 101);
+    assert_eq!(p1.meta.source, "path1");
+    let mut env =
+        buoy_sim::Env::new(buoy_sim::EnvConfig::default(), buoy_sim::Mode::Path1, 0).expect("env");
+    for t in 1..p1.rows() {
+        let st = env.step(p1.action[t] as u32).expect("step");
+        let want: Vec<f32> = st.l().iter().map(|&v| v as f32).collect();
+        assert_eq!(p1.lengths(t).to_vec(), want, "row {t}");
+    }
+    let e1 = buoy_dataset::Rollouts::read(&data.join("env1.safetensors")).expect("env1");
+    assert_eq!(e1.episodes().len(), 3);
+
     // Resume continues the counters and the policy versions.
     let second = stdout_json(&buoy(&[
         "train",
