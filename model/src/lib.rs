@@ -6,6 +6,7 @@
 //! - [`TwinQ`]: observation → 5 Q-values for each of two critics.
 //! - [`weights`]: a `VarMap` ↔ safetensors bytes carrying a policy version.
 //! - [`PolicyRunner`]: inference on plain slices for actors and evaluation.
+//! - [`WinchTransformer`]: the lightweight transformer that predicts the next cable lengths.
 //!
 //! Parameter names mirror the struct tree (`policy.layers.0.weight`, `q1.layers.1.bias`, …)
 //! through `VarBuilder::pp`, so files are readable from Python's `safetensors` as they are.
@@ -14,6 +15,7 @@ mod denormals;
 mod mlp;
 pub mod runner;
 pub mod weights;
+pub mod winch;
 
 pub use denormals::flush_denormals_to_zero;
 pub use mlp::{
@@ -21,6 +23,7 @@ pub use mlp::{
     set_input_scale,
 };
 pub use runner::PolicyRunner;
+pub use winch::{WinchConfig, WinchTransformer};
 
 /// Everything the model crate can refuse.
 #[derive(Debug, thiserror::Error)]
