@@ -28,6 +28,8 @@ pub enum Command {
     Eval(EvalArgs),
     /// Record a trained policy's greedy rollouts as the winch model's dataset.
     Collect(CollectArgs),
+    /// Train the winch transformer on a collected dataset.
+    Distill(DistillArgs),
     /// Run the simulator on its own.
     Sim {
         /// Simulator subcommand.
@@ -439,6 +441,29 @@ pub struct CollectArgs {
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Flags of `buoy distill`.
+#[derive(Debug, Args)]
+pub struct DistillArgs {
+    /// The folder `buoy collect` wrote.
+    #[arg(long, value_name = "DIR")]
+    pub dataset: PathBuf,
+    /// Output folder (default: `winch/` beside the dataset folder).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Epochs at most (overrides `distill.max_epochs`).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Training windows per epoch at most (a seeded sample).
+    #[arg(long)]
+    pub windows_per_epoch: Option<usize>,
+    /// TOML file whose `[distill]` section sets the training.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Print the report as one JSON object.
     #[arg(long)]
     pub json: bool,
 }

@@ -86,6 +86,8 @@ pub struct Config {
     pub actor: ActorConfig,
     /// The embedded training job.
     pub train: TrainConfig,
+    /// Distilling the winch transformer.
+    pub distill: buoy_learner::distill::DistillConfig,
 }
 
 /// Named starting points for the config.
@@ -189,6 +191,7 @@ impl Config {
         self.learner.validate().map_err(usage)?;
         self.actor.validate().map_err(|e| usage(e.to_string()))?;
         self.train.validate().map_err(usage)?;
+        self.distill.validate().map_err(usage)?;
         Ok(())
     }
 }

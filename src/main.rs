@@ -9,6 +9,7 @@ mod bench_replay;
 mod cli;
 mod collect;
 mod config;
+mod distill;
 mod eval;
 mod learner;
 mod replay;
@@ -80,6 +81,7 @@ fn main() -> ExitCode {
         Command::Actor(args) => learner::run_actor(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Collect(args) => collect::run(&args),
+        Command::Distill(args) => distill::run(&args),
         Command::Sim {
             command: SimCommand::Rollout(args),
         } => rollout::run(&args),

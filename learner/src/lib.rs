@@ -10,6 +10,7 @@
 
 pub mod adam;
 pub mod checkpoint;
+pub mod distill;
 pub mod eval;
 pub mod losses;
 pub mod metrics;

@@ -175,13 +175,20 @@ impl WinchTransformer {
         };
         let (q, k, v) = (split(&self.q)?, split(&self.k)?, split(&self.v)?);
         let scores = (q.matmul(&k.transpose(2, 3)?.contiguous()?)? / (hd as f64).sqrt())?;
-        // Additive mask: −1e9 on future positions and on padding keys.
-        let causal: Vec<f32> = (0..t)
-            .flat_map(|i| (0..t).map(move |j| if j > i { -1e9 } else { 0.0 }))
-            .collect();
-        let causal = Tensor::from_vec(causal, (1, 1, t, t), x.device())?;
-        let pad = ((mask.to_dtype(DType::F32)? - 1.0)? * 1e9)?.reshape((b, 1, 1, t))?;
-        let scores = scores.broadcast_add(&causal)?.broadcast_add(&pad)?;
+        // One additive mask, built on the host: −1e9 on future positions and padding keys.
+        let keep = mask.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+        let mut add = vec![0.0f32; b * t * t];
+        for (bi, rows) in add.chunks_mut(t * t).enumerate() {
+            for (i, row) in rows.chunks_mut(t).enumerate() {
+                for (j, v) in row.iter_mut().enumerate() {
+                    if j > i || keep[bi * t + j] == 0.0 {
+                        *v = -1e9;
+                    }
+                }
+            }
+        }
+        let add = Tensor::from_vec(add, (b, 1, t, t), x.device())?;
+        let scores = scores.broadcast_add(&add)?;
         let att = candle_nn::ops::softmax(&scores, D::Minus1)?;
         let ctx = att
             .matmul(&v)?

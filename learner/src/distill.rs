@@ -1,0 +1,596 @@
+//! Distilling the buoy policy's rollouts into the winch transformer (behaviour cloning of the
+//! cable lengths): windows of τ steps, standardised inputs, a masked MSE on the standardised
+//! next-length change, AdamW, early stopping on the validation split, and scores beside the
+//! persistence and linear-extrapolation baselines.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use buoy_dataset::{L_DIM, Rollouts, Standardizer, TOKEN_DIM, Windows, split_episodes};
+use buoy_model::weights::{decode_tensors, encode_tensors};
+use buoy_model::{WinchConfig, WinchTransformer};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use serde::{Deserialize, Serialize};
+
+use crate::metrics::{Gauges, ScalarLog};
+
+/// `[distill]`: behaviour-cloning settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DistillConfig {
+    /// Window length τ.
+    pub tau: usize,
+    /// Windows per step (paper: 50).
+    pub batch_size: usize,
+    /// AdamW learning rate (paper: 1e-4).
+    pub lr: f64,
+    /// AdamW weight decay.
+    pub weight_decay: f64,
+    /// Epochs at most.
+    pub max_epochs: usize,
+    /// Stop after this many epochs without a better validation loss.
+    pub patience: usize,
+    /// Fraction of episodes held out for validation.
+    pub val_fraction: f64,
+    /// Training windows per epoch at most (a seeded sample; none = all).
+    pub windows_per_epoch: Option<usize>,
+    /// Seed of the split and the shuffles.
+    pub seed: u64,
+    /// Network sizes.
+    pub model: WinchConfig,
+}
+
+impl Default for DistillConfig {
+    fn default() -> Self {
+        Self {
+            tau: 50,
+            batch_size: 50,
+            lr: 1e-4,
+            weight_decay: 0.01,
+            max_epochs: 20,
+            patience: 3,
+            val_fraction: 0.1,
+            windows_per_epoch: None,
+            seed: 0,
+            model: WinchConfig::default(),
+        }
+    }
+}
+
+impl DistillConfig {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.tau == 0 || self.tau > self.model.max_len {
+            return Err(format!("distill.tau must be in 1..={}", self.model.max_len));
+        }
+        if self.batch_size == 0 || self.max_epochs == 0 {
+            return Err("distill.batch_size and max_epochs must be at least 1".into());
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite() && self.weight_decay >= 0.0) {
+            return Err("distill.lr must be positive and weight_decay non-negative".into());
+        }
+        if !(0.0..1.0).contains(&self.val_fraction) {
+            return Err("distill.val_fraction must be in [0, 1)".into());
+        }
+        if self.model.input != TOKEN_DIM || self.model.output != L_DIM {
+            return Err(format!(
+                "distill.model must take {TOKEN_DIM} inputs and give {L_DIM} outputs"
+            ));
+        }
+        self.model.validate().map_err(|e| e.to_string())
+    }
+}
+
+/// Scores on one set of transitions (every transition once, with its full window).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Scores {
+    /// Transitions scored.
+    pub transitions: usize,
+    /// MSE of l̂_{t+1} in world units.
+    pub raw_mse: f64,
+    /// MSE of the standardised Δl.
+    pub dl_mse: f64,
+    /// Persistence (l̂_{t+1} = l_t): raw MSE.
+    pub persistence_raw_mse: f64,
+    /// Persistence: standardised-Δl MSE.
+    pub persistence_dl_mse: f64,
+    /// Linear extrapolation (l̂_{t+1} = 2 l_t − l_{t−1}): raw MSE.
+    pub linear_raw_mse: f64,
+    /// Linear extrapolation: standardised-Δl MSE.
+    pub linear_dl_mse: f64,
+}
+
+/// A trained winch model with its standardisation.
+pub struct WinchModel {
+    /// The network.
+    pub net: WinchTransformer,
+    vars: VarMap,
+    /// Input-token statistics.
+    pub tokens: Standardizer,
+    /// Δl statistics.
+    pub delta: Standardizer,
+    /// Window length.
+    pub tau: usize,
+}
+
+impl std::fmt::Debug for WinchModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WinchModel")
+            .field("tau", &self.tau)
+            .finish()
+    }
+}
+
+impl WinchModel {
+    fn fresh(
+        cfg: &WinchConfig,
+        tokens: Standardizer,
+        delta: Standardizer,
+        tau: usize,
+    ) -> candle_core::Result<Self> {
+        let vars = VarMap::new();
+        let net = WinchTransformer::new(
+            cfg,
+            VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu),
+        )
+        .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+        Ok(Self {
+            net,
+            vars,
+            tokens,
+            delta,
+            tau,
+        })
+    }
+
+    /// The weights and statistics as safetensors bytes.
+    pub fn to_bytes(&self) -> Result<Vec<u8>, String> {
+        let data = self
+            .vars
+            .data()
+            .lock()
+            .map_err(|_| "poisoned".to_string())?;
+        let tensors: Vec<(String, Tensor)> = data
+            .iter()
+            .map(|(n, v)| (n.clone(), v.as_tensor().clone()))
+            .collect();
+        drop(data);
+        let meta = HashMap::from([
+            ("format".to_string(), "buoy-winch-v1".to_string()),
+            (
+                "config".to_string(),
+                serde_json::to_string(self.net.config()).map_err(|e| e.to_string())?,
+            ),
+            (
+                "tokens".to_string(),
+                serde_json::to_string(&self.tokens).map_err(|e| e.to_string())?,
+            ),
+            (
+                "delta".to_string(),
+                serde_json::to_string(&self.delta).map_err(|e| e.to_string())?,
+            ),
+            ("tau".to_string(), self.tau.to_string()),
+        ]);
+        encode_tensors(&tensors, meta).map_err(|e| e.to_string())
+    }
+
+    /// Loads bytes written by [`WinchModel::to_bytes`].
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, String> {
+        let (tensors, meta) = decode_tensors(bytes, &Device::Cpu).map_err(|e| e.to_string())?;
+        if meta.get("format").map(String::as_str) != Some("buoy-winch-v1") {
+            return Err("not buoy-winch-v1 weights".into());
+        }
+        let get = |k: &str| meta.get(k).ok_or_else(|| format!("winch weights lack {k}"));
+        let cfg: WinchConfig = serde_json::from_str(get("config")?).map_err(|e| e.to_string())?;
+        let tokens: Standardizer =
+            serde_json::from_str(get("tokens")?).map_err(|e| e.to_string())?;
+        let delta: Standardizer = serde_json::from_str(get("delta")?).map_err(|e| e.to_string())?;
+        let tau: usize = get("tau")?.parse().map_err(|_| "bad tau".to_string())?;
+        let m = Self::fresh(&cfg, tokens, delta, tau).map_err(|e| e.to_string())?;
+        let data = m.vars.data().lock().map_err(|_| "poisoned".to_string())?;
+        for (name, var) in data.iter() {
+            let t = tensors
+                .get(name)
+                .ok_or_else(|| format!("winch weights lack {name}"))?;
+            if t.dims() != var.dims() {
+                return Err(format!(
+                    "{name}: shape {:?}, expected {:?}",
+                    t.dims(),
+                    var.dims()
+                ));
+            }
+            var.set(t).map_err(|e| e.to_string())?;
+        }
+        drop(data);
+        Ok(m)
+    }
+
+    /// Predicted l_{t+1} after the last row of `history` (rows of [u_t, l_t], oldest first;
+    /// the last `tau` are used).
+    pub fn predict_next(&self, history: &[[f32; TOKEN_DIM]]) -> Result<[f32; L_DIM], String> {
+        let last = history.last().ok_or("empty history")?;
+        let from = history.len().saturating_sub(self.tau);
+        let rows = &history[from..];
+        let t = rows.len();
+        let mut x = Vec::with_capacity(t * TOKEN_DIM);
+        for r in rows {
+            let mut v = *r;
+            self.tokens.apply(&mut v);
+            x.extend_from_slice(&v);
+        }
+        let xt = Tensor::from_vec(x, (1, t, TOKEN_DIM), &Device::Cpu).map_err(|e| e.to_string())?;
+        let mask = Tensor::ones((1, t), DType::F32, &Device::Cpu).map_err(|e| e.to_string())?;
+        let out = self.net.forward(&xt, &mask).map_err(|e| e.to_string())?;
+        let v: Vec<f32> = out
+            .narrow(1, t - 1, 1)
+            .and_then(|o| o.flatten_all())
+            .and_then(|o| o.to_vec1())
+            .map_err(|e| e.to_string())?;
+        let mut dl = [v[0], v[1], v[2]];
+        self.delta.invert(&mut dl);
+        Ok(std::array::from_fn(|i| last[TOKEN_DIM - L_DIM + i] + dl[i]))
+    }
+}
+
+/// A batch of windows as tensors.
+struct Batch {
+    x: Tensor,
+    mask: Tensor,
+    y: Tensor,
+}
+
+fn batch(
+    data: &Rollouts,
+    windows: &[buoy_dataset::Window],
+    m: &WinchModel,
+) -> candle_core::Result<Batch> {
+    let (b, t) = (windows.len(), m.tau);
+    let mut x = vec![0.0f32; b * t * TOKEN_DIM];
+    let mut mask = vec![0.0f32; b * t];
+    let mut y = vec![0.0f32; b * t * L_DIM];
+    for (i, w) in windows.iter().enumerate() {
+        for (k, r) in w.rows.iter().enumerate() {
+            let Some(r) = *r else { continue };
+            let mut tok = data.token(r);
+            m.tokens.apply(&mut tok);
+            x[(i * t + k) * TOKEN_DIM..(i * t + k + 1) * TOKEN_DIM].copy_from_slice(&tok);
+            let (l0, l1) = (data.lengths(r), data.lengths(r + 1));
+            let mut d: [f32; L_DIM] = std::array::from_fn(|j| l1[j] - l0[j]);
+            m.delta.apply(&mut d);
+            y[(i * t + k) * L_DIM..(i * t + k + 1) * L_DIM].copy_from_slice(&d);
+            mask[i * t + k] = 1.0;
+        }
+    }
+    let dev = Device::Cpu;
+    Ok(Batch {
+        x: Tensor::from_vec(x, (b, t, TOKEN_DIM), &dev)?,
+        mask: Tensor::from_vec(mask, (b, t), &dev)?,
+        y: Tensor::from_vec(y, (b, t, L_DIM), &dev)?,
+    })
+}
+
+fn masked_mse(pred: &Tensor, b: &Batch) -> candle_core::Result<Tensor> {
+    let err = (pred - &b.y)?.sqr()?.sum_keepdim(2)?.squeeze(2)?;
+    let n = b.mask.sum_all()?.to_scalar::<f32>()?.max(1.0);
+    (err * &b.mask)?.sum_all()? / f64::from(n * L_DIM as f32)
+}
+
+/// Scores `windows` of `data` (the last position of each window is its transition).
+pub fn score(data: &Rollouts, windows: &Windows, m: &WinchModel) -> Result<Scores, String> {
+    let mut s = Scores::default();
+    let mut acc = [0.0f64; 6];
+    for chunk in windows.windows.chunks(256) {
+        let b = batch(data, chunk, m).map_err(|e| e.to_string())?;
+        let pred = m.net.forward(&b.x, &b.mask).map_err(|e| e.to_string())?;
+        let t = m.tau;
+        let last: Vec<f32> = pred
+            .narrow(1, t - 1, 1)
+            .and_then(|p| p.flatten_all())
+            .and_then(|p| p.to_vec1())
+            .map_err(|e| e.to_string())?;
+        for (i, w) in chunk.iter().enumerate() {
+            let Some(r) = w.rows[t - 1] else { continue };
+            let (l0, l1) = (data.lengths(r), data.lengths(r + 1));
+            // The row before (none at an episode's first row: extrapolation is persistence).
+            let prev = match (t >= 2).then(|| w.rows[t - 2]).flatten() {
+                Some(p) => data.lengths(p),
+                None => l0,
+            };
+            let mut dl_true: [f32; L_DIM] = std::array::from_fn(|j| l1[j] - l0[j]);
+            let dl_pred: [f32; L_DIM] = std::array::from_fn(|j| last[i * L_DIM + j]);
+            let mut dl_lin: [f32; L_DIM] = std::array::from_fn(|j| l0[j] - prev[j]);
+            let mut raw_pred = dl_pred;
+            m.delta.invert(&mut raw_pred);
+            m.delta.apply(&mut dl_true);
+            let mut dl_zero = [0.0f32; L_DIM];
+            m.delta.apply(&mut dl_zero);
+            let raw_lin = dl_lin;
+            m.delta.apply(&mut dl_lin);
+            for j in 0..L_DIM {
+                let truth = f64::from(l1[j]);
+                let sq = |v: f64| v * v;
+                acc[0] += sq(f64::from(l0[j] + raw_pred[j]) - truth);
+                acc[1] += sq(f64::from(dl_pred[j] - dl_true[j]));
+                acc[2] += sq(f64::from(l0[j]) - truth);
+                acc[3] += sq(f64::from(dl_zero[j] - dl_true[j]));
+                acc[4] += sq(f64::from(l0[j] + raw_lin[j]) - truth);
+                acc[5] += sq(f64::from(dl_lin[j] - dl_true[j]));
+            }
+            s.transitions += 1;
+        }
+    }
+    let n = (s.transitions * L_DIM).max(1) as f64;
+    s.raw_mse = acc[0] / n;
+    s.dl_mse = acc[1] / n;
+    s.persistence_raw_mse = acc[2] / n;
+    s.persistence_dl_mse = acc[3] / n;
+    s.linear_raw_mse = acc[4] / n;
+    s.linear_dl_mse = acc[5] / n;
+    Ok(s)
+}
+
+/// The outcome of a distillation.
+#[derive(Clone, Debug, Serialize)]
+pub struct DistillReport {
+    /// Epochs run.
+    pub epochs: usize,
+    /// The epoch whose weights were kept (best validation loss).
+    pub best_epoch: usize,
+    /// (epoch, mean training loss, validation loss) per epoch.
+    pub curve: Vec<(usize, f64, f64)>,
+    /// Scores on the training split.
+    pub train: Scores,
+    /// Scores on the validation split.
+    pub val: Scores,
+    /// Scores on each held-out source (the unfamiliar paths).
+    pub heldout: HashMap<String, Scores>,
+    /// Training wall time.
+    pub wall_s: f64,
+    /// Training windows per second.
+    pub windows_per_s: f64,
+    /// The saved model.
+    pub model_path: PathBuf,
+}
+
+/// Trains on `train_sets` (their episodes split into training and validation), scores on
+/// `heldout`, writes `out/model.safetensors`, `out/report.json`, `out/metrics.csv` and event
+/// files, and calls `progress(epoch, train_loss, val_loss)` after every epoch.
+pub fn distill(
+    cfg: &DistillConfig,
+    train_sets: &[Rollouts],
+    heldout: &[Rollouts],
+    out: &Path,
+    mut progress: impl FnMut(usize, f64, f64),
+) -> Result<DistillReport, String> {
+    cfg.validate()?;
+    let data = merge(train_sets)?;
+    let n_eps = data.episodes().len();
+    let (train_eps, val_eps) = split_episodes(n_eps, cfg.val_fraction, cfg.seed);
+    let mut train_w = Windows::new(&data, &train_eps, cfg.tau);
+    let val_w = Windows::new(&data, &val_eps, cfg.tau);
+    if train_w.windows.is_empty() {
+        return Err("the dataset has no training transitions".into());
+    }
+    // Statistics from training rows only.
+    let eps = data.episodes();
+    let train_rows: Vec<usize> = train_eps
+        .iter()
+        .flat_map(|&e| eps[e].0..eps[e].0 + eps[e].1)
+        .collect();
+    let toks: Vec<[f32; TOKEN_DIM]> = train_rows.iter().map(|&r| data.token(r)).collect();
+    let tokens = Standardizer::fit(TOKEN_DIM, toks.iter().map(|t| &t[..]));
+    let deltas: Vec<[f32; L_DIM]> = train_rows
+        .iter()
+        .filter(|&&r| r + 1 < data.rows() && data.episode[r + 1] == data.episode[r])
+        .map(|&r| {
+            let (a, b) = (data.lengths(r), data.lengths(r + 1));
+            std::array::from_fn(|j| b[j] - a[j])
+        })
+        .collect();
+    let delta = Standardizer::fit(L_DIM, deltas.iter().map(|d| &d[..]));
+    let m = WinchModel::fresh(&cfg.model, tokens, delta, cfg.tau).map_err(|e| e.to_string())?;
+    let mut opt = AdamW::new(
+        m.vars.all_vars(),
+        ParamsAdamW {
+            lr: cfg.lr,
+            weight_decay: cfg.weight_decay,
+            ..ParamsAdamW::default()
+        },
+    )
+    .map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let mut log = ScalarLog::open(out, Arc::new(Gauges::default())).map_err(|e| e.to_string())?;
+    let val_loss = |m: &WinchModel| -> Result<f64, String> {
+        let (mut sum, mut n) = (0.0, 0usize);
+        for chunk in val_w.windows.chunks(256) {
+            let b = batch(&data, chunk, m).map_err(|e| e.to_string())?;
+            let p = m.net.forward(&b.x, &b.mask).map_err(|e| e.to_string())?;
+            let l: f32 = masked_mse(&p, &b)
+                .and_then(|l| l.to_scalar())
+                .map_err(|e| e.to_string())?;
+            sum += f64::from(l) * chunk.len() as f64;
+            n += chunk.len();
+        }
+        Ok(if n == 0 { f64::NAN } else { sum / n as f64 })
+    };
+    let start = Instant::now();
+    let (mut best, mut best_epoch, mut best_bytes) = (f64::INFINITY, 0, m.to_bytes()?);
+    let mut curve = Vec::new();
+    let mut trained = 0usize;
+    let mut step = 0u64;
+    for epoch in 1..=cfg.max_epochs {
+        train_w.shuffle(cfg.seed.wrapping_add(epoch as u64));
+        let take = cfg
+            .windows_per_epoch
+            .unwrap_or(usize::MAX)
+            .min(train_w.windows.len());
+        let (mut sum, mut n) = (0.0, 0usize);
+        for chunk in train_w.windows[..take].chunks(cfg.batch_size) {
+            let b = batch(&data, chunk, &m).map_err(|e| e.to_string())?;
+            let p = m.net.forward(&b.x, &b.mask).map_err(|e| e.to_string())?;
+            let loss = masked_mse(&p, &b).map_err(|e| e.to_string())?;
+            opt.backward_step(&loss).map_err(|e| e.to_string())?;
+            let l: f32 = loss.to_scalar().map_err(|e| e.to_string())?;
+            if !l.is_finite() {
+                return Err(format!("training loss became {l} in epoch {epoch}"));
+            }
+            sum += f64::from(l);
+            n += 1;
+            step += 1;
+            trained += chunk.len();
+        }
+        let train_loss = sum / n.max(1) as f64;
+        let vl = if val_w.windows.is_empty() {
+            train_loss
+        } else {
+            val_loss(&m)?
+        };
+        curve.push((epoch, train_loss, vl));
+        let wall = start.elapsed().as_secs_f64();
+        log.write(
+            step,
+            wall,
+            &[("distill/train_loss", train_loss), ("distill/val_loss", vl)],
+        )
+        .map_err(|e| e.to_string())?;
+        let _ = log.flush();
+        progress(epoch, train_loss, vl);
+        if vl < best {
+            best = vl;
+            best_epoch = epoch;
+            best_bytes = m.to_bytes()?;
+        } else if epoch - best_epoch >= cfg.patience {
+            break;
+        }
+    }
+    let wall_s = start.elapsed().as_secs_f64();
+    let m = WinchModel::from_bytes(&best_bytes)?;
+    let model_path = out.join("model.safetensors");
+    std::fs::write(&model_path, &best_bytes)
+        .map_err(|e| format!("{}: {e}", model_path.display()))?;
+    let mut report = DistillReport {
+        epochs: curve.len(),
+        best_epoch,
+        curve,
+        train: score(&data, &Windows::new(&data, &train_eps, cfg.tau), &m)?,
+        val: score(&data, &val_w, &m)?,
+        heldout: HashMap::new(),
+        wall_s,
+        windows_per_s: trained as f64 / wall_s.max(1e-9),
+        model_path,
+    };
+    for h in heldout {
+        let all: Vec<usize> = (0..h.episodes().len()).collect();
+        report.heldout.insert(
+            h.meta.source.clone(),
+            score(h, &Windows::new(h, &all, cfg.tau), &m)?,
+        );
+    }
+    std::fs::write(
+        out.join("report.json"),
+        serde_json::to_vec_pretty(&report).map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| format!("cannot write the report: {e}"))?;
+    Ok(report)
+}
+
+/// Concatenates rollouts, renumbering episodes so they stay distinct.
+fn merge(sets: &[Rollouts]) -> Result<Rollouts, String> {
+    let first = sets.first().ok_or("no training data")?;
+    let mut all = Rollouts::new(first.meta.clone());
+    let mut base = 0i32;
+    for s in sets {
+        let n_eps = s.episodes().len() as i32;
+        let eps = s.episodes();
+        for (k, &(start, len)) in eps.iter().enumerate() {
+            for r in start..start + len {
+                all.u.extend_from_slice(&s.u[r * 12..(r + 1) * 12]);
+                all.l.extend_from_slice(&s.l[r * L_DIM..(r + 1) * L_DIM]);
+                all.action.push(s.action[r]);
+                all.episode.push(base + k as i32);
+                all.step.push(s.step[r]);
+            }
+        }
+        base += n_eps;
+    }
+    all.validate()?;
+    Ok(all)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use buoy_dataset::Meta;
+
+    /// Episodes whose lengths follow l_{t+1} = l_t + 0.05·u_0(t): predictable from the token,
+    /// invisible to persistence.
+    fn synthetic(episodes: usize, source: &str) -> Rollouts {
+        let mut r = Rollouts::new(Meta {
+            source: source.into(),
+            env_config: String::new(),
+            policy_checkpoint: String::new(),
+            policy_version: 1,
+            seed: 0,
+        });
+        for e in 0..episodes {
+            let mut l = [1.0f64, 2.0, 3.0];
+            for t in 0..20 {
+                let drive = ((e * 7 + t * 3) as f64 * 0.7).sin();
+                let u: [f64; 12] =
+                    std::array::from_fn(|i| if i == 0 { drive } else { 0.1 * i as f64 });
+                r.push(&u, &l, if t == 0 { -1 } else { 1 }, e as i32, t as i32);
+                for v in &mut l {
+                    *v += 0.05 * drive;
+                }
+            }
+        }
+        r
+    }
+
+    #[test]
+    fn distillation_learns_what_persistence_cannot_and_saves_a_loadable_model() {
+        let out = std::env::temp_dir().join(format!("buoy-distill-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let cfg = DistillConfig {
+            tau: 8,
+            batch_size: 16,
+            lr: 3e-3,
+            max_epochs: 15,
+            patience: 15,
+            model: WinchConfig {
+                max_len: 8,
+                ..WinchConfig::default()
+            },
+            ..DistillConfig::default()
+        };
+        let report = distill(
+            &cfg,
+            &[synthetic(30, "env2")],
+            &[synthetic(2, "path1")],
+            &out,
+            |_, _, _| {},
+        )
+        .expect("distill");
+        let first = report.curve[0].1;
+        let last = report.curve.last().map_or(f64::NAN, |c| c.1);
+        assert!(last < first * 0.5, "training loss {first} -> {last}");
+        let held = report.heldout["path1"];
+        assert!(held.dl_mse < 0.5 * held.persistence_dl_mse, "{held:?}");
+        assert!(held.raw_mse < held.persistence_raw_mse, "{held:?}");
+        // The saved model reloads and predicts what the report scored.
+        let m = WinchModel::from_bytes(&std::fs::read(&report.model_path).expect("read"))
+            .expect("load");
+        let data = synthetic(1, "x");
+        let hist: Vec<[f32; TOKEN_DIM]> = (0..5).map(|r| data.token(r)).collect();
+        let next = m.predict_next(&hist).expect("predict");
+        let truth = data.lengths(5);
+        for j in 0..L_DIM {
+            assert!((next[j] - truth[j]).abs() < 0.05, "{next:?} vs {truth:?}");
+        }
+        assert!(out.join("report.json").is_file() && out.join("metrics.csv").is_file());
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}
