@@ -36,6 +36,9 @@ pub struct SacConfig {
     /// Clip each network's global gradient norm to this (none: no clipping).
     pub max_grad_norm: Option<f64>,
     /// Scale velocities by 1/v_max at the networks' input (see `buoy_model::default_input_scale`).
+    /// Off by default: in Env1 the robot never moves, so the amplified robot-velocity inputs
+    /// reach untrained weights on the paths (π₁ reached ≤ 0.05 in 1 of 3 runs with it, 2 of 2
+    /// without), and π₂ learns as fast without it.
     pub scale_inputs: bool,
     /// "Revisiting Discrete SAC": the actor maximises the mean of the twin Q instead of the min.
     pub avg_q_actor: bool,
@@ -97,7 +100,7 @@ impl Default for SacConfig {
             autotune_alpha: true,
             hidden: vec![256, 256],
             max_grad_norm: None,
-            scale_inputs: true,
+            scale_inputs: false,
             avg_q_actor: false,
         }
     }

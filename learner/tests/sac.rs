@@ -119,7 +119,11 @@ fn updates_learn_the_rewards_and_the_best_actions() {
 
 #[test]
 fn the_input_scale_is_fixed_and_saved_with_the_policy() {
-    let mut agent = SacAgent::new(small(), 3, 5).expect("agent");
+    let cfg = SacConfig {
+        scale_inputs: true,
+        ..small()
+    };
+    let mut agent = SacAgent::new(cfg, 3, 5).expect("agent");
     agent.update(&bandit_batch()).expect("update");
     let bytes = agent.policy_safetensors(7).expect("bytes");
     let w = buoy_model::weights::from_safetensors(&bytes, &Device::Cpu).expect("decode");
