@@ -37,7 +37,7 @@ pub struct SacConfig {
     pub max_grad_norm: Option<f64>,
     /// Scale velocities by 1/v_max at the networks' input (see `buoy_model::default_input_scale`).
     /// Off by default: in Env1 the robot never moves, so the amplified robot-velocity inputs
-    /// reach untrained weights on the paths (π₁ reached ≤ 0.05 in 1 of 3 runs with it, 2 of 2
+    /// reach untrained weights on the paths (π₁ reached ≤ 0.05 in 1 of 3 runs with it, 3 of 3
     /// without), and π₂ learns as fast without it.
     pub scale_inputs: bool,
     /// "Revisiting Discrete SAC": the actor maximises the mean of the twin Q instead of the min.
