@@ -6,13 +6,10 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use buoy_dataset::{Meta, Rollouts};
-use buoy_learner::checkpoint::load_policy;
 use buoy_model::PolicyRunner;
 use buoy_sim::{Env, EnvConfig, Mode};
 
 use crate::cli::CollectArgs;
-use crate::config::Config;
-use crate::usage;
 
 /// One recorded state: u_t, l_t and the action that led to it.
 type Row = ([f64; 12], [f64; 3], i32);
@@ -85,19 +82,9 @@ fn default_out(checkpoint: &Path) -> PathBuf {
 /// Runs `buoy collect`.
 pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
     buoy_model::flush_denormals_to_zero();
-    let files = load_policy(&args.checkpoint).map_err(|e| usage(e.to_string()))?;
-    let cfg = Config::from_toml_over(Config::default(), &files.config_toml)
-        .map_err(|e| usage(format!("{}/config.toml: {e}", files.dir.display())))?;
-    let runner = PolicyRunner::from_bytes(&files.policy)
-        .map_err(|e| usage(format!("{}: {e}", files.dir.display())))?;
-    let env = Arc::new(cfg.env.clone());
-    if runner.config().input != env.policy_obs_dim() {
-        return Err(usage(format!(
-            "the policy takes {} inputs but its config's environment gives {}",
-            runner.config().input,
-            env.policy_obs_dim()
-        )));
-    }
+    let crate::eval::SavedPolicy {
+        files, runner, env, ..
+    } = crate::eval::SavedPolicy::load(&args.checkpoint)?;
     let out = args
         .out
         .clone()

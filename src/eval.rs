@@ -2,31 +2,64 @@
 
 use std::sync::Arc;
 
-use buoy_learner::checkpoint::load_policy;
+use std::path::Path;
+
+use buoy_learner::checkpoint::{PolicyFiles, load_policy};
 use buoy_learner::eval::{EvalConfig, evaluate};
 use buoy_model::PolicyRunner;
+use buoy_sim::EnvConfig;
 
 use crate::cli::EvalArgs;
 use crate::config::Config;
 use crate::usage;
 
+/// A saved policy ready to run: its files, the run's config, the network and environment.
+pub struct SavedPolicy {
+    /// What was read.
+    pub files: PolicyFiles,
+    /// The run's config.
+    pub cfg: Config,
+    /// The policy network.
+    pub runner: PolicyRunner,
+    /// The environment it was trained for.
+    pub env: Arc<EnvConfig>,
+}
+
+impl SavedPolicy {
+    /// Loads the policy `path` names (see `load_policy`); every problem is a usage error.
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let files = load_policy(path).map_err(|e| usage(e.to_string()))?;
+        let cfg = Config::from_toml_over(Config::default(), &files.config_toml)
+            .map_err(|e| usage(format!("{}/config.toml: {e}", files.dir.display())))?;
+        let runner = PolicyRunner::from_bytes(&files.policy)
+            .map_err(|e| usage(format!("{}: {e}", files.dir.display())))?;
+        let env = Arc::new(cfg.env.clone());
+        if runner.config().input != env.policy_obs_dim() {
+            return Err(usage(format!(
+                "the policy takes {} inputs but its config's environment gives {}",
+                runner.config().input,
+                env.policy_obs_dim()
+            )));
+        }
+        Ok(Self {
+            files,
+            cfg,
+            runner,
+            env,
+        })
+    }
+}
+
 /// Runs `buoy eval`.
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     // Inference as the learner's evaluator runs it.
     buoy_model::flush_denormals_to_zero();
-    let files = load_policy(&args.checkpoint).map_err(|e| usage(e.to_string()))?;
-    let cfg = Config::from_toml_over(Config::default(), &files.config_toml)
-        .map_err(|e| usage(format!("{}/config.toml: {e}", files.dir.display())))?;
-    let runner = PolicyRunner::from_bytes(&files.policy)
-        .map_err(|e| usage(format!("{}: {e}", files.dir.display())))?;
-    let env = Arc::new(cfg.env.clone());
-    if runner.config().input != env.policy_obs_dim() {
-        return Err(usage(format!(
-            "the policy takes {} inputs but its config's environment gives {}",
-            runner.config().input,
-            env.policy_obs_dim()
-        )));
-    }
+    let SavedPolicy {
+        files,
+        cfg,
+        runner,
+        env,
+    } = SavedPolicy::load(&args.checkpoint)?;
     let mut eval = cfg.learner.eval.clone();
     if let Some(n) = args.episodes {
         eval.episodes = n;

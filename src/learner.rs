@@ -13,6 +13,16 @@ use crate::config::Config;
 use crate::replay::{read_token, shutdown_signal};
 use crate::usage;
 
+/// A learner failure for `main`: bad settings and unusable checkpoints are the user's
+/// (exit 64), the rest runtime failures.
+pub fn learner_error(e: buoy_learner::LearnerError) -> anyhow::Error {
+    match e {
+        buoy_learner::LearnerError::Config(m) => usage(m),
+        buoy_learner::LearnerError::Checkpoint(c) => usage(c.to_string()),
+        other => anyhow::anyhow!(other),
+    }
+}
+
 /// Prints a result line; a closed stdout (the reader only wanted the ready line) is not an
 /// error worth failing a finished run for.
 fn print_line(line: &str) {
@@ -105,11 +115,7 @@ pub fn run_learner(args: &LearnerArgs) -> anyhow::Result<()> {
         );
         let summary = buoy_learner::run(run, listener, metrics, shutdown_signal())
             .await
-            .map_err(|e| match e {
-                buoy_learner::LearnerError::Config(m) => usage(m),
-                buoy_learner::LearnerError::Checkpoint(c) => usage(c.to_string()),
-                other => anyhow::anyhow!(other),
-            })?;
+            .map_err(learner_error)?;
         print_line(&serde_json::to_string(&summary)?);
         anyhow::Ok(())
     })

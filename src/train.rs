@@ -451,10 +451,8 @@ async fn train(
         Err(e) => tracing::warn!(error = %e, "replay task failed"),
         Ok(Ok(())) => {}
     }
-    let summary = summary.context("learner task")?.map_err(|e| match e {
-        buoy_learner::LearnerError::Config(m) => usage(m),
-        buoy_learner::LearnerError::Checkpoint(c) => usage(c.to_string()),
-        other => anyhow::anyhow!(other),
-    })?;
+    let summary = summary
+        .context("learner task")?
+        .map_err(crate::learner::learner_error)?;
     Ok(summary_json(&cfg, &run_dir, &summary, &actor_json))
 }

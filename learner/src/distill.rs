@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use buoy_dataset::{L_DIM, Rollouts, Standardizer, TOKEN_DIM, Windows, split_episodes};
+use buoy_dataset::{L_DIM, Rollouts, Standardizer, TOKEN_DIM, U_DIM, Windows, split_episodes};
 use buoy_model::weights::{decode_tensors, encode_tensors};
 use buoy_model::{WinchConfig, WinchTransformer};
 use candle_core::{DType, Device, Tensor};
@@ -507,7 +507,7 @@ fn merge(sets: &[Rollouts]) -> Result<Rollouts, String> {
         let eps = s.episodes();
         for (k, &(start, len)) in eps.iter().enumerate() {
             for r in start..start + len {
-                all.u.extend_from_slice(&s.u[r * 12..(r + 1) * 12]);
+                all.u.extend_from_slice(&s.u[r * U_DIM..(r + 1) * U_DIM]);
                 all.l.extend_from_slice(&s.l[r * L_DIM..(r + 1) * L_DIM]);
                 all.action.push(s.action[r]);
                 all.episode.push(base + k as i32);

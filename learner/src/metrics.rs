@@ -23,11 +23,6 @@ impl Gauges {
         }
     }
 
-    /// The newest value of `tag`.
-    pub fn get(&self, tag: &str) -> Option<f64> {
-        self.values.lock().ok()?.get(tag).copied()
-    }
-
     /// Prometheus text exposition: `buoy_learner_<tag with / as _>` gauges.
     pub fn render(&self) -> String {
         let mut out = String::new();

@@ -11,7 +11,7 @@
 //! waits on a client.
 
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -384,6 +384,7 @@ pub async fn run(
         best_eval: None,
         best_updates: None,
         final_eval: None,
+        evaluated_at: None,
         last_checkpoint: None,
         published_at: None,
     };
@@ -422,6 +423,8 @@ struct Trainer {
     best_eval: Option<EvalReport>,
     best_updates: Option<u64>,
     final_eval: Option<EvalReport>,
+    /// Update count of the last evaluation.
+    evaluated_at: Option<u64>,
     last_checkpoint: Option<PathBuf>,
     /// Updates at the last publication.
     published_at: Option<u64>,
@@ -552,6 +555,7 @@ impl Trainer {
             last_path_errors: Some((report.path1_error, report.path2_error)),
         });
         self.final_eval = Some(report.clone());
+        self.evaluated_at = Some(u);
         Ok(report)
     }
 
@@ -563,7 +567,6 @@ impl Trainer {
         self.publish()?;
         let mut last_log = (Instant::now(), self.state.updates, self.hub.env_steps());
         let mut waited = Duration::ZERO;
-        let mut last_stats = None;
         let stop_reason;
         loop {
             if *self.stop.borrow() {
@@ -619,7 +622,6 @@ impl Trainer {
                     self.state.updates + 1
                 )));
             }
-            last_stats = Some(stats);
             self.state.updates += 1;
             let u = self.state.updates;
             if u.is_multiple_of(self.cfg.publish_every) {
@@ -699,13 +701,8 @@ impl Trainer {
             }
         }
         let wall = self.wall_s(start, base_wall);
-        if self.state.updates > 0
-            && self.best_updates != Some(self.state.updates)
-            && self
-                .final_eval
-                .as_ref()
-                .is_none_or(|_| !self.state.updates.is_multiple_of(self.cfg.eval_every))
-        {
+        // The summary describes the final weights: evaluate them unless that just happened.
+        if self.state.updates > 0 && self.evaluated_at != Some(self.state.updates) {
             self.evaluate(wall)?;
         }
         self.state.env_steps = self.hub.env_steps();
@@ -713,7 +710,6 @@ impl Trainer {
         self.state.wall_s = self.wall_s(start, base_wall);
         self.checkpoint()?;
         let _ = self.log.flush();
-        let _ = last_stats;
         tracing::info!(reason = %stop_reason, updates = self.state.updates, "learner finished");
         Ok(LearnerSummary {
             stop_reason,
@@ -736,9 +732,4 @@ impl Trainer {
             checkpoint: self.last_checkpoint,
         })
     }
-}
-
-/// Where a run's best policy is kept.
-pub fn best_policy_dir(run_dir: &Path) -> PathBuf {
-    run_dir.join("checkpoints").join("best")
 }
