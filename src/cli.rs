@@ -62,6 +62,8 @@ pub enum BenchCommand {
     Replay(BenchReplayArgs),
     /// Discrete-SAC updates per second and policy inference latency.
     Learner(BenchLearnerArgs),
+    /// Winch-transformer training throughput and single-decision latency.
+    Transformer(BenchTransformerArgs),
 }
 
 /// Environment mode on the command line.
@@ -274,6 +276,26 @@ pub struct BenchLearnerArgs {
     pub seconds: f64,
     /// Timed repetitions (the median is reported).
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u16).range(1..=100))]
+    pub reps: u16,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `buoy bench transformer`
+#[derive(Debug, Args)]
+pub struct BenchTransformerArgs {
+    /// Windows per training step (the reference uses 50).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub batch: u32,
+    /// Size of rayon's global pool (candle's CPU kernels run on it).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=256))]
+    pub threads: u16,
+    /// Seconds per timed repetition.
+    #[arg(long, default_value_t = 3.0)]
+    pub seconds: f64,
+    /// Timed repetitions (the median is reported).
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u16).range(1..=100))]
     pub reps: u16,
     /// Print one JSON object.
     #[arg(long)]

@@ -6,6 +6,7 @@
 mod bench;
 mod bench_learner;
 mod bench_replay;
+mod bench_transformer;
 mod cli;
 mod collect;
 mod config;
@@ -95,6 +96,9 @@ fn main() -> ExitCode {
         Command::Bench {
             command: BenchCommand::Learner(args),
         } => bench_learner::learner(&args),
+        Command::Bench {
+            command: BenchCommand::Transformer(args),
+        } => bench_transformer::transformer(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

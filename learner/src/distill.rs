@@ -10,9 +10,8 @@ use std::time::Instant;
 
 use buoy_dataset::{L_DIM, Rollouts, Standardizer, TOKEN_DIM, U_DIM, Windows, split_episodes};
 use buoy_model::weights::{decode_tensors, encode_tensors};
-use buoy_model::{WinchConfig, WinchTransformer};
-use candle_core::{DType, Device, Tensor};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use buoy_model::{WinchConfig, WinchNet, Workspace};
+use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::metrics::{Gauges, ScalarLog};
@@ -104,16 +103,17 @@ pub struct Scores {
 }
 
 /// A trained winch model with its standardisation.
+#[derive(Clone)]
 pub struct WinchModel {
     /// The network.
-    pub net: WinchTransformer,
-    vars: VarMap,
+    pub net: WinchNet,
     /// Input-token statistics.
     pub tokens: Standardizer,
     /// Δl statistics.
     pub delta: Standardizer,
     /// Window length.
     pub tau: usize,
+    ws: Workspace,
 }
 
 impl std::fmt::Debug for WinchModel {
@@ -125,39 +125,37 @@ impl std::fmt::Debug for WinchModel {
 }
 
 impl WinchModel {
-    fn fresh(
+    /// An untrained model with the given statistics (weights seeded by `seed`).
+    pub fn fresh(
         cfg: &WinchConfig,
         tokens: Standardizer,
         delta: Standardizer,
         tau: usize,
-    ) -> candle_core::Result<Self> {
-        let vars = VarMap::new();
-        let net = WinchTransformer::new(
-            cfg,
-            VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu),
-        )
-        .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+        seed: u64,
+    ) -> Result<Self, String> {
         Ok(Self {
-            net,
-            vars,
+            net: WinchNet::new(cfg, seed).map_err(|e| e.to_string())?,
             tokens,
             delta,
             tau,
+            ws: Workspace::default(),
         })
+    }
+
+    /// Trainable values.
+    pub fn parameter_count(&self) -> usize {
+        self.net.params().len()
     }
 
     /// The weights and statistics as safetensors bytes.
     pub fn to_bytes(&self) -> Result<Vec<u8>, String> {
-        let data = self
-            .vars
-            .data()
-            .lock()
-            .map_err(|_| "poisoned".to_string())?;
-        let tensors: Vec<(String, Tensor)> = data
-            .iter()
-            .map(|(n, v)| (n.clone(), v.as_tensor().clone()))
-            .collect();
-        drop(data);
+        let tensors = self
+            .net
+            .named()
+            .into_iter()
+            .map(|(n, shape, v)| Ok((n.to_string(), Tensor::from_slice(v, shape, &Device::Cpu)?)))
+            .collect::<candle_core::Result<Vec<_>>>()
+            .map_err(|e| e.to_string())?;
         let meta = HashMap::from([
             ("format".to_string(), "buoy-winch-v1".to_string()),
             (
@@ -189,45 +187,57 @@ impl WinchModel {
             serde_json::from_str(get("tokens")?).map_err(|e| e.to_string())?;
         let delta: Standardizer = serde_json::from_str(get("delta")?).map_err(|e| e.to_string())?;
         let tau: usize = get("tau")?.parse().map_err(|_| "bad tau".to_string())?;
-        let m = Self::fresh(&cfg, tokens, delta, tau).map_err(|e| e.to_string())?;
-        let data = m.vars.data().lock().map_err(|_| "poisoned".to_string())?;
-        for (name, var) in data.iter() {
-            let t = tensors
-                .get(name)
-                .ok_or_else(|| format!("winch weights lack {name}"))?;
-            if t.dims() != var.dims() {
-                return Err(format!(
-                    "{name}: shape {:?}, expected {:?}",
-                    t.dims(),
-                    var.dims()
-                ));
-            }
-            var.set(t).map_err(|e| e.to_string())?;
+        if tau == 0 || tau > cfg.max_len {
+            return Err(format!(
+                "winch weights: tau {tau} outside 1..={}",
+                cfg.max_len
+            ));
         }
-        drop(data);
+        if tokens.mean.len() != TOKEN_DIM
+            || tokens.std.len() != TOKEN_DIM
+            || delta.mean.len() != L_DIM
+            || delta.std.len() != L_DIM
+        {
+            return Err("winch weights: statistics of the wrong size".into());
+        }
+        let mut m = Self::fresh(&cfg, tokens, delta, tau, 0)?;
+        let names: Vec<String> = m
+            .net
+            .named()
+            .iter()
+            .map(|(n, _, _)| n.to_string())
+            .collect();
+        for name in names {
+            let t = tensors
+                .get(&name)
+                .ok_or_else(|| format!("winch weights lack {name}"))?;
+            let v: Vec<f32> = t
+                .flatten_all()
+                .and_then(|t| t.to_vec1())
+                .map_err(|e| format!("{name}: {e}"))?;
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(format!("winch weights: {name} holds non-finite values"));
+            }
+            m.net.set(&name, t.dims(), &v).map_err(|e| e.to_string())?;
+        }
         Ok(m)
     }
 
     /// Predicted l_{t+1} after the last row of `history` (rows of [u_t, l_t], oldest first;
     /// the last `tau` are used).
-    pub fn predict_next(&self, history: &[[f32; TOKEN_DIM]]) -> Result<[f32; L_DIM], String> {
+    pub fn predict_next(&mut self, history: &[[f32; TOKEN_DIM]]) -> Result<[f32; L_DIM], String> {
         let last = history.last().ok_or("empty history")?;
         let from = history.len().saturating_sub(self.tau);
         let rows = &history[from..];
-        let t = rows.len();
-        let mut x = Vec::with_capacity(t * TOKEN_DIM);
+        let mut x = Vec::with_capacity(rows.len() * TOKEN_DIM);
         for r in rows {
             let mut v = *r;
             self.tokens.apply(&mut v);
             x.extend_from_slice(&v);
         }
-        let xt = Tensor::from_vec(x, (1, t, TOKEN_DIM), &Device::Cpu).map_err(|e| e.to_string())?;
-        let mask = Tensor::ones((1, t), DType::F32, &Device::Cpu).map_err(|e| e.to_string())?;
-        let out = self.net.forward(&xt, &mask).map_err(|e| e.to_string())?;
-        let v: Vec<f32> = out
-            .narrow(1, t - 1, 1)
-            .and_then(|o| o.flatten_all())
-            .and_then(|o| o.to_vec1())
+        let v = self
+            .net
+            .predict_last(&x, rows.len(), &mut self.ws)
             .map_err(|e| e.to_string())?;
         let mut dl = [v[0], v[1], v[2]];
         self.delta.invert(&mut dl);
@@ -235,62 +245,190 @@ impl WinchModel {
     }
 }
 
-/// A batch of windows as tensors.
-struct Batch {
-    x: Tensor,
-    mask: Tensor,
-    y: Tensor,
+/// A batch of `b` windows of `t` steps: standardised tokens `x: [b, t, 15]`, `mask: [b, t]`
+/// (0 at left padding) and standardised Δl targets `y: [b, t, 3]`.
+#[derive(Clone, Debug, Default)]
+pub struct Batch {
+    /// Windows.
+    pub b: usize,
+    /// Steps per window.
+    pub t: usize,
+    /// Standardised tokens.
+    pub x: Vec<f32>,
+    /// 1 where a position holds a real step.
+    pub mask: Vec<f32>,
+    /// Standardised next-length changes.
+    pub y: Vec<f32>,
 }
 
-fn batch(
-    data: &Rollouts,
-    windows: &[buoy_dataset::Window],
-    m: &WinchModel,
-) -> candle_core::Result<Batch> {
+/// The masked MSE of `pred` against `b.y`, and its gradient into `dpred` when given.
+fn masked_mse(pred: &[f32], b: &Batch, dpred: Option<&mut Vec<f32>>) -> f64 {
+    let n = b.mask.iter().sum::<f32>().max(1.0) as f64 * L_DIM as f64;
+    let mut sum = 0.0f64;
+    for (k, &m) in b.mask.iter().enumerate() {
+        if m != 0.0 {
+            for j in 0..L_DIM {
+                let e = f64::from(pred[k * L_DIM + j] - b.y[k * L_DIM + j]);
+                sum += e * e;
+            }
+        }
+    }
+    if let Some(d) = dpred {
+        d.clear();
+        d.extend(pred.iter().zip(&b.y).enumerate().map(|(i, (p, y))| {
+            if b.mask[i / L_DIM] != 0.0 {
+                (2.0 * f64::from(p - y) / n) as f32
+            } else {
+                0.0
+            }
+        }));
+    }
+    sum / n
+}
+
+/// A model and its AdamW optimiser (decoupled weight decay on the linear weights, as
+/// candle-nn's and PyTorch's AdamW): one [`WinchTrainer::step`] per batch.
+pub struct WinchTrainer {
+    /// The model being trained.
+    pub model: WinchModel,
+    lr: f32,
+    weight_decay: f32,
+    decay: Vec<bool>,
+    grad: Vec<f32>,
+    m: Vec<f32>,
+    v: Vec<f32>,
+    dout: Vec<f32>,
+    steps: i32,
+}
+
+impl WinchTrainer {
+    /// Wraps `model` with AdamW at `lr` and `weight_decay` (β = 0.9, 0.999; ε = 1e-8).
+    pub fn new(model: WinchModel, lr: f64, weight_decay: f64) -> Result<Self, String> {
+        if !(lr > 0.0 && lr.is_finite() && weight_decay >= 0.0) {
+            return Err(format!(
+                "bad AdamW settings: lr {lr}, weight decay {weight_decay}"
+            ));
+        }
+        let n = model.net.params().len();
+        Ok(Self {
+            decay: model.net.decay_mask(),
+            model,
+            lr: lr as f32,
+            weight_decay: weight_decay as f32,
+            grad: vec![0.0; n],
+            m: vec![0.0; n],
+            v: vec![0.0; n],
+            dout: Vec::new(),
+            steps: 0,
+        })
+    }
+
+    /// One gradient step on `b`; returns the loss before the step.
+    pub fn step(&mut self, b: &Batch) -> Result<f32, String> {
+        let m = &mut self.model;
+        m.net
+            .forward(&b.x, &b.mask, b.b, b.t, &mut m.ws)
+            .map_err(|e| e.to_string())?;
+        if b.y.len() != m.ws.output().len() {
+            return Err(format!(
+                "{} targets for {} predictions",
+                b.y.len(),
+                m.ws.output().len()
+            ));
+        }
+        let loss = masked_mse(m.ws.output(), b, Some(&mut self.dout));
+        if !loss.is_finite() {
+            return Err(format!("training loss became {loss}"));
+        }
+        self.grad.fill(0.0);
+        m.net
+            .backward(&mut m.ws, &self.dout, &mut self.grad)
+            .map_err(|e| e.to_string())?;
+        self.steps += 1;
+        let (b1, b2, eps) = (0.9f32, 0.999f32, 1e-8f32);
+        let c1 = 1.0 - b1.powi(self.steps);
+        let c2 = 1.0 - b2.powi(self.steps);
+        let (lr, wd) = (self.lr, self.weight_decay);
+        let params = m.net.params_mut();
+        for (i, p) in params.iter_mut().enumerate() {
+            let g = self.grad[i];
+            let mi = b1 * self.m[i] + (1.0 - b1) * g;
+            let vi = b2 * self.v[i] + (1.0 - b2) * g * g;
+            self.m[i] = mi;
+            self.v[i] = vi;
+            if self.decay[i] {
+                *p *= 1.0 - lr * wd;
+            }
+            *p -= lr * (mi / c1) / ((vi / c2).sqrt() + eps);
+        }
+        Ok(loss as f32)
+    }
+}
+
+/// Fills `out` with the windows `windows` of `data`, standardised by `m`'s statistics.
+fn batch_into(data: &Rollouts, windows: &[buoy_dataset::Window], m: &WinchModel, out: &mut Batch) {
     let (b, t) = (windows.len(), m.tau);
-    let mut x = vec![0.0f32; b * t * TOKEN_DIM];
-    let mut mask = vec![0.0f32; b * t];
-    let mut y = vec![0.0f32; b * t * L_DIM];
+    out.b = b;
+    out.t = t;
+    out.x.clear();
+    out.x.resize(b * t * TOKEN_DIM, 0.0);
+    out.mask.clear();
+    out.mask.resize(b * t, 0.0);
+    out.y.clear();
+    out.y.resize(b * t * L_DIM, 0.0);
     for (i, w) in windows.iter().enumerate() {
         for (k, r) in w.rows.iter().enumerate() {
             let Some(r) = *r else { continue };
             let mut tok = data.token(r);
             m.tokens.apply(&mut tok);
-            x[(i * t + k) * TOKEN_DIM..(i * t + k + 1) * TOKEN_DIM].copy_from_slice(&tok);
+            out.x[(i * t + k) * TOKEN_DIM..(i * t + k + 1) * TOKEN_DIM].copy_from_slice(&tok);
             let (l0, l1) = (data.lengths(r), data.lengths(r + 1));
             let mut d: [f32; L_DIM] = std::array::from_fn(|j| l1[j] - l0[j]);
             m.delta.apply(&mut d);
-            y[(i * t + k) * L_DIM..(i * t + k + 1) * L_DIM].copy_from_slice(&d);
-            mask[i * t + k] = 1.0;
+            out.y[(i * t + k) * L_DIM..(i * t + k + 1) * L_DIM].copy_from_slice(&d);
+            out.mask[i * t + k] = 1.0;
         }
     }
-    let dev = Device::Cpu;
-    Ok(Batch {
-        x: Tensor::from_vec(x, (b, t, TOKEN_DIM), &dev)?,
-        mask: Tensor::from_vec(mask, (b, t), &dev)?,
-        y: Tensor::from_vec(y, (b, t, L_DIM), &dev)?,
-    })
 }
 
-fn masked_mse(pred: &Tensor, b: &Batch) -> candle_core::Result<Tensor> {
-    let err = (pred - &b.y)?.sqr()?.sum_keepdim(2)?.squeeze(2)?;
-    let n = b.mask.sum_all()?.to_scalar::<f32>()?.max(1.0);
-    (err * &b.mask)?.sum_all()? / f64::from(n * L_DIM as f32)
+/// Mean masked loss of `m` on `windows` (in chunks of 256).
+fn mean_loss(
+    data: &Rollouts,
+    windows: &[buoy_dataset::Window],
+    m: &mut WinchModel,
+) -> Result<f64, String> {
+    let (mut sum, mut n) = (0.0, 0usize);
+    let mut b = Batch::default();
+    for chunk in windows.chunks(256) {
+        batch_into(data, chunk, m, &mut b);
+        m.net
+            .forward(&b.x, &b.mask, b.b, b.t, &mut m.ws)
+            .map_err(|e| e.to_string())?;
+        sum += masked_mse(m.ws.output(), &b, None) * chunk.len() as f64;
+        n += chunk.len();
+    }
+    Ok(if n == 0 { f64::NAN } else { sum / n as f64 })
 }
 
 /// Scores `windows` of `data` (the last position of each window is its transition).
-pub fn score(data: &Rollouts, windows: &Windows, m: &WinchModel) -> Result<Scores, String> {
+pub fn score(data: &Rollouts, windows: &Windows, m: &mut WinchModel) -> Result<Scores, String> {
     let mut s = Scores::default();
     let mut acc = [0.0f64; 6];
+    let mut b = Batch::default();
+    let t = m.tau;
     for chunk in windows.windows.chunks(256) {
-        let b = batch(data, chunk, m).map_err(|e| e.to_string())?;
-        let pred = m.net.forward(&b.x, &b.mask).map_err(|e| e.to_string())?;
-        let t = m.tau;
-        let last: Vec<f32> = pred
-            .narrow(1, t - 1, 1)
-            .and_then(|p| p.flatten_all())
-            .and_then(|p| p.to_vec1())
+        batch_into(data, chunk, m, &mut b);
+        m.net
+            .forward(&b.x, &b.mask, b.b, b.t, &mut m.ws)
             .map_err(|e| e.to_string())?;
+        let out = m.ws.output();
+        let last: Vec<f32> = (0..chunk.len())
+            .flat_map(|i| {
+                out[(i * t + t - 1) * L_DIM..(i * t + t) * L_DIM]
+                    .iter()
+                    .copied()
+            })
+            .collect();
         for (i, w) in chunk.iter().enumerate() {
             let Some(r) = w.rows[t - 1] else { continue };
             let (l0, l1) = (data.lengths(r), data.lengths(r + 1));
@@ -391,33 +529,12 @@ pub fn distill(
         })
         .collect();
     let delta = Standardizer::fit(L_DIM, deltas.iter().map(|d| &d[..]));
-    let m = WinchModel::fresh(&cfg.model, tokens, delta, cfg.tau).map_err(|e| e.to_string())?;
-    let mut opt = AdamW::new(
-        m.vars.all_vars(),
-        ParamsAdamW {
-            lr: cfg.lr,
-            weight_decay: cfg.weight_decay,
-            ..ParamsAdamW::default()
-        },
-    )
-    .map_err(|e| e.to_string())?;
+    let m = WinchModel::fresh(&cfg.model, tokens, delta, cfg.tau, cfg.seed)?;
+    let mut trainer = WinchTrainer::new(m, cfg.lr, cfg.weight_decay)?;
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     let mut log = ScalarLog::open(out, Arc::new(Gauges::default())).map_err(|e| e.to_string())?;
-    let val_loss = |m: &WinchModel| -> Result<f64, String> {
-        let (mut sum, mut n) = (0.0, 0usize);
-        for chunk in val_w.windows.chunks(256) {
-            let b = batch(&data, chunk, m).map_err(|e| e.to_string())?;
-            let p = m.net.forward(&b.x, &b.mask).map_err(|e| e.to_string())?;
-            let l: f32 = masked_mse(&p, &b)
-                .and_then(|l| l.to_scalar())
-                .map_err(|e| e.to_string())?;
-            sum += f64::from(l) * chunk.len() as f64;
-            n += chunk.len();
-        }
-        Ok(if n == 0 { f64::NAN } else { sum / n as f64 })
-    };
     let start = Instant::now();
-    let (mut best, mut best_epoch, mut best_bytes) = (f64::INFINITY, 0, m.to_bytes()?);
+    let (mut best, mut best_epoch, mut best_bytes) = (f64::INFINITY, 0, trainer.model.to_bytes()?);
     let mut curve = Vec::new();
     let mut trained = 0usize;
     let mut step = 0u64;
@@ -428,12 +545,12 @@ pub fn distill(
             .unwrap_or(usize::MAX)
             .min(train_w.windows.len());
         let (mut sum, mut n) = (0.0, 0usize);
+        let mut b = Batch::default();
         for chunk in train_w.windows[..take].chunks(cfg.batch_size) {
-            let b = batch(&data, chunk, &m).map_err(|e| e.to_string())?;
-            let p = m.net.forward(&b.x, &b.mask).map_err(|e| e.to_string())?;
-            let loss = masked_mse(&p, &b).map_err(|e| e.to_string())?;
-            opt.backward_step(&loss).map_err(|e| e.to_string())?;
-            let l: f32 = loss.to_scalar().map_err(|e| e.to_string())?;
+            batch_into(&data, chunk, &trainer.model, &mut b);
+            let l = trainer
+                .step(&b)
+                .map_err(|e| format!("epoch {epoch}: {e}"))?;
             if !l.is_finite() {
                 return Err(format!("training loss became {l} in epoch {epoch}"));
             }
@@ -446,7 +563,7 @@ pub fn distill(
         let vl = if val_w.windows.is_empty() {
             train_loss
         } else {
-            val_loss(&m)?
+            mean_loss(&data, &val_w.windows, &mut trainer.model)?
         };
         curve.push((epoch, train_loss, vl));
         let wall = start.elapsed().as_secs_f64();
@@ -461,13 +578,13 @@ pub fn distill(
         if vl < best {
             best = vl;
             best_epoch = epoch;
-            best_bytes = m.to_bytes()?;
+            best_bytes = trainer.model.to_bytes()?;
         } else if epoch - best_epoch >= cfg.patience {
             break;
         }
     }
     let wall_s = start.elapsed().as_secs_f64();
-    let m = WinchModel::from_bytes(&best_bytes)?;
+    let mut m = WinchModel::from_bytes(&best_bytes)?;
     let model_path = out.join("model.safetensors");
     std::fs::write(&model_path, &best_bytes)
         .map_err(|e| format!("{}: {e}", model_path.display()))?;
@@ -475,8 +592,8 @@ pub fn distill(
         epochs: curve.len(),
         best_epoch,
         curve,
-        train: score(&data, &Windows::new(&data, &train_eps, cfg.tau), &m)?,
-        val: score(&data, &val_w, &m)?,
+        train: score(&data, &Windows::new(&data, &train_eps, cfg.tau), &mut m)?,
+        val: score(&data, &val_w, &mut m)?,
         heldout: HashMap::new(),
         wall_s,
         windows_per_s: trained as f64 / wall_s.max(1e-9),
@@ -486,7 +603,7 @@ pub fn distill(
         let all: Vec<usize> = (0..h.episodes().len()).collect();
         report.heldout.insert(
             h.meta.source.clone(),
-            score(h, &Windows::new(h, &all, cfg.tau), &m)?,
+            score(h, &Windows::new(h, &all, cfg.tau), &mut m)?,
         );
     }
     std::fs::write(
@@ -581,7 +698,7 @@ mod tests {
         assert!(held.dl_mse < 0.5 * held.persistence_dl_mse, "{held:?}");
         assert!(held.raw_mse < held.persistence_raw_mse, "{held:?}");
         // The saved model reloads and predicts what the report scored.
-        let m = WinchModel::from_bytes(&std::fs::read(&report.model_path).expect("read"))
+        let mut m = WinchModel::from_bytes(&std::fs::read(&report.model_path).expect("read"))
             .expect("load");
         let data = synthetic(1, "x");
         let hist: Vec<[f32; TOKEN_DIM]> = (0..5).map(|r| data.token(r)).collect();

@@ -16,6 +16,7 @@ mod mlp;
 pub mod runner;
 pub mod weights;
 pub mod winch;
+pub mod winch_net;
 
 pub use denormals::flush_denormals_to_zero;
 pub use mlp::{
@@ -24,6 +25,7 @@ pub use mlp::{
 };
 pub use runner::PolicyRunner;
 pub use winch::{WinchConfig, WinchTransformer};
+pub use winch_net::{WinchNet, Workspace};
 
 /// Everything the model crate can refuse.
 #[derive(Debug, thiserror::Error)]

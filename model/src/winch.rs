@@ -13,7 +13,7 @@
 //! Layer norm and softmax are composed from differentiable ops (candle's fused kernels have
 //! no backward pass).
 
-use candle_core::{D, DType, Device, Module, Tensor};
+use candle_core::{D, DType, Module, Tensor};
 use candle_nn::{Linear, VarBuilder};
 use serde::{Deserialize, Serialize};
 
@@ -109,7 +109,8 @@ pub struct WinchTransformer {
     positions: Tensor,
 }
 
-fn sinusoid(len: usize, width: usize, device: &Device) -> candle_core::Result<Tensor> {
+/// The fixed sinusoidal position table `[len, width]`, row-major.
+pub(crate) fn sinusoid_table(len: usize, width: usize) -> Vec<f32> {
     let mut pe = vec![0.0f32; len * width];
     for pos in 0..len {
         for i in 0..width {
@@ -118,7 +119,7 @@ fn sinusoid(len: usize, width: usize, device: &Device) -> candle_core::Result<Te
             pe[pos * width + i] = if i % 2 == 0 { a.sin() } else { a.cos() } as f32;
         }
     }
-    Tensor::from_vec(pe, (len, width), device)
+    pe
 }
 
 impl WinchTransformer {
@@ -139,7 +140,11 @@ impl WinchTransformer {
             ffn2: candle_nn::linear(cfg.ffn, w, vb.pp("ffn").pp("1"))?,
             norm_out: Norm::new(w, vb.pp("norm_out"))?,
             head: lin(w, cfg.output, "head")?,
-            positions: sinusoid(cfg.max_len, w, vb.device())?,
+            positions: Tensor::from_vec(
+                sinusoid_table(cfg.max_len, w),
+                (cfg.max_len, w),
+                vb.device(),
+            )?,
             cfg: cfg.clone(),
         })
     }
