@@ -442,6 +442,13 @@ pub struct EvalArgs {
     /// Seeded Env1 and Env2 episodes each.
     #[arg(long)]
     pub episodes: Option<usize>,
+    /// A winch model folder (`buoy distill`'s output): also drive path1 and path2 with the
+    /// collaborative system and report the winch's cable-length errors.
+    #[arg(long, value_name = "DIR")]
+    pub winch: Option<PathBuf>,
+    /// Folder for the collaborative run's figures (default: `plots/` in the winch folder).
+    #[arg(long, value_name = "DIR", requires = "winch")]
+    pub plots: Option<PathBuf>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,

@@ -1,5 +1,6 @@
 //! `buoy distill`: trains the winch transformer on a collected dataset.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use buoy_dataset::Rollouts;
@@ -51,18 +52,26 @@ pub fn run(args: &DistillArgs) -> anyhow::Result<()> {
             .parent()
             .map_or_else(|| PathBuf::from("winch"), |p| p.join("winch"))
     });
-    let report = distill(
-        &cfg,
-        &train,
-        &heldout,
-        &out,
-        |epoch, train_loss, val_loss| {
-            eprintln!(
-                "epoch {epoch:>3}  train loss {train_loss:.5}  validation loss {val_loss:.5}"
-            );
-        },
-    )
+    let tty = std::io::stderr().is_terminal();
+    let report = distill(&cfg, &train, &heldout, &out, |p| match p.val_loss {
+        Some(v) => eprintln!(
+            "{}epoch {:>3}  train loss {:.5}  validation loss {v:.5}",
+            if tty { "\r\x1b[K" } else { "" },
+            p.epoch,
+            p.train_loss
+        ),
+        None if tty => eprint!(
+            "\repoch {:>3}  {:>3.0} %  train loss {:.5}\x1b[K",
+            p.epoch,
+            100.0 * p.windows as f64 / p.windows_per_epoch.max(1) as f64,
+            p.train_loss
+        ),
+        None => {}
+    })
     .map_err(|e| anyhow::anyhow!(e))?;
+    let plots = out.join("plots");
+    std::fs::create_dir_all(&plots)?;
+    crate::collab::draw_loss(&report.curve, &plots.join("loss.png"))?;
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {

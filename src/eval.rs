@@ -2,7 +2,9 @@
 
 use std::sync::Arc;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+use buoy_learner::distill::WinchModel;
 
 use buoy_learner::checkpoint::{PolicyFiles, load_policy};
 use buoy_learner::eval::{EvalConfig, evaluate};
@@ -10,6 +12,7 @@ use buoy_model::PolicyRunner;
 use buoy_sim::EnvConfig;
 
 use crate::cli::EvalArgs;
+use crate::collab;
 use crate::config::Config;
 use crate::usage;
 
@@ -67,12 +70,42 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let eval: EvalConfig = eval;
     let r = evaluate(&env, &eval, |obs, rows| runner.greedy(obs, rows))
         .map_err(|e| anyhow::anyhow!(e))?;
+    let collab = match &args.winch {
+        None => None,
+        Some(dir) => {
+            let (mut winch, model_file) = load_winch(dir)?;
+            let plots = args.plots.clone().unwrap_or_else(|| dir.join("plots"));
+            std::fs::create_dir_all(&plots)
+                .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", plots.display()))?;
+            let paths = collab::evaluate(&runner, &mut winch, &env, Some(&plots))?;
+            // The distillation's loss curve beside the drives (Fig. 14), when its report is there.
+            if let Ok(text) = std::fs::read_to_string(dir.join("report.json"))
+                && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
+                && let Some(curve) = v
+                    .get("curve")
+                    .and_then(|c| serde_json::from_value::<Vec<(usize, f64, f64)>>(c.clone()).ok())
+            {
+                collab::draw_loss(&curve, &plots.join("loss.png"))?;
+            }
+            Some((paths, model_file, plots))
+        }
+    };
     if args.json {
         let mut v = serde_json::to_value(&r)?;
         if let Some(o) = v.as_object_mut() {
             o.insert("checkpoint".into(), files.dir.display().to_string().into());
             o.insert("policy_version".into(), runner.version().into());
             o.insert("episodes".into(), eval.episodes.into());
+            if let Some((paths, model, plots)) = &collab {
+                o.insert(
+                    "collaborative".into(),
+                    serde_json::json!({
+                        "winch_model": model.display().to_string(),
+                        "plots": plots.display().to_string(),
+                        "paths": paths,
+                    }),
+                );
+            }
         }
         println!("{v}");
     } else {
@@ -97,6 +130,49 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             "env2 ({} seeds)   settled error {:.4}  hit rate {:.3}",
             eval.episodes, r.env2_settled_error, r.env2_hit_rate
         );
+        if let Some((paths, model, plots)) = &collab {
+            println!("winch model       {}", model.display());
+            for p in paths {
+                println!(
+                    "{:<6} collaborative: tracking error {:.4}; winch |error| mean / max",
+                    p.path, p.tracking_error
+                );
+                for (name, e) in [
+                    ("transformer", &p.winch),
+                    ("persistence", &p.persistence),
+                    ("linear", &p.linear),
+                ] {
+                    println!(
+                        "  {name:<12} L_AB {:.2e} / {:.2e}   L_BC(A) {:.2e} / {:.2e}   L_BC(L) {:.2e} / {:.2e}",
+                        e.l_ab.mean,
+                        e.l_ab.max,
+                        e.l_bc_h.mean,
+                        e.l_bc_h.max,
+                        e.l_bc_v.mean,
+                        e.l_bc_v.max
+                    );
+                }
+            }
+            println!("figures           {}", plots.display());
+        }
     }
     Ok(())
+}
+
+/// Loads the winch model in `dir` (a `buoy distill` folder) or the file `dir` names.
+fn load_winch(dir: &Path) -> anyhow::Result<(WinchModel, PathBuf)> {
+    let file = if dir.is_dir() {
+        dir.join("model.safetensors")
+    } else {
+        dir.to_path_buf()
+    };
+    let bytes = std::fs::read(&file).map_err(|e| {
+        usage(format!(
+            "cannot read the winch model {}: {e}",
+            file.display()
+        ))
+    })?;
+    let model =
+        WinchModel::from_bytes(&bytes).map_err(|e| usage(format!("{}: {e}", file.display())))?;
+    Ok((model, file))
 }

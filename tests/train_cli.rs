@@ -146,6 +146,66 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
     let e1 = buoy_dataset::Rollouts::read(&data.join("env1.safetensors")).expect("env1");
     assert_eq!(e1.episodes().len(), 3);
 
+    // Distil the dataset into a winch model, then drive both paths with policy and winch.
+    let winch = dir.join("winch");
+    let d = stdout_json(&buoy(&[
+        "distill",
+        "--dataset",
+        s(&data),
+        "--out",
+        s(&winch),
+        "--epochs",
+        "2",
+        "--json",
+    ]));
+    assert_eq!(d["epochs"], 2, "{d}");
+    assert!(
+        d["heldout"]["path1"]["transitions"].as_u64() == Some(100),
+        "{d}"
+    );
+    assert!(winch.join("plots/loss.png").is_file());
+    let plots = dir.join("figures");
+    let ev = stdout_json(&buoy(&[
+        "eval",
+        "--checkpoint",
+        s(&run),
+        "--winch",
+        s(&winch),
+        "--plots",
+        s(&plots),
+        "--json",
+    ]));
+    let paths = ev["collaborative"]["paths"].as_array().expect("paths");
+    assert_eq!(paths.len(), 2, "{ev}");
+    for (p, name) in paths.iter().zip(["path1", "path2"]) {
+        assert_eq!(p["path"], name);
+        assert_eq!(p["steps"], 100);
+        // The same drive as the plain evaluation.
+        assert_eq!(p["tracking_error"], ev[format!("{name}_error")], "{ev}");
+        for who in ["winch", "persistence", "linear"] {
+            let e = &p[who]["l_ab"];
+            let (mean, max) = (
+                e["mean"].as_f64().expect("mean"),
+                e["max"].as_f64().expect("max"),
+            );
+            assert!(mean.is_finite() && mean > 0.0 && max >= mean, "{who}: {p}");
+        }
+        for f in ["tracking", "lengths"] {
+            assert!(
+                plots.join(format!("{name}_{f}.png")).is_file(),
+                "{name}_{f}.png"
+            );
+        }
+    }
+    assert!(plots.join("loss.png").is_file());
+    std::fs::write(winch.join("model.safetensors"), b"garbage").expect("corrupt");
+    let out = buoy(&["eval", "--checkpoint", s(&run), "--winch", s(&winch)]);
+    assert_eq!(
+        out.status.code(),
+        Some(64),
+        "a corrupt winch model is a usage error"
+    );
+
     // Resume continues the counters and the policy versions.
     let second = stdout_json(&buoy(&[
         "train",

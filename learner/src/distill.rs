@@ -470,6 +470,21 @@ pub fn score(data: &Rollouts, windows: &Windows, m: &mut WinchModel) -> Result<S
     Ok(s)
 }
 
+/// Where a distillation is.
+#[derive(Clone, Copy, Debug)]
+pub struct Progress {
+    /// Current epoch (from 1).
+    pub epoch: usize,
+    /// Training windows done in this epoch.
+    pub windows: usize,
+    /// Training windows per epoch.
+    pub windows_per_epoch: usize,
+    /// Mean training loss of this epoch so far.
+    pub train_loss: f64,
+    /// The epoch's validation loss, once it has ended.
+    pub val_loss: Option<f64>,
+}
+
 /// The outcome of a distillation.
 #[derive(Clone, Debug, Serialize)]
 pub struct DistillReport {
@@ -495,13 +510,13 @@ pub struct DistillReport {
 
 /// Trains on `train_sets` (their episodes split into training and validation), scores on
 /// `heldout`, writes `out/model.safetensors`, `out/report.json`, `out/metrics.csv` and event
-/// files, and calls `progress(epoch, train_loss, val_loss)` after every epoch.
+/// files, and reports [`Progress`] every 100 steps and after every epoch.
 pub fn distill(
     cfg: &DistillConfig,
     train_sets: &[Rollouts],
     heldout: &[Rollouts],
     out: &Path,
-    mut progress: impl FnMut(usize, f64, f64),
+    mut progress: impl FnMut(Progress),
 ) -> Result<DistillReport, String> {
     cfg.validate()?;
     let data = merge(train_sets)?;
@@ -558,6 +573,15 @@ pub fn distill(
             n += 1;
             step += 1;
             trained += chunk.len();
+            if n % 100 == 0 {
+                progress(Progress {
+                    epoch,
+                    windows: n * cfg.batch_size,
+                    windows_per_epoch: take,
+                    train_loss: sum / n as f64,
+                    val_loss: None,
+                });
+            }
         }
         let train_loss = sum / n.max(1) as f64;
         let vl = if val_w.windows.is_empty() {
@@ -574,7 +598,13 @@ pub fn distill(
         )
         .map_err(|e| e.to_string())?;
         let _ = log.flush();
-        progress(epoch, train_loss, vl);
+        progress(Progress {
+            epoch,
+            windows: take,
+            windows_per_epoch: take,
+            train_loss,
+            val_loss: Some(vl),
+        });
         if vl < best {
             best = vl;
             best_epoch = epoch;
@@ -688,7 +718,7 @@ mod tests {
             &[synthetic(30, "env2")],
             &[synthetic(2, "path1")],
             &out,
-            |_, _, _| {},
+            |_| {},
         )
         .expect("distill");
         let first = report.curve[0].1;

@@ -1,0 +1,211 @@
+//! The collaborative control system: the buoy acts with its policy while the winch model, fed
+//! the last τ steps of [u_t, l_t], sets the cable lengths for the next step. Scored per path
+//! against the lengths the simulation then produces, beside persistence (pay out what is out
+//! now) and linear extrapolation.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use buoy_dataset::{L_DIM, TOKEN_DIM};
+use buoy_learner::distill::WinchModel;
+use buoy_model::PolicyRunner;
+use buoy_sim::{Env, EnvConfig, Mode};
+use serde::Serialize;
+
+use crate::plot::{self, Series};
+
+/// Mean and largest absolute error of one predictor on one cable length.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct AbsError {
+    /// Mean |predicted − actual|.
+    pub mean: f64,
+    /// Largest |predicted − actual|.
+    pub max: f64,
+}
+
+/// Errors of one predictor on the three lengths.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct LengthErrors {
+    /// L_AB, the surface cable the winch pays out.
+    pub l_ab: AbsError,
+    /// L_BC(A), the underwater cable's horizontal length.
+    pub l_bc_h: AbsError,
+    /// L_BC(L), the underwater cable's vertical length.
+    pub l_bc_v: AbsError,
+}
+
+/// One path driven by the collaborative system.
+#[derive(Clone, Debug, Serialize)]
+pub struct CollabPath {
+    /// Path name.
+    pub path: String,
+    /// Mean buoy–robot tracking error over the episode.
+    pub tracking_error: f64,
+    /// The winch transformer.
+    pub winch: LengthErrors,
+    /// Persistence: l̂_{t+1} = l_t.
+    pub persistence: LengthErrors,
+    /// Linear extrapolation: l̂_{t+1} = 2 l_t − l_{t−1}.
+    pub linear: LengthErrors,
+    /// Steps driven.
+    pub steps: usize,
+}
+
+/// Per-step record of a drive (for the figures).
+#[derive(Clone, Debug, Default)]
+struct Trace {
+    buoy: Vec<(f64, f64)>,
+    robot: Vec<(f64, f64)>,
+    actual: Vec<[f64; L_DIM]>,
+    predicted: Vec<[f64; L_DIM]>,
+}
+
+fn errors(pred: &[[f64; L_DIM]], actual: &[[f64; L_DIM]]) -> LengthErrors {
+    let one = |j: usize| {
+        let mut e = AbsError::default();
+        for (p, a) in pred.iter().zip(actual) {
+            let d = (p[j] - a[j]).abs();
+            e.mean += d;
+            e.max = e.max.max(d);
+        }
+        e.mean /= pred.len().max(1) as f64;
+        e
+    };
+    LengthErrors {
+        l_ab: one(0),
+        l_bc_h: one(1),
+        l_bc_v: one(2),
+    }
+}
+
+fn token(u: &[f64; 12], l: &[f64; L_DIM]) -> [f32; TOKEN_DIM] {
+    std::array::from_fn(|i| if i < 12 { u[i] } else { l[i - 12] } as f32)
+}
+
+fn drive(
+    runner: &PolicyRunner,
+    winch: &mut WinchModel,
+    env_cfg: &Arc<EnvConfig>,
+    mode: Mode,
+) -> anyhow::Result<(CollabPath, Trace)> {
+    let mut env = Env::new(env_cfg.clone(), mode, 0)?;
+    let dim = env_cfg.policy_obs_dim();
+    let mut obs = vec![0.0f32; dim];
+    let mut streak = 0u32;
+    let mut l_prev = env.lengths().l();
+    let mut l_now = l_prev;
+    let mut history = vec![token(&env.winch_input(), &l_now)];
+    let (mut pers, mut lin) = (Vec::new(), Vec::new());
+    let mut trace = Trace::default();
+    let mut error_sum = 0.0;
+    for _ in 0..env_cfg.horizon {
+        let next = winch
+            .predict_next(&history)
+            .map_err(|e| anyhow::anyhow!("winch model: {e}"))?;
+        trace.predicted.push(next.map(f64::from));
+        pers.push(l_now);
+        lin.push(std::array::from_fn(|j| 2.0 * l_now[j] - l_prev[j]));
+        buoy_sim::env::write_policy_obs(env_cfg, &env.observation(), streak, &mut obs);
+        let action = runner
+            .greedy(&obs, 1)
+            .map_err(|e| anyhow::anyhow!("policy: {e}"))?[0];
+        let st = env.step(action)?;
+        streak = st.streak;
+        error_sum += st.error();
+        let u = st.winch_input();
+        l_prev = l_now;
+        l_now = st.l();
+        trace.actual.push(l_now);
+        trace.buoy.push((u[0], u[1]));
+        trace.robot.push((u[2], u[3]));
+        history.push(token(&u, &l_now));
+    }
+    let steps = trace.actual.len();
+    let report = CollabPath {
+        path: format!("{mode:?}").to_lowercase(),
+        tracking_error: error_sum / steps.max(1) as f64,
+        winch: errors(&trace.predicted, &trace.actual),
+        persistence: errors(&pers, &trace.actual),
+        linear: errors(&lin, &trace.actual),
+        steps,
+    };
+    Ok((report, trace))
+}
+
+fn draw(trace: &Trace, name: &str, dir: &Path) -> anyhow::Result<()> {
+    let dt = 1.0;
+    let over = |f: &dyn Fn(usize) -> f64, n: usize| -> Vec<(f64, f64)> {
+        (0..n).map(|i| ((i + 1) as f64 * dt, f(i))).collect()
+    };
+    let n = trace.actual.len();
+    plot::lines(
+        &dir.join(format!("{name}_tracking.png")),
+        &format!("{name}: buoy and robot positions"),
+        "step",
+        "position",
+        &[
+            Series::new("buoy x", over(&|i| trace.buoy[i].0, n)),
+            Series::dashed("robot x", over(&|i| trace.robot[i].0, n)),
+            Series::new("buoy y", over(&|i| trace.buoy[i].1, n)),
+            Series::dashed("robot y", over(&|i| trace.robot[i].1, n)),
+        ],
+    )?;
+    let names = ["L_AB", "L_BC(A)", "L_BC(L)"];
+    let mut series = Vec::new();
+    for (j, label) in names.iter().enumerate() {
+        series.push(Series::new(
+            format!("{label} actual"),
+            over(&|i| trace.actual[i][j], n),
+        ));
+        series.push(Series::dashed(
+            format!("{label} predicted"),
+            over(&|i| trace.predicted[i][j], n),
+        ));
+    }
+    plot::lines(
+        &dir.join(format!("{name}_lengths.png")),
+        &format!("{name}: cable lengths, winch model vs simulation"),
+        "step",
+        "length",
+        &series,
+    )
+}
+
+/// Drives path1 and path2 with `runner` and `winch`, drawing `<path>_tracking.png` and
+/// `<path>_lengths.png` into `plots` when given.
+pub fn evaluate(
+    runner: &PolicyRunner,
+    winch: &mut WinchModel,
+    env_cfg: &Arc<EnvConfig>,
+    plots: Option<&Path>,
+) -> anyhow::Result<Vec<CollabPath>> {
+    let mut out = Vec::new();
+    for mode in [Mode::Path1, Mode::Path2] {
+        let (report, trace) = drive(runner, winch, env_cfg, mode)?;
+        if let Some(dir) = plots {
+            draw(&trace, &report.path, dir)?;
+        }
+        out.push(report);
+    }
+    Ok(out)
+}
+
+/// Draws the distillation's training and validation loss per epoch (the paper's Fig. 14).
+pub fn draw_loss(curve: &[(usize, f64, f64)], path: &Path) -> anyhow::Result<()> {
+    let pts = |k: usize| -> Vec<(f64, f64)> {
+        curve
+            .iter()
+            .map(|c| (c.0 as f64, if k == 0 { c.1 } else { c.2 }))
+            .collect()
+    };
+    plot::lines(
+        path,
+        "winch transformer: loss (standardised Δl MSE)",
+        "epoch",
+        "loss",
+        &[
+            Series::new("training", pts(0)),
+            Series::new("validation", pts(1)),
+        ],
+    )
+}

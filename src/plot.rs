@@ -1,0 +1,184 @@
+//! PNG figures with plotters; text is drawn with the DejaVu Sans Mono font compiled into the
+//! binary, so no system font library is needed.
+
+use std::path::Path;
+use std::sync::Once;
+
+use anyhow::Context;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+const FONT: &str = "buoy-sans";
+static FONT_BYTES: &[u8] = include_bytes!("../assets/fonts/DejaVuSansMono.ttf");
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // The bytes are a valid TrueType file compiled in; a failure would show as missing text.
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES);
+    });
+}
+
+/// One line of a chart.
+#[derive(Clone, Debug)]
+pub struct Series {
+    /// Legend text.
+    pub label: String,
+    /// (x, y) points in order.
+    pub points: Vec<(f64, f64)>,
+    /// Drawn dashed (a reference or baseline).
+    pub dashed: bool,
+}
+
+impl Series {
+    /// A solid line.
+    pub fn new(label: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
+        Self {
+            label: label.into(),
+            points,
+            dashed: false,
+        }
+    }
+
+    /// A dashed line.
+    pub fn dashed(label: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
+        Self {
+            dashed: true,
+            ..Self::new(label, points)
+        }
+    }
+}
+
+const COLORS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+];
+
+/// The range of `values` with a margin; a flat or empty range is widened so axes stay valid.
+fn padded(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let span = (hi - lo).max(1e-9 * hi.abs().max(1.0));
+    (lo - 0.05 * span, hi + 0.05 * span)
+}
+
+/// Draws `series` as a line chart (800×480 PNG) at `path`. A dashed series right after a solid
+/// one is drawn in the same colour.
+pub fn lines(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+) -> anyhow::Result<()> {
+    register_font();
+    let pts = || series.iter().flat_map(|s| s.points.iter());
+    let (x0, x1) = padded(pts().map(|p| p.0));
+    let (y0, y1) = padded(pts().map(|p| p.1));
+    let root = BitMapBackend::new(path, (800, 480)).into_drawing_area();
+    let draw = || -> Result<(), Box<dyn std::error::Error + '_>> {
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, (FONT, 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, 14))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()?;
+        // A dashed line after a solid one shares its colour (actual vs predicted, buoy vs robot).
+        let mut next = 0usize;
+        for (i, s) in series.iter().enumerate() {
+            let pair = s.dashed && i > 0 && !series[i - 1].dashed;
+            if !pair {
+                next += 1;
+            }
+            let color = COLORS[(next.max(1) - 1) % COLORS.len()];
+            let style = color.stroke_width(2);
+            let finite: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .copied()
+                .filter(|p| p.0.is_finite() && p.1.is_finite())
+                .collect();
+            let anno = if s.dashed {
+                chart.draw_series(DashedLineSeries::new(finite, 6, 4, style))?
+            } else {
+                chart.draw_series(LineSeries::new(finite, style))?
+            };
+            anno.label(s.label.clone()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
+        }
+        chart
+            .configure_series_labels()
+            .label_font((FONT, 13))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()?;
+        root.present()?;
+        Ok(())
+    };
+    draw()
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("cannot draw {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_chart_is_a_png_of_the_set_size_with_ink_on_it() {
+        let dir = std::env::temp_dir().join(format!("buoy-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("chart.png");
+        let sine: Vec<(f64, f64)> = (0..100)
+            .map(|i| (i as f64, (i as f64 / 9.0).sin()))
+            .collect();
+        lines(
+            &path,
+            "title",
+            "step",
+            "value",
+            &[
+                Series::new("sine", sine),
+                Series::dashed("flat", vec![(0.0, 0.0), (99.0, 0.0)]),
+                Series::new("empty", vec![]),
+            ],
+        )
+        .expect("draw");
+        let bytes = std::fs::read(&path).expect("read");
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        // IHDR: width and height, big-endian, at bytes 16..24.
+        assert_eq!(
+            u32::from_be_bytes(bytes[16..20].try_into().expect("w")),
+            800
+        );
+        assert_eq!(
+            u32::from_be_bytes(bytes[20..24].try_into().expect("h")),
+            480
+        );
+        assert!(bytes.len() > 5_000, "lines, labels and legend were drawn");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
