@@ -38,12 +38,49 @@ pub enum Command {
     },
     /// Run a replay-buffer server.
     Replay(Box<ReplayArgs>),
+    /// Run the distributed topology as separate processes.
+    Cluster {
+        /// Where to run it.
+        #[command(subcommand)]
+        command: ClusterCommand,
+    },
     /// Measure speed (prints numbers, never pass/fail).
     Bench {
         /// What to measure.
         #[command(subcommand)]
         command: BenchCommand,
     },
+}
+
+/// `buoy cluster …`
+#[derive(Debug, Subcommand)]
+pub enum ClusterCommand {
+    /// Replay shard(s), a learner and N actors as OS processes on loopback, logs in the run
+    /// folder; SIGINT/SIGTERM stop them in order (the learner and replay checkpoint).
+    Local(ClusterLocalArgs),
+}
+
+/// Flags of `buoy cluster local`.
+#[derive(Debug, Args)]
+pub struct ClusterLocalArgs {
+    /// Actor processes.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u16).range(1..=256))]
+    pub actors: u16,
+    /// Replay servers (actors are split across them; the learner samples from all).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub replay_shards: u16,
+    /// Config file for every process (e.g. deploy/config/buoy.toml).
+    #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
+    pub config: Option<PathBuf>,
+    /// Run folder (default: runs/cluster-<unix time>).
+    #[arg(long, value_name = "DIR")]
+    pub run_dir: Option<PathBuf>,
+    /// Environment steps the learner trains for.
+    #[arg(long)]
+    pub max_env_steps: Option<u64>,
+    /// Resume the learner from this run folder or checkpoint.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
 }
 
 /// `buoy sim …`

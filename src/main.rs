@@ -8,6 +8,7 @@ mod bench_learner;
 mod bench_replay;
 mod bench_transformer;
 mod cli;
+mod cluster;
 mod collab;
 mod collect;
 mod config;
@@ -23,7 +24,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
-use crate::cli::{BenchCommand, Cli, Command, SimCommand};
+use crate::cli::{BenchCommand, Cli, ClusterCommand, Command, SimCommand};
 
 /// An error caused by what the user asked for (flags, config, input files): exit code 64.
 #[derive(Debug)]
@@ -89,6 +90,9 @@ fn main() -> ExitCode {
             command: SimCommand::Rollout(args),
         } => rollout::run(&args),
         Command::Replay(args) => replay::run(&args),
+        Command::Cluster {
+            command: ClusterCommand::Local(args),
+        } => cluster::run_local(&args),
         Command::Bench {
             command: BenchCommand::Sim(args),
         } => bench::sim(&args),

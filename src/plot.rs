@@ -124,8 +124,13 @@ pub fn lines(
             } else {
                 chart.draw_series(LineSeries::new(finite, style))?
             };
+            let dashed = s.dashed;
             anno.label(s.label.clone()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+                let style = color.stroke_width(2);
+                let gap = if dashed { 6 } else { 0 };
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(0, 0), (9 - gap / 2, 0)], style)
+                    + PathElement::new(vec![(9 + gap / 2, 0), (18, 0)], style)
             });
         }
         chart

@@ -1,0 +1,391 @@
+//! `buoy cluster local`: the distributed topology as separate OS processes on loopback —
+//! replay shard(s), one learner, N actors — the same processes and flags as the compose file.
+//! Every child is this binary; each binds port 0 and its ready line (one JSON object on
+//! stdout) tells the launcher where it listens. Child output goes to `<run>/logs/`. SIGINT and
+//! SIGTERM are forwarded (actors first, then the learner, which checkpoints, then the replay
+//! shards, which checkpoint), and the launcher waits for all of them.
+
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, mpsc};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use serde_json::Value;
+
+use crate::cli::ClusterLocalArgs;
+
+/// One child process.
+#[derive(Debug)]
+pub struct Proc {
+    /// `replay-0`, `learner`, `actor-3`…
+    pub name: String,
+    /// The process.
+    pub child: Child,
+    /// Its ready line.
+    pub ready: Value,
+}
+
+impl Proc {
+    /// The address it listens on (`host:port`), from its ready line.
+    pub fn listening(&self) -> Option<&str> {
+        self.ready.get("listening").and_then(Value::as_str)
+    }
+
+    /// Its metrics endpoint, from its ready line.
+    pub fn metrics(&self) -> Option<&str> {
+        self.ready.get("metrics").and_then(Value::as_str)
+    }
+
+    /// Sends `signal` (SIGTERM, SIGKILL…); a process that has exited is left alone.
+    pub fn signal(&mut self, signal: nix::sys::signal::Signal) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
+            let _ = nix::sys::signal::kill(pid, signal);
+        }
+    }
+
+    /// Waits up to `limit` for the exit; its code (None: still running, or killed by a signal).
+    pub fn wait(&mut self, limit: Duration) -> Option<i32> {
+        let start = Instant::now();
+        while start.elapsed() < limit {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                return s.code();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        None
+    }
+}
+
+/// What to start.
+#[derive(Clone, Debug)]
+pub struct LocalOptions {
+    /// The `buoy` binary.
+    pub exe: PathBuf,
+    /// Config file for every process (BUOY_CONFIG).
+    pub config: Option<PathBuf>,
+    /// Run folder: `learner/`, `replay-K/`, `logs/`.
+    pub dir: PathBuf,
+    /// Actor processes.
+    pub actors: usize,
+    /// Replay servers; actor k inserts into shard k mod shards, the learner samples from all.
+    pub replay_shards: usize,
+    /// Extra learner flags.
+    pub learner_args: Vec<String>,
+    /// Extra actor flags.
+    pub actor_args: Vec<String>,
+    /// How long a child may take to print its ready line.
+    pub ready_timeout: Duration,
+}
+
+/// The running topology.
+#[derive(Debug)]
+pub struct Local {
+    /// Replay shards.
+    pub replay: Vec<Proc>,
+    /// The learner.
+    pub learner: Proc,
+    /// Actors.
+    pub actors: Vec<Proc>,
+    opts: LocalOptions,
+}
+
+/// Starts `exe args…` as `name`, logging to `dir/logs/name.{log,stdout}`, and waits for its
+/// ready line.
+pub fn spawn(opts: &LocalOptions, name: &str, args: &[String]) -> anyhow::Result<Proc> {
+    let logs = opts.dir.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
+    let log_path = logs.join(format!("{name}.log"));
+    let stderr = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .with_context(|| format!("cannot open {}", log_path.display()))?;
+    let mut cmd = Command::new(&opts.exe);
+    cmd.args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(stderr));
+    if let Some(c) = &opts.config {
+        cmd.env("BUOY_CONFIG", c);
+    }
+    let mut child = cmd
+        .spawn()
+        .with_context(|| format!("cannot start {}", opts.exe.display()))?;
+    let stdout = child.stdout.take().context("child stdout")?;
+    let out_path = logs.join(format!("{name}.stdout"));
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(out_path)
+            .ok();
+        let mut first = true;
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if first {
+                let _ = tx.send(line.clone());
+                first = false;
+            }
+            if let Some(f) = file.as_mut() {
+                let _ = writeln!(f, "{line}");
+            }
+        }
+    });
+    let line = match rx.recv_timeout(opts.ready_timeout) {
+        Ok(l) => l,
+        Err(_) => {
+            let _ = child.kill();
+            let _ = child.wait();
+            let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+            let tail: Vec<&str> = log.lines().rev().take(5).collect();
+            anyhow::bail!(
+                "{name} did not come up: {}",
+                tail.into_iter().rev().collect::<Vec<_>>().join(" | ")
+            );
+        }
+    };
+    let ready: Value = serde_json::from_str(&line)
+        .with_context(|| format!("{name}: unexpected first line {line:?}"))?;
+    Ok(Proc {
+        name: name.to_string(),
+        child,
+        ready,
+    })
+}
+
+impl Local {
+    /// Starts the replay shards, then the learner, then the actors.
+    pub fn start(opts: LocalOptions) -> anyhow::Result<Self> {
+        let mut replay = Vec::new();
+        for k in 0..opts.replay_shards.max(1) {
+            let ckpt = opts.dir.join(format!("replay-{k}"));
+            let args = vec![
+                "replay".into(),
+                "--listen".into(),
+                "127.0.0.1:0".into(),
+                "--metrics-listen".into(),
+                "127.0.0.1:0".into(),
+                "--checkpoint-dir".into(),
+                ckpt.display().to_string(),
+            ];
+            replay.push(spawn(&opts, &format!("replay-{k}"), &args)?);
+        }
+        let urls: Vec<String> = replay
+            .iter()
+            .filter_map(|r| r.listening().map(|a| format!("http://{a}")))
+            .collect();
+        let mut args: Vec<String> = vec![
+            "learner".into(),
+            "--listen".into(),
+            "127.0.0.1:0".into(),
+            "--metrics-listen".into(),
+            "127.0.0.1:0".into(),
+            "--run-dir".into(),
+            opts.dir.join("learner").display().to_string(),
+        ];
+        for u in &urls {
+            args.extend(["--replay".into(), u.clone()]);
+        }
+        args.extend(opts.learner_args.iter().cloned());
+        let learner = spawn(&opts, "learner", &args)?;
+        let mut local = Self {
+            replay,
+            learner,
+            actors: Vec::new(),
+            opts,
+        };
+        for id in 0..local.opts.actors {
+            let a = local.spawn_actor(id)?;
+            local.actors.push(a);
+        }
+        Ok(local)
+    }
+
+    /// The learner's gRPC URL.
+    pub fn learner_url(&self) -> String {
+        format!(
+            "http://{}",
+            self.learner.listening().unwrap_or("127.0.0.1:0")
+        )
+    }
+
+    /// The replay shards' gRPC URLs.
+    pub fn replay_urls(&self) -> Vec<String> {
+        self.replay
+            .iter()
+            .map(|r| format!("http://{}", r.listening().unwrap_or("127.0.0.1:0")))
+            .collect()
+    }
+
+    /// Starts actor `id` (a new process; used again to restart a crashed one).
+    pub fn spawn_actor(&self, id: usize) -> anyhow::Result<Proc> {
+        let urls = self.replay_urls();
+        let mut args: Vec<String> = vec![
+            "actor".into(),
+            "--actor-id".into(),
+            id.to_string(),
+            "--seed".into(),
+            (id + 1).to_string(),
+            "--replay".into(),
+            urls[id % urls.len()].clone(),
+            "--learner".into(),
+            self.learner_url(),
+        ];
+        args.extend(self.opts.actor_args.iter().cloned());
+        spawn(&self.opts, &format!("actor-{id}"), &args)
+    }
+
+    /// Every process, for signalling and measuring.
+    pub fn all(&mut self) -> impl Iterator<Item = &mut Proc> {
+        self.actors
+            .iter_mut()
+            .chain(std::iter::once(&mut self.learner))
+            .chain(self.replay.iter_mut())
+    }
+
+    /// Stops everything in order — actors, learner (checkpoints), replay (checkpoints) — with
+    /// SIGTERM, killing whatever has not exited after `grace`. Returns the learner's exit code.
+    pub fn stop(&mut self, grace: Duration) -> Option<i32> {
+        use nix::sys::signal::Signal;
+        for a in &mut self.actors {
+            a.signal(Signal::SIGTERM);
+        }
+        for a in &mut self.actors {
+            if a.wait(grace).is_none() {
+                a.signal(Signal::SIGKILL);
+            }
+        }
+        self.learner.signal(Signal::SIGTERM);
+        let code = self.learner.wait(grace);
+        if code.is_none() {
+            self.learner.signal(Signal::SIGKILL);
+        }
+        for r in &mut self.replay {
+            r.signal(Signal::SIGTERM);
+        }
+        for r in &mut self.replay {
+            if r.wait(grace).is_none() {
+                r.signal(Signal::SIGKILL);
+            }
+        }
+        for p in self.all() {
+            let _ = p.child.wait();
+        }
+        code
+    }
+}
+
+impl Drop for Local {
+    fn drop(&mut self) {
+        for p in self.all() {
+            let _ = p.child.kill();
+            let _ = p.child.wait();
+        }
+    }
+}
+
+fn default_dir() -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    PathBuf::from("runs").join(format!("cluster-{secs}"))
+}
+
+/// Runs `buoy cluster local` until the learner finishes or a signal arrives.
+pub fn run_local(args: &ClusterLocalArgs) -> anyhow::Result<()> {
+    let dir = args.run_dir.clone().unwrap_or_else(default_dir);
+    let mut learner_args = Vec::new();
+    if let Some(n) = args.max_env_steps {
+        learner_args.extend(["--max-env-steps".to_string(), n.to_string()]);
+    }
+    if let Some(r) = &args.resume {
+        learner_args.extend(["--resume".to_string(), r.display().to_string()]);
+    }
+    let opts = LocalOptions {
+        exe: std::env::current_exe().context("cannot find the buoy binary")?,
+        config: args.config.clone(),
+        dir: dir.clone(),
+        actors: usize::from(args.actors),
+        replay_shards: usize::from(args.replay_shards),
+        learner_args,
+        actor_args: Vec::new(),
+        ready_timeout: Duration::from_secs(60),
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            if let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            {
+                rt.block_on(crate::replay::shutdown_signal());
+                stop.store(true, Ordering::SeqCst);
+            }
+        });
+    }
+    let mut local = Local::start(opts)?;
+    let line = serde_json::json!({
+        "run_dir": dir.display().to_string(),
+        "replay": local.replay_urls(),
+        "learner": local.learner_url(),
+        "metrics": local.all().filter_map(|p| p.metrics().map(|m| (p.name.clone(), m.to_string())))
+            .collect::<std::collections::BTreeMap<_, _>>(),
+        "actors": local.actors.len(),
+    });
+    println!("{line}");
+    eprintln!(
+        "cluster up: {} replay shard(s), learner {}, {} actors; logs in {}",
+        local.replay.len(),
+        local.learner_url(),
+        local.actors.len(),
+        dir.join("logs").display()
+    );
+    loop {
+        if stop.load(Ordering::SeqCst) {
+            eprintln!("signal: stopping actors, learner and replay");
+            local.stop(Duration::from_secs(30));
+            return Ok(());
+        }
+        if let Ok(Some(status)) = local.learner.child.try_wait() {
+            // The learner finished (its budget) and told the actors to stop.
+            for a in &mut local.actors {
+                a.wait(Duration::from_secs(10));
+            }
+            local.stop(Duration::from_secs(30));
+            return if status.success() {
+                eprintln!(
+                    "learner finished; results in {}",
+                    dir.join("learner").display()
+                );
+                Ok(())
+            } else {
+                anyhow::bail!(
+                    "the learner exited with {status}; see {}",
+                    log_of(&dir, "learner").display()
+                )
+            };
+        }
+        // A crashed actor is reported and dropped; the others and the learner go on.
+        local.actors.retain_mut(|a| match a.child.try_wait() {
+            Ok(Some(status)) if !status.success() => {
+                eprintln!(
+                    "{} exited with {status}; see {}",
+                    a.name,
+                    log_of(&dir, &a.name).display()
+                );
+                false
+            }
+            _ => true,
+        });
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+fn log_of(dir: &Path, name: &str) -> PathBuf {
+    dir.join("logs").join(format!("{name}.log"))
+}
