@@ -3,128 +3,13 @@
 //! `--resume` on the same address, it continues its update count and policy versions, and
 //! the actor, which kept running, reconnects to it and adopts the new versions.
 
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+mod common;
 
-use buoy_proto::wire;
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Duration;
 
-struct Proc {
-    child: Child,
-    ready: serde_json::Value,
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn start(args: &[&str]) -> Proc {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_buoy"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("buoy runs");
-    let stdout = child.stdout.take().expect("stdout");
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let mut lines = BufReader::new(stdout).lines();
-        if let Some(Ok(line)) = lines.next() {
-            let _ = tx.send(line);
-        }
-        // Keep draining so the process never writes into a closed pipe.
-        for _ in lines {}
-    });
-    let line = rx
-        .recv_timeout(Duration::from_secs(30))
-        .expect("the process reports readiness");
-    let ready = serde_json::from_str(line.trim()).expect("one JSON line");
-    Proc { child, ready }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .expect("bind")
-        .local_addr()
-        .expect("addr")
-        .port()
-}
-
-fn status(url: &str) -> Option<wire::LearnerStatus> {
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .expect("runtime");
-    rt.block_on(async {
-        let mut c = wire::policy_client::PolicyClient::connect(url.to_string())
-            .await
-            .ok()?;
-        let s = tokio::time::timeout(
-            Duration::from_secs(5),
-            c.status(wire::LearnerStatusRequest {}),
-        )
-        .await
-        .ok()?
-        .ok()?;
-        Some(s.into_inner())
-    })
-}
-
-fn wait_for(
-    url: &str,
-    what: &str,
-    ok: impl Fn(&wire::LearnerStatus) -> bool,
-) -> wire::LearnerStatus {
-    let deadline = Instant::now() + Duration::from_secs(90);
-    loop {
-        if let Some(s) = status(url)
-            && ok(&s)
-        {
-            return s;
-        }
-        assert!(Instant::now() < deadline, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(100));
-    }
-}
-
-fn wait_exit(child: &mut Child, limit: Duration) -> Option<i32> {
-    let deadline = Instant::now() + limit;
-    while Instant::now() < deadline {
-        if let Ok(Some(st)) = child.try_wait() {
-            return st.code();
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    None
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().expect("utf-8")
-}
-
-const TINY: &str = r#"
-[sac]
-hidden = [16, 16]
-batch_size = 16
-
-[learner]
-eval_every = 200
-checkpoint_every = 100000
-log_every = 50
-
-[learner.eval]
-episodes = 1
-
-[actor]
-envs = 4
-insert_rows = 16
-report_every_ms = 100
-"#;
+use common::{TINY, free_port, p, start, wait_exit, wait_for};
 
 #[test]
 fn sigterm_checkpoints_the_learner_and_resume_continues_with_the_same_actor() {

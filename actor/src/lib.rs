@@ -165,7 +165,16 @@ struct Shared {
     inserted: AtomicU64,
     unreported_steps: AtomicU64,
     finished: Mutex<Vec<wire::EpisodeStats>>,
+    /// Publish-to-adoption latencies not yet reported, µs.
+    latencies: Mutex<Vec<u64>>,
     learner_done: AtomicBool,
+}
+
+/// Unix time in microseconds.
+fn unix_us() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
 }
 
 /// Episode statistics buffered for the learner at most; older ones are dropped first.
@@ -254,10 +263,17 @@ async fn report_episodes(
             .map(|mut f| std::mem::take(&mut *f))
             .unwrap_or_default();
         let steps = shared.unreported_steps.swap(0, Ordering::Relaxed);
+        let latencies = shared
+            .latencies
+            .lock()
+            .map(|mut l| std::mem::take(&mut *l))
+            .unwrap_or_default();
         let report = wire::EpisodeReport {
             actor_id,
             episodes: episodes.clone(),
             env_steps: steps,
+            policy_version: shared.policy_version.load(Ordering::Relaxed),
+            adoption_latency_us: latencies.clone(),
         };
         match tokio::time::timeout(Duration::from_secs(5), client.report_episodes(report)).await {
             Ok(Ok(ack)) => {
@@ -272,6 +288,13 @@ async fn report_episodes(
                     tracing::debug!(status = %s, "episode report failed");
                 }
                 shared.unreported_steps.fetch_add(steps, Ordering::Relaxed);
+                if let Ok(mut l) = shared.latencies.lock() {
+                    let mut back = latencies;
+                    back.append(&mut l);
+                    let over = back.len().saturating_sub(MAX_UNREPORTED_EPISODES);
+                    back.drain(..over);
+                    *l = back;
+                }
                 if let Ok(mut f) = shared.finished.lock() {
                     let mut back = episodes;
                     back.append(&mut f);
@@ -356,6 +379,9 @@ fn step_loop(
         if weights.has_changed().unwrap_or(false) {
             let w = weights.borrow_and_update().clone();
             if let Some(w) = w {
+                // The first weights a (re)started actor gets may be old: only updates count
+                // towards the adoption latency.
+                let update = policy.is_some();
                 let loaded = match policy.as_mut() {
                     Some(p) => p.load(&w.safetensors).map(|_| ()),
                     None => PolicyRunner::from_bytes(&w.safetensors).map(|p| {
@@ -373,6 +399,13 @@ fn step_loop(
                         learning = w.updates > 0;
                         shared.policy_updates.fetch_add(1, Ordering::Relaxed);
                         shared.policy_version.store(w.version, Ordering::Relaxed);
+                        if update
+                            && w.published_unix_us > 0
+                            && let Ok(mut l) = shared.latencies.lock()
+                            && l.len() < MAX_UNREPORTED_EPISODES
+                        {
+                            l.push(unix_us().saturating_sub(w.published_unix_us));
+                        }
                         tracing::debug!(
                             actor = cfg.actor_id,
                             version = w.version,

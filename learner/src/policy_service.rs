@@ -27,7 +27,28 @@ pub struct Published {
     pub updates: u64,
     /// Safetensors bytes.
     pub weights: Bytes,
+    /// When it was published (Unix µs; set by [`PolicyHub::publish`]).
+    pub published_unix_us: u64,
 }
+
+/// Unix time in microseconds.
+pub fn unix_us() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
+}
+
+/// What the hub keeps per actor.
+#[derive(Clone, Debug)]
+struct ActorSeen {
+    policy_version: u64,
+    env_steps: u64,
+    episodes: u64,
+    at: std::time::Instant,
+}
+
+/// Adoption latencies kept for the percentiles.
+const LATENCIES: usize = 10_000;
 
 /// One episode an actor reported.
 #[derive(Clone, Debug, PartialEq)]
@@ -60,6 +81,9 @@ pub struct PolicyHub {
     finished: AtomicBool,
     closing: watch::Sender<bool>,
     status: Mutex<StatusView>,
+    actors: Mutex<std::collections::BTreeMap<u64, ActorSeen>>,
+    latencies: Mutex<VecDeque<u64>>,
+    adoptions: AtomicU64,
 }
 
 /// Episodes kept for the status view.
@@ -80,11 +104,15 @@ impl PolicyHub {
             finished: AtomicBool::new(false),
             closing: watch::channel(false).0,
             status: Mutex::new(StatusView::default()),
+            actors: Mutex::new(std::collections::BTreeMap::new()),
+            latencies: Mutex::new(VecDeque::new()),
+            adoptions: AtomicU64::new(0),
         })
     }
 
     /// Publishes a new policy. Versions must grow; an older or equal one is refused.
-    pub fn publish(&self, p: Published) -> Result<(), String> {
+    pub fn publish(&self, mut p: Published) -> Result<(), String> {
+        p.published_unix_us = unix_us();
         let mut result = Ok(());
         self.current.send_if_modified(|cur| match cur {
             Some(c) if c.version >= p.version => {
@@ -150,6 +178,27 @@ impl PolicyHub {
     fn record(&self, report: wire::EpisodeReport) {
         self.env_steps
             .fetch_add(report.env_steps, Ordering::Relaxed);
+        if let Ok(mut a) = self.actors.lock() {
+            let seen = a.entry(report.actor_id).or_insert(ActorSeen {
+                policy_version: 0,
+                env_steps: 0,
+                episodes: 0,
+                at: std::time::Instant::now(),
+            });
+            seen.policy_version = report.policy_version;
+            seen.env_steps += report.env_steps;
+            seen.episodes += report.episodes.len() as u64;
+            seen.at = std::time::Instant::now();
+        }
+        if !report.adoption_latency_us.is_empty() {
+            self.adoptions
+                .fetch_add(report.adoption_latency_us.len() as u64, Ordering::Relaxed);
+            if let Ok(mut l) = self.latencies.lock() {
+                l.extend(report.adoption_latency_us.iter().copied());
+                let over = l.len().saturating_sub(LATENCIES);
+                l.drain(..over);
+            }
+        }
         self.episodes
             .fetch_add(report.episodes.len() as u64, Ordering::Relaxed);
         let eps: Vec<ReportedEpisode> = report
@@ -177,6 +226,7 @@ impl PolicyHub {
 fn to_wire(p: &Published) -> wire::PolicyWeights {
     wire::PolicyWeights {
         version: p.version,
+        published_unix_us: p.published_unix_us,
         safetensors: p.weights.clone(),
         updates: p.updates,
     }
@@ -323,7 +373,44 @@ impl wire::policy_server::Policy for PolicyService {
             .map(|s| s.clone())
             .unwrap_or_default();
         let (p1, p2) = s.last_path_errors.unwrap_or((f64::NAN, f64::NAN));
+        let actors = self
+            .hub
+            .actors
+            .lock()
+            .map(|a| {
+                a.iter()
+                    .map(|(&id, seen)| wire::ActorView {
+                        actor_id: id,
+                        policy_version: seen.policy_version,
+                        env_steps: seen.env_steps,
+                        episodes: seen.episodes,
+                        last_report_ms_ago: seen.at.elapsed().as_millis() as u64,
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        let (p50, p99) = self
+            .hub
+            .latencies
+            .lock()
+            .map(|l| {
+                let mut v: Vec<u64> = l.iter().copied().collect();
+                v.sort_unstable();
+                let q = |f: f64| {
+                    if v.is_empty() {
+                        f64::NAN
+                    } else {
+                        v[((v.len() - 1) as f64 * f).round() as usize] as f64 / 1000.0
+                    }
+                };
+                (q(0.5), q(0.99))
+            })
+            .unwrap_or((f64::NAN, f64::NAN));
         Ok(Response::new(wire::LearnerStatus {
+            actors,
+            adoption_latency_p50_ms: p50,
+            adoption_latency_p99_ms: p99,
+            adoptions: self.hub.adoptions.load(Ordering::Relaxed),
             updates: s.updates,
             policy_version: self.hub.current().map_or(0, |p| p.version),
             env_steps: self.hub.env_steps(),

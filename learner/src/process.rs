@@ -449,6 +449,7 @@ impl Trainer {
                 version,
                 updates: self.state.updates,
                 weights: bytes.into(),
+                published_unix_us: 0,
             })
             .map_err(LearnerError::Train)?;
         self.state.policy_version = version;

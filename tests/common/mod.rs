@@ -1,0 +1,180 @@
+//! Helpers for the tests that run `buoy` processes on loopback.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use buoy_proto::wire;
+
+/// A running `buoy` process, killed when dropped.
+pub struct Proc {
+    pub child: Child,
+    /// Its ready line.
+    pub ready: serde_json::Value,
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Proc {
+    /// `http://` + the address of its ready line.
+    pub fn url(&self) -> String {
+        format!(
+            "http://{}",
+            self.ready["listening"]
+                .as_str()
+                .expect("a listening address")
+        )
+    }
+
+    /// Sends SIGTERM (SIGKILL with `kill9`).
+    pub fn signal(&self, kill9: bool) {
+        let sig = if kill9 { "-KILL" } else { "-TERM" };
+        let ok = Command::new("kill")
+            .args([sig, &self.child.id().to_string()])
+            .status()
+            .expect("kill");
+        assert!(ok.success());
+    }
+}
+
+/// Starts `buoy args…` and waits for its ready line.
+pub fn start(args: &[&str]) -> Proc {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_buoy"))
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("buoy runs");
+    let stdout = child.stdout.take().expect("stdout");
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut lines = BufReader::new(stdout).lines();
+        if let Some(Ok(line)) = lines.next() {
+            let _ = tx.send(line);
+        }
+        // Keep draining so the process never writes into a closed pipe.
+        for _ in lines {}
+    });
+    let line = rx
+        .recv_timeout(Duration::from_secs(30))
+        .expect("the process reports readiness");
+    let ready = serde_json::from_str(line.trim()).expect("one JSON line");
+    Proc { child, ready }
+}
+
+/// A port nothing listens on right now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .expect("bind")
+        .local_addr()
+        .expect("addr")
+        .port()
+}
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("runtime")
+}
+
+/// The learner's status, or None when it does not answer.
+pub fn status(url: &str) -> Option<wire::LearnerStatus> {
+    rt().block_on(async {
+        let mut c = wire::policy_client::PolicyClient::connect(url.to_string())
+            .await
+            .ok()?;
+        let s = tokio::time::timeout(
+            Duration::from_secs(5),
+            c.status(wire::LearnerStatusRequest {}),
+        )
+        .await
+        .ok()?
+        .ok()?;
+        Some(s.into_inner())
+    })
+}
+
+/// A replay server's info, or None when it does not answer.
+pub fn replay_info(url: &str) -> Option<wire::InfoResponse> {
+    rt().block_on(async {
+        let mut c = wire::replay_client::ReplayClient::connect(url.to_string())
+            .await
+            .ok()?;
+        let s = tokio::time::timeout(Duration::from_secs(5), c.info(wire::InfoRequest {}))
+            .await
+            .ok()?
+            .ok()?;
+        Some(s.into_inner())
+    })
+}
+
+/// Polls the learner at `url` until `ok` holds (90 s at most).
+pub fn wait_for(
+    url: &str,
+    what: &str,
+    ok: impl Fn(&wire::LearnerStatus) -> bool,
+) -> wire::LearnerStatus {
+    let deadline = Instant::now() + Duration::from_secs(90);
+    loop {
+        if let Some(s) = status(url)
+            && ok(&s)
+        {
+            return s;
+        }
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Waits up to `limit` for `child` to exit; its exit code.
+pub fn wait_exit(child: &mut Child, limit: Duration) -> Option<i32> {
+    let deadline = Instant::now() + limit;
+    while Instant::now() < deadline {
+        if let Ok(Some(st)) = child.try_wait() {
+            return st.code();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    None
+}
+
+pub fn p(path: &Path) -> &str {
+    path.to_str().expect("utf-8")
+}
+
+/// A fresh temporary folder.
+pub fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("buoy-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("dir");
+    d
+}
+
+/// Small networks and frequent reports, so processes train and report within seconds.
+pub const TINY: &str = r#"
+[sac]
+hidden = [16, 16]
+batch_size = 16
+
+[learner]
+eval_every = 200
+checkpoint_every = 100000
+log_every = 50
+
+[learner.eval]
+episodes = 1
+
+[actor]
+envs = 4
+insert_rows = 16
+report_every_ms = 100
+"#;

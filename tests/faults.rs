@@ -1,0 +1,157 @@
+//! Faults a real run meets, against real processes on loopback: an actor killed with SIGKILL
+//! and restarted, and the replay server stopped (SIGTERM → checkpoint) and restored on the
+//! same address while the learner and an actor keep running.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::{Proc, TINY, free_port, p, replay_info, start, temp_dir, wait_exit, wait_for};
+
+fn replay(args: &[&str]) -> Proc {
+    let mut a = vec![
+        "replay",
+        "--min-size",
+        "64",
+        "--samples-per-insert",
+        "4",
+        "--error-buffer",
+        "4096",
+    ];
+    a.extend_from_slice(args);
+    start(&a)
+}
+
+fn learner(replay_url: &str, cfg: &str, run: &str) -> Proc {
+    start(&[
+        "learner",
+        "--listen",
+        "127.0.0.1:0",
+        "--replay",
+        replay_url,
+        "--run-dir",
+        run,
+        "--config",
+        cfg,
+    ])
+}
+
+fn actor(id: &str, replay_url: &str, learner_url: &str, cfg: &str) -> Proc {
+    start(&[
+        "actor",
+        "--actor-id",
+        id,
+        "--replay",
+        replay_url,
+        "--learner",
+        learner_url,
+        "--config",
+        cfg,
+    ])
+}
+
+#[test]
+fn a_killed_actor_leaves_the_rest_running_and_its_restart_adopts_the_current_policy() {
+    let dir = temp_dir("fault-actor");
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(&cfg, TINY).expect("config");
+    let replay = replay(&["--listen", "127.0.0.1:0"]);
+    let learner = learner(&replay.url(), p(&cfg), p(&dir.join("run")));
+    let lurl = learner.url();
+    let a0 = actor("0", &replay.url(), &lurl, p(&cfg));
+    let _a1 = actor("1", &replay.url(), &lurl, p(&cfg));
+    wait_for(&lurl, "both actors reporting and training", |s| {
+        s.updates >= 50 && s.actors.len() == 2 && s.actors.iter().all(|a| a.env_steps > 0)
+    });
+
+    a0.signal(true);
+    let mut a0 = a0;
+    assert_eq!(
+        wait_exit(&mut a0.child, Duration::from_secs(10)),
+        None,
+        "killed by a signal"
+    );
+    let killed = wait_for(&lurl, "status after the kill", |_| true);
+    let inserted = replay_info(&replay.url())
+        .expect("replay answers")
+        .inserted_total;
+    let steps_of = |s: &buoy_proto::wire::LearnerStatus, id: u64| {
+        s.actors
+            .iter()
+            .find(|a| a.actor_id == id)
+            .map_or(0, |a| a.env_steps)
+    };
+    let a1_before = steps_of(&killed, 1);
+    // Learner and replay keep going on the other actor's data.
+    let on = wait_for(&lurl, "training to go on without actor 0", |s| {
+        s.updates >= killed.updates + 50 && steps_of(s, 1) > a1_before
+    });
+    assert!(replay_info(&replay.url()).expect("replay").inserted_total > inserted);
+
+    // A restarted actor 0 rejoins and acts with the current version (or a newer one).
+    let version = on.policy_version;
+    let a0_before = steps_of(&on, 0);
+    let _a0 = actor("0", &replay.url(), &lurl, p(&cfg));
+    let back = wait_for(&lurl, "the restarted actor to report", |s| {
+        s.actors
+            .iter()
+            .any(|a| a.actor_id == 0 && a.env_steps > a0_before && a.policy_version >= version)
+    });
+    assert!(back.updates > on.updates, "{back:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_restored_replay_server_loses_nothing_checkpointed_and_everyone_reconnects() {
+    let dir = temp_dir("fault-replay");
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(&cfg, TINY).expect("config");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let ckpt = dir.join("replay");
+    let args = ["--listen", addr.as_str(), "--checkpoint-dir", p(&ckpt)];
+    let mut server = replay(&args);
+    let rurl = server.url();
+    let learner = learner(&rurl, p(&cfg), p(&dir.join("run")));
+    let lurl = learner.url();
+    let _actor = actor("0", &rurl, &lurl, p(&cfg));
+    wait_for(&lurl, "training", |s| s.updates >= 50 && s.env_steps > 0);
+
+    let before = replay_info(&rurl).expect("info");
+    server.signal(false);
+    assert_eq!(
+        wait_exit(&mut server.child, Duration::from_secs(30)),
+        Some(0),
+        "SIGTERM checkpoints and exits 0"
+    );
+    let stopped = wait_for(&lurl, "the learner to answer with the replay down", |_| {
+        true
+    });
+
+    let mut restore = args.to_vec();
+    restore.push("--restore");
+    let restarted = Instant::now();
+    let _server = replay(&restore);
+    let after = replay_info(&rurl).expect("restored info");
+    assert!(
+        after.size >= before.size && after.inserted_total >= before.inserted_total,
+        "every item stored before the stop is back: {before:?} -> {after:?}"
+    );
+    let resumed = wait_for(&lurl, "learner and actor to reconnect", |s| {
+        s.updates >= stopped.updates + 50 && s.env_steps > stopped.env_steps
+    });
+    let recovery = restarted.elapsed();
+    assert!(
+        recovery < Duration::from_secs(30),
+        "reconnected after {recovery:?}"
+    );
+    assert!(replay_info(&rurl).expect("info").inserted_total > after.inserted_total);
+    eprintln!(
+        "replay restart: {} items before, {} restored, training resumed {:.1} s after the restart ({} -> {} updates)",
+        before.size,
+        after.size,
+        recovery.as_secs_f64(),
+        stopped.updates,
+        resumed.updates
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
