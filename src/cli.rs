@@ -44,6 +44,8 @@ pub enum Command {
         #[command(subcommand)]
         command: ClusterCommand,
     },
+    /// Run the local multi-process topology under full load and measure it.
+    Loadtest(LoadtestArgs),
     /// Measure speed (prints numbers, never pass/fail).
     Bench {
         /// What to measure.
@@ -81,6 +83,32 @@ pub struct ClusterLocalArgs {
     /// Resume the learner from this run folder or checkpoint.
     #[arg(long, value_name = "DIR")]
     pub resume: Option<PathBuf>,
+}
+
+/// Flags of `buoy loadtest`.
+#[derive(Debug, Args)]
+pub struct LoadtestArgs {
+    /// Actor processes.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u16).range(1..=256))]
+    pub actors: u16,
+    /// Replay servers (actors split across them, the learner samples from all).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub replay_shards: u16,
+    /// Seconds measured (after learning starts).
+    #[arg(long, default_value_t = 60.0)]
+    pub seconds: f64,
+    /// Replay capacity per shard (small enough to fill, so memory is seen to level off).
+    #[arg(long, default_value_t = 200_000, value_parser = clap::value_parser!(u64).range(1000..))]
+    pub capacity: u64,
+    /// Environments per actor.
+    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(1..=4096))]
+    pub envs_per_actor: u64,
+    /// Folder for the processes' logs (default: a temporary folder).
+    #[arg(long, value_name = "DIR")]
+    pub run_dir: Option<PathBuf>,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `buoy sim …`

@@ -251,27 +251,32 @@ impl Local {
     /// SIGTERM, killing whatever has not exited after `grace`. Returns the learner's exit code.
     pub fn stop(&mut self, grace: Duration) -> Option<i32> {
         use nix::sys::signal::Signal;
-        for a in &mut self.actors {
-            a.signal(Signal::SIGTERM);
-        }
-        for a in &mut self.actors {
-            if a.wait(grace).is_none() {
-                a.signal(Signal::SIGKILL);
+        /// SIGTERM to all, one shared deadline, SIGKILL to whoever is left.
+        fn stop_all(procs: &mut [&mut Proc], grace: Duration) {
+            for p in procs.iter_mut() {
+                p.signal(Signal::SIGTERM);
+            }
+            let deadline = Instant::now() + grace;
+            for p in procs.iter_mut() {
+                if p.wait(deadline.saturating_duration_since(Instant::now()))
+                    .is_none()
+                    && matches!(p.child.try_wait(), Ok(None))
+                {
+                    tracing::warn!(process = %p.name, "did not stop within the grace period; killed");
+                    p.signal(Signal::SIGKILL);
+                }
             }
         }
-        self.learner.signal(Signal::SIGTERM);
-        let code = self.learner.wait(grace);
-        if code.is_none() {
-            self.learner.signal(Signal::SIGKILL);
-        }
-        for r in &mut self.replay {
-            r.signal(Signal::SIGTERM);
-        }
-        for r in &mut self.replay {
-            if r.wait(grace).is_none() {
-                r.signal(Signal::SIGKILL);
-            }
-        }
+        stop_all(&mut self.actors.iter_mut().collect::<Vec<_>>(), grace);
+        stop_all(&mut [&mut self.learner], grace);
+        let code = self
+            .learner
+            .child
+            .try_wait()
+            .ok()
+            .flatten()
+            .and_then(|s| s.code());
+        stop_all(&mut self.replay.iter_mut().collect::<Vec<_>>(), grace);
         for p in self.all() {
             let _ = p.child.wait();
         }

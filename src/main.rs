@@ -15,6 +15,7 @@ mod config;
 mod distill;
 mod eval;
 mod learner;
+mod loadtest;
 mod plot;
 mod replay;
 mod rollout;
@@ -90,6 +91,7 @@ fn main() -> ExitCode {
             command: SimCommand::Rollout(args),
         } => rollout::run(&args),
         Command::Replay(args) => replay::run(&args),
+        Command::Loadtest(args) => loadtest::run(&args),
         Command::Cluster {
             command: ClusterCommand::Local(args),
         } => cluster::run_local(&args),

@@ -155,3 +155,45 @@ fn a_restored_replay_server_loses_nothing_checkpointed_and_everyone_reconnects()
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_client_that_holds_its_connection_open_cannot_block_the_replay_checkpoint() {
+    let dir = temp_dir("fault-idle");
+    let ckpt = dir.join("replay");
+    let mut server = replay(&["--listen", "127.0.0.1:0", "--checkpoint-dir", p(&ckpt)]);
+    let url = server.url();
+    // One RPC on a runtime that is then never driven again: its HTTP/2 connection stays open
+    // and never answers the server's goodbye.
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("runtime");
+    let client = rt.block_on(async {
+        let mut c = buoy_proto::wire::replay_client::ReplayClient::connect(url.clone())
+            .await
+            .expect("connect");
+        c.info(buoy_proto::wire::InfoRequest {})
+            .await
+            .expect("info");
+        c
+    });
+    let stopped = Instant::now();
+    server.signal(false);
+    assert_eq!(
+        wait_exit(&mut server.child, Duration::from_secs(20)),
+        Some(0),
+        "the server exits cleanly anyway"
+    );
+    assert!(
+        stopped.elapsed() < Duration::from_secs(15),
+        "{:?}",
+        stopped.elapsed()
+    );
+    assert!(
+        std::fs::read_dir(&ckpt).expect("checkpoint folder").count() > 0,
+        "the shutdown checkpoint was written"
+    );
+    drop(client);
+    drop(rt);
+    let _ = std::fs::remove_dir_all(&dir);
+}

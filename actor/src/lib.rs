@@ -150,6 +150,8 @@ pub struct ActorSummary {
     pub policy_updates: u64,
     /// Newest policy version used.
     pub policy_version: u64,
+    /// Failed RPCs (inserts, policy watches, episode reports), each retried.
+    pub rpc_errors: u64,
     /// Why it stopped.
     pub stop_reason: String,
 }
@@ -167,6 +169,7 @@ struct Shared {
     finished: Mutex<Vec<wire::EpisodeStats>>,
     /// Publish-to-adoption latencies not yet reported, µs.
     latencies: Mutex<Vec<u64>>,
+    rpc_errors: AtomicU64,
     learner_done: AtomicBool,
 }
 
@@ -221,10 +224,16 @@ async fn follow_weights(
                         Ok(Ok(Some(w))) => {
                             attempt = 0;
                             let _ = tx.send(Some(Arc::new(w)));
+                            // A learner publishing faster than every 500 ms never lets the
+                            // timeout below fire: check for a stop here too.
+                            if shared.stop.load(Ordering::Relaxed) {
+                                return;
+                            }
                         }
                         Ok(Ok(None)) => break,
                         Ok(Err(s)) => {
                             tracing::debug!(status = %s, "policy watch ended");
+                            shared.rpc_errors.fetch_add(1, Ordering::Relaxed);
                             break;
                         }
                         Err(_) => {
@@ -235,7 +244,10 @@ async fn follow_weights(
                     }
                 }
             }
-            Err(s) => tracing::debug!(status = %s, "policy watch failed"),
+            Err(s) => {
+                tracing::debug!(status = %s, "policy watch failed");
+                shared.rpc_errors.fetch_add(1, Ordering::Relaxed);
+            }
         }
         if shared.learner_done.load(Ordering::Relaxed) {
             return;
@@ -287,6 +299,7 @@ async fn report_episodes(
                 if let Ok(Err(s)) = &failed {
                     tracing::debug!(status = %s, "episode report failed");
                 }
+                shared.rpc_errors.fetch_add(1, Ordering::Relaxed);
                 shared.unreported_steps.fetch_add(steps, Ordering::Relaxed);
                 if let Ok(mut l) = shared.latencies.lock() {
                     let mut back = latencies;
@@ -545,6 +558,7 @@ async fn insert_loop(
                         tracing::debug!(error = %e, "insert waited past its deadline");
                     } else {
                         tracing::warn!(error = %e, "replay insert failed; retrying");
+                        shared.rpc_errors.fetch_add(1, Ordering::Relaxed);
                         tokio::time::sleep(Duration::from_millis(500)).await;
                     }
                     if shared.stop.load(Ordering::Relaxed) {
@@ -654,6 +668,7 @@ pub async fn run(
         episodes: shared.episodes.load(Ordering::Relaxed),
         policy_updates: shared.policy_updates.load(Ordering::Relaxed),
         policy_version: shared.policy_version.load(Ordering::Relaxed),
+        rpc_errors: shared.rpc_errors.load(Ordering::Relaxed),
         stop_reason: reason,
     })
 }

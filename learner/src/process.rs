@@ -398,10 +398,16 @@ pub async fn run(
     tokio::time::sleep(Duration::from_millis(300)).await;
     let _ = server_stop_tx.send(true);
     let _ = fetch.await;
-    match server.await {
-        Ok(Err(e)) => tracing::error!(error = %e, "policy service failed"),
-        Err(e) => tracing::error!(error = %e, "policy service task failed"),
-        Ok(Ok(())) => {}
+    // An open client connection must not keep the learner from exiting: 5 s to finish.
+    let mut server = server;
+    match tokio::time::timeout(Duration::from_secs(5), &mut server).await {
+        Ok(Ok(Err(e))) => tracing::error!(error = %e, "policy service failed"),
+        Ok(Err(e)) => tracing::error!(error = %e, "policy service task failed"),
+        Ok(Ok(Ok(()))) => {}
+        Err(_) => {
+            tracing::warn!("policy service connections still open after 5 s; closing");
+            server.abort();
+        }
     }
     if let Some(t) = metrics_task {
         let _ = t.await;

@@ -60,6 +60,9 @@ pub fn tls_config(files: &TlsFiles) -> Result<ServerTlsConfig, ReplayError> {
     Ok(cfg)
 }
 
+/// How long open connections may take to finish after a shutdown signal.
+const DRAIN: Duration = Duration::from_secs(5);
+
 async fn checkpoint_now(svc: &ReplayService, why: &str) {
     let s = svc.clone();
     match tokio::task::spawn_blocking(move || s.checkpoint()).await {
@@ -164,7 +167,8 @@ pub async fn serve(
     }
     let addr = listener.local_addr().ok();
     tracing::info!(?addr, "replay server listening");
-    let result = builder
+    let (signalled_tx, signalled_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = builder
         .add_service(health_svc)
         .add_service(InterceptedService::new(reflection, auth.clone()))
         .add_service(InterceptedService::new(replay, auth))
@@ -173,10 +177,24 @@ pub async fn serve(
             async move {
                 shutdown.await;
                 svc.begin_shutdown();
+                let _ = signalled_tx.send(());
             }
-        })
-        .await
-        .map_err(|e| ReplayError::Server(format!("grpc server: {e}")));
+        });
+    // A client that keeps its connection open (or stops reading) must not hold the shutdown,
+    // and with it the checkpoint, hostage: connections get DRAIN to finish.
+    let result = tokio::select! {
+        r = server => r.map_err(|e| ReplayError::Server(format!("grpc server: {e}"))),
+        _ = async {
+            if signalled_rx.await.is_ok() {
+                tokio::time::sleep(DRAIN).await;
+            } else {
+                std::future::pending::<()>().await;
+            }
+        } => {
+            tracing::warn!("connections still open {DRAIN:?} after the shutdown signal; closing");
+            Ok(())
+        }
+    };
     let _ = stop_tx.send(true);
     for t in tasks {
         let _ = t.await;
