@@ -44,6 +44,8 @@ pub enum Command {
         #[command(subcommand)]
         command: ClusterCommand,
     },
+    /// Ask a server's gRPC health service whether it is serving (exit 0) or not (exit 1).
+    Health(HealthArgs),
     /// Run the local multi-process topology under full load and measure it.
     Loadtest(LoadtestArgs),
     /// Measure speed (prints numbers, never pass/fail).
@@ -83,6 +85,20 @@ pub struct ClusterLocalArgs {
     /// Resume the learner from this run folder or checkpoint.
     #[arg(long, value_name = "DIR")]
     pub resume: Option<PathBuf>,
+}
+
+/// Flags of `buoy health`.
+#[derive(Debug, Args)]
+pub struct HealthArgs {
+    /// Server URL, e.g. http://127.0.0.1:50051.
+    #[arg(long, value_name = "URL")]
+    pub target: String,
+    /// Service to ask about ("" = the server as a whole).
+    #[arg(long, default_value = "")]
+    pub service: String,
+    /// Seconds to wait for an answer.
+    #[arg(long, default_value_t = 5)]
+    pub timeout_s: u64,
 }
 
 /// Flags of `buoy loadtest`.
@@ -277,6 +293,10 @@ pub struct ReplayArgs {
     /// Load the checkpoint in --checkpoint-dir at start (refused if missing or corrupt).
     #[arg(long)]
     pub restore: bool,
+    /// Like --restore when --checkpoint-dir holds a checkpoint, else start empty (for
+    /// supervisors that restart the server; a corrupt checkpoint is still refused).
+    #[arg(long, conflicts_with = "restore")]
+    pub restore_if_present: bool,
     /// File whose first line is the shared auth token.
     #[arg(long, value_name = "FILE")]
     pub auth_token_file: Option<PathBuf>,
@@ -440,6 +460,10 @@ pub struct LearnerArgs {
     /// Continue from this checkpoint or run folder.
     #[arg(long, value_name = "DIR")]
     pub resume: Option<PathBuf>,
+    /// Continue from --run-dir when it holds a checkpoint, else start fresh (for supervisors
+    /// that restart the learner).
+    #[arg(long, conflicts_with = "resume")]
+    pub auto_resume: bool,
     /// Stop after this many updates.
     #[arg(long)]
     pub max_updates: Option<u64>,

@@ -68,7 +68,14 @@ pub fn run_learner(args: &LearnerArgs) -> anyhow::Result<()> {
         .as_deref()
         .map(read_token)
         .transpose()?;
-    if let Some(r) = &args.resume {
+    let resume = match (&args.resume, args.auto_resume) {
+        (Some(r), _) => Some(r.clone()),
+        (None, true) if args.run_dir.join("checkpoints").join("latest").is_file() => {
+            Some(args.run_dir.clone())
+        }
+        _ => None,
+    };
+    if let Some(r) = &resume {
         buoy_learner::checkpoint::resolve(r).map_err(|e| usage(e.to_string()))?;
     }
     std::fs::create_dir_all(&args.run_dir)
@@ -85,7 +92,7 @@ pub fn run_learner(args: &LearnerArgs) -> anyhow::Result<()> {
         sac: cfg.sac.clone(),
         env: Arc::new(cfg.env.clone()),
         run_dir: args.run_dir.clone(),
-        resume: args.resume.clone(),
+        resume,
         config_toml,
         replay_client: ClientOptions {
             endpoints: cfg.learner.replay.clone(),

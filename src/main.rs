@@ -12,6 +12,8 @@ mod cluster;
 mod collab;
 mod collect;
 mod config;
+#[cfg(test)]
+mod deploy_check;
 mod distill;
 mod eval;
 mod learner;
@@ -92,6 +94,7 @@ fn main() -> ExitCode {
         } => rollout::run(&args),
         Command::Replay(args) => replay::run(&args),
         Command::Loadtest(args) => loadtest::run(&args),
+        Command::Health(args) => replay::health(&args),
         Command::Cluster {
             command: ClusterCommand::Local(args),
         } => cluster::run_local(&args),
