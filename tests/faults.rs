@@ -197,3 +197,74 @@ fn a_client_that_holds_its_connection_open_cannot_block_the_replay_checkpoint() 
     drop(rt);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_learner_killed_with_sigkill_resumes_from_its_checkpoint_and_versions_never_go_back() {
+    let dir = temp_dir("fault-learner");
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(
+        &cfg,
+        TINY.replace("checkpoint_every = 100000", "checkpoint_every = 100"),
+    )
+    .expect("config");
+    let run = dir.join("run");
+    let server = replay(&["--listen", "127.0.0.1:0"]);
+    let rurl = server.url();
+    let addr = format!("127.0.0.1:{}", free_port());
+    let lurl = format!("http://{addr}");
+    let learner_args = |resume: bool| {
+        let mut a = vec![
+            "learner".to_string(),
+            "--listen".into(),
+            addr.clone(),
+            "--replay".into(),
+            rurl.clone(),
+            "--run-dir".into(),
+            p(&run).into(),
+            "--config".into(),
+            p(&cfg).into(),
+        ];
+        if resume {
+            a.push("--auto-resume".into());
+        }
+        a
+    };
+    let args = learner_args(false);
+    let first = start(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let _actor = actor("0", &rurl, &lurl, p(&cfg));
+    let before = wait_for(&lurl, "a few checkpoints", |s| s.updates >= 350);
+    first.signal(true);
+    let mut first = first;
+    assert_eq!(wait_exit(&mut first.child, Duration::from_secs(10)), None);
+    let (_, saved) = buoy_learner::checkpoint::load(&run).expect("the last periodic checkpoint");
+    assert!(saved.state.updates >= 300 && saved.state.updates <= before.updates + 200);
+
+    let restarted = Instant::now();
+    let args = learner_args(true);
+    let _second = start(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let resumed = wait_for(&lurl, "the resumed learner", |_| true);
+    assert!(
+        resumed.updates >= saved.state.updates,
+        "continues from the checkpoint: {} < {}",
+        resumed.updates,
+        saved.state.updates
+    );
+    assert!(resumed.policy_version >= saved.state.policy_version);
+    // The actor, which kept running, switches to the resumed learner's new versions.
+    let after = wait_for(&lurl, "the actor on a resumed version", |s| {
+        s.actors
+            .iter()
+            .any(|a| a.policy_version > saved.state.policy_version)
+    });
+    assert!(after.policy_version > saved.state.policy_version);
+    eprintln!(
+        "learner SIGKILL: checkpoint at {} updates (version {}), killed at ≥ {}; resumed at {} updates, actor on version {} {:.1} s after the restart",
+        saved.state.updates,
+        saved.state.policy_version,
+        before.updates,
+        resumed.updates,
+        after.policy_version,
+        restarted.elapsed().as_secs_f64()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

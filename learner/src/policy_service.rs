@@ -84,6 +84,8 @@ pub struct PolicyHub {
     actors: Mutex<std::collections::BTreeMap<u64, ActorSeen>>,
     latencies: Mutex<VecDeque<u64>>,
     adoptions: AtomicU64,
+    /// The version a resumed run had published, reported until it publishes again.
+    base_version: AtomicU64,
 }
 
 /// Episodes kept for the status view.
@@ -107,7 +109,17 @@ impl PolicyHub {
             actors: Mutex::new(std::collections::BTreeMap::new()),
             latencies: Mutex::new(VecDeque::new()),
             adoptions: AtomicU64::new(0),
+            base_version: AtomicU64::new(0),
         })
+    }
+
+    /// Starts the status of a resumed run at its checkpoint: `updates` done and `version`
+    /// published, so what the service reports never goes back.
+    pub fn resume_at(&self, updates: u64, version: u64) {
+        self.base_version.store(version, Ordering::Relaxed);
+        if let Ok(mut s) = self.status.lock() {
+            s.updates = s.updates.max(updates);
+        }
     }
 
     /// Publishes a new policy. Versions must grow; an older or equal one is refused.
@@ -412,7 +424,10 @@ impl wire::policy_server::Policy for PolicyService {
             adoption_latency_p99_ms: p99,
             adoptions: self.hub.adoptions.load(Ordering::Relaxed),
             updates: s.updates,
-            policy_version: self.hub.current().map_or(0, |p| p.version),
+            policy_version: self
+                .hub
+                .current()
+                .map_or(self.hub.base_version.load(Ordering::Relaxed), |p| p.version),
             env_steps: self.hub.env_steps(),
             episodes: self.hub.episodes(),
             alpha: s.alpha,

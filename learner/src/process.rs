@@ -312,7 +312,13 @@ pub async fn run(
                     })
                 })?;
             tracing::info!(checkpoint = %dir.display(), updates = ck.state.updates, policy_version = ck.state.policy_version, "resuming");
-            (agent, ck.state)
+            let mut state = ck.state;
+            // A learner killed between checkpoints may have published versions after this
+            // one; skip past every number it could have used, so a version number never
+            // names two different policies.
+            let gap = run.learner.checkpoint_every / run.learner.publish_every.max(1) + 1;
+            state.policy_version += gap;
+            (agent, state)
         }
         None => {
             let agent = SacAgent::new(run.sac.clone(), obs_dim, NUM_ACTIONS)
@@ -334,6 +340,7 @@ pub async fn run(
     let client =
         ReplayClient::new(&run.replay_client).map_err(|e| LearnerError::Config(e.to_string()))?;
     let hub = PolicyHub::new(state.env_steps, state.episodes);
+    hub.resume_at(state.updates, state.policy_version);
     let gauges = Arc::new(Gauges::default());
     let log = ScalarLog::open(&run.run_dir, gauges.clone())
         .map_err(|e| LearnerError::Io(format!("cannot open the metrics files: {e}")))?;

@@ -1,0 +1,197 @@
+//! Hostile input against a running replay server and learner, both with an auth token: random
+//! bytes on their ports, calls without the token, NaN transitions, oversized messages and
+//! malformed episode reports are all refused; the servers keep serving and store nothing.
+
+mod common;
+
+use std::io::{Read, Write};
+use std::time::Duration;
+
+use buoy_proto::{Transitions, wire};
+use buoy_replay::client::{ClientOptions, ReplayClient};
+use common::{p, start, temp_dir};
+use tonic::Code;
+
+const TOKEN: &str = "s3cret-token-for-the-test";
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("runtime")
+}
+
+fn garbage(addr: &str) {
+    let mut s = std::net::TcpStream::connect(addr).expect("connect");
+    s.set_read_timeout(Some(Duration::from_secs(5)))
+        .expect("timeout");
+    let mut x = 0x2545_F491_4F6C_DD1Du64;
+    let bytes: Vec<u8> = (0..65_536)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x as u8
+        })
+        .collect();
+    let _ = s.write_all(&bytes);
+    let mut sink = Vec::new();
+    let _ = s.read_to_end(&mut sink);
+}
+
+fn authed<T>(msg: T, token: Option<&str>) -> tonic::Request<T> {
+    let mut r = tonic::Request::new(msg);
+    if let Some(t) = token {
+        r.metadata_mut().insert(
+            "authorization",
+            format!("Bearer {t}").parse().expect("header"),
+        );
+    }
+    r
+}
+
+fn rows(n: usize, value: f32) -> Transitions {
+    let mut t = Transitions::with_obs_dim(11);
+    for i in 0..n {
+        t.push(&[value; 11], (i % 5) as u32, 0.0, &[0.5; 11], false, false);
+    }
+    t
+}
+
+#[test]
+fn hostile_input_is_refused_and_both_servers_keep_serving() {
+    let dir = temp_dir("hostile");
+    let token = dir.join("token");
+    std::fs::write(&token, TOKEN).expect("token");
+    let replay = start(&[
+        "replay",
+        "--listen",
+        "127.0.0.1:0",
+        "--min-size",
+        "1",
+        "--auth-token-file",
+        p(&token),
+    ]);
+    let learner = start(&[
+        "learner",
+        "--listen",
+        "127.0.0.1:0",
+        "--replay",
+        &replay.url(),
+        "--run-dir",
+        p(&dir.join("run")),
+        "--auth-token-file",
+        p(&token),
+    ]);
+    let (rurl, lurl) = (replay.url(), learner.url());
+    for url in [&rurl, &lurl] {
+        garbage(url.trim_start_matches("http://"));
+    }
+    rt().block_on(async {
+        // Without the token, or with a wrong one: refused everywhere.
+        let mut rc = wire::replay_client::ReplayClient::connect(rurl.clone())
+            .await
+            .expect("connect replay");
+        let mut lc = wire::policy_client::PolicyClient::connect(lurl.clone())
+            .await
+            .expect("connect learner");
+        for bad in [None, Some("wrong")] {
+            let e = rc
+                .info(authed(wire::InfoRequest {}, bad))
+                .await
+                .expect_err("replay");
+            assert_eq!(e.code(), Code::Unauthenticated);
+            let e = lc
+                .status(authed(wire::LearnerStatusRequest {}, bad))
+                .await
+                .expect_err("learner");
+            assert_eq!(e.code(), Code::Unauthenticated);
+            let e = lc
+                .get(authed(wire::GetPolicyRequest::default(), bad))
+                .await
+                .expect_err("weights");
+            assert_eq!(e.code(), Code::Unauthenticated);
+        }
+        // With it: served, after the garbage.
+        let info = rc
+            .info(authed(wire::InfoRequest {}, Some(TOKEN)))
+            .await
+            .expect("replay serves")
+            .into_inner();
+        assert_eq!(info.size, 0);
+
+        // NaN observations and an oversized batch are refused; nothing is stored.
+        let client = ReplayClient::new(&ClientOptions {
+            endpoints: vec![rurl.clone()],
+            auth_token: Some(TOKEN.into()),
+            ..Default::default()
+        })
+        .expect("client");
+        let mut w = client.writer(1, 1);
+        let nan = w.send(&rows(8, f32::NAN)).await;
+        let nan = match nan {
+            Err(e) => e,
+            Ok(_) => w.flush().await.expect_err("NaN batch refused"),
+        };
+        assert_eq!(nan.code(), Some(Code::InvalidArgument), "{nan}");
+        let mut w = client.writer(2, 1);
+        let big = match w.send(&rows(200_000, 1.0)).await {
+            Err(e) => e,
+            Ok(_) => w.flush().await.expect_err("oversized batch refused"),
+        };
+        // Refused by the message-size limit (the transport resets the stream) or by the
+        // batch limits; either way nothing from it is stored (checked below).
+        assert_ne!(big.code(), Some(Code::Ok), "{big}");
+        let info = client.info(0).await.expect("info");
+        assert_eq!(info.size, 0, "nothing stored from refused batches");
+
+        // Malformed episode reports: NaN statistics, too many episodes, an oversized message.
+        let nan_stats = wire::EpisodeReport {
+            actor_id: 9,
+            episodes: vec![wire::EpisodeStats {
+                tracking_error: f64::NAN,
+                steps: 100,
+                ..Default::default()
+            }],
+            env_steps: 1_000_000,
+            ..Default::default()
+        };
+        let e = lc
+            .report_episodes(authed(nan_stats, Some(TOKEN)))
+            .await
+            .expect_err("NaN stats");
+        assert_eq!(e.code(), Code::InvalidArgument);
+        let flood = wire::EpisodeReport {
+            actor_id: 9,
+            episodes: vec![wire::EpisodeStats::default(); 200_000],
+            ..Default::default()
+        };
+        let e = lc
+            .report_episodes(authed(flood, Some(TOKEN)))
+            .await
+            .expect_err("oversized report");
+        assert_ne!(e.code(), Code::Ok, "{e}");
+        let s = lc
+            .status(authed(wire::LearnerStatusRequest {}, Some(TOKEN)))
+            .await
+            .expect("learner serves")
+            .into_inner();
+        assert_eq!(s.env_steps, 0, "nothing counted from refused reports");
+        assert!(s.actors.is_empty(), "{s:?}");
+    });
+    // Still serving afterwards: a good batch goes in.
+    rt().block_on(async {
+        let client = ReplayClient::new(&ClientOptions {
+            endpoints: vec![rurl.clone()],
+            auth_token: Some(TOKEN.into()),
+            ..Default::default()
+        })
+        .expect("client");
+        let mut w = client.writer(3, 1);
+        w.send(&rows(16, 0.25)).await.expect("sent");
+        w.flush().await.expect("acked");
+        let i = client.info(0).await.expect("info");
+        assert_eq!(i.size, 16, "only the good batch is stored");
+    });
+    let _ = std::fs::remove_dir_all(&dir);
+}
