@@ -464,6 +464,16 @@ pub struct LearnerArgs {
     /// that restart the learner).
     #[arg(long, conflicts_with = "resume")]
     pub auto_resume: bool,
+    /// Serve the policy service over TLS with this certificate (PEM; needs --tls-key).
+    #[arg(long, value_name = "FILE", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// The certificate's private key (PEM).
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// CA certificate (PEM) that signed the replay servers' certificates: connect to them
+    /// over TLS (use https:// URLs).
+    #[arg(long, value_name = "FILE")]
+    pub tls_ca: Option<PathBuf>,
     /// Stop after this many updates.
     #[arg(long)]
     pub max_updates: Option<u64>,
@@ -514,6 +524,10 @@ pub struct ActorArgs {
     /// File whose first line is the shared auth token.
     #[arg(long, value_name = "FILE")]
     pub auth_token_file: Option<PathBuf>,
+    /// CA certificate (PEM) that signed the replay servers' and the learner's certificates:
+    /// connect to both over TLS (use https:// URLs).
+    #[arg(long, value_name = "FILE")]
+    pub tls_ca: Option<PathBuf>,
     /// Starting configuration.
     #[arg(long, value_enum, default_value = "default")]
     pub preset: crate::config::Preset,

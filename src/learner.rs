@@ -87,6 +87,17 @@ pub fn run_learner(args: &LearnerArgs) -> anyhow::Result<()> {
             args.run_dir.join("config.toml").display()
         )
     })?;
+    let tls = match (&args.tls_cert, &args.tls_key) {
+        (Some(cert), Some(key)) => Some(
+            buoy_replay::server::tls_config(&buoy_replay::server::TlsFiles {
+                cert: cert.clone(),
+                key: key.clone(),
+                client_ca: None,
+            })
+            .map_err(|e| usage(e.to_string()))?,
+        ),
+        _ => None,
+    };
     let run = LearnerRun {
         learner: cfg.learner.clone(),
         sac: cfg.sac.clone(),
@@ -97,9 +108,11 @@ pub fn run_learner(args: &LearnerArgs) -> anyhow::Result<()> {
         replay_client: ClientOptions {
             endpoints: cfg.learner.replay.clone(),
             auth_token: token.clone(),
+            tls_ca: args.tls_ca.clone(),
             ..ClientOptions::default()
         },
         auth_token: token,
+        tls,
     };
     runtime("buoy-learner")?.block_on(async move {
         let listener = tokio::net::TcpListener::bind(cfg.learner.listen)
@@ -169,6 +182,7 @@ pub fn run_actor(args: &ActorArgs) -> anyhow::Result<()> {
     let replay = ClientOptions {
         endpoints: cfg.actor.replay.clone(),
         auth_token: token.clone(),
+        tls_ca: args.tls_ca.clone(),
         ..ClientOptions::default()
     };
     let env = Arc::new(cfg.env.clone());

@@ -390,6 +390,7 @@ async fn train(
                 ..ClientOptions::default()
             },
             auth_token: None,
+            tls: None,
         },
         learner_l,
         None,

@@ -195,3 +195,127 @@ fn hostile_input_is_refused_and_both_servers_keep_serving() {
     });
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A CA and a certificate for `localhost` signed by it: (ca.pem, cert.pem, key.pem).
+fn certificates(dir: &std::path::Path) -> (String, String, String) {
+    let ca_key = rcgen::KeyPair::generate().expect("key");
+    let mut ca_params = rcgen::CertificateParams::new(Vec::<String>::new()).expect("params");
+    ca_params.is_ca = rcgen::IsCa::Ca(rcgen::BasicConstraints::Unconstrained);
+    let ca = ca_params.self_signed(&ca_key).expect("ca");
+    let issuer = rcgen::Issuer::from_params(&ca_params, &ca_key);
+    let key = rcgen::KeyPair::generate().expect("key");
+    let cert = rcgen::CertificateParams::new(vec!["localhost".to_string()])
+        .expect("params")
+        .signed_by(&key, &issuer)
+        .expect("signed");
+    let files = (
+        dir.join("ca.pem"),
+        dir.join("cert.pem"),
+        dir.join("key.pem"),
+    );
+    std::fs::write(&files.0, ca.pem()).expect("write");
+    std::fs::write(&files.1, cert.pem()).expect("write");
+    std::fs::write(&files.2, key.serialize_pem()).expect("write");
+    (
+        p(&files.0).to_string(),
+        p(&files.1).to_string(),
+        p(&files.2).to_string(),
+    )
+}
+
+#[test]
+fn training_runs_over_tls_end_to_end_and_plaintext_is_refused() {
+    let dir = temp_dir("tls");
+    let (ca, cert, key) = certificates(&dir);
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(&cfg, common::TINY).expect("config");
+    let replay = start(&[
+        "replay",
+        "--listen",
+        "127.0.0.1:0",
+        "--min-size",
+        "64",
+        "--tls-cert",
+        &cert,
+        "--tls-key",
+        &key,
+    ]);
+    let port = |proc: &common::Proc| {
+        proc.ready["listening"]
+            .as_str()
+            .and_then(|a| a.rsplit(':').next())
+            .expect("port")
+            .to_string()
+    };
+    let rurl = format!("https://localhost:{}", port(&replay));
+    let learner = start(&[
+        "learner",
+        "--listen",
+        "127.0.0.1:0",
+        "--replay",
+        &rurl,
+        "--tls-ca",
+        &ca,
+        "--tls-cert",
+        &cert,
+        "--tls-key",
+        &key,
+        "--run-dir",
+        p(&dir.join("run")),
+        "--config",
+        p(&cfg),
+    ]);
+    let lurl = format!("https://localhost:{}", port(&learner));
+    let _actor = start(&[
+        "actor",
+        "--replay",
+        &rurl,
+        "--learner",
+        &lurl,
+        "--tls-ca",
+        &ca,
+        "--config",
+        p(&cfg),
+    ]);
+    let pem = std::fs::read(&ca).expect("ca");
+    rt().block_on(async {
+        let channel = tonic::transport::Endpoint::from_shared(lurl.clone())
+            .expect("url")
+            .tls_config(
+                tonic::transport::ClientTlsConfig::new()
+                    .ca_certificate(tonic::transport::Certificate::from_pem(pem)),
+            )
+            .expect("tls")
+            .connect()
+            .await
+            .expect("TLS connection to the learner");
+        let mut c = wire::policy_client::PolicyClient::new(channel);
+        let deadline = std::time::Instant::now() + Duration::from_secs(60);
+        loop {
+            let s = c
+                .status(wire::LearnerStatusRequest {})
+                .await
+                .expect("status over TLS")
+                .into_inner();
+            // Actor → replay → learner → actor, every hop over TLS.
+            if s.updates >= 50 && s.env_steps > 0 && s.actors.iter().any(|a| a.policy_version > 1) {
+                break;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "no training over TLS: {s:?}"
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        // Plaintext to either TLS port is refused.
+        for url in [&rurl, &lurl] {
+            let plain = url.replace("https://", "http://");
+            let refused = match wire::policy_client::PolicyClient::connect(plain.clone()).await {
+                Err(_) => true,
+                Ok(mut c) => c.status(wire::LearnerStatusRequest {}).await.is_err(),
+            };
+            assert!(refused, "{plain} answered in plaintext");
+        }
+    });
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -96,6 +96,7 @@ fn learner_run(
             ..ClientOptions::default()
         },
         auth_token: None,
+        tls: None,
     }
 }
 

@@ -186,13 +186,27 @@ const MAX_UNREPORTED_EPISODES: usize = 10_000;
 /// The policy client: a channel to the learner, with auth.
 type PolicyGrpc = wire::policy_client::PolicyClient<InterceptedService<Channel, AttachBearer>>;
 
-fn policy_client(endpoint: &str, token: Option<&str>) -> Result<PolicyGrpc, ActorError> {
+fn policy_client(
+    endpoint: &str,
+    token: Option<&str>,
+    tls_ca: Option<&std::path::Path>,
+) -> Result<PolicyGrpc, ActorError> {
     let auth = AttachBearer::new(token).map_err(|e| ActorError::Config(e.to_string()))?;
-    let ch = Endpoint::from_shared(endpoint.to_string())
+    let mut ep = Endpoint::from_shared(endpoint.to_string())
         .map_err(|e| ActorError::Config(format!("learner endpoint {endpoint:?}: {e}")))?
         .connect_timeout(Duration::from_secs(5))
-        .tcp_nodelay(true)
-        .connect_lazy();
+        .tcp_nodelay(true);
+    if let Some(ca) = tls_ca {
+        let pem = std::fs::read(ca)
+            .map_err(|e| ActorError::Config(format!("cannot read {}: {e}", ca.display())))?;
+        ep = ep
+            .tls_config(
+                tonic::transport::ClientTlsConfig::new()
+                    .ca_certificate(tonic::transport::Certificate::from_pem(pem)),
+            )
+            .map_err(|e| ActorError::Config(format!("learner TLS: {e}")))?;
+    }
+    let ch = ep.connect_lazy();
     Ok(
         wire::policy_client::PolicyClient::with_interceptor(ch, auth)
             .max_decoding_message_size(MAX_MESSAGE_BYTES)
@@ -605,7 +619,12 @@ pub async fn run(
     cfg.validate()?;
     env_cfg.validate()?;
     let replay = ReplayClient::new(&replay_opts).map_err(|e| ActorError::Config(e.to_string()))?;
-    let policy = policy_client(&cfg.learner, auth_token.as_deref())?;
+    // The learner is verified with the same CA as the replay shards.
+    let policy = policy_client(
+        &cfg.learner,
+        auth_token.as_deref(),
+        replay_opts.tls_ca.as_deref(),
+    )?;
     let shared = Arc::new(Shared::default());
     let (wtx, wrx) = watch::channel(None);
     let (btx, brx) = mpsc::channel(cfg.buffer_batches);

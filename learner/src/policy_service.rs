@@ -443,6 +443,7 @@ pub async fn serve(
     hub: Arc<PolicyHub>,
     listener: TcpListener,
     auth_token: Option<String>,
+    tls: Option<tonic::transport::ServerTlsConfig>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), String> {
     let (health, health_svc) = tonic_health::server::health_reporter();
@@ -461,7 +462,11 @@ pub async fn serve(
     ))
     .max_decoding_message_size(MAX_MESSAGE_BYTES)
     .max_encoding_message_size(MAX_MESSAGE_BYTES);
-    tonic::transport::Server::builder()
+    let mut builder = tonic::transport::Server::builder();
+    if let Some(tls) = tls {
+        builder = builder.tls_config(tls).map_err(|e| format!("tls: {e}"))?;
+    }
+    builder
         .add_service(health_svc)
         .add_service(InterceptedService::new(reflection, auth.clone()))
         .add_service(InterceptedService::new(svc, auth))

@@ -159,6 +159,8 @@ pub struct LearnerRun {
     pub replay_client: ClientOptions,
     /// Token the policy service requires.
     pub auth_token: Option<String>,
+    /// Serve the policy service over TLS with this configuration.
+    pub tls: Option<tonic::transport::ServerTlsConfig>,
 }
 
 /// When the target was first reached.
@@ -351,6 +353,7 @@ pub async fn run(
         hub.clone(),
         listener,
         run.auth_token.clone(),
+        run.tls.clone(),
         {
             let mut rx = server_stop_rx.clone();
             async move {
