@@ -1,4 +1,4 @@
-//! `buoy loadtest` over two replay shards: every process is measured, data flows both ways
+//! `buoy loadtest` over two replay shards (3 s): every process is measured, data flows both ways
 //! through both shards, and the replay holds no more than its capacity.
 
 use std::process::Command;
@@ -14,7 +14,7 @@ fn loadtest_over_two_shards_measures_every_process_and_stays_within_capacity() {
             "--replay-shards",
             "2",
             "--seconds",
-            "2",
+            "3",
             "--capacity",
             "5000",
             "--envs-per-actor",

@@ -235,6 +235,21 @@ async fn actors_learner_and_replay_train_checkpoint_and_resume() {
         assert!(dir.join("metrics.csv").is_file());
         let csv = std::fs::read_to_string(dir.join("metrics.csv")).expect("csv");
         assert!(csv.contains(",loss/q1,") && csv.contains(",eval/path1_error,"));
+        // The reward's parts, from the actors' episodes and from the evaluator: the rope
+        // penalty is negative in every episode.
+        let values = |tag: &str| -> Vec<f64> {
+            csv.lines()
+                .filter(|l| l.split(',').nth(2) == Some(tag))
+                .filter_map(|l| l.split(',').nth(3)?.parse().ok())
+                .collect()
+        };
+        for tag in ["train/return_rope", "eval/env2_return_rope"] {
+            let v = values(tag);
+            assert!(!v.is_empty() && v.iter().all(|x| *x < 0.0), "{tag}: {v:?}");
+        }
+        assert!(
+            !values("train/return_base").is_empty() && !values("eval/env1_return_bonus").is_empty()
+        );
 
         // Resume: the update count and the policy version continue from the checkpoint.
         let (second, actors) = train_once(&replay, &dir, 400, Some(dir.clone())).await;

@@ -341,6 +341,8 @@ async fn report_episodes(
 #[derive(Clone, Debug, Default)]
 struct Episode {
     ret: f64,
+    /// Σ r_base, Σ r^B, Σ r_rope.
+    parts: [f64; 3],
     errors: Vec<f64>,
 }
 
@@ -481,12 +483,18 @@ fn step_loop(
             );
             let ep = &mut episodes[i];
             ep.ret += st.reward.total;
+            ep.parts[0] += st.reward.base;
+            ep.parts[1] += st.reward.bonus;
+            ep.parts[2] += st.reward.rope;
             ep.errors.push(st.error());
             if st.truncated || st.terminated {
                 let m = EpisodeMetrics::from_errors(&ep.errors, &env_cfg);
                 let stats = wire::EpisodeStats {
                     policy_version: version,
                     episode_return: ep.ret,
+                    return_base: ep.parts[0],
+                    return_bonus: ep.parts[1],
+                    return_rope: ep.parts[2],
                     tracking_error: m.tracking_error,
                     settled_error: if m.settled_error.is_finite() {
                         m.settled_error

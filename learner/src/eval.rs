@@ -36,17 +36,32 @@ pub struct ModeScore {
     pub settled_error: f64,
     /// Fraction of settled steps within the hit radius.
     pub hit_rate: f64,
+    /// Mean episode Σ r_base (Eq. 2).
+    #[serde(default)]
+    pub return_base: f64,
+    /// Mean episode Σ r^B (Eq. 3).
+    #[serde(default)]
+    pub return_bonus: f64,
+    /// Mean episode Σ r_rope (Eq. 4).
+    #[serde(default)]
+    pub return_rope: f64,
 }
 
+/// One episode's metrics and its Σ r_base, Σ r^B, Σ r_rope.
+type Scored = (EpisodeMetrics, [f64; 3]);
+
 impl ModeScore {
-    fn mean(ms: &[EpisodeMetrics]) -> Self {
+    fn mean(ms: &[Scored]) -> Self {
         let n = ms.len().max(1) as f64;
-        let avg = |f: fn(&EpisodeMetrics) -> f64| ms.iter().map(f).sum::<f64>() / n;
+        let avg = |f: &dyn Fn(&Scored) -> f64| ms.iter().map(f).sum::<f64>() / n;
         Self {
-            tracking_error: avg(|m| m.tracking_error),
-            steady_error: avg(|m| m.steady_error),
-            settled_error: avg(|m| m.settled_error),
-            hit_rate: avg(|m| m.hit_rate),
+            tracking_error: avg(&|m| m.0.tracking_error),
+            steady_error: avg(&|m| m.0.steady_error),
+            settled_error: avg(&|m| m.0.settled_error),
+            hit_rate: avg(&|m| m.0.hit_rate),
+            return_base: avg(&|m| m.1[0]),
+            return_bonus: avg(&|m| m.1[1]),
+            return_rope: avg(&|m| m.1[2]),
         }
     }
 }
@@ -106,6 +121,7 @@ pub fn evaluate<E: std::fmt::Display>(
     let mut obs = vec![0.0f32; rows * dim];
     let mut streaks = vec![0u32; rows];
     let mut errors = vec![Vec::with_capacity(env_cfg.horizon as usize); rows];
+    let mut parts = vec![[0.0f64; 3]; rows];
     for _ in 0..env_cfg.horizon {
         for ((env, row), &streak) in envs.iter().zip(obs.chunks_mut(dim)).zip(&streaks) {
             buoy_sim::env::write_policy_obs(env_cfg, &env.observation(), streak, row);
@@ -121,13 +137,17 @@ pub fn evaluate<E: std::fmt::Display>(
             let step = env.step(actions[i]).map_err(|e| e.to_string())?;
             streaks[i] = step.streak;
             errors[i].push(step.error());
+            parts[i][0] += step.reward.base;
+            parts[i][1] += step.reward.bonus;
+            parts[i][2] += step.reward.rope;
         }
     }
-    let metrics: Vec<EpisodeMetrics> = errors
+    let metrics: Vec<Scored> = errors
         .iter()
-        .map(|e| EpisodeMetrics::from_errors(e, env_cfg))
+        .zip(&parts)
+        .map(|(e, p)| (EpisodeMetrics::from_errors(e, env_cfg), *p))
         .collect();
-    let of = |mode: Mode| -> Vec<EpisodeMetrics> {
+    let of = |mode: Mode| -> Vec<Scored> {
         modes
             .iter()
             .zip(&metrics)
@@ -171,12 +191,29 @@ mod tests {
         let r = evaluate(&env_cfg, &cfg, |_, rows| Ok::<_, String>(vec![0; rows])).expect("eval");
         // The same episode stepped by hand.
         let mut env = Env::new(env_cfg.clone(), Mode::Path1, 0).expect("env");
+        let mut parts = [0.0f64; 3];
         let errs: Vec<f64> = (0..env_cfg.horizon)
-            .map(|_| env.step(0).expect("step").error())
+            .map(|_| {
+                let st = env.step(0).expect("step");
+                parts[0] += st.reward.base;
+                parts[1] += st.reward.bonus;
+                parts[2] += st.reward.rope;
+                st.error()
+            })
             .collect();
         let m = EpisodeMetrics::from_errors(&errs, &env_cfg);
         assert_eq!(r.path1_error, m.tracking_error);
         assert_eq!(r.path1_errors, errs);
+        // The return split into the reward's parts, as the simulator computed them.
+        assert_eq!(
+            [
+                r.path1.return_base,
+                r.path1.return_bonus,
+                r.path1.return_rope
+            ],
+            parts
+        );
+        assert!(parts[0] < 0.0 && parts[2] < 0.0, "{parts:?}");
         let mut env = Env::new(env_cfg.clone(), Mode::Env2, 6).expect("env");
         let errs: Vec<f64> = (0..env_cfg.horizon)
             .map(|_| env.step(0).expect("step").error())

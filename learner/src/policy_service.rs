@@ -139,6 +139,12 @@ impl PolicyHub {
                 true
             }
         });
+        // The status's update count follows every publication, not only the logged ones.
+        if result.is_ok()
+            && let Ok(mut s) = self.status.lock()
+        {
+            s.updates = s.updates.max(p.updates);
+        }
         result
     }
 
@@ -166,8 +172,9 @@ impl PolicyHub {
     }
 
     /// Updates the status view.
-    pub fn set_status(&self, s: StatusView) {
+    pub fn set_status(&self, mut s: StatusView) {
         if let Ok(mut g) = self.status.lock() {
+            s.updates = s.updates.max(g.updates);
             *g = s;
         }
     }
@@ -270,6 +277,9 @@ pub const MAX_REPORT_EPISODES: usize = 100_000;
 fn check_stats(s: &wire::EpisodeStats) -> Result<(), Status> {
     let vals = [
         s.episode_return,
+        s.return_base,
+        s.return_bonus,
+        s.return_rope,
         s.tracking_error,
         s.settled_error,
         s.hit_rate,

@@ -516,6 +516,12 @@ impl Trainer {
                     ("eval/env2_settled_error", report.env2_settled_error),
                     ("eval/env1_hit_rate", report.env1.hit_rate),
                     ("eval/env2_hit_rate", report.env2_hit_rate),
+                    ("eval/env1_return_base", report.env1.return_base),
+                    ("eval/env2_return_base", report.env2.return_base),
+                    ("eval/env1_return_bonus", report.env1.return_bonus),
+                    ("eval/env2_return_bonus", report.env2.return_bonus),
+                    ("eval/env1_return_rope", report.env1.return_rope),
+                    ("eval/env2_return_rope", report.env2.return_rope),
                 ],
             )
             .map_err(|e| LearnerError::Io(format!("metrics: {e}")))?;
@@ -672,6 +678,9 @@ impl Trainer {
                         episodes.iter().map(f).sum::<f64>() / n
                     };
                     values.push(("train/episode_return", mean(|e| e.stats.episode_return)));
+                    values.push(("train/return_base", mean(|e| e.stats.return_base)));
+                    values.push(("train/return_bonus", mean(|e| e.stats.return_bonus)));
+                    values.push(("train/return_rope", mean(|e| e.stats.return_rope)));
                     values.push(("train/tracking_error", mean(|e| e.stats.tracking_error)));
                     values.push(("train/settled_error", mean(|e| e.stats.settled_error)));
                 }
