@@ -28,7 +28,8 @@ struct SimBench {
     substeps: u32,
 }
 
-fn median(mut xs: Vec<f64>) -> f64 {
+/// The median of timed repetitions.
+pub(crate) fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(f64::total_cmp);
     let n = xs.len();
     if n % 2 == 1 {
@@ -102,14 +103,31 @@ fn vec_rate(
     }
 }
 
+/// Refuses a `--seconds` outside (0, 600].
+pub(crate) fn check_seconds(seconds: f64) -> anyhow::Result<()> {
+    if seconds.is_finite() && seconds > 0.0 && seconds <= 600.0 {
+        Ok(())
+    } else {
+        Err(usage(format!(
+            "--seconds must be in (0, 600], got {seconds}"
+        )))
+    }
+}
+
+/// A `/proc/<pid>/status` size field (`VmRSS:`, `VmHWM:`…) in bytes.
+pub(crate) fn proc_status_bytes(pid: u32, field: &str) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
+    line.split_whitespace()
+        .nth(1)?
+        .parse::<u64>()
+        .ok()
+        .map(|kb| kb * 1024)
+}
+
 /// Runs `buoy bench sim`.
 pub fn sim(args: &BenchSimArgs) -> anyhow::Result<()> {
-    if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 600.0) {
-        return Err(usage(format!(
-            "--seconds must be in (0, 600], got {}",
-            args.seconds
-        )));
-    }
+    check_seconds(args.seconds)?;
     let cfg = EnvConfig::default();
     let mode: Mode = args.env.into();
     let (n, threads) = (args.envs as usize, usize::from(args.threads));

@@ -8,7 +8,6 @@ use candle_core::{DType, Tensor};
 use serde::Serialize;
 
 use crate::cli::BenchLearnerArgs;
-use crate::usage;
 
 #[derive(Debug, Serialize)]
 struct LearnerBench {
@@ -23,21 +22,13 @@ struct LearnerBench {
     inference_batch1_us: f64,
 }
 
-fn median(mut xs: Vec<f64>) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    xs[xs.len() / 2]
-}
+use crate::bench::median;
 
 /// Runs `buoy bench learner`.
 pub fn learner(args: &BenchLearnerArgs) -> anyhow::Result<()> {
     // As the learner's training thread runs.
     buoy_model::flush_denormals_to_zero();
-    if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 600.0) {
-        return Err(usage(format!(
-            "--seconds must be in (0, 600], got {}",
-            args.seconds
-        )));
-    }
+    crate::bench::check_seconds(args.seconds)?;
     // candle's CPU kernels run on rayon's global pool; its split count follows RAYON_NUM_THREADS.
     let _ = rayon::ThreadPoolBuilder::new()
         .num_threads(usize::from(args.threads))

@@ -15,7 +15,6 @@ use buoy_replay::client::{ClientOptions, ReplayClient};
 use serde::Serialize;
 
 use crate::cli::BenchReplayArgs;
-use crate::usage;
 
 #[derive(Debug, Serialize)]
 struct ReplayBench {
@@ -53,13 +52,7 @@ impl Drop for ServerProcess {
 }
 
 fn rss_bytes(pid: u32) -> Option<u64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
-    line.split_whitespace()
-        .nth(1)?
-        .parse::<u64>()
-        .ok()
-        .map(|kb| kb * 1024)
+    crate::bench::proc_status_bytes(pid, "VmRSS:")
 }
 
 fn start_server(capacity: usize, obs_dim: u32) -> anyhow::Result<ServerProcess> {
@@ -146,12 +139,7 @@ fn ms_percentiles(mut v: Vec<Duration>) -> (f64, f64) {
 
 /// Runs `buoy bench replay`.
 pub fn replay(args: &BenchReplayArgs) -> anyhow::Result<()> {
-    if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 600.0) {
-        return Err(usage(format!(
-            "--seconds must be in (0, 600], got {}",
-            args.seconds
-        )));
-    }
+    crate::bench::check_seconds(args.seconds)?;
     let obs_dim = args.obs_dim as usize;
     let server = match &args.target {
         Some(_) => None,

@@ -11,7 +11,6 @@ use buoy_model::WinchConfig;
 use serde::Serialize;
 
 use crate::cli::BenchTransformerArgs;
-use crate::usage;
 
 #[derive(Debug, Serialize)]
 struct TransformerBench {
@@ -26,10 +25,7 @@ struct TransformerBench {
     decision_latency_us_runs: Vec<f64>,
 }
 
-fn median(mut xs: Vec<f64>) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    xs[xs.len() / 2]
-}
+use crate::bench::median;
 
 /// Runs `iter` repeatedly for `seconds`; returns calls per second.
 fn timed(seconds: f64, mut iter: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
@@ -45,12 +41,7 @@ fn timed(seconds: f64, mut iter: impl FnMut() -> anyhow::Result<()>) -> anyhow::
 /// Runs `buoy bench transformer`.
 pub fn transformer(args: &BenchTransformerArgs) -> anyhow::Result<()> {
     buoy_model::flush_denormals_to_zero();
-    if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 600.0) {
-        return Err(usage(format!(
-            "--seconds must be in (0, 600], got {}",
-            args.seconds
-        )));
-    }
+    crate::bench::check_seconds(args.seconds)?;
     let _ = rayon::ThreadPoolBuilder::new()
         .num_threads(usize::from(args.threads))
         .build_global();

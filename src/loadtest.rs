@@ -14,17 +14,12 @@ use crate::cli::LoadtestArgs;
 use crate::cluster::{Local, LocalOptions};
 use crate::usage;
 
-/// Resident set size now and at its peak, from /proc (bytes).
+/// Resident set size now and at its peak (bytes).
 fn rss(pid: u32) -> Option<(u64, u64)> {
-    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let field = |name: &str| {
-        text.lines()
-            .find(|l| l.starts_with(name))
-            .and_then(|l| l.split_whitespace().nth(1))
-            .and_then(|v| v.parse::<u64>().ok())
-            .map(|kb| kb * 1024)
-    };
-    Some((field("VmRSS:")?, field("VmHWM:")?))
+    Some((
+        crate::bench::proc_status_bytes(pid, "VmRSS:")?,
+        crate::bench::proc_status_bytes(pid, "VmHWM:")?,
+    ))
 }
 
 #[derive(Debug, Default, Serialize)]

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
 
-use common::{TINY, free_port, p, start, wait_exit, wait_for};
+use common::{TINY, free_port, p, start, start_learner, wait_exit, wait_for};
 
 #[test]
 fn sigterm_checkpoints_the_learner_and_resume_continues_with_the_same_actor() {
@@ -38,26 +38,7 @@ fn sigterm_checkpoints_the_learner_and_resume_continues_with_the_same_actor() {
     );
     let learner_addr = format!("127.0.0.1:{}", free_port());
     let learner_url = format!("http://{learner_addr}");
-    let learner_args = |resume: bool| {
-        let mut a = vec![
-            "learner".to_string(),
-            "--listen".into(),
-            learner_addr.clone(),
-            "--replay".into(),
-            replay_url.clone(),
-            "--run-dir".into(),
-            p(&run).into(),
-            "--config".into(),
-            p(&cfg).into(),
-        ];
-        if resume {
-            a.push("--resume".into());
-            a.push(p(&run).into());
-        }
-        a
-    };
-    let args: Vec<String> = learner_args(false);
-    let mut learner = start(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let mut learner = start_learner(&learner_addr, &replay_url, &run, &cfg, &[]);
     let _actor = start(&[
         "actor",
         "--replay",
@@ -88,8 +69,13 @@ fn sigterm_checkpoints_the_learner_and_resume_continues_with_the_same_actor() {
     );
     assert!(saved.state.policy_version >= before.policy_version);
 
-    let args: Vec<String> = learner_args(true);
-    let _learner = start(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let _learner = start_learner(
+        &learner_addr,
+        &replay_url,
+        &run,
+        &cfg,
+        &["--resume", p(&run)],
+    );
     let after = wait_for(&learner_url, "the resumed learner to train on", |s| {
         s.updates > saved.state.updates + 50 && s.env_steps > saved.state.env_steps
     });

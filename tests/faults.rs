@@ -6,7 +6,9 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use common::{Proc, TINY, free_port, p, replay_info, start, temp_dir, wait_exit, wait_for};
+use common::{
+    Proc, TINY, free_port, p, replay_info, start, start_learner, temp_dir, wait_exit, wait_for,
+};
 
 fn replay(args: &[&str]) -> Proc {
     let mut a = vec![
@@ -20,20 +22,6 @@ fn replay(args: &[&str]) -> Proc {
     ];
     a.extend_from_slice(args);
     start(&a)
-}
-
-fn learner(replay_url: &str, cfg: &str, run: &str) -> Proc {
-    start(&[
-        "learner",
-        "--listen",
-        "127.0.0.1:0",
-        "--replay",
-        replay_url,
-        "--run-dir",
-        run,
-        "--config",
-        cfg,
-    ])
 }
 
 fn actor(id: &str, replay_url: &str, learner_url: &str, cfg: &str) -> Proc {
@@ -56,7 +44,7 @@ fn a_killed_actor_leaves_the_rest_running_and_its_restart_adopts_the_current_pol
     let cfg = dir.join("tiny.toml");
     std::fs::write(&cfg, TINY).expect("config");
     let replay = replay(&["--listen", "127.0.0.1:0"]);
-    let learner = learner(&replay.url(), p(&cfg), p(&dir.join("run")));
+    let learner = start_learner("127.0.0.1:0", &replay.url(), &dir.join("run"), &cfg, &[]);
     let lurl = learner.url();
     let a0 = actor("0", &replay.url(), &lurl, p(&cfg));
     let _a1 = actor("1", &replay.url(), &lurl, p(&cfg));
@@ -111,7 +99,7 @@ fn a_restored_replay_server_loses_nothing_checkpointed_and_everyone_reconnects()
     let args = ["--listen", addr.as_str(), "--checkpoint-dir", p(&ckpt)];
     let mut server = replay(&args);
     let rurl = server.url();
-    let learner = learner(&rurl, p(&cfg), p(&dir.join("run")));
+    let learner = start_learner("127.0.0.1:0", &rurl, &dir.join("run"), &cfg, &[]);
     let lurl = learner.url();
     let _actor = actor("0", &rurl, &lurl, p(&cfg));
     wait_for(&lurl, "training", |s| s.updates >= 50 && s.env_steps > 0);
@@ -212,25 +200,7 @@ fn a_learner_killed_with_sigkill_resumes_from_its_checkpoint_and_versions_never_
     let rurl = server.url();
     let addr = format!("127.0.0.1:{}", free_port());
     let lurl = format!("http://{addr}");
-    let learner_args = |resume: bool| {
-        let mut a = vec![
-            "learner".to_string(),
-            "--listen".into(),
-            addr.clone(),
-            "--replay".into(),
-            rurl.clone(),
-            "--run-dir".into(),
-            p(&run).into(),
-            "--config".into(),
-            p(&cfg).into(),
-        ];
-        if resume {
-            a.push("--auto-resume".into());
-        }
-        a
-    };
-    let args = learner_args(false);
-    let first = start(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let first = start_learner(&addr, &rurl, &run, &cfg, &[]);
     let _actor = actor("0", &rurl, &lurl, p(&cfg));
     let before = wait_for(&lurl, "a few checkpoints", |s| s.updates >= 350);
     first.signal(true);
@@ -240,8 +210,7 @@ fn a_learner_killed_with_sigkill_resumes_from_its_checkpoint_and_versions_never_
     assert!(saved.state.updates >= 300 && saved.state.updates <= before.updates + 200);
 
     let restarted = Instant::now();
-    let args = learner_args(true);
-    let _second = start(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let _second = start_learner(&addr, &rurl, &run, &cfg, &["--auto-resume"]);
     let resumed = wait_for(&lurl, "the resumed learner", |_| true);
     assert!(
         resumed.updates >= saved.state.updates,

@@ -70,6 +70,23 @@ pub fn start(args: &[&str]) -> Proc {
     Proc { child, ready }
 }
 
+/// Starts `buoy learner` on `addr` sampling from `replay`, with `extra` flags appended.
+pub fn start_learner(addr: &str, replay: &str, run: &Path, cfg: &Path, extra: &[&str]) -> Proc {
+    let mut a = vec![
+        "learner",
+        "--listen",
+        addr,
+        "--replay",
+        replay,
+        "--run-dir",
+        p(run),
+        "--config",
+        p(cfg),
+    ];
+    a.extend_from_slice(extra);
+    start(&a)
+}
+
 /// A port nothing listens on right now.
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
