@@ -48,6 +48,12 @@ pub enum Command {
     Health(HealthArgs),
     /// Run the local multi-process topology under full load and measure it.
     Loadtest(LoadtestArgs),
+    /// Reproduce a set of experiments with figures and a report.
+    Experiment {
+        /// Which experiments.
+        #[command(subcommand)]
+        command: ExperimentCommand,
+    },
     /// Measure speed (prints numbers, never pass/fail).
     Bench {
         /// What to measure.
@@ -85,6 +91,53 @@ pub struct ClusterLocalArgs {
     /// Resume the learner from this run folder or checkpoint.
     #[arg(long, value_name = "DIR")]
     pub resume: Option<PathBuf>,
+}
+
+/// `buoy experiment …`
+#[derive(Debug, Subcommand)]
+pub enum ExperimentCommand {
+    /// The paper's section 5: the bonus sweep (μ ∈ {1, 2, 3, 5} × Env1/Env2), reward
+    /// components, path tracking of π₁ and π₂, and the winch (dataset, distillation,
+    /// collaborative run); writes report.md, figures/ and data/ (rerun to continue).
+    Paper(ExperimentArgs),
+}
+
+/// How much compute an experiment spends.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BudgetArg {
+    /// Seconds: checks the pipeline end to end; its numbers mean nothing.
+    Smoke,
+    /// Under 30 minutes on a 2-core machine: 150k steps per run, 3 seeds, a small dataset.
+    Quick,
+    /// Paper scale: 1M steps per run, 5 seeds, 800 + 800 episodes, 20 distillation epochs.
+    Full,
+}
+
+/// Flags of `buoy experiment paper`.
+#[derive(Debug, Args)]
+pub struct ExperimentArgs {
+    /// Compute budget.
+    #[arg(long, value_enum, default_value = "quick")]
+    pub budget: BudgetArg,
+    /// Training seeds per setting (overrides the budget's).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub seeds: Option<u16>,
+    /// Environment steps per training run (overrides the budget's).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub steps: Option<u64>,
+    /// Training runs at a time (each is a `buoy train` process; use about cores / 2).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub jobs: u16,
+    /// Output folder (default: runs/experiment-paper-<budget>); an interrupted experiment
+    /// continues where it stopped when run again with the same flags.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// TOML config merged over the default preset for every training run.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Print the results (tables and claims) as one JSON object.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Flags of `buoy health`.

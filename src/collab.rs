@@ -10,12 +10,12 @@ use buoy_dataset::{L_DIM, TOKEN_DIM};
 use buoy_learner::distill::WinchModel;
 use buoy_model::PolicyRunner;
 use buoy_sim::{Env, EnvConfig, Mode};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::plot::{self, Series};
 
 /// Mean and largest absolute error of one predictor on one cable length.
-#[derive(Clone, Copy, Debug, Default, Serialize)]
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize)]
 pub struct AbsError {
     /// Mean |predicted − actual|.
     pub mean: f64,
@@ -24,7 +24,7 @@ pub struct AbsError {
 }
 
 /// Errors of one predictor on the three lengths.
-#[derive(Clone, Copy, Debug, Default, Serialize)]
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize)]
 pub struct LengthErrors {
     /// L_AB, the surface cable the winch pays out.
     pub l_ab: AbsError,
@@ -35,7 +35,7 @@ pub struct LengthErrors {
 }
 
 /// One path driven by the collaborative system.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct CollabPath {
     /// Path name.
     pub path: String,

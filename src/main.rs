@@ -16,6 +16,7 @@ mod config;
 mod deploy_check;
 mod distill;
 mod eval;
+mod experiment;
 mod learner;
 mod loadtest;
 mod plot;
@@ -27,7 +28,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
-use crate::cli::{BenchCommand, Cli, ClusterCommand, Command, SimCommand};
+use crate::cli::{BenchCommand, Cli, ClusterCommand, Command, ExperimentCommand, SimCommand};
 
 /// An error caused by what the user asked for (flags, config, input files): exit code 64.
 #[derive(Debug)]
@@ -95,6 +96,9 @@ fn main() -> ExitCode {
         Command::Replay(args) => replay::run(&args),
         Command::Loadtest(args) => loadtest::run(&args),
         Command::Health(args) => replay::health(&args),
+        Command::Experiment {
+            command: ExperimentCommand::Paper(args),
+        } => experiment::paper(&args),
         Command::Cluster {
             command: ClusterCommand::Local(args),
         } => cluster::run_local(&args),

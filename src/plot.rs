@@ -148,6 +148,98 @@ pub fn lines(
         .with_context(|| format!("cannot draw {}", path.display()))
 }
 
+/// One group of a box-plot chart: a category on the x axis and one box per set of values.
+#[derive(Clone, Debug)]
+pub struct BoxGroup {
+    /// The category's label.
+    pub label: String,
+    /// One set of values per box (drawn side by side, in the order of `box_labels`).
+    pub sets: Vec<Vec<f64>>,
+}
+
+/// Draws box plots (800×480 PNG): per group, one box per set — median, quartiles and whiskers
+/// at the most extreme values within 1.5 IQR (Tukey) — coloured by `box_labels` in the legend.
+pub fn boxes(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    box_labels: &[&str],
+    groups: &[BoxGroup],
+) -> anyhow::Result<()> {
+    register_font();
+    if groups.is_empty() {
+        anyhow::bail!("cannot draw {}: no groups", path.display());
+    }
+    let labels: Vec<String> = groups.iter().map(|g| g.label.clone()).collect();
+    let (y0, y1) = padded(groups.iter().flat_map(|g| g.sets.iter().flatten()).copied());
+    let root = BitMapBackend::new(path, (800, 480)).into_drawing_area();
+    let k = box_labels.len().max(1) as i32;
+    let width = (240 / (k * groups.len().max(1) as i32)).clamp(12, 60);
+    let draw = || -> Result<(), Box<dyn std::error::Error + '_>> {
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, (FONT, 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(labels[..].into_segmented(), y0 as f32..y1 as f32)?;
+        chart
+            .configure_mesh()
+            .y_desc(y_label)
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, 14))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()?;
+        for (b, name) in box_labels.iter().enumerate() {
+            let color = COLORS[b % COLORS.len()];
+            let offset = (b as i32 * 2 - (k - 1)) * (width / 2 + 4);
+            let elems: Vec<_> = groups
+                .iter()
+                .filter_map(|g| {
+                    let vals: Vec<f64> = g
+                        .sets
+                        .get(b)?
+                        .iter()
+                        .copied()
+                        .filter(|v| v.is_finite())
+                        .collect();
+                    if vals.is_empty() {
+                        return None;
+                    }
+                    Some(
+                        Boxplot::new_vertical(
+                            SegmentValue::CenterOf(&g.label),
+                            &Quartiles::new(&vals),
+                        )
+                        .width(width as u32)
+                        .whisker_width(0.6)
+                        .style(color.stroke_width(2))
+                        .offset(offset),
+                    )
+                })
+                .collect();
+            chart
+                .draw_series(elems)?
+                .label(name.to_string())
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 6), (x + 12, y + 6)], color.filled())
+                });
+        }
+        chart
+            .configure_series_labels()
+            .label_font((FONT, 13))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()?;
+        root.present()?;
+        Ok(())
+    };
+    draw()
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("cannot draw {}", path.display()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -184,6 +276,35 @@ mod tests {
             480
         );
         assert!(bytes.len() > 5_000, "lines, labels and legend were drawn");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_box_plot_is_drawn_and_empty_or_non_finite_sets_are_skipped() {
+        let dir = std::env::temp_dir().join(format!("buoy-boxes-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("boxes.png");
+        let spread: Vec<f64> = (0..50).map(|i| f64::from(i) / 49.0).collect();
+        boxes(
+            &path,
+            "title",
+            "value",
+            &["whole run", "last 10 %"],
+            &[
+                BoxGroup {
+                    label: "a".into(),
+                    sets: vec![spread.clone(), spread[40..].to_vec()],
+                },
+                BoxGroup {
+                    label: "b".into(),
+                    sets: vec![vec![f64::NAN], vec![]],
+                },
+            ],
+        )
+        .expect("draw");
+        let bytes = std::fs::read(&path).expect("read");
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        assert!(bytes.len() > 5_000);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
