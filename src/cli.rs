@@ -107,7 +107,8 @@ pub enum ExperimentCommand {
 pub enum BudgetArg {
     /// Seconds: checks the pipeline end to end; its numbers mean nothing.
     Smoke,
-    /// Under 30 minutes on a 2-core machine: 150k steps per run, 3 seeds, a small dataset.
+    /// Under 30 minutes on a 2-core machine: 150k steps per run, 3 seeds, the paper's 160k-transition
+    /// dataset, 12 short distillation epochs.
     Quick,
     /// Paper scale: 1M steps per run, 5 seeds, 800 + 800 episodes, 20 distillation epochs.
     Full,

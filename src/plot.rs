@@ -159,6 +159,7 @@ pub struct BoxGroup {
 
 /// Draws box plots (800×480 PNG): per group, one box per set — median, quartiles and whiskers
 /// at the most extreme values within 1.5 IQR (Tukey) — coloured by `box_labels` in the legend.
+/// The y axis spans at least [0, 1].
 pub fn boxes(
     path: &Path,
     title: &str,
@@ -183,9 +184,14 @@ pub fn boxes(
             .x_label_area_size(40)
             .y_label_area_size(70)
             .build_cartesian_2d(labels[..].into_segmented(), y0 as f32..y1 as f32)?;
+        let name = |v: &SegmentValue<&String>| match v {
+            SegmentValue::Exact(s) | SegmentValue::CenterOf(s) => (*s).clone(),
+            SegmentValue::Last => String::new(),
+        };
         chart
             .configure_mesh()
             .y_desc(y_label)
+            .x_label_formatter(&name)
             .label_style((FONT, 13))
             .axis_desc_style((FONT, 14))
             .light_line_style(RGBColor(235, 235, 235))

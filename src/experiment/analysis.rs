@@ -116,6 +116,8 @@ pub struct Component {
     pub iqr_last10: f64,
     /// Median of the normalised values over the whole run (mean over seeds).
     pub median_whole: f64,
+    /// … over the first 10 % of the run.
+    pub median_first10: f64,
     /// … over the last 10 %.
     pub median_last10: f64,
     /// Mean raw per-episode sum over the last 10 % (mean over seeds).
@@ -357,9 +359,9 @@ fn iqr_median(v: &[f64]) -> (f64, f64) {
 }
 
 /// One seed's component statistics: IQR whole, IQR last 10 %, median whole, median last 10 %,
-/// raw mean last 10 %.
+/// raw mean last 10 %, median first 10 %.
 #[derive(Clone, Copy)]
-struct Spread([f64; 5]);
+struct Spread([f64; 6]);
 
 /// Loaded training runs, keyed by (env, μ as text, seed).
 struct Runs {
@@ -609,12 +611,14 @@ pub fn analyse(plan: &Plan, out: &Path) -> anyhow::Result<Results> {
                     norm[2][i]
                 );
             }
-            let tail = n - ((n as f64 * 0.1).ceil() as usize).clamp(1, n);
+            let k = ((n as f64 * 0.1).ceil() as usize).clamp(1, n);
+            let tail = n - k;
             for j in 0..3 {
                 let (iw, mw) = iqr_median(&norm[j]);
                 let (il, ml) = iqr_median(&norm[j][tail..]);
+                let (_, mf) = iqr_median(&norm[j][..k]);
                 let raw_last = mean(&raw[j][tail..n].iter().map(|p| p.1).collect::<Vec<_>>());
-                per_part[j].push(Spread([iw, il, mw, ml, raw_last]));
+                per_part[j].push(Spread([iw, il, mw, ml, raw_last, mf]));
             }
             if first.is_none() {
                 first = Some((x, norm));
@@ -628,6 +632,7 @@ pub fn analyse(plan: &Plan, out: &Path) -> anyhow::Result<Results> {
                     iqr_whole: col(0),
                     iqr_last10: col(1),
                     median_whole: col(2),
+                    median_first10: col(5),
                     median_last10: col(3),
                     raw_last10: col(4),
                 }

@@ -85,7 +85,7 @@ impl Plan {
             }
             BudgetArg::Quick => {
                 cfg.learner.eval_every = 250;
-                (150_000, 3, 200, 6, Some(20_000))
+                (150_000, 3, 800, 12, Some(50_000))
             }
             BudgetArg::Full => (1_000_000, 5, 800, 20, None),
         };

@@ -166,9 +166,9 @@ pub fn claims(r: &Results) -> Vec<Claim> {
             if p.name != "r_rope" {
                 rise.push(format!(
                     "{} {}: median {:.2} → {:.2}",
-                    c.policy, p.name, p.median_whole, p.median_last10
+                    c.policy, p.name, p.median_first10, p.median_last10
                 ));
-                rise_ok = rise_ok.map(|b| b && p.median_last10 > p.median_whole);
+                rise_ok = rise_ok.map(|b| b && p.median_last10 > p.median_first10);
             }
         }
     }
@@ -179,8 +179,8 @@ pub fn claims(r: &Results) -> Vec<Claim> {
     out.push(Claim {
         id: "parts-rise",
         source: "5.1.3, Fig. 8",
-        claim: "Over training the basic reward and the bonus rise (normalised r_base and r^B end higher than they run on the whole).".into(),
-        measured: format!("normalised, whole run → last 10 %: {}", rise.join("; ")),
+        claim: "Over training the basic reward and the bonus rise (normalised r_base and r^B are higher in the last 10 % of training than in the first 10 %).".into(),
+        measured: format!("normalised, first 10 % → last 10 %: {}", rise.join("; ")),
         verdict: Verdict::of(rise_ok),
     });
     out.push(Claim {
@@ -308,11 +308,12 @@ pub fn markdown(plan: &Plan, r: &Results, wall_s: f64) -> String {
         "# The paper's experiments — `{}` budget\n\n\
          Reproduces section 5 of \"Buoy and Winch Collaborative Control System Based on Deep \
          Reinforcement Learning\" (J. Mar. Sci. Eng. 2025, 13(2), 326) with this system. \
-         Written by `buoy experiment paper --budget {}`; this run took {:.0} min \
-         (the stages it reused from an earlier, interrupted run not counted).\n",
+         Written by `buoy experiment paper --budget {}`; this run took {:.1} min on {} cores \
+         (stages reused from an earlier, interrupted run not counted).\n",
         p.budget,
         p.budget,
-        wall_s / 60.0
+        wall_s / 60.0,
+        std::thread::available_parallelism().map_or(1, |n| n.get())
     );
     let _ = writeln!(s, "## Setup\n");
     let _ = writeln!(s, "| | |\n| --- | --- |");
@@ -442,7 +443,7 @@ pub fn markdown(plan: &Plan, r: &Results, wall_s: f64) -> String {
         s,
         "π₁ (Env1, μ = 1) and π₂ (Env2, μ = 5): each part's per-episode sum over training, \
          normalised to [0, 1] over the run, and its interval diagram (box: quartiles, line: \
-         median, whiskers: 1.5 IQR) over the whole run and its last 10 %.\n"
+         median, whiskers: the 1.5 IQR fences) over the whole run and its last 10 %.\n"
     );
     for f in ["pi1", "pi2"] {
         img(
@@ -458,7 +459,7 @@ pub fn markdown(plan: &Plan, r: &Results, wall_s: f64) -> String {
     }
     let _ = writeln!(
         s,
-        "| policy | part | raw Σ per episode, last 10 % | median, whole → last 10 % | IQR, whole → last 10 % |\n| --- | --- | --- | --- | --- |"
+        "| policy | part | raw Σ per episode, last 10 % | median, first 10 % → whole → last 10 % | IQR, whole → last 10 % |\n| --- | --- | --- | --- | --- |"
     );
     for c in &r.components {
         for q in &c.parts {
