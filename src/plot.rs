@@ -74,6 +74,17 @@ fn padded(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - 0.05 * span, hi + 0.05 * span)
 }
 
+/// A tick label: integers without a decimal point, others with at most four decimals, never
+/// "-0".
+fn tick(v: &f64) -> String {
+    let v = if v.abs() < 1e-12 { 0.0 } else { *v };
+    if v.fract() == 0.0 || v.abs() >= 1000.0 {
+        return format!("{v:.0}");
+    }
+    let s = format!("{v:.4}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
 /// Draws `series` as a line chart (800×480 PNG) at `path`. A dashed series right after a solid
 /// one is drawn in the same colour.
 pub fn lines(
@@ -100,9 +111,12 @@ pub fn lines(
             .configure_mesh()
             .x_desc(x_label)
             .y_desc(y_label)
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
             .label_style((FONT, 13))
             .axis_desc_style((FONT, 14))
-            .light_line_style(RGBColor(235, 235, 235))
+            .light_line_style(TRANSPARENT)
+            .bold_line_style(RGBColor(225, 225, 225))
             .draw()?;
         // A dashed line after a solid one shares its colour (actual vs predicted, buoy vs robot).
         let mut next = 0usize;
@@ -194,7 +208,8 @@ pub fn boxes(
             .x_label_formatter(&name)
             .label_style((FONT, 13))
             .axis_desc_style((FONT, 14))
-            .light_line_style(RGBColor(235, 235, 235))
+            .light_line_style(TRANSPARENT)
+            .bold_line_style(RGBColor(225, 225, 225))
             .draw()?;
         for (b, name) in box_labels.iter().enumerate() {
             let color = COLORS[b % COLORS.len()];
@@ -283,6 +298,16 @@ mod tests {
         );
         assert!(bytes.len() > 5_000, "lines, labels and legend were drawn");
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn tick_labels_are_short() {
+        assert_eq!(tick(&150_000.0), "150000");
+        assert_eq!(tick(&20.0), "20");
+        assert_eq!(tick(&0.15), "0.15");
+        assert_eq!(tick(&-0.0), "0");
+        assert_eq!(tick(&-1e-17), "0");
+        assert_eq!(tick(&0.123456), "0.1235");
     }
 
     #[test]

@@ -199,6 +199,8 @@ pub struct Results {
     pub claims: Vec<super::report::Claim>,
     /// Figure files, relative to the output folder.
     pub figures: Vec<String>,
+    /// Wall seconds of every stage (including those an earlier, interrupted invocation ran).
+    pub stage_seconds: BTreeMap<String, f64>,
 }
 
 /// The plan without its config text.
@@ -831,6 +833,7 @@ pub fn analyse(plan: &Plan, out: &Path) -> anyhow::Result<Results> {
         },
         claims: Vec::new(),
         figures,
+        stage_seconds: BTreeMap::new(),
     };
     results.claims = super::report::claims(&results);
     Ok(results)

@@ -16,6 +16,7 @@
 mod analysis;
 mod report;
 
+use std::collections::BTreeMap;
 use std::ffi::OsString;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -245,9 +246,48 @@ fn clock(s: f64) -> String {
     format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
 }
 
+/// The file where every finished stage's wall time is appended (one JSON object per line), so
+/// a report written after a resumed run still states what the whole experiment took.
+fn stages_file(out: &Path) -> PathBuf {
+    out.join("stages.jsonl")
+}
+
+fn record_stage(out: &Path, name: &str, seconds: f64) -> anyhow::Result<()> {
+    use std::io::Write;
+    let path = stages_file(out);
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    writeln!(
+        f,
+        "{}",
+        serde_json::json!({ "stage": name, "seconds": seconds })
+    )
+    .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Wall seconds of each stage that finished (the last record of a stage that ran twice).
+pub fn stage_seconds(out: &Path) -> BTreeMap<String, f64> {
+    let mut m = BTreeMap::new();
+    for line in std::fs::read_to_string(stages_file(out))
+        .unwrap_or_default()
+        .lines()
+    {
+        if let Ok(v) = serde_json::from_str::<serde_json::Value>(line)
+            && let (Some(name), Some(s)) = (v["stage"].as_str(), v["seconds"].as_f64())
+        {
+            m.insert(name.to_string(), s);
+        }
+    }
+    m
+}
+
 /// Runs `jobs` at most `parallel` at a time, with a progress line per start and finish.
 fn run_jobs(
     exe: &Path,
+    out: &Path,
     jobs: Vec<Job>,
     parallel: usize,
     stop: &AtomicBool,
@@ -325,6 +365,7 @@ fn run_jobs(
                     j.log.display()
                 );
             }
+            record_stage(out, &j.name, took)?;
             finished += 1;
             busy_s += took;
             let left = busy_s / finished as f64 * (to_run - finished) as f64 / parallel as f64;
@@ -406,7 +447,7 @@ pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
             }
         }
     }
-    run_jobs(&exe, trains, parallel, &stop, started)?;
+    run_jobs(&exe, &out, trains, parallel, &stop, started)?;
 
     let pi2 = run_dir(&out, PI2.0, PI2.1, plan.seeds[0]);
     let w = winch_dir(&out);
@@ -487,10 +528,15 @@ pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
             },
         },
     ];
-    run_jobs(&exe, winch_jobs, 1, &stop, started)?;
+    run_jobs(&exe, &out, winch_jobs, 1, &stop, started)?;
 
     eprintln!("analysing the runs and drawing the figures");
-    let results = analysis::analyse(&plan, &out)?;
+    let t0 = Instant::now();
+    let mut results = analysis::analyse(&plan, &out)?;
+    results.stage_seconds = stage_seconds(&out);
+    results
+        .stage_seconds
+        .insert("analysis and figures".into(), t0.elapsed().as_secs_f64());
     let text = report::markdown(&plan, &results, started.elapsed().as_secs_f64());
     std::fs::write(out.join("report.md"), text)
         .with_context(|| format!("cannot write {}", out.join("report.md").display()))?;

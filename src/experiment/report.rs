@@ -308,12 +308,28 @@ pub fn markdown(plan: &Plan, r: &Results, wall_s: f64) -> String {
         "# The paper's experiments — `{}` budget\n\n\
          Reproduces section 5 of \"Buoy and Winch Collaborative Control System Based on Deep \
          Reinforcement Learning\" (J. Mar. Sci. Eng. 2025, 13(2), 326) with this system. \
-         Written by `buoy experiment paper --budget {}`; this run took {:.1} min on {} cores \
-         (stages reused from an earlier, interrupted run not counted).\n",
+         Written by `buoy experiment paper --budget {}` on {} cores.\n",
         p.budget,
         p.budget,
-        wall_s / 60.0,
         std::thread::available_parallelism().map_or(1, |n| n.get())
+    );
+    let total: f64 = r.stage_seconds.values().sum();
+    let train: f64 = r
+        .stage_seconds
+        .iter()
+        .filter(|(k, _)| k.starts_with("train "))
+        .map(|(_, v)| v)
+        .sum();
+    let _ = writeln!(
+        s,
+        "Time: {:.1} min in all — {:.1} min for the {} training runs, {:.1} min for the winch \
+         and the analysis (the stages' own wall times, added up over every invocation; this \
+         invocation took {:.1} min).\n",
+        total / 60.0,
+        train / 60.0,
+        r.runs.len(),
+        (total - train) / 60.0,
+        wall_s / 60.0
     );
     let _ = writeln!(s, "## Setup\n");
     let _ = writeln!(s, "| | |\n| --- | --- |");
