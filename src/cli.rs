@@ -126,9 +126,10 @@ pub struct ExperimentArgs {
     /// Environment steps per training run (overrides the budget's).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub steps: Option<u64>,
-    /// Training runs at a time (each is a `buoy train` process; use about cores / 2).
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
-    pub jobs: u16,
+    /// Training runs at a time, each a `buoy train` process using about 1.2 cores (default:
+    /// the number of cores; on 2 cores, 2 at a time finish the quick budget 1.4× sooner than 1).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=256))]
+    pub jobs: Option<u16>,
     /// Output folder (default: runs/experiment-paper-<budget>); an interrupted experiment
     /// continues where it stopped when run again with the same flags.
     #[arg(long, value_name = "DIR")]

@@ -427,11 +427,14 @@ pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", cfg_file.display()))?;
     let exe = std::env::current_exe().context("cannot find the buoy binary")?;
     let stop = watch_signals();
-    let parallel = usize::from(args.jobs);
+    let parallel = args.jobs.map_or_else(
+        || std::thread::available_parallelism().map_or(1, |n| n.get()),
+        usize::from,
+    );
 
     let settings = ENVS.len() * plan.mus.len();
     eprintln!(
-        "experiment paper ({} budget) in {}: {} training runs ({settings} settings × {} seeds, {} env steps each), then the winch",
+        "experiment paper ({} budget) in {}: {} training runs ({settings} settings × {} seeds, {} env steps each, {parallel} at a time), then the winch",
         plan.budget,
         out.display(),
         settings * plan.seeds.len(),

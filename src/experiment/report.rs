@@ -322,14 +322,15 @@ pub fn markdown(plan: &Plan, r: &Results, wall_s: f64) -> String {
         .sum();
     let _ = writeln!(
         s,
-        "Time: {:.1} min in all — {:.1} min for the {} training runs, {:.1} min for the winch \
-         and the analysis (the stages' own wall times, added up over every invocation; this \
-         invocation took {:.1} min).\n",
+        "Time: this invocation took {:.1} min. The stages' own wall times add up to {:.1} min \
+         — {:.1} min for the {} training runs, {:.1} min for the winch and the analysis — over \
+         every invocation that worked on this folder; training runs that ran side by side \
+         (`--jobs`) are each counted in full.\n",
+        wall_s / 60.0,
         total / 60.0,
         train / 60.0,
         r.runs.len(),
         (total - train) / 60.0,
-        wall_s / 60.0
     );
     let _ = writeln!(s, "## Setup\n");
     let _ = writeln!(s, "| | |\n| --- | --- |");
