@@ -74,6 +74,10 @@ pub struct RunRow {
     pub path1: f64,
     /// The best policy's path2 tracking error.
     pub path2: f64,
+    /// The last policy's path1 tracking error (no selection on the paths).
+    pub final_path1: f64,
+    /// The last policy's path2 tracking error.
+    pub final_path2: f64,
     /// Environment steps trained.
     pub env_steps: u64,
     /// SAC updates.
@@ -103,6 +107,10 @@ pub struct SweepRow {
     pub path1: Stat,
     /// See [`RunRow`].
     pub path2: Stat,
+    /// See [`RunRow`].
+    pub final_path1: Stat,
+    /// See [`RunRow`].
+    pub final_path2: Stat,
 }
 
 /// Interval statistics of one normalised reward component.
@@ -483,6 +491,8 @@ pub fn analyse(plan: &Plan, out: &Path) -> anyhow::Result<Results> {
                     ),
                     path1: f("path1_error"),
                     path2: f("path2_error"),
+                    final_path1: s["final_eval"]["path1_error"].as_f64().unwrap_or(f64::NAN),
+                    final_path2: s["final_eval"]["path2_error"].as_f64().unwrap_or(f64::NAN),
                     env_steps: s["env_steps"].as_u64().unwrap_or(0),
                     updates: s["updates"].as_u64().unwrap_or(0),
                     wall_s: f("wall_s"),
@@ -507,16 +517,18 @@ pub fn analyse(plan: &Plan, out: &Path) -> anyhow::Result<Results> {
                 eval_base_last30: st(|r| r.eval_base_last30),
                 path1: st(|r| r.path1),
                 path2: st(|r| r.path2),
+                final_path1: st(|r| r.final_path1),
+                final_path2: st(|r| r.final_path2),
             });
         }
     }
     let mut csv = String::from(
-        "env,mu,seed,train_base_first10,train_base_last10,train_bonus_last10,train_rope_last10,eval_base_last30,path1,path2,env_steps,updates,wall_s\n",
+        "env,mu,seed,train_base_first10,train_base_last10,train_bonus_last10,train_rope_last10,eval_base_last30,path1,path2,env_steps,updates,wall_s,final_path1,final_path2\n",
     );
     for r in &rows {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.env,
             r.mu,
             r.seed,
@@ -529,7 +541,9 @@ pub fn analyse(plan: &Plan, out: &Path) -> anyhow::Result<Results> {
             r.path2,
             r.env_steps,
             r.updates,
-            r.wall_s
+            r.wall_s,
+            r.final_path1,
+            r.final_path2
         );
     }
     write(&data.join("sweep_runs.csv"), &csv)?;

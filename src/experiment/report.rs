@@ -547,6 +547,24 @@ pub fn markdown(plan: &Plan, r: &Results, wall_s: f64) -> String {
         "\nMean horizontal buoy–robot distance over the 100 steps. The figures show seed {}'s policies. Data: `data/tracking.csv`.\n",
         plan.seeds[0]
     );
+    let _ = writeln!(
+        s,
+        "π₁ and π₂ are each run's best policy, which the learner picks by its evaluations on \
+         these same two paths, so their errors are optimistic. Each run's last policy, with no \
+         such selection:\n"
+    );
+    let _ = writeln!(s, "| policy | path1 | path2 |\n| --- | --- | --- |");
+    for (name, (env, mu)) in [("π₁ (last)", PI1), ("π₂ (last)", PI2)] {
+        if let Some(w) = row(r, env, mu) {
+            let _ = writeln!(
+                s,
+                "| {name} | {} | {} |",
+                pm(&w.final_path1, 4),
+                pm(&w.final_path2, 4)
+            );
+        }
+    }
+    let _ = writeln!(s);
 
     let _ = writeln!(s, "## 4. The winch (5.2, Fig. 14)\n");
     let rows: Vec<String> = r
