@@ -132,7 +132,16 @@ fn a_restored_replay_server_loses_nothing_checkpointed_and_everyone_reconnects()
         recovery < Duration::from_secs(30),
         "reconnected after {recovery:?}"
     );
-    assert!(replay_info(&rurl).expect("info").inserted_total > after.inserted_total);
+    // The actor's steps reach the learner in episode reports, which can run ahead of its
+    // inserts (batches waiting out a reconnect backoff): wait for one to land.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while replay_info(&rurl).expect("info").inserted_total <= after.inserted_total {
+        assert!(
+            Instant::now() < deadline,
+            "the actor inserted nothing into the restored server within 30 s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
     eprintln!(
         "replay restart: {} items before, {} restored, training resumed {:.1} s after the restart ({} -> {} updates)",
         before.size,
