@@ -8,8 +8,8 @@
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, mpsc};
+use std::sync::atomic::Ordering;
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
@@ -320,19 +320,7 @@ pub fn run_local(args: &ClusterLocalArgs) -> anyhow::Result<()> {
         actor_args: Vec::new(),
         ready_timeout: Duration::from_secs(60),
     };
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            if let Ok(rt) = tokio::runtime::Builder::new_current_thread()
-                .enable_all()
-                .build()
-            {
-                rt.block_on(crate::replay::shutdown_signal());
-                stop.store(true, Ordering::SeqCst);
-            }
-        });
-    }
+    let stop = crate::replay::stop_flag();
     let mut local = Local::start(opts)?;
     let line = serde_json::json!({
         "run_dir": dir.display().to_string(),

@@ -34,6 +34,24 @@ pub async fn shutdown_signal() {
     tracing::info!("shutdown requested");
 }
 
+/// A flag that a background thread sets on SIGINT or SIGTERM, for synchronous supervisors
+/// (the local cluster launcher, the experiment) that poll their children.
+pub fn stop_flag() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    std::thread::spawn(move || {
+        if let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+        {
+            rt.block_on(shutdown_signal());
+            flag.store(true, Ordering::SeqCst);
+        }
+    });
+    stop
+}
+
 /// Reads a token file: its first line, trimmed; empty is an error.
 pub fn read_token(path: &std::path::Path) -> anyhow::Result<String> {
     let text = std::fs::read_to_string(path)

@@ -21,7 +21,6 @@ use std::ffi::OsString;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -143,8 +142,12 @@ impl Job {
             std::fs::create_dir_all(dir)
                 .with_context(|| format!("cannot create {}", dir.display()))?;
         }
-        let log = std::fs::File::create(&self.log)
-            .with_context(|| format!("cannot create {}", self.log.display()))?;
+        // Appended to: a stage resumed after an interruption keeps the earlier attempt's log.
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&self.log)
+            .with_context(|| format!("cannot open {}", self.log.display()))?;
         let stdout = match &self.stdout {
             Some(p) => {
                 let part = part_file(p);
@@ -223,22 +226,6 @@ fn train_job(out: &Path, cfg_file: &Path, steps: u64, env: &str, mu: f64, seed: 
         stdout: None,
         done: Box::new(move || train_done(&d)),
     }
-}
-
-/// Set by SIGINT/SIGTERM; running children are then asked to stop (training checkpoints).
-fn watch_signals() -> Arc<AtomicBool> {
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    std::thread::spawn(move || {
-        if let Ok(rt) = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-        {
-            rt.block_on(crate::replay::shutdown_signal());
-            flag.store(true, Ordering::SeqCst);
-        }
-    });
-    stop
 }
 
 fn clock(s: f64) -> String {
@@ -426,7 +413,8 @@ pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
     std::fs::write(&cfg_file, &plan.config_toml)
         .with_context(|| format!("cannot write {}", cfg_file.display()))?;
     let exe = std::env::current_exe().context("cannot find the buoy binary")?;
-    let stop = watch_signals();
+    // Set by SIGINT/SIGTERM; running children are then asked to stop (training checkpoints).
+    let stop = crate::replay::stop_flag();
     let parallel = args.jobs.map_or_else(
         || std::thread::available_parallelism().map_or(1, |n| n.get()),
         usize::from,
