@@ -191,8 +191,10 @@ pub struct Winch {
 /// Everything the report states.
 #[derive(Clone, Debug, Serialize)]
 pub struct Results {
-    /// Budget and seeds.
-    pub plan: PlanView,
+    /// Budget, seeds and the training config.
+    pub plan: Plan,
+    /// The training settings the report states.
+    pub training: Training,
     /// Every training run.
     pub runs: Vec<RunRow>,
     /// Per setting.
@@ -211,23 +213,9 @@ pub struct Results {
     pub stage_seconds: BTreeMap<String, f64>,
 }
 
-/// The plan without its config text.
+/// The training settings the report states (read from the plan's config).
 #[derive(Clone, Debug, Serialize)]
-pub struct PlanView {
-    /// Budget name.
-    pub budget: String,
-    /// Seeds.
-    pub seeds: Vec<u64>,
-    /// Steps per run.
-    pub steps: u64,
-    /// Bonus weights.
-    pub mus: Vec<f64>,
-    /// Episodes per environment in the winch dataset.
-    pub collect_episodes: usize,
-    /// Distillation epochs at most.
-    pub distill_epochs: usize,
-    /// Training windows per epoch at most.
-    pub windows_per_epoch: Option<usize>,
+pub struct Training {
     /// Bonus cap of the training reward (None: the paper's uncapped streak).
     pub bonus_cap: Option<u32>,
     /// Learning rate.
@@ -704,14 +692,23 @@ pub fn analyse(plan: &Plan, out: &Path) -> anyhow::Result<Results> {
     let env_cfg = Arc::new(cfg.env.clone());
     let mut tracking = Vec::new();
     let mut csv = String::from("path,controller,seed,t,buoy_x,buoy_y,robot_x,robot_y\n");
+    // Each seed's π₁ and π₂, loaded once for both paths.
+    let mut policies = BTreeMap::new();
+    for (policy, (env, mu)) in [("π₁", PI1), ("π₂", PI2)] {
+        for &seed in &plan.seeds {
+            policies.insert(
+                (policy, seed),
+                SavedPolicy::load(&run_dir(out, env, mu, seed))?,
+            );
+        }
+    }
     for mode in [Mode::Path1, Mode::Path2] {
         let path = mode.name();
         let mut shown: Vec<(String, Vec<[f64; 4]>)> = Vec::new();
-        for (policy, (env, mu)) in [("π₁", PI1), ("π₂", PI2)] {
+        for policy in ["π₁", "π₂"] {
             let mut errs = Vec::new();
             for &seed in &plan.seeds {
-                let p = SavedPolicy::load(&run_dir(out, env, mu, seed))?;
-                let (e, trace) = policy_drive(&p, mode)?;
+                let (e, trace) = policy_drive(&policies[&(policy, seed)], mode)?;
                 errs.push(e);
                 for (t, r) in trace.iter().enumerate() {
                     let _ = writeln!(
@@ -820,14 +817,7 @@ pub fn analyse(plan: &Plan, out: &Path) -> anyhow::Result<Results> {
     }
     write(&data.join("winch_loss.csv"), &csv)?;
 
-    let plan_view = PlanView {
-        budget: plan.budget.clone(),
-        seeds: plan.seeds.clone(),
-        steps: plan.steps,
-        mus: plan.mus.clone(),
-        collect_episodes: plan.collect_episodes,
-        distill_epochs: plan.distill_epochs,
-        windows_per_epoch: plan.windows_per_epoch,
+    let training = Training {
         bonus_cap: cfg.env.bonus_cap,
         lr: cfg.sac.lr,
         hidden: cfg.sac.hidden.clone(),
@@ -835,7 +825,8 @@ pub fn analyse(plan: &Plan, out: &Path) -> anyhow::Result<Results> {
         eval_every: cfg.learner.eval_every,
     };
     let mut results = Results {
-        plan: plan_view,
+        plan: plan.clone(),
+        training,
         runs: rows,
         sweep,
         components,

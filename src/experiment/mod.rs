@@ -528,7 +528,7 @@ pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
     results
         .stage_seconds
         .insert("analysis and figures".into(), t0.elapsed().as_secs_f64());
-    let text = report::markdown(&plan, &results, started.elapsed().as_secs_f64());
+    let text = report::markdown(&results, started.elapsed().as_secs_f64());
     std::fs::write(out.join("report.md"), text)
         .with_context(|| format!("cannot write {}", out.join("report.md").display()))?;
     let v = serde_json::to_value(&results)?;

@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use super::analysis::{Results, Stat, SweepRow, TrackingRow};
-use super::{PI1, PI2, Plan};
+use super::{PI1, PI2};
 
 /// What a run says about a claim.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -300,9 +300,11 @@ fn img(s: &mut String, file: &str, alt: &str) {
 }
 
 /// `report.md`.
-pub fn markdown(plan: &Plan, r: &Results, wall_s: f64) -> String {
+pub fn markdown(r: &Results, wall_s: f64) -> String {
+    let plan = &r.plan;
     let mut s = String::new();
     let p = &r.plan;
+    let t = &r.training;
     let _ = writeln!(
         s,
         "# The paper's experiments — `{}` budget\n\n\
@@ -349,7 +351,7 @@ pub fn markdown(plan: &Plan, r: &Results, wall_s: f64) -> String {
     let _ = writeln!(
         s,
         "| reward | r_base + r^B + r_rope (Eqs. 2–5); bonus streak {} |",
-        match p.bonus_cap {
+        match t.bonus_cap {
             Some(c) => format!(
                 "capped at μ·min(n, {c}) (the `default` preset; the paper's bonus is uncapped)"
             ),
@@ -359,7 +361,7 @@ pub fn markdown(plan: &Plan, r: &Results, wall_s: f64) -> String {
     let _ = writeln!(
         s,
         "| discrete SAC | hidden {:?}, lr {}, {} updates per env step, greedy evaluation every {} updates |",
-        p.hidden, p.lr, p.updates_per_step, p.eval_every
+        t.hidden, t.lr, t.updates_per_step, t.eval_every
     );
     let _ = writeln!(
         s,
