@@ -46,6 +46,8 @@ pub enum Command {
     },
     /// Ask a server's gRPC health service whether it is serving (exit 0) or not (exit 1).
     Health(HealthArgs),
+    /// Print a running learner's `Status` or a replay shard's `Info` as one JSON line.
+    Status(StatusArgs),
     /// Run the local multi-process topology under full load and measure it.
     Loadtest(LoadtestArgs),
     /// Reproduce a set of experiments with figures and a report.
@@ -151,6 +153,28 @@ pub struct HealthArgs {
     /// Service to ask about ("" = the server as a whole).
     #[arg(long, default_value = "")]
     pub service: String,
+    /// Seconds to wait for an answer.
+    #[arg(long, default_value_t = 5)]
+    pub timeout_s: u64,
+}
+
+/// Flags of `buoy status`.
+#[derive(Debug, Args)]
+pub struct StatusArgs {
+    /// A learner's URL: print its `Status` (updates, policy version, each actor's view).
+    #[arg(
+        long,
+        value_name = "URL",
+        conflicts_with = "replay",
+        required_unless_present = "replay"
+    )]
+    pub learner: Option<String>,
+    /// A replay shard's URL: print its `Info` (size, totals, rate-limiter state).
+    #[arg(long, value_name = "URL")]
+    pub replay: Option<String>,
+    /// File holding the bearer token the server requires.
+    #[arg(long, value_name = "FILE")]
+    pub auth_token_file: Option<PathBuf>,
     /// Seconds to wait for an answer.
     #[arg(long, default_value_t = 5)]
     pub timeout_s: u64,

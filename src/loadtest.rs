@@ -52,28 +52,11 @@ struct LoadtestReport {
 }
 
 async fn replay_info(url: &str) -> anyhow::Result<wire::InfoResponse> {
-    let mut c = wire::replay_client::ReplayClient::connect(url.to_string())
-        .await
-        .with_context(|| format!("cannot reach {url}"))?;
-    Ok(
-        tokio::time::timeout(Duration::from_secs(5), c.info(wire::InfoRequest {}))
-            .await
-            .context("replay info timed out")??
-            .into_inner(),
-    )
+    crate::probe::replay_info(url, None, Duration::from_secs(5)).await
 }
 
 async fn learner_status(url: &str) -> anyhow::Result<wire::LearnerStatus> {
-    let mut c = wire::policy_client::PolicyClient::connect(url.to_string())
-        .await
-        .with_context(|| format!("cannot reach {url}"))?;
-    Ok(tokio::time::timeout(
-        Duration::from_secs(5),
-        c.status(wire::LearnerStatusRequest {}),
-    )
-    .await
-    .context("learner status timed out")??
-    .into_inner())
+    crate::probe::learner_status(url, None, Duration::from_secs(5)).await
 }
 
 /// Totals across the shards: (inserted, sampled, rejected batches, size, capacity).

@@ -20,6 +20,7 @@ mod experiment;
 mod learner;
 mod loadtest;
 mod plot;
+mod probe;
 mod replay;
 mod rollout;
 mod train;
@@ -95,7 +96,8 @@ fn main() -> ExitCode {
         } => rollout::run(&args),
         Command::Replay(args) => replay::run(&args),
         Command::Loadtest(args) => loadtest::run(&args),
-        Command::Health(args) => replay::health(&args),
+        Command::Health(args) => probe::health(&args),
+        Command::Status(args) => probe::status(&args),
         Command::Experiment {
             command: ExperimentCommand::Paper(args),
         } => experiment::paper(&args),

@@ -193,34 +193,3 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         anyhow::Ok(())
     })
 }
-
-/// Runs `buoy health`: exit 0 when the server reports SERVING.
-pub fn health(args: &crate::cli::HealthArgs) -> anyhow::Result<()> {
-    use tonic_health::pb::health_check_response::ServingStatus;
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()?;
-    let status = rt.block_on(async {
-        let channel = tonic::transport::Endpoint::from_shared(args.target.clone())
-            .map_err(|e| usage(format!("--target {}: {e}", args.target)))?
-            .connect_timeout(std::time::Duration::from_secs(args.timeout_s))
-            .timeout(std::time::Duration::from_secs(args.timeout_s))
-            .connect()
-            .await
-            .with_context(|| format!("cannot reach {}", args.target))?;
-        let mut client = tonic_health::pb::health_client::HealthClient::new(channel);
-        let r = client
-            .check(tonic_health::pb::HealthCheckRequest {
-                service: args.service.clone(),
-            })
-            .await
-            .with_context(|| format!("health check of {} failed", args.target))?;
-        anyhow::Ok(r.into_inner().status())
-    })?;
-    println!("{}", status.as_str_name());
-    if status == ServingStatus::Serving {
-        Ok(())
-    } else {
-        anyhow::bail!("{} is {}", args.target, status.as_str_name())
-    }
-}

@@ -1,5 +1,6 @@
 # Replay shards: one pod per shard with its own volume for checkpoints. Pod k is reachable as
-# replay-k.replay:50051 through the headless service; scale `replicas` with the actor count.
+# replay-k.replay:50051 through the headless service. `spec.replicas` is the shard count, the
+# one place it is set: kustomization.yaml carries it to the learner and the actors.
 apiVersion: v1
 kind: Service
 metadata:
@@ -29,11 +30,17 @@ spec:
         prometheus.io/scrape: "true"
         prometheus.io/port: "9100"
     spec:
-      securityContext: {runAsNonRoot: true, runAsUser: 10001, fsGroup: 10001}
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
+        seccompProfile: {type: RuntimeDefault}
       terminationGracePeriodSeconds: 60
       containers:
         - name: replay
           image: buoy
+          imagePullPolicy: IfNotPresent
           args: ["replay", "--listen", "0.0.0.0:50051", "--metrics-listen", "0.0.0.0:9100",
                  "--checkpoint-dir", "/data/replay", "--restore-if-present",
                  "--auth-token-file", "/auth/token"]
@@ -52,11 +59,18 @@ spec:
           resources:
             requests: {cpu: "1", memory: 2Gi}
             limits: {memory: 4Gi}
+          securityContext:
+            allowPrivilegeEscalation: false
+            readOnlyRootFilesystem: true
+            capabilities: {drop: [ALL]}
           volumeMounts:
             - {name: data, mountPath: /data}
+            - {name: tmp, mountPath: /tmp}
             - {name: config, mountPath: /config, readOnly: true}
             - {name: auth, mountPath: /auth, readOnly: true}
       volumes:
+        - name: tmp
+          emptyDir: {}
         - name: config
           configMap: {name: buoy-config}
         - name: auth

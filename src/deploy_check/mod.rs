@@ -1,0 +1,50 @@
+//! The deployment files against the binary: every `buoy` command line in the compose file and
+//! the Kubernetes manifests is accepted by this CLI, the files they reference exist, Prometheus
+//! scrapes the metrics ports the processes open, and every Kubernetes Pod template meets the
+//! Pod Security "restricted" profile. (The schemas themselves are checked in CI with
+//! check-jsonschema and kubernetes-validate; `deploy/compose-test.sh` runs the compose file.)
+
+mod compose;
+mod kubernetes;
+mod pod_security;
+
+use std::path::{Path, PathBuf};
+
+use clap::Parser;
+use serde::Deserialize;
+use serde_yaml::Value;
+
+use crate::cli::Cli;
+
+fn deploy() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy")
+}
+
+fn yaml_docs(path: &Path) -> Vec<Value> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_yaml::Deserializer::from_str(&text)
+        .map(|d| {
+            let mut v = Value::deserialize(d).expect("yaml");
+            v.apply_merge().expect("merge keys");
+            v
+        })
+        .collect()
+}
+
+fn strings(v: &Value) -> Vec<String> {
+    v.as_sequence()
+        .map(|s| {
+            s.iter()
+                .map(|x| x.as_str().expect("string").to_string())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn parses(args: &[String], what: &str) {
+    let mut argv = vec!["buoy".to_string()];
+    argv.extend(args.iter().cloned());
+    if let Err(e) = Cli::try_parse_from(&argv) {
+        panic!("{what}: `{}` is refused by the CLI:\n{e}", argv.join(" "));
+    }
+}
