@@ -54,8 +54,13 @@ fail() {
   exit 1
 }
 
-compose() { "${COMPOSE[@]}" -p "$PROJECT" -f "$COMPOSE_FILE" "$@"; }
-cid() { compose ps -q "$1" 2>/dev/null | head -n1; }
+# compose SECONDS ARGS...: this project's compose command, bounded in time.
+compose() {
+  local limit=$1
+  shift
+  timeout "$limit" "${COMPOSE[@]}" -p "$PROJECT" -f "$COMPOSE_FILE" "$@"
+}
+cid() { compose 60 ps -q "$1" 2>/dev/null | head -n1; }
 
 cleanup() {
   local rc=$?
@@ -64,10 +69,10 @@ cleanup() {
   if [ -n "$PROJECT_UP" ]; then
     if [ "$rc" -ne 0 ]; then
       log "logs of the failed run (last 30 lines per service):"
-      compose logs --no-color --tail 30 >&2 2>&1
+      compose 60 logs --no-color --tail 30 >&2 2>&1
     fi
     log "tearing down project $PROJECT (containers, network, volumes)"
-    compose down -v --remove-orphans -t 10 >/dev/null 2>&1
+    compose 180 down -v --remove-orphans -t 10 >/dev/null 2>&1
   fi
   if [ -z "${BUOY_COMPOSE_TEST_KEEP_IMAGES:-}" ]; then
     for t in "$IMAGE" "${MADE_TAGS[@]}"; do
@@ -118,8 +123,8 @@ STAGE="tools"
 [ "$(id -u)" -eq 0 ] || fail "run as root (it installs packages and may start dockerd)"
 APT_UPDATED=""
 apt_install() {
-  [ -n "$APT_UPDATED" ] || { apt-get update -qq >&2 && APT_UPDATED=1; }
-  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "$@" >&2
+  [ -n "$APT_UPDATED" ] || { timeout 300 apt-get update -qq >&2 && APT_UPDATED=1; }
+  DEBIAN_FRONTEND=noninteractive timeout 600 apt-get install -y -qq --no-install-recommends "$@" >&2
 }
 missing=()
 command -v dockerd >/dev/null || missing+=(docker.io)
@@ -167,7 +172,8 @@ debian_mirror() {
 # standin_build TAG DIR: builds DIR/Dockerfile as TAG (host network: the packages come from the
 # registries), remembering the tag for the teardown.
 standin_build() {
-  docker build -q --network host -t "$1" "$2" >/dev/null
+  timeout 900 docker build --network host -t "$1" "$2" >"$2.log" 2>&1 \
+    || { tail -n 30 "$2.log" >&2; fail "building the stand-in $1 failed"; }
   MADE_TAGS+=("$1")
   STOOD_IN+=("$1")
 }
@@ -177,7 +183,7 @@ make_debian() {
   local mirror
   mirror=$(debian_mirror)
   log "making $1 with debootstrap from $mirror (about 2 min)"
-  debootstrap --variant=minbase bookworm "$WORK/rootfs" "$mirror" >"$WORK/debootstrap.log" 2>&1 \
+  timeout 900 debootstrap --variant=minbase bookworm "$WORK/rootfs" "$mirror" >"$WORK/debootstrap.log" 2>&1 \
     || { tail -n 20 "$WORK/debootstrap.log" >&2; fail "debootstrap failed"; }
   tar -C "$WORK/rootfs" -c . | docker import -c 'CMD ["bash"]' - "$1" >/dev/null
   rm -rf "$WORK/rootfs"
@@ -276,7 +282,7 @@ fig images_s "$(secs_since "$STANDIN_T0")"
 STAGE="build"
 log "docker build -f $DOCKERFILE (the builder stage compiles the project; several minutes)"
 BUILD_T0=$(ms)
-docker build --network host -f "$DOCKERFILE" -t "$IMAGE" . >"$WORK/build.log" 2>&1 \
+timeout 1500 docker build --network host -f "$DOCKERFILE" -t "$IMAGE" . >"$WORK/build.log" 2>&1 \
   || { tail -n 40 "$WORK/build.log" >&2; fail "docker build failed"; }
 fig build_s "$(secs_since "$BUILD_T0")"
 fig image_mb "$(docker image inspect -f '{{.Size}}' "$IMAGE" | awk '{ printf "%.1f", $1 / 1048576 }')"
@@ -290,10 +296,10 @@ BUOY_TENSORBOARD_PORT=$(free_port)
 BUOY_PROMETHEUS_PORT=$(free_port)
 # A budget the whole test cannot spend (the default, 400k steps, ends a run in about 2 min).
 export BUOY_MAX_ENV_STEPS=100000000
-SERVICES=$(compose config --services)
+SERVICES=$(compose 60 config --services)
 UP_T0=$(ms)
 PROJECT_UP=1
-timeout 300 "${COMPOSE[@]}" -p "$PROJECT" -f "$COMPOSE_FILE" up -d --no-build >"$WORK/up.log" 2>&1 \
+compose 300 up -d --no-build >"$WORK/up.log" 2>&1 \
   || { cat "$WORK/up.log" >&2; fail "compose up failed"; }
 
 # service_ok NAME: running, and healthy where it has a health check.
@@ -312,8 +318,8 @@ wait_for 180 "every service up and healthy ($(echo $SERVICES))" all_ok
 fig healthy_s "$(secs_since "$UP_T0")"
 fig services "$(echo "$SERVICES" | jq -R . | jq -sc .)"
 
-learner_json() { docker exec "$(cid learner)" buoy status --learner http://127.0.0.1:50061 2>/dev/null; }
-replay_json() { docker exec "$(cid replay)" buoy status --replay http://127.0.0.1:50051 2>/dev/null; }
+learner_json() { timeout 20 docker exec "$(cid learner)" buoy status --learner http://127.0.0.1:50061 2>/dev/null; }
+replay_json() { timeout 20 docker exec "$(cid replay)" buoy status --replay http://127.0.0.1:50051 2>/dev/null; }
 lget() { learner_json | jq -r "$1"; }
 
 # ---------------------------------------------------------------------------------------
@@ -336,14 +342,14 @@ log "learner at $u2 updates; actors on versions $(learner_json | jq -c '[.actors
 STAGE="prometheus"
 PROM="http://127.0.0.1:$BUOY_PROMETHEUS_PORT"
 targets_up() {
-  curl -fsS "$PROM/api/v1/targets" | jq -e '
+  curl -fsS -m 10 "$PROM/api/v1/targets" | jq -e '
     [.data.activeTargets[] | select(.labels.job | startswith("buoy"))] as $t
     | ($t | length) >= 2 and all($t[]; .health == "up")' >/dev/null
 }
 wait_for 90 "Prometheus reports every buoy target up" targets_up
 fig prometheus_targets_up "$(curl -fsS "$PROM/api/v1/targets" | jq -c '[.data.activeTargets[] | select(.health == "up") | .labels.job]')"
 learner_rate_scraped() {
-  curl -fsS "$PROM/api/v1/query?query=buoy_learner_perf_updates_per_s" | jq -e '.data.result | length > 0' >/dev/null
+  curl -fsS -m 10 "$PROM/api/v1/query?query=buoy_learner_perf_updates_per_s" | jq -e '.data.result | length > 0' >/dev/null
 }
 wait_for 60 "Prometheus has buoy_learner_perf_updates_per_s" learner_rate_scraped
 fig prometheus_updates_per_s "$(curl -fsS "$PROM/api/v1/query?query=buoy_learner_perf_updates_per_s" | jq '.data.result[0].value[1] | tonumber')"
@@ -351,7 +357,7 @@ fig prometheus_updates_per_s "$(curl -fsS "$PROM/api/v1/query?query=buoy_learner
 # ---------------------------------------------------------------------------------------
 STAGE="tensorboard"
 TB="http://127.0.0.1:$BUOY_TENSORBOARD_PORT"
-tb_has_q1() { curl -fsS "$TB/data/plugin/scalars/tags" | jq -e '[.[] | keys[]] | any(. == "loss/q1")' >/dev/null; }
+tb_has_q1() { curl -fsS -m 10 "$TB/data/plugin/scalars/tags" | jq -e '[.[] | keys[]] | any(. == "loss/q1")' >/dev/null; }
 wait_for 120 "TensorBoard serves the learner's scalars (loss/q1)" tb_has_q1
 fig tensorboard_tags "$(curl -fsS "$TB/data/plugin/scalars/tags" | jq '[.[] | keys[]] | length')"
 
@@ -384,9 +390,9 @@ updates_before=$(lget .updates)
 since=$(date +%s)
 log "restarting the replay container (it holds $size_before transitions)"
 RR_T0=$(ms)
-docker restart -t 30 "$replay" >/dev/null
+timeout 120 docker restart -t 30 "$replay" >/dev/null
 wait_for 90 "replay healthy again" service_ok replay
-logs=$(docker logs --since "$since" "$replay" 2>&1)
+logs=$(timeout 60 docker logs --since "$since" "$replay" 2>&1)
 ck_items=$(grep 'why="shutdown"' <<<"$logs" | grep -o 'items=[0-9]*' | tail -n1 | cut -d= -f2)
 restored=$(grep ' restored ' <<<"$logs" | grep -o 'items=[0-9]*' | tail -n1 | cut -d= -f2)
 [ -n "$ck_items" ] || fail "no shutdown checkpoint in the replay's log"
@@ -411,13 +417,13 @@ version_before=$(lget .policy_version)
 updates_before=$(lget .updates)
 log "compose down (volumes kept) at update $updates_before, version $version_before; then up"
 DU_T0=$(ms)
-timeout 180 "${COMPOSE[@]}" -p "$PROJECT" -f "$COMPOSE_FILE" down -t 60 >"$WORK/down.log" 2>&1 \
+compose 180 down -t 60 >"$WORK/down.log" 2>&1 \
   || { cat "$WORK/down.log" >&2; fail "compose down failed"; }
-[ -z "$(compose ps -q)" ] || fail "containers left after down"
-timeout 300 "${COMPOSE[@]}" -p "$PROJECT" -f "$COMPOSE_FILE" up -d --no-build >"$WORK/up2.log" 2>&1 \
+[ -z "$(compose 60 ps -q)" ] || fail "containers left after down"
+compose 300 up -d --no-build >"$WORK/up2.log" 2>&1 \
   || { cat "$WORK/up2.log" >&2; fail "the second compose up failed"; }
 wait_for 180 "every service up and healthy again" all_ok
-resumed=$(docker logs "$(cid learner)" 2>&1 | grep ' resuming ' | tail -n1)
+resumed=$(timeout 60 docker logs "$(cid learner)" 2>&1 | grep ' resuming ' | tail -n1)
 [ -n "$resumed" ] || fail "the learner did not resume from its checkpoint"
 resumed_updates=$(grep -o ' updates=[0-9]*' <<<"$resumed" | cut -d= -f2)
 [ "$resumed_updates" -ge "$updates_before" ] || fail "resumed at update $resumed_updates, was at $updates_before before down"
@@ -436,7 +442,7 @@ fig resume_updates "$resumed_updates"
 fig resume_version_before "$version_before"
 fig resume_version_after "$v2"
 fig down_up_s "$(secs_since "$DU_T0")"
-restored_up=$(docker logs "$(cid replay)" 2>&1 | grep -c ' restored ' || true)
+restored_up=$(timeout 60 docker logs "$(cid replay)" 2>&1 | grep -c ' restored ' || true)
 [ "$restored_up" -ge 1 ] || fail "the replay did not restore its checkpoint after up"
 
 STAGE="done"

@@ -126,13 +126,10 @@ fn every_compose_command_is_a_valid_buoy_command_line() {
 fn dockerfile_makes(dir: &str) -> bool {
     let text = std::fs::read_to_string(deploy().join("Dockerfile")).expect("Dockerfile");
     let runtime = text.rsplit("\nFROM ").next().expect("a runtime stage");
-    runtime
-        .lines()
-        .filter(|l| l.contains("mkdir -p"))
-        .any(|l| {
-            l.split_whitespace()
-                .any(|w| w == dir || w.starts_with(&format!("{dir}/")))
-        })
+    runtime.lines().filter(|l| l.contains("mkdir -p")).any(|l| {
+        l.split_whitespace()
+            .any(|w| w == dir || w.starts_with(&format!("{dir}/")))
+    })
 }
 
 #[test]
