@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use buoy_proto::Transitions;
-use buoy_replay::client::{ClientOptions, ReplayClient};
+use buoy_replay_client::{ClientOptions, ReplayClient};
 use serde::Serialize;
 
 use crate::cli::BenchReplayArgs;

@@ -8,7 +8,6 @@
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::Ordering;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
@@ -320,7 +319,7 @@ pub fn run_local(args: &ClusterLocalArgs) -> anyhow::Result<()> {
         actor_args: Vec::new(),
         ready_timeout: Duration::from_secs(60),
     };
-    let stop = crate::replay::stop_flag();
+    let stop = buoy_net::stop::Stop::on_os_signal();
     let mut local = Local::start(opts)?;
     let line = serde_json::json!({
         "run_dir": dir.display().to_string(),
@@ -339,7 +338,7 @@ pub fn run_local(args: &ClusterLocalArgs) -> anyhow::Result<()> {
         dir.join("logs").display()
     );
     loop {
-        if stop.load(Ordering::SeqCst) {
+        if stop.is_triggered() {
             eprintln!("signal: stopping actors, learner and replay");
             local.stop(Duration::from_secs(30));
             return Ok(());

@@ -6,11 +6,12 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use buoy_learner::LearnerRun;
-use buoy_replay::client::ClientOptions;
+use buoy_net::channel::ChannelOptions;
+use buoy_net::stop::os_signal;
 
 use crate::cli::{ActorArgs, LearnerArgs};
 use crate::config::Config;
-use crate::replay::{read_token, shutdown_signal};
+use crate::replay::read_token;
 use crate::usage;
 
 /// A learner failure for `main`: bad settings and unusable checkpoints are the user's
@@ -89,7 +90,7 @@ pub fn run_learner(args: &LearnerArgs) -> anyhow::Result<()> {
     })?;
     let tls = match (&args.tls_cert, &args.tls_key) {
         (Some(cert), Some(key)) => Some(
-            buoy_replay::server::tls_config(&buoy_replay::server::TlsFiles {
+            buoy_net::server::server_tls(&buoy_net::server::TlsFiles {
                 cert: cert.clone(),
                 key: key.clone(),
                 client_ca: None,
@@ -105,13 +106,11 @@ pub fn run_learner(args: &LearnerArgs) -> anyhow::Result<()> {
         run_dir: args.run_dir.clone(),
         resume,
         config_toml,
-        replay_client: ClientOptions {
-            endpoints: cfg.learner.replay.clone(),
-            auth_token: token.clone(),
+        net: ChannelOptions {
+            auth_token: token,
             tls_ca: args.tls_ca.clone(),
-            ..ClientOptions::default()
+            ..ChannelOptions::default()
         },
-        auth_token: token,
         tls,
     };
     runtime("buoy-learner")?.block_on(async move {
@@ -133,7 +132,7 @@ pub fn run_learner(args: &LearnerArgs) -> anyhow::Result<()> {
                 "metrics": metrics.as_ref().and_then(|m| m.local_addr().ok()).map(|a| a.to_string()),
             })
         );
-        let summary = buoy_learner::run(run, listener, metrics, shutdown_signal())
+        let summary = buoy_learner::run(run, listener, metrics, os_signal())
             .await
             .map_err(learner_error)?;
         print_line(&serde_json::to_string(&summary)?);
@@ -179,11 +178,10 @@ pub fn run_actor(args: &ActorArgs) -> anyhow::Result<()> {
         .as_deref()
         .map(read_token)
         .transpose()?;
-    let replay = ClientOptions {
-        endpoints: cfg.actor.replay.clone(),
-        auth_token: token.clone(),
+    let net = ChannelOptions {
+        auth_token: token,
         tls_ca: args.tls_ca.clone(),
-        ..ClientOptions::default()
+        ..ChannelOptions::default()
     };
     let env = Arc::new(cfg.env.clone());
     runtime("buoy-actor")?.block_on(async move {
@@ -195,10 +193,11 @@ pub fn run_actor(args: &ActorArgs) -> anyhow::Result<()> {
                 "learner": cfg.actor.learner,
             })
         );
-        let s = buoy_actor::run(cfg.actor.clone(), env, token, replay, shutdown_signal())
+        let s = buoy_actor::run(cfg.actor.clone(), env, net, os_signal())
             .await
             .map_err(|e| match e {
                 buoy_actor::ActorError::Config(m) => usage(m),
+                buoy_actor::ActorError::Net(n) if n.is_settings() => usage(n.to_string()),
                 other => anyhow::anyhow!(other),
             })?;
         print_line(&serde_json::to_string(&s)?);

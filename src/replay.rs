@@ -11,47 +11,6 @@ use crate::cli::{ReplayArgs, SamplerArg};
 use crate::config::Config;
 use crate::usage;
 
-/// Resolves when the process gets SIGINT or SIGTERM.
-pub async fn shutdown_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
-    #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
-        }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        _ = ctrl_c => {},
-        _ = term => {},
-    }
-    tracing::info!("shutdown requested");
-}
-
-/// A flag that a background thread sets on SIGINT or SIGTERM, for synchronous supervisors
-/// (the local cluster launcher, the experiment) that poll their children.
-pub fn stop_flag() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
-    use std::sync::atomic::{AtomicBool, Ordering};
-    let stop = std::sync::Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    std::thread::spawn(move || {
-        if let Ok(rt) = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-        {
-            rt.block_on(shutdown_signal());
-            flag.store(true, Ordering::SeqCst);
-        }
-    });
-    stop
-}
-
 /// Reads a token file: its first line, trimmed; empty is an error.
 pub fn read_token(path: &std::path::Path) -> anyhow::Result<String> {
     let text = std::fs::read_to_string(path)
@@ -129,7 +88,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
                 client_ca: r.tls_client_ca.clone(),
             };
             // Read the PEM files now: a bad path is the user's mistake, reported before binding.
-            buoy_replay::server::tls_config(&files).map_err(|e| usage(e.to_string()))?;
+            buoy_net::server::server_tls(&files).map_err(|e| usage(e.to_string()))?;
             Some(files)
         }
         _ => None,
@@ -189,7 +148,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
             checkpoint_every: r.checkpoint_every(),
             metrics,
         };
-        serve(svc, listener, opts, shutdown_signal()).await?;
+        serve(svc, listener, opts, buoy_net::stop::os_signal()).await?;
         anyhow::Ok(())
     })
 }

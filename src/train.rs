@@ -10,66 +10,17 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use buoy_learner::{LearnerRun, LearnerSummary};
+use buoy_net::channel::ChannelOptions;
+use buoy_net::stop::Stop;
 use buoy_proto::wire;
-use buoy_replay::client::ClientOptions;
 use buoy_replay::server::{ServerOptions, serve};
 use buoy_replay::service::{ReplayService, ServiceConfig};
 use buoy_replay::{RateLimiterConfig, ReplayTable};
 use serde_json::json;
-use tokio::sync::watch;
 
 use crate::cli::TrainArgs;
 use crate::config::{Config, Preset};
 use crate::usage;
-
-/// `YYYYmmdd-HHMMSS` in UTC.
-pub fn utc_stamp() -> String {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
-    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
-        rem / 3600,
-        rem / 60 % 60,
-        rem % 60
-    )
-}
-
-/// A watch-based stop signal: `fut()` resolves once `fire()` was called.
-#[derive(Clone)]
-pub struct Stop(watch::Sender<bool>);
-
-impl Stop {
-    /// Not fired.
-    pub fn new() -> Self {
-        Self(watch::channel(false).0)
-    }
-
-    /// Fires it.
-    pub fn fire(&self) {
-        let _ = self.0.send(true);
-    }
-
-    /// Resolves once fired.
-    pub fn fut(&self) -> impl Future<Output = ()> + Send + 'static {
-        let mut rx = self.0.subscribe();
-        async move {
-            let _ = rx.wait_for(|s| *s).await.map(|_| ());
-        }
-    }
-}
 
 fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
     let (mut cfg, run_dir) = match &args.resume {
@@ -110,7 +61,7 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
             let run_dir = args.run_dir.clone().unwrap_or_else(|| {
                 cfg.train
                     .runs_dir
-                    .join(format!("{}-{env}-{preset}", utc_stamp()))
+                    .join(format!("{}-{env}-{preset}", buoy_base::clock::utc_stamp()))
             });
             (cfg, run_dir)
         }
@@ -169,7 +120,7 @@ async fn progress(addr: String, stop: Stop, started: Instant) {
         Duration::from_secs(10)
     };
     let mut last: Option<(Instant, u64, u64)> = None;
-    let mut stopped = Box::pin(stop.fut());
+    let mut stopped = Box::pin(stop.waiter());
     loop {
         tokio::select! {
             _ = tokio::time::sleep(every) => {},
@@ -373,28 +324,26 @@ async fn train(
         svc,
         replay_l,
         ServerOptions::default(),
-        replay_stop.fut(),
+        replay_stop.waiter(),
     ));
 
     let learner_stop = Stop::new();
+    let mut learner_cfg = cfg.learner.clone();
+    learner_cfg.replay = vec![replay_url.clone()];
     let learner = tokio::spawn(buoy_learner::run(
         LearnerRun {
-            learner: cfg.learner.clone(),
+            learner: learner_cfg,
             sac: cfg.sac.clone(),
             env: env.clone(),
             run_dir: run_dir.clone(),
             resume: resume.clone(),
             config_toml,
-            replay_client: ClientOptions {
-                endpoints: vec![replay_url.clone()],
-                ..ClientOptions::default()
-            },
-            auth_token: None,
+            net: ChannelOptions::default(),
             tls: None,
         },
         learner_l,
         None,
-        learner_stop.fut(),
+        learner_stop.waiter(),
     ));
 
     let actor_stop = Stop::new();
@@ -410,12 +359,8 @@ async fn train(
         actors.push(tokio::spawn(buoy_actor::run(
             a,
             env.clone(),
-            None,
-            ClientOptions {
-                endpoints: vec![replay_url.clone()],
-                ..ClientOptions::default()
-            },
-            actor_stop.fut(),
+            ChannelOptions::default(),
+            actor_stop.waiter(),
         )));
     }
     let progress_stop = Stop::new();
@@ -424,15 +369,15 @@ async fn train(
     let mut learner = learner;
     let summary = tokio::select! {
         r = &mut learner => r,
-        _ = crate::replay::shutdown_signal() => {
+        _ = buoy_net::stop::os_signal() => {
             eprintln!();
             tracing::info!("stopping: checkpointing the learner");
-            learner_stop.fire();
+            learner_stop.trigger();
             learner.await
         }
     };
-    progress_stop.fire();
-    actor_stop.fire();
+    progress_stop.trigger();
+    actor_stop.trigger();
     let mut actor_json = Vec::new();
     for a in actors {
         match tokio::time::timeout(Duration::from_secs(15), a).await {
@@ -445,7 +390,7 @@ async fn train(
             Err(_) => actor_json.push(json!({ "error": "did not stop within 15 s" })),
         }
     }
-    replay_stop.fire();
+    replay_stop.trigger();
     let _ = bar.await;
     match replay.await {
         Ok(Err(e)) => tracing::warn!(error = %e, "replay server failed"),

@@ -8,7 +8,7 @@ use std::io::{Read, Write};
 use std::time::Duration;
 
 use buoy_proto::{Transitions, wire};
-use buoy_replay::client::{ClientOptions, ReplayClient};
+use buoy_replay_client::{ClientOptions, ReplayClient};
 use common::{p, start, temp_dir};
 use tonic::Code;
 

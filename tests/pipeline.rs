@@ -10,10 +10,11 @@ use std::time::Duration;
 use buoy_actor::{ActorConfig, ActorSummary};
 use buoy_learner::eval::EvalConfig;
 use buoy_learner::{LearnerConfig, LearnerRun, LearnerSummary, SacConfig};
-use buoy_replay::client::{ClientOptions, ReplayClient};
+use buoy_net::channel::ChannelOptions;
 use buoy_replay::server::{ServerOptions, serve};
 use buoy_replay::service::{ReplayService, ServiceConfig};
 use buoy_replay::{RateLimiterConfig, ReplayTable, SamplerConfig, TableConfig};
+use buoy_replay_client::{ClientOptions, ReplayClient};
 use buoy_sim::EnvConfig;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
@@ -91,11 +92,7 @@ fn learner_run(
         run_dir: run_dir.to_path_buf(),
         resume,
         config_toml: "# test\n".into(),
-        replay_client: ClientOptions {
-            endpoints: vec![replay.to_string()],
-            ..ClientOptions::default()
-        },
-        auth_token: None,
+        net: ChannelOptions::default(),
         tls: None,
     }
 }
@@ -120,11 +117,7 @@ async fn start_actors(
             tokio::spawn(buoy_actor::run(
                 cfg,
                 Arc::new(EnvConfig::default()),
-                None,
-                ClientOptions {
-                    endpoints: vec![replay.to_string()],
-                    ..ClientOptions::default()
-                },
+                ChannelOptions::default(),
                 stop_future(stop),
             ))
         })

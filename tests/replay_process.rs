@@ -7,7 +7,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use buoy_proto::Transitions;
-use buoy_replay::client::{ClientOptions, ReplayClient};
+use buoy_replay_client::{ClientOptions, ReplayClient};
 
 struct Server {
     child: Child,

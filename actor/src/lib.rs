@@ -21,17 +21,17 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use buoy_base::clock::unix_us;
 use buoy_model::PolicyRunner;
 use buoy_model::runner::sample_categorical;
-use buoy_proto::auth::AttachBearer;
+use buoy_net::backoff::{Backoff, Jitter};
+use buoy_net::channel::{AuthChannel, ChannelOptions, Channels};
 use buoy_proto::{MAX_MESSAGE_BYTES, Transitions, wire};
-use buoy_replay::client::{Backoff, ClientOptions, ReplayClient};
+use buoy_replay_client::{ClientOptions, ReplayClient};
 use buoy_sim::{EnvConfig, EpisodeMetrics, Mode, NUM_ACTIONS, VecEnv};
 use rand_core::{RngCore, SeedableRng};
 use serde::{Deserialize, Serialize};
 use tokio::sync::{mpsc, watch};
-use tonic::service::interceptor::InterceptedService;
-use tonic::transport::{Channel, Endpoint};
 
 /// `[actor]`: one actor's settings. Every field has a default.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -94,6 +94,12 @@ pub enum ActorError {
     /// Bad settings.
     #[error("{0}")]
     Config(String),
+    /// Unusable network settings (token, TLS files, URLs).
+    #[error(transparent)]
+    Net(#[from] buoy_net::NetError),
+    /// The replay client could not be set up.
+    #[error(transparent)]
+    ReplayClient(#[from] buoy_replay_client::ReplayClientError),
     /// The environment refused something.
     #[error("environment: {0}")]
     Sim(#[from] buoy_sim::SimError),
@@ -173,46 +179,22 @@ struct Shared {
     learner_done: AtomicBool,
 }
 
-/// Unix time in microseconds.
-fn unix_us() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as u64)
-}
-
 /// Episode statistics buffered for the learner at most; older ones are dropped first.
 const MAX_UNREPORTED_EPISODES: usize = 10_000;
 
 /// The policy client: a channel to the learner, with auth.
-type PolicyGrpc = wire::policy_client::PolicyClient<InterceptedService<Channel, AttachBearer>>;
+type PolicyGrpc = wire::policy_client::PolicyClient<AuthChannel>;
 
-fn policy_client(
-    endpoint: &str,
-    token: Option<&str>,
-    tls_ca: Option<&std::path::Path>,
-) -> Result<PolicyGrpc, ActorError> {
-    let auth = AttachBearer::new(token).map_err(|e| ActorError::Config(e.to_string()))?;
-    let mut ep = Endpoint::from_shared(endpoint.to_string())
-        .map_err(|e| ActorError::Config(format!("learner endpoint {endpoint:?}: {e}")))?
-        .connect_timeout(Duration::from_secs(5))
-        .tcp_nodelay(true);
-    if let Some(ca) = tls_ca {
-        let pem = std::fs::read(ca)
-            .map_err(|e| ActorError::Config(format!("cannot read {}: {e}", ca.display())))?;
-        ep = ep
-            .tls_config(
-                tonic::transport::ClientTlsConfig::new()
-                    .ca_certificate(tonic::transport::Certificate::from_pem(pem)),
-            )
-            .map_err(|e| ActorError::Config(format!("learner TLS: {e}")))?;
-    }
-    let ch = ep.connect_lazy();
+fn policy_client(channels: &Channels, endpoint: &str) -> Result<PolicyGrpc, ActorError> {
     Ok(
-        wire::policy_client::PolicyClient::with_interceptor(ch, auth)
+        wire::policy_client::PolicyClient::new(channels.lazy(endpoint)?)
             .max_decoding_message_size(MAX_MESSAGE_BYTES)
             .max_encoding_message_size(MAX_MESSAGE_BYTES),
     )
 }
+
+/// Jitter purpose of the weight follower's reconnects.
+const FOLLOW: u64 = 0x9E37_79B9_7F4A_7C15;
 
 /// Follows the learner's `Watch` stream, reconnecting with backoff, until `stop`.
 async fn follow_weights(
@@ -220,9 +202,10 @@ async fn follow_weights(
     tx: watch::Sender<Option<Arc<wire::PolicyWeights>>>,
     shared: Arc<Shared>,
     backoff: Backoff,
+    actor_id: u64,
 ) {
     let mut attempt = 0;
-    let mut jitter = 0x9E37_79B9_7F4A_7C15u64;
+    let mut jitter = Jitter::new(FOLLOW, actor_id);
     while !shared.stop.load(Ordering::Relaxed) {
         let after = tx.borrow().as_ref().map_or(0, |w| w.version);
         match client
@@ -617,22 +600,28 @@ async fn insert_loop(
 }
 
 /// Runs an actor until `shutdown`, its step budget, or the learner saying training is over.
+/// It inserts into the replay shard `cfg.replay[actor_id mod shards]` and follows the learner
+/// at `cfg.learner`, both reached with `net` (token, TLS CA).
 pub async fn run(
     cfg: ActorConfig,
     env_cfg: Arc<EnvConfig>,
-    auth_token: Option<String>,
-    replay_opts: ClientOptions,
+    net: ChannelOptions,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<ActorSummary, ActorError> {
     cfg.validate()?;
     env_cfg.validate()?;
-    let replay = ReplayClient::new(&replay_opts).map_err(|e| ActorError::Config(e.to_string()))?;
+    let replay_opts = ClientOptions {
+        endpoints: cfg.replay.clone(),
+        auth_token: net.auth_token.clone(),
+        tls_ca: net.tls_ca.clone(),
+        tls_identity: net.tls_identity.clone(),
+        tls_domain: net.tls_domain.clone(),
+        backoff: Backoff::default(),
+        client_id: cfg.actor_id,
+    };
+    let replay = ReplayClient::new(&replay_opts)?;
     // The learner is verified with the same CA as the replay shards.
-    let policy = policy_client(
-        &cfg.learner,
-        auth_token.as_deref(),
-        replay_opts.tls_ca.as_deref(),
-    )?;
+    let policy = policy_client(&Channels::new(&net)?, &cfg.learner)?;
     let shared = Arc::new(Shared::default());
     let (wtx, wrx) = watch::channel(None);
     let (btx, brx) = mpsc::channel(cfg.buffer_batches);
@@ -641,6 +630,7 @@ pub async fn run(
         wtx,
         shared.clone(),
         replay_opts.backoff,
+        cfg.actor_id,
     ));
     let reporter = tokio::spawn(report_episodes(
         policy,

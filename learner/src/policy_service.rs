@@ -10,12 +10,12 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use buoy_proto::auth::RequireBearer;
-use buoy_proto::{FILE_DESCRIPTOR_SET, MAX_MESSAGE_BYTES, wire};
+use buoy_net::NetError;
+use buoy_net::server::{GrpcOptions, serve_grpc};
+use buoy_proto::{MAX_MESSAGE_BYTES, wire};
 use bytes::Bytes;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
-use tonic::service::interceptor::InterceptedService;
 use tonic::{Request, Response, Status};
 
 /// One published policy.
@@ -31,12 +31,7 @@ pub struct Published {
     pub published_unix_us: u64,
 }
 
-/// Unix time in microseconds.
-pub fn unix_us() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as u64)
-}
+pub use buoy_base::clock::unix_us;
 
 /// What the hub keeps per actor.
 #[derive(Clone, Debug)]
@@ -448,43 +443,30 @@ impl wire::policy_server::Policy for PolicyService {
     }
 }
 
-/// Serves the policy service (with health and reflection) on `listener` until `shutdown`.
+/// Serves the policy service (with health, reflection, auth and TLS; see
+/// [`buoy_net::server`]) on `listener` until `shutdown`; then the `Watch` streams end and
+/// in-flight calls get the drain period to finish.
 pub async fn serve(
     hub: Arc<PolicyHub>,
     listener: TcpListener,
     auth_token: Option<String>,
     tls: Option<tonic::transport::ServerTlsConfig>,
     shutdown: impl Future<Output = ()> + Send + 'static,
-) -> Result<(), String> {
-    let (health, health_svc) = tonic_health::server::health_reporter();
-    health
-        .set_serving::<wire::policy_server::PolicyServer<PolicyService>>()
-        .await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()
-        .map_err(|e| format!("reflection: {e}"))?;
-    let auth = RequireBearer::new(auth_token.as_deref());
+) -> Result<(), NetError> {
     let svc = wire::policy_server::PolicyServer::new(PolicyService::new(
         hub.clone(),
         Duration::from_secs(30),
     ))
     .max_decoding_message_size(MAX_MESSAGE_BYTES)
     .max_encoding_message_size(MAX_MESSAGE_BYTES);
-    let mut builder = tonic::transport::Server::builder();
-    if let Some(tls) = tls {
-        builder = builder.tls_config(tls).map_err(|e| format!("tls: {e}"))?;
-    }
-    builder
-        .add_service(health_svc)
-        .add_service(InterceptedService::new(reflection, auth.clone()))
-        .add_service(InterceptedService::new(svc, auth))
-        .serve_with_incoming_shutdown(buoy_replay::server::incoming(listener), async move {
-            shutdown.await;
-            // Watch streams end so the graceful shutdown does not wait on them.
-            let _ = hub.closing.send(true);
-        })
-        .await
-        .map_err(|e| format!("policy server: {e}"))
+    let opts = GrpcOptions {
+        auth_token,
+        tls,
+        ..GrpcOptions::new("policy")
+    };
+    // Watch streams end so the graceful shutdown does not wait on them.
+    serve_grpc(svc, listener, opts, shutdown, move || {
+        let _ = hub.closing.send(true);
+    })
+    .await
 }

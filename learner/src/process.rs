@@ -15,8 +15,9 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use buoy_net::channel::ChannelOptions;
 use buoy_proto::Transitions;
-use buoy_replay::client::{ClientOptions, ReplayClient};
+use buoy_replay_client::{ClientOptions, ReplayClient};
 use buoy_sim::{EnvConfig, NUM_ACTIONS};
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
@@ -155,10 +156,9 @@ pub struct LearnerRun {
     pub resume: Option<PathBuf>,
     /// The effective config as TOML, saved with every checkpoint.
     pub config_toml: String,
-    /// Replay client settings (endpoints, auth, TLS).
-    pub replay_client: ClientOptions,
-    /// Token the policy service requires.
-    pub auth_token: Option<String>,
+    /// How the replay shards (`learner.replay`) are reached; its token is also the one the
+    /// policy service requires.
+    pub net: ChannelOptions,
     /// Serve the policy service over TLS with this configuration.
     pub tls: Option<tonic::transport::ServerTlsConfig>,
 }
@@ -199,30 +199,6 @@ pub struct LearnerSummary {
     pub best_updates: Option<u64>,
     /// The last checkpoint written.
     pub checkpoint: Option<PathBuf>,
-}
-
-/// Serves the learner's `/metrics` until `stop`.
-async fn serve_metrics(
-    listener: TcpListener,
-    gauges: Arc<Gauges>,
-    mut stop: watch::Receiver<bool>,
-) {
-    let app = axum::Router::new().route(
-        "/metrics",
-        axum::routing::get(move || {
-            let g = gauges.clone();
-            async move { g.render() }
-        }),
-    );
-    let stopped = async move {
-        let _ = stop.wait_for(|s| *s).await;
-    };
-    if let Err(e) = axum::serve(listener, app)
-        .with_graceful_shutdown(stopped)
-        .await
-    {
-        tracing::error!(error = %e, "metrics server failed");
-    }
 }
 
 /// Resolves once `stop` is true (or its sender is gone).
@@ -339,8 +315,15 @@ pub async fn run(
     };
     std::fs::create_dir_all(&run.run_dir)
         .map_err(|e| LearnerError::Io(format!("cannot create {}: {e}", run.run_dir.display())))?;
-    let client =
-        ReplayClient::new(&run.replay_client).map_err(|e| LearnerError::Config(e.to_string()))?;
+    let client = ReplayClient::new(&ClientOptions {
+        endpoints: run.learner.replay.clone(),
+        auth_token: run.net.auth_token.clone(),
+        tls_ca: run.net.tls_ca.clone(),
+        tls_identity: run.net.tls_identity.clone(),
+        tls_domain: run.net.tls_domain.clone(),
+        ..ClientOptions::default()
+    })
+    .map_err(|e| LearnerError::Config(e.to_string()))?;
     let hub = PolicyHub::new(state.env_steps, state.episodes);
     hub.resume_at(state.updates, state.policy_version);
     let gauges = Arc::new(Gauges::default());
@@ -352,7 +335,7 @@ pub async fn run(
     let server = tokio::spawn(crate::policy_service::serve(
         hub.clone(),
         listener,
-        run.auth_token.clone(),
+        run.net.auth_token.clone(),
         run.tls.clone(),
         {
             let mut rx = server_stop_rx.clone();
@@ -361,8 +344,13 @@ pub async fn run(
             }
         },
     ));
-    let metrics_task =
-        metrics.map(|l| tokio::spawn(serve_metrics(l, gauges.clone(), server_stop_rx.clone())));
+    let metrics_task = metrics.map(|l| {
+        let (g, mut stop) = (gauges.clone(), server_stop_rx.clone());
+        let render = move || Ok::<_, std::convert::Infallible>(g.render());
+        tokio::spawn(buoy_net::server::serve_metrics(l, render, async move {
+            stopped(&mut stop).await
+        }))
+    });
     let (tx, rx) = mpsc::channel(run.learner.prefetch * client.shards());
     let fetch = tokio::spawn(prefetch(
         client,
@@ -408,16 +396,11 @@ pub async fn run(
     tokio::time::sleep(Duration::from_millis(300)).await;
     let _ = server_stop_tx.send(true);
     let _ = fetch.await;
-    // An open client connection must not keep the learner from exiting: 5 s to finish.
-    let mut server = server;
-    match tokio::time::timeout(Duration::from_secs(5), &mut server).await {
-        Ok(Ok(Err(e))) => tracing::error!(error = %e, "policy service failed"),
-        Ok(Err(e)) => tracing::error!(error = %e, "policy service task failed"),
-        Ok(Ok(Ok(()))) => {}
-        Err(_) => {
-            tracing::warn!("policy service connections still open after 5 s; closing");
-            server.abort();
-        }
+    // The server gives open connections the drain period, then returns.
+    match server.await {
+        Ok(Err(e)) => tracing::error!(error = %e, "policy service failed"),
+        Err(e) => tracing::error!(error = %e, "policy service task failed"),
+        Ok(Ok(())) => {}
     }
     if let Some(t) = metrics_task {
         let _ = t.await;

@@ -5,7 +5,6 @@
 //! it. Costs per operation are on each method of [`ReplayTable`].
 
 pub mod checkpoint;
-pub mod client;
 mod config;
 pub mod metrics;
 mod rate_limiter;
@@ -20,8 +19,14 @@ pub use rate_limiter::{RateLimiter, RateLimiterConfig, RateLimiterState};
 pub use sum_tree::SumTree;
 pub use table::{InsertOutcome, ReplayTable, SampledItems, SamplerConfig, TableConfig, TableInfo};
 
+impl From<buoy_net::NetError> for ReplayError {
+    fn from(e: buoy_net::NetError) -> Self {
+        Self::Net(std::sync::Arc::new(e))
+    }
+}
+
 /// Everything the replay crate can refuse.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, Clone, thiserror::Error)]
 pub enum ReplayError {
     /// A malformed batch (shape, NaN, action range, size).
     #[error(transparent)]
@@ -50,9 +55,9 @@ pub enum ReplayError {
         /// The I/O error, as text (so the error stays `Clone`).
         cause: String,
     },
-    /// The server could not start or run (TLS files, listeners).
-    #[error("replay server: {0}")]
-    Server(String),
+    /// The network layer failed (TLS files, the gRPC server).
+    #[error(transparent)]
+    Net(std::sync::Arc<buoy_net::NetError>),
     /// A sample request the table cannot serve now (empty table, zero batch size).
     #[error("cannot sample: {0}")]
     CannotSample(String),

@@ -5,31 +5,16 @@
 //! [`serve`] takes already-bound listeners and a shutdown future, so tests bind port 0 and the
 //! binary wires in SIGINT/SIGTERM.
 
-use std::future::Future;
-use std::path::PathBuf;
 use std::time::Duration;
 
-use buoy_proto::auth::RequireBearer;
-use buoy_proto::{FILE_DESCRIPTOR_SET, MAX_MESSAGE_BYTES, wire};
+pub use buoy_net::server::TlsFiles;
+use buoy_net::server::{GrpcOptions, serve_grpc, serve_metrics, server_tls};
+use buoy_proto::{MAX_MESSAGE_BYTES, wire};
 use tokio::net::TcpListener;
 use tokio::sync::watch;
-use tokio_stream::wrappers::TcpListenerStream;
-use tonic::service::interceptor::InterceptedService;
-use tonic::transport::{Certificate, Identity, Server, ServerTlsConfig};
 
 use crate::ReplayError;
 use crate::service::ReplayService;
-
-/// PEM files for TLS.
-#[derive(Clone, Debug)]
-pub struct TlsFiles {
-    /// Server certificate chain.
-    pub cert: PathBuf,
-    /// Server private key.
-    pub key: PathBuf,
-    /// When set, clients must present a certificate signed by this CA (mutual TLS).
-    pub client_ca: Option<PathBuf>,
-}
 
 /// How the server runs, beyond the table and service settings.
 #[derive(Debug, Default)]
@@ -45,24 +30,6 @@ pub struct ServerOptions {
     pub metrics: Option<TcpListener>,
 }
 
-fn read(path: &PathBuf) -> Result<Vec<u8>, ReplayError> {
-    std::fs::read(path)
-        .map_err(|e| ReplayError::Server(format!("cannot read {}: {e}", path.display())))
-}
-
-/// Builds the TLS config from PEM files (read now, so a missing file fails before serving).
-pub fn tls_config(files: &TlsFiles) -> Result<ServerTlsConfig, ReplayError> {
-    let mut cfg =
-        ServerTlsConfig::new().identity(Identity::from_pem(read(&files.cert)?, read(&files.key)?));
-    if let Some(ca) = &files.client_ca {
-        cfg = cfg.client_ca_root(Certificate::from_pem(read(ca)?));
-    }
-    Ok(cfg)
-}
-
-/// How long open connections may take to finish after a shutdown signal.
-const DRAIN: Duration = Duration::from_secs(5);
-
 async fn checkpoint_now(svc: &ReplayService, why: &str) {
     let s = svc.clone();
     match tokio::task::spawn_blocking(move || s.checkpoint()).await {
@@ -77,19 +44,6 @@ async fn checkpoint_now(svc: &ReplayService, why: &str) {
     }
 }
 
-/// Accepted connections with Nagle's algorithm off: small acks and batches go out at once
-/// instead of waiting for the peer's delayed ACK (≈ 40 ms per round trip otherwise).
-pub fn incoming(
-    listener: TcpListener,
-) -> impl tokio_stream::Stream<Item = std::io::Result<tokio::net::TcpStream>> {
-    use tokio_stream::StreamExt;
-    TcpListenerStream::new(listener).map(|conn| {
-        let conn = conn?;
-        conn.set_nodelay(true)?;
-        Ok(conn)
-    })
-}
-
 /// Serves `svc` on `listener` until `shutdown` resolves, then stops accepting, lets in-flight
 /// RPCs finish, and writes a final checkpoint when the service has a checkpoint path.
 pub async fn serve(
@@ -98,23 +52,11 @@ pub async fn serve(
     opts: ServerOptions,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ReplayError> {
-    let tls = opts.tls.as_ref().map(tls_config).transpose()?;
+    let tls = opts.tls.as_ref().map(server_tls).transpose()?;
     let (stop_tx, stop_rx) = watch::channel(false);
-
-    let (health, health_svc) = tonic_health::server::health_reporter();
-    health
-        .set_serving::<wire::replay_server::ReplayServer<ReplayService>>()
-        .await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()
-        .map_err(|e| ReplayError::Server(format!("reflection: {e}")))?;
-    let auth = RequireBearer::new(opts.auth_token.as_deref());
-    let replay = wire::replay_server::ReplayServer::new(svc.clone())
-        .max_decoding_message_size(MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(MAX_MESSAGE_BYTES);
-
+    let stopped = |mut stop: watch::Receiver<bool>| async move {
+        let _ = stop.changed().await;
+    };
     let mut tasks = Vec::new();
     if let Some(every) = opts.checkpoint_every {
         let (svc, mut stop) = (svc.clone(), stop_rx.clone());
@@ -130,71 +72,28 @@ pub async fn serve(
         }));
     }
     if let Some(listener) = opts.metrics {
-        let (svc, mut stop) = (svc.clone(), stop_rx.clone());
-        let app = axum::Router::new().route(
-            "/metrics",
-            axum::routing::get(move || {
-                let svc = svc.clone();
-                async move {
-                    match svc.metrics_text() {
-                        Ok(text) => (axum::http::StatusCode::OK, text),
-                        Err(s) => (
-                            axum::http::StatusCode::INTERNAL_SERVER_ERROR,
-                            s.message().to_string(),
-                        ),
-                    }
-                }
-            }),
-        );
-        tasks.push(tokio::spawn(async move {
-            let stopped = async move {
-                let _ = stop.changed().await;
-            };
-            if let Err(e) = axum::serve(listener, app)
-                .with_graceful_shutdown(stopped)
-                .await
-            {
-                tracing::error!(error = %e, "metrics server failed");
-            }
-        }));
+        let svc = svc.clone();
+        let render = move || svc.metrics_text().map_err(|s| s.message().to_string());
+        tasks.push(tokio::spawn(serve_metrics(
+            listener,
+            render,
+            stopped(stop_rx.clone()),
+        )));
     }
-
-    let mut builder = Server::builder();
-    if let Some(tls) = tls {
-        builder = builder
-            .tls_config(tls)
-            .map_err(|e| ReplayError::Server(format!("tls: {e}")))?;
-    }
-    let addr = listener.local_addr().ok();
-    tracing::info!(?addr, "replay server listening");
-    let (signalled_tx, signalled_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = builder
-        .add_service(health_svc)
-        .add_service(InterceptedService::new(reflection, auth.clone()))
-        .add_service(InterceptedService::new(replay, auth))
-        .serve_with_incoming_shutdown(incoming(listener), {
-            let svc = svc.clone();
-            async move {
-                shutdown.await;
-                svc.begin_shutdown();
-                let _ = signalled_tx.send(());
-            }
-        });
-    // A client that keeps its connection open (or stops reading) must not hold the shutdown,
-    // and with it the checkpoint, hostage: connections get DRAIN to finish.
-    let result = tokio::select! {
-        r = server => r.map_err(|e| ReplayError::Server(format!("grpc server: {e}"))),
-        _ = async {
-            if signalled_rx.await.is_ok() {
-                tokio::time::sleep(DRAIN).await;
-            } else {
-                std::future::pending::<()>().await;
-            }
-        } => {
-            tracing::warn!("connections still open {DRAIN:?} after the shutdown signal; closing");
-            Ok(())
-        }
+    let replay = wire::replay_server::ReplayServer::new(svc.clone())
+        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(MAX_MESSAGE_BYTES);
+    let grpc = GrpcOptions {
+        auth_token: opts.auth_token,
+        tls,
+        ..GrpcOptions::new("replay")
     };
+    let closing = svc.clone();
+    let result = serve_grpc(replay, listener, grpc, shutdown, move || {
+        closing.begin_shutdown()
+    })
+    .await
+    .map_err(ReplayError::from);
     let _ = stop_tx.send(true);
     for t in tasks {
         let _ = t.await;

@@ -26,7 +26,7 @@ impl From<ReplayError> for Status {
             | ReplayError::InvalidPriorities(_)
             | ReplayError::CannotSample(_) => Status::invalid_argument(e.to_string()),
             ReplayError::Config(_) => Status::failed_precondition(e.to_string()),
-            ReplayError::Checkpoint { .. } | ReplayError::Io { .. } | ReplayError::Server(_) => {
+            ReplayError::Checkpoint { .. } | ReplayError::Io { .. } | ReplayError::Net(_) => {
                 Status::internal(e.to_string())
             }
         }

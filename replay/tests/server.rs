@@ -6,10 +6,10 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use buoy_proto::{Transitions, wire};
-use buoy_replay::client::{Backoff, ClientOptions, ReplayClient};
 use buoy_replay::server::{ServerOptions, TlsFiles, serve};
 use buoy_replay::service::{ReplayService, ServiceConfig};
 use buoy_replay::{RateLimiterConfig, ReplayTable, SamplerConfig, TableConfig};
+use buoy_replay_client::{Backoff, ClientOptions, ReplayClient};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpListener;
 use tokio::sync::oneshot;

@@ -21,7 +21,7 @@ use std::ffi::OsString;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
+
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
@@ -277,7 +277,7 @@ fn run_jobs(
     out: &Path,
     jobs: Vec<Job>,
     parallel: usize,
-    stop: &AtomicBool,
+    stop: &buoy_net::stop::Stop,
     started: Instant,
 ) -> anyhow::Result<()> {
     let total = jobs.len();
@@ -299,7 +299,7 @@ fn run_jobs(
     let tty = std::io::stderr().is_terminal();
     let mut last_tick = Instant::now();
     while !pending.is_empty() || !running.is_empty() {
-        if stop.load(Ordering::SeqCst) {
+        if stop.is_triggered() {
             for (_, j, c, _) in &mut running {
                 eprintln!("stopping {} (it checkpoints)", j.name);
                 let _ = nix::sys::signal::kill(
@@ -414,7 +414,7 @@ pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", cfg_file.display()))?;
     let exe = std::env::current_exe().context("cannot find the buoy binary")?;
     // Set by SIGINT/SIGTERM; running children are then asked to stop (training checkpoints).
-    let stop = crate::replay::stop_flag();
+    let stop = buoy_net::stop::Stop::on_os_signal();
     let parallel = args.jobs.map_or_else(
         || std::thread::available_parallelism().map_or(1, |n| n.get()),
         usize::from,

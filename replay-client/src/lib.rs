@@ -1,4 +1,5 @@
-//! [`ReplayClient`]: what actors and the learner use to talk to one or more replay shards.
+//! [`ReplayClient`]: what actors and the learner use to talk to one or more replay shards;
+//! a crate of its own so that clients do not link the server.
 //!
 //! - Writers: an [`InsertWriter`] streams batches to the shard picked by the actor id, keeps
 //!   every batch until the server has acknowledged it (bounded by `max_in_flight`, which is the
@@ -13,14 +14,21 @@ use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use buoy_proto::auth::AttachBearer;
-use buoy_proto::{MAX_MESSAGE_BYTES, Transitions, wire};
+use buoy_base::draw::SplitMix;
+pub use buoy_net::backoff::Backoff;
+use buoy_net::backoff::Jitter;
+use buoy_net::channel::{AuthChannel, ChannelOptions, Channels};
+use buoy_proto::{MAX_MESSAGE_BYTES, ProtoError, Transitions, wire};
 use tokio::sync::mpsc;
 use tonic::Code;
-use tonic::service::interceptor::InterceptedService;
-use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 
-type Grpc = wire::replay_client::ReplayClient<InterceptedService<Channel, AttachBearer>>;
+type Grpc = wire::replay_client::ReplayClient<AuthChannel>;
+
+/// Jitter purposes: each kind of retry loop draws from its own sequence.
+const UNARY: u64 = 0x9E37_79B9_7F4A_7C15;
+const WRITER: u64 = 0x2545_F491_4F6C_DD1D;
+const FEED: u64 = 0xDA3E_39CB_94B9_5BDB;
+const SHARD_PICK: u64 = 0x5851_F42D_4C95_7F2D;
 
 /// What a replay client can fail with.
 #[derive(Debug, thiserror::Error)]
@@ -33,16 +41,42 @@ pub enum ReplayClientError {
         /// What it said.
         status: tonic::Status,
     },
+    /// No replay endpoints were given.
+    #[error("replay client: no replay endpoints")]
+    NoEndpoints,
     /// Bad client settings (endpoint URL, token, TLS files).
     #[error("replay client: {0}")]
-    Config(String),
+    Settings(#[from] buoy_net::NetError),
     /// A reply that does not decode.
     #[error("replay {endpoint}: malformed reply: {reason}")]
     Malformed {
         /// The shard.
         endpoint: String,
         /// What is wrong.
-        reason: String,
+        reason: Malformed,
+    },
+}
+
+/// What is wrong with a sampled batch from the wire.
+#[derive(Debug, thiserror::Error)]
+pub enum Malformed {
+    /// The reply has no batch.
+    #[error("missing batch")]
+    MissingBatch,
+    /// The batch's columns do not decode.
+    #[error(transparent)]
+    Transitions(#[from] ProtoError),
+    /// Keys, probabilities or weights of another length than the rows.
+    #[error("{keys} keys, {probabilities} probabilities and {weights} weights for {rows} rows")]
+    Columns {
+        /// Rows in the batch.
+        rows: usize,
+        /// Keys sent.
+        keys: usize,
+        /// Probabilities sent.
+        probabilities: usize,
+        /// Weights sent.
+        weights: usize,
     },
 }
 
@@ -53,42 +87,6 @@ impl ReplayClientError {
             Self::Rpc { status, .. } => Some(status.code()),
             _ => None,
         }
-    }
-}
-
-/// Exponential backoff with full jitter.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Backoff {
-    /// First delay.
-    pub initial: Duration,
-    /// Largest delay.
-    pub max: Duration,
-    /// Give up after this long of consecutive failures.
-    pub give_up_after: Duration,
-}
-
-impl Default for Backoff {
-    fn default() -> Self {
-        Self {
-            initial: Duration::from_millis(50),
-            max: Duration::from_secs(2),
-            give_up_after: Duration::from_secs(60),
-        }
-    }
-}
-
-impl Backoff {
-    /// The delay before retry `attempt` (0-based): uniform in [0, min(max, initial·2^attempt)].
-    pub fn delay(&self, attempt: u32, jitter: &mut u64) -> Duration {
-        let cap = self
-            .initial
-            .saturating_mul(1u32 << attempt.min(20))
-            .min(self.max);
-        // xorshift: jitter needs no cryptographic quality.
-        *jitter ^= *jitter << 13;
-        *jitter ^= *jitter >> 7;
-        *jitter ^= *jitter << 17;
-        cap.mul_f64((*jitter >> 11) as f64 / (1u64 << 53) as f64)
     }
 }
 
@@ -107,6 +105,9 @@ pub struct ClientOptions {
     pub tls_domain: Option<String>,
     /// Retry policy for `UNAVAILABLE`.
     pub backoff: Backoff,
+    /// Identifies this client among many (an actor id): seeds its backoff jitter, so clients
+    /// that lost a server together do not retry in lock step.
+    pub client_id: u64,
 }
 
 #[derive(Clone, Debug)]
@@ -120,11 +121,7 @@ struct Shard {
 pub struct ReplayClient {
     shards: Vec<Shard>,
     backoff: Backoff,
-}
-
-fn read(path: &PathBuf) -> Result<Vec<u8>, ReplayClientError> {
-    std::fs::read(path)
-        .map_err(|e| ReplayClientError::Config(format!("cannot read {}: {e}", path.display())))
+    client_id: u64,
 }
 
 impl ReplayClient {
@@ -132,46 +129,22 @@ impl ReplayClient {
     /// calls to a server that is not up fail with `UNAVAILABLE` and are retried.
     pub fn new(opts: &ClientOptions) -> Result<Self, ReplayClientError> {
         if opts.endpoints.is_empty() {
-            return Err(ReplayClientError::Config("no replay endpoints".into()));
+            return Err(ReplayClientError::NoEndpoints);
         }
-        let auth = AttachBearer::new(opts.auth_token.as_deref())
-            .map_err(|e| ReplayClientError::Config(e.to_string()))?;
-        let tls = match &opts.tls_ca {
-            None => None,
-            Some(ca) => {
-                let mut t = ClientTlsConfig::new().ca_certificate(Certificate::from_pem(read(ca)?));
-                if let Some((cert, key)) = &opts.tls_identity {
-                    t = t.identity(tonic::transport::Identity::from_pem(
-                        read(cert)?,
-                        read(key)?,
-                    ));
-                }
-                if let Some(d) = &opts.tls_domain {
-                    t = t.domain_name(d.clone());
-                }
-                Some(t)
-            }
-        };
+        let channels = Channels::new(&ChannelOptions {
+            auth_token: opts.auth_token.clone(),
+            tls_ca: opts.tls_ca.clone(),
+            tls_identity: opts.tls_identity.clone(),
+            tls_domain: opts.tls_domain.clone(),
+            ..ChannelOptions::default()
+        })?;
         let shards = opts
             .endpoints
             .iter()
             .map(|url| {
-                let bad = |e: tonic::transport::Error| {
-                    ReplayClientError::Config(format!("endpoint {url}: {e}"))
-                };
-                let mut ep = Endpoint::from_shared(url.clone())
-                    .map_err(bad)?
-                    .connect_timeout(Duration::from_secs(5))
-                    .tcp_nodelay(true);
-                if let Some(t) = &tls {
-                    ep = ep.tls_config(t.clone()).map_err(bad)?;
-                }
-                let grpc = wire::replay_client::ReplayClient::with_interceptor(
-                    ep.connect_lazy(),
-                    auth.clone(),
-                )
-                .max_decoding_message_size(MAX_MESSAGE_BYTES)
-                .max_encoding_message_size(MAX_MESSAGE_BYTES);
+                let grpc = wire::replay_client::ReplayClient::new(channels.lazy(url)?)
+                    .max_decoding_message_size(MAX_MESSAGE_BYTES)
+                    .max_encoding_message_size(MAX_MESSAGE_BYTES);
                 Ok(Shard {
                     endpoint: url.clone(),
                     grpc,
@@ -181,7 +154,13 @@ impl ReplayClient {
         Ok(Self {
             shards,
             backoff: opts.backoff,
+            client_id: opts.client_id,
         })
+    }
+
+    /// Jitter for one retry loop of this client against `shard`.
+    fn jitter(&self, purpose: u64, shard: usize) -> Jitter {
+        Jitter::new(purpose ^ shard as u64, self.client_id)
     }
 
     /// Number of shards.
@@ -208,7 +187,7 @@ impl ReplayClient {
         Fut: Future<Output = Result<tonic::Response<R>, tonic::Status>>,
     {
         let started = tokio::time::Instant::now();
-        let mut jitter = 0x9E37_79B9_7F4A_7C15 ^ shard as u64;
+        let mut jitter = self.jitter(UNARY, shard);
         for attempt in 0.. {
             match call(self.shards[shard].grpc.clone()).await {
                 Ok(r) => return Ok(r.into_inner()),
@@ -270,7 +249,7 @@ impl ReplayClient {
             max_in_flight: max_in_flight.max(1),
             pending: VecDeque::new(),
             stream: None,
-            jitter: 0x2545_F491_4F6C_DD1D ^ actor_id,
+            jitter: self.jitter(WRITER ^ actor_id, self.shard_for_actor(actor_id)),
         }
     }
 
@@ -294,7 +273,7 @@ impl ReplayClient {
             feeds,
             sizes: vec![1; self.shards.len()],
             drawn: 0,
-            rng: 0x5851_F42D_4C95_7F2D,
+            rng: SplitMix::new(SHARD_PICK ^ self.client_id),
         };
         s.refresh_sizes().await;
         Ok(s)
@@ -310,7 +289,7 @@ impl ReplayClient {
         tx: mpsc::Sender<Result<SampledBatch, ReplayClientError>>,
     ) {
         let timeout_ms = timeout.as_millis().clamp(1, u128::from(u32::MAX)) as u32;
-        let mut jitter = 0xDA3E_39CB_94B9_5BDB ^ shard as u64;
+        let mut jitter = self.jitter(FEED, shard);
         let mut attempt = 0;
         let mut failing_since = None;
         loop {
@@ -371,12 +350,16 @@ pub struct SampledBatch {
 }
 
 impl SampledBatch {
-    fn from_wire(shard: usize, b: wire::SampledBatch) -> Result<Self, String> {
-        let t =
-            Transitions::try_from(b.batch.ok_or("missing batch")?).map_err(|e| e.to_string())?;
-        if b.keys.len() != t.rows() || b.probability.len() != t.rows() || b.weight.len() != t.rows()
-        {
-            return Err("keys, probabilities and weights do not match the rows".into());
+    fn from_wire(shard: usize, b: wire::SampledBatch) -> Result<Self, Malformed> {
+        let t = Transitions::try_from(b.batch.ok_or(Malformed::MissingBatch)?)?;
+        let rows = t.rows();
+        if b.keys.len() != rows || b.probability.len() != rows || b.weight.len() != rows {
+            return Err(Malformed::Columns {
+                rows,
+                keys: b.keys.len(),
+                probabilities: b.probability.len(),
+                weights: b.weight.len(),
+            });
         }
         Ok(Self {
             shard,
@@ -395,7 +378,7 @@ pub struct SampleStream {
     feeds: Vec<mpsc::Receiver<Result<SampledBatch, ReplayClientError>>>,
     sizes: Vec<u64>,
     drawn: u64,
-    rng: u64,
+    rng: SplitMix,
 }
 
 impl SampleStream {
@@ -423,10 +406,7 @@ impl SampleStream {
             0
         } else {
             let total: u64 = self.sizes.iter().sum::<u64>().max(1);
-            self.rng ^= self.rng << 13;
-            self.rng ^= self.rng >> 7;
-            self.rng ^= self.rng << 17;
-            let mut pick = self.rng % total;
+            let mut pick = ((self.rng.next_unit() * total as f64) as u64).min(total - 1);
             let mut chosen = 0;
             for (i, &s) in self.sizes.iter().enumerate() {
                 if pick < s {
@@ -453,18 +433,13 @@ pub struct InsertWriter {
         mpsc::Sender<wire::TransitionBatch>,
         tonic::Streaming<wire::InsertAck>,
     )>,
-    jitter: u64,
+    jitter: Jitter,
 }
 
 impl InsertWriter {
     /// Batches sent but not yet acknowledged.
     pub fn in_flight(&self) -> usize {
         self.pending.len()
-    }
-
-    /// The shard it writes to.
-    pub fn shard(&self) -> usize {
-        self.shard
     }
 
     async fn open(&mut self) -> Result<(), tonic::Status> {

@@ -1,0 +1,123 @@
+//! The one stop signal of a process or a component: a cloneable handle that is triggered once
+//! and observed many times, both by async tasks ([`Stop::wait`]) and by synchronous loops
+//! ([`Stop::is_triggered`]); [`Stop::on_os_signal`] triggers it on SIGINT or SIGTERM.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use tokio::sync::Notify;
+
+#[derive(Debug, Default)]
+struct Inner {
+    fired: AtomicBool,
+    notify: Notify,
+}
+
+/// A stop signal. Cheap to clone; every clone sees the same trigger.
+#[derive(Clone, Debug, Default)]
+pub struct Stop(Arc<Inner>);
+
+impl Stop {
+    /// Not triggered.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Triggers the signal (idempotent).
+    pub fn trigger(&self) {
+        self.0.fired.store(true, Ordering::SeqCst);
+        self.0.notify.notify_waiters();
+    }
+
+    /// Whether it was triggered. Cost: one atomic load.
+    pub fn is_triggered(&self) -> bool {
+        self.0.fired.load(Ordering::SeqCst)
+    }
+
+    /// Resolves once the signal is triggered (at once if it already was).
+    pub async fn wait(&self) {
+        loop {
+            let notified = self.0.notify.notified();
+            if self.is_triggered() {
+                return;
+            }
+            notified.await;
+        }
+    }
+
+    /// A future that resolves when triggered, owning its handle (for `'static` shutdown
+    /// arguments).
+    pub fn waiter(&self) -> impl Future<Output = ()> + Send + 'static {
+        let me = self.clone();
+        async move { me.wait().await }
+    }
+
+    /// A signal triggered by the process's SIGINT or SIGTERM. Starts a small thread with its
+    /// own runtime, so synchronous programs (the local launcher, the experiment) can use it.
+    pub fn on_os_signal() -> Self {
+        let stop = Self::new();
+        let s = stop.clone();
+        let started = std::thread::Builder::new()
+            .name("buoy-signals".into())
+            .spawn(move || {
+                let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                else {
+                    return;
+                };
+                rt.block_on(os_signal());
+                s.trigger();
+            });
+        if let Err(e) = started {
+            tracing::warn!(error = %e, "cannot watch for SIGINT/SIGTERM");
+        }
+        stop
+    }
+}
+
+/// Resolves when the process gets SIGINT or SIGTERM (inside a tokio runtime).
+pub async fn os_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+    tracing::info!("shutdown requested");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    #[tokio::test]
+    async fn waiters_wake_when_triggered_and_late_waiters_return_at_once() {
+        let stop = Stop::new();
+        let w = tokio::spawn(stop.waiter());
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        assert!(!w.is_finished());
+        stop.clone().trigger();
+        tokio::time::timeout(Duration::from_secs(5), w)
+            .await
+            .expect("woken")
+            .expect("task");
+        assert!(stop.is_triggered());
+        tokio::time::timeout(Duration::from_secs(5), stop.wait())
+            .await
+            .expect("already triggered");
+    }
+}
