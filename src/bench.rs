@@ -1,5 +1,6 @@
 //! `buoy bench …`: speed measurements that print numbers (JSON with `--json`).
 
+use buoy_base::stats::median;
 use std::time::Instant;
 
 use buoy_sim::{Env, EnvConfig, Mode, VecEnv};
@@ -26,17 +27,6 @@ struct SimBench {
     vec_reps: Vec<f64>,
     cable_nodes: usize,
     substeps: u32,
-}
-
-/// The median of timed repetitions.
-pub(crate) fn median(mut xs: Vec<f64>) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    let n = xs.len();
-    if n % 2 == 1 {
-        xs[n / 2]
-    } else {
-        0.5 * (xs[n / 2 - 1] + xs[n / 2])
-    }
 }
 
 /// A fixed, cheap pseudo-random action stream (xorshift), so the timed loop draws nothing
@@ -143,9 +133,9 @@ pub fn sim(args: &BenchSimArgs) -> anyhow::Result<()> {
             vec1.push(vec_rate(&cfg, mode, n, 1, args.seconds, rep + 1)?);
         }
     }
-    let steps_per_s_vec = median(vec.clone());
+    let steps_per_s_vec = median(&vec);
     let steps_per_s_vec_1thread = if threads > 1 {
-        median(vec1)
+        median(&vec1)
     } else {
         steps_per_s_vec
     };
@@ -156,7 +146,7 @@ pub fn sim(args: &BenchSimArgs) -> anyhow::Result<()> {
         threads: args.threads,
         reps: args.reps,
         seconds_per_rep: args.seconds,
-        steps_per_s_single: median(single.clone()),
+        steps_per_s_single: median(&single),
         steps_per_s_vec,
         steps_per_s_vec_1thread,
         vec_thread_scaling: steps_per_s_vec / steps_per_s_vec_1thread,

@@ -22,7 +22,7 @@ struct LearnerBench {
     inference_batch1_us: f64,
 }
 
-use crate::bench::median;
+use buoy_base::stats::median;
 
 /// Runs `buoy bench learner`.
 pub fn learner(args: &BenchLearnerArgs) -> anyhow::Result<()> {
@@ -76,7 +76,7 @@ pub fn learner(args: &BenchLearnerArgs) -> anyhow::Result<()> {
         hidden,
         rayon_threads: rayon::current_num_threads(),
         candle_threads: candle_core::utils::get_num_threads(),
-        updates_per_s: median(reps.clone()),
+        updates_per_s: median(&reps),
         update_reps: reps,
         inference_batch1_us,
     };

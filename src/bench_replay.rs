@@ -124,12 +124,7 @@ fn pool(obs_dim: usize, batch: usize, n: usize) -> Vec<Transitions> {
         .collect()
 }
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
+use buoy_base::stats::quantile_sorted as percentile;
 
 fn ms_percentiles(mut v: Vec<Duration>) -> (f64, f64) {
     v.sort_unstable();

@@ -25,7 +25,7 @@ struct TransformerBench {
     decision_latency_us_runs: Vec<f64>,
 }
 
-use crate::bench::median;
+use buoy_base::stats::median;
 
 /// Runs `iter` repeatedly for `seconds`; returns calls per second.
 fn timed(seconds: f64, mut iter: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
@@ -95,9 +95,9 @@ pub fn transformer(args: &BenchTransformerArgs) -> anyhow::Result<()> {
         context: t,
         params,
         rayon_threads: rayon::current_num_threads(),
-        train_sequences_per_s: median(train.clone()),
+        train_sequences_per_s: median(&train),
         train_sequences_per_s_runs: train,
-        decision_latency_us: median(infer.clone()),
+        decision_latency_us: median(&infer),
         decision_latency_us_runs: infer,
     };
     if args.json {

@@ -293,10 +293,7 @@ impl Drop for Local {
 }
 
 fn default_dir() -> PathBuf {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
-    PathBuf::from("runs").join(format!("cluster-{secs}"))
+    PathBuf::from("runs").join(format!("cluster-{}", buoy_base::clock::utc_stamp()))
 }
 
 /// Runs `buoy cluster local` until the learner finishes or a signal arrives.

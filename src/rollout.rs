@@ -110,9 +110,9 @@ fn csv_row(w: &mut impl Write, s: &Step) -> std::io::Result<()> {
     )
 }
 
-fn mean(xs: impl ExactSizeIterator<Item = f64>) -> f64 {
-    let n = xs.len();
-    xs.sum::<f64>() / n as f64
+/// The mean of `f` over the steps.
+fn mean(steps: &[Step], f: impl Fn(&Step) -> f64) -> f64 {
+    buoy_base::stats::mean(&steps.iter().map(f).collect::<Vec<_>>())
 }
 
 /// Runs `buoy sim rollout`.
@@ -202,10 +202,10 @@ pub fn run(args: &RolloutArgs) -> anyhow::Result<()> {
         return_base: sum(|s| s.reward.base),
         return_bonus: sum(|s| s.reward.bonus),
         return_rope: sum(|s| s.reward.rope),
-        mean_l_ab: mean(steps.iter().map(|s| s.lengths.ab)),
-        mean_l_bc_a: mean(steps.iter().map(|s| s.lengths.bc_horizontal)),
-        mean_l_bc_l: mean(steps.iter().map(|s| s.lengths.bc_vertical)),
-        mean_r_bc_len: mean(steps.iter().map(|s| s.lengths.bc_3d)),
+        mean_l_ab: mean(&steps, |s| s.lengths.ab),
+        mean_l_bc_a: mean(&steps, |s| s.lengths.bc_horizontal),
+        mean_l_bc_l: mean(&steps, |s| s.lengths.bc_vertical),
+        mean_r_bc_len: mean(&steps, |s| s.lengths.bc_3d),
         wall_ms,
     };
     if args.json {

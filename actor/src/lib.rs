@@ -29,7 +29,7 @@ use buoy_net::channel::{AuthChannel, ChannelOptions, Channels};
 use buoy_proto::{MAX_MESSAGE_BYTES, Transitions, wire};
 use buoy_replay_client::{ClientOptions, ReplayClient};
 use buoy_sim::{EnvConfig, EpisodeMetrics, Mode, NUM_ACTIONS, VecEnv};
-use rand_core::{RngCore, SeedableRng};
+use rand_core::SeedableRng;
 use serde::{Deserialize, Serialize};
 use tokio::sync::{mpsc, watch};
 
@@ -370,7 +370,7 @@ fn step_loop(
     let mut rng = rand_pcg::Pcg64::seed_from_u64(
         cfg.seed ^ cfg.actor_id.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xAC70,
     );
-    let mut uniform = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+    let mut uniform = move || buoy_base::draw::uniform(&mut rng);
     let mut policy: Option<PolicyRunner> = None;
     let mut learning = false;
     let mut obs = vec![0.0f32; n * dim];

@@ -214,10 +214,10 @@ impl Rollouts {
                 path: p.clone(),
                 reason: e.to_string(),
             })?;
-        let tmp = path.with_extension("tmp");
-        std::fs::write(&tmp, bytes)
-            .and_then(|_| std::fs::rename(&tmp, path))
-            .map_err(|source| DatasetError::Io { path: p, source })
+        buoy_base::durable::write_file(path, &bytes).map_err(|e| DatasetError::Io {
+            path: e.path.display().to_string(),
+            source: e.source,
+        })
     }
 
     /// Reads a file written by [`Rollouts::write`].

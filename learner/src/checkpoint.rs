@@ -14,7 +14,6 @@
 //! against the manifest, so a truncated or altered file is named in the error.
 
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -74,43 +73,26 @@ struct ManifestEntry {
     crc32: u32,
 }
 
-/// Writes `files` into `dir` atomically (via `dir.tmp` and a rename), with a manifest.
+/// Writes `files` into `dir` with a manifest of their sizes and CRCs, all or nothing (see
+/// [`buoy_base::durable::write_dir`]: every file and the manifest synced, then one rename).
 pub fn write_folder(dir: &Path, files: &[(&str, &[u8])]) -> Result<(), CheckpointError> {
-    let tmp = dir.with_extension("tmp");
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
-    }
-    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
-    let mut manifest = BTreeMap::new();
-    for (name, bytes) in files {
-        let p = tmp.join(name);
-        let mut f = std::fs::File::create(&p).map_err(io(&p))?;
-        f.write_all(bytes).map_err(io(&p))?;
-        f.sync_all().map_err(io(&p))?;
-        manifest.insert(
-            (*name).to_string(),
-            ManifestEntry {
+    let manifest: BTreeMap<String, ManifestEntry> = files
+        .iter()
+        .map(|(name, bytes)| {
+            let entry = ManifestEntry {
                 bytes: bytes.len() as u64,
                 crc32: crc32fast::hash(bytes),
-            },
-        );
-    }
-    let p = tmp.join("manifest.json");
+            };
+            ((*name).to_string(), entry)
+        })
+        .collect();
     let text = serde_json::to_vec_pretty(&manifest).map_err(|e| CheckpointError::Invalid {
-        path: tmp.clone(),
+        path: dir.to_path_buf(),
         reason: e.to_string(),
     })?;
-    std::fs::write(&p, text).map_err(io(&p))?;
-    if dir.exists() {
-        std::fs::remove_dir_all(dir).map_err(io(dir))?;
-    }
-    std::fs::rename(&tmp, dir).map_err(io(dir))?;
-    if let Some(parent) = dir.parent()
-        && let Ok(d) = std::fs::File::open(parent)
-    {
-        let _ = d.sync_all();
-    }
-    Ok(())
+    let mut all = files.to_vec();
+    all.push(("manifest.json", &text));
+    buoy_base::durable::write_dir(dir, &all).map_err(|e| io(&e.path)(e.source))
 }
 
 /// Reads `name` from a checkpoint folder, checked against its manifest.
@@ -175,10 +157,8 @@ pub fn save(root: &Path, ckpt: &Checkpoint, keep: usize) -> Result<PathBuf, Chec
             ("config.toml", ckpt.config_toml.as_bytes()),
         ],
     )?;
-    let latest = root.join("latest");
-    let tmp = root.join("latest.tmp");
-    std::fs::write(&tmp, format!("{name}\n")).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, &latest).map_err(io(&latest))?;
+    buoy_base::durable::write_file(&root.join("latest"), format!("{name}\n").as_bytes())
+        .map_err(|e| io(&e.path)(e.source))?;
     prune(root, keep.max(1))?;
     Ok(dir)
 }

@@ -10,6 +10,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use buoy_base::stats::quantile_sorted;
 use buoy_net::NetError;
 use buoy_net::server::{GrpcOptions, serve_grpc};
 use buoy_proto::{MAX_MESSAGE_BYTES, wire};
@@ -411,16 +412,9 @@ impl wire::policy_server::Policy for PolicyService {
             .latencies
             .lock()
             .map(|l| {
-                let mut v: Vec<u64> = l.iter().copied().collect();
-                v.sort_unstable();
-                let q = |f: f64| {
-                    if v.is_empty() {
-                        f64::NAN
-                    } else {
-                        v[((v.len() - 1) as f64 * f).round() as usize] as f64 / 1000.0
-                    }
-                };
-                (q(0.5), q(0.99))
+                let mut ms: Vec<f64> = l.iter().map(|&us| us as f64 / 1000.0).collect();
+                ms.sort_by(f64::total_cmp);
+                (quantile_sorted(&ms, 0.5), quantile_sorted(&ms, 0.99))
             })
             .unwrap_or((f64::NAN, f64::NAN));
         Ok(Response::new(wire::LearnerStatus {

@@ -96,12 +96,7 @@ pub struct EventWriter {
     buf: Vec<u8>,
 }
 
-fn now_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
-}
+use buoy_base::clock::unix_s as now_s;
 
 impl EventWriter {
     /// Creates `dir/events.out.tfevents.<unix time>.<host>` and writes the version event.

@@ -8,7 +8,7 @@
 //! causal half of each score matrix. A decision ([`WinchNet::predict_last`]) computes keys and
 //! values for the whole context but everything else for the last position only.
 
-use rand_core::{RngCore, SeedableRng};
+use rand_core::SeedableRng;
 
 use crate::ModelError;
 use crate::winch::{WinchConfig, sinusoid_table};
@@ -360,7 +360,7 @@ impl WinchNet {
         let layout = Layout::new(cfg);
         let mut params = vec![0.0f32; layout.len];
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
-        let mut uniform = || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        let mut uniform = || buoy_base::draw::uniform(&mut rng);
         for l in layout.linears() {
             let std = (2.0 / l.i as f64).sqrt();
             for w in &mut params[l.w..l.w + l.o * l.i] {

@@ -18,7 +18,6 @@
 //! the version and the obs_dim before it builds anything: a corrupt or mismatched file is
 //! refused with the reason and never half-loaded.
 
-use std::io::Write;
 use std::path::Path;
 
 use crate::table::ReplayTable;
@@ -280,23 +279,9 @@ pub fn write_atomically(
     path: &Path,
     image: &CheckpointImage,
 ) -> Result<CheckpointStats, ReplayError> {
-    let buf = &image.bytes;
-    let mut tmp_name = path.as_os_str().to_owned();
-    tmp_name.push(".tmp");
-    let tmp = std::path::PathBuf::from(tmp_name);
-    let mut f = std::fs::File::create(&tmp).map_err(|e| io(&tmp, e))?;
-    f.write_all(buf).map_err(|e| io(&tmp, e))?;
-    f.sync_all().map_err(|e| io(&tmp, e))?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(|e| io(path, e))?;
-    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty())
-        && let Ok(d) = std::fs::File::open(dir)
-    {
-        // Persist the rename itself; failure here only weakens durability.
-        let _ = d.sync_all();
-    }
+    buoy_base::durable::write_file(path, &image.bytes).map_err(|e| io(&e.path, e.source))?;
     Ok(CheckpointStats {
         items: image.items,
-        bytes: buf.len() as u64,
+        bytes: image.bytes.len() as u64,
     })
 }

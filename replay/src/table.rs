@@ -6,7 +6,7 @@
 //! (flags) + 8 (policy version), plus 16 for the prioritized sampler's sum tree.
 
 use buoy_proto::{BatchLimits, Transitions};
-use rand_core::{RngCore, SeedableRng};
+use rand_core::SeedableRng;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
@@ -303,7 +303,7 @@ impl ReplayTable {
     }
 
     fn uniform(&mut self) -> f64 {
-        (self.rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+        buoy_base::draw::uniform(&mut self.rng)
     }
 
     /// Draws `batch` items with replacement. The caller consults the rate limiter first.

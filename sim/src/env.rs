@@ -18,7 +18,7 @@ use std::fmt;
 use std::str::FromStr;
 use std::sync::Arc;
 
-use rand_core::{RngCore, SeedableRng};
+use rand_core::SeedableRng;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
@@ -199,11 +199,7 @@ fn observe(
     ]
 }
 
-/// A uniform draw in [0, 1) with 53 random bits.
-#[inline]
-fn uniform(rng: &mut Pcg64) -> f64 {
-    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-}
+use buoy_base::draw::uniform;
 
 /// The scalar (non-cable) state of one environment. [`Env`] pairs it with a one-lane cable
 /// block; [`crate::VecEnv`] with a lane of a wider one.

@@ -19,13 +19,7 @@ pub struct EpisodeMetrics {
     pub steps_to_first_hit: Option<u32>,
 }
 
-fn mean(xs: &[f64]) -> f64 {
-    if xs.is_empty() {
-        f64::NAN
-    } else {
-        xs.iter().sum::<f64>() / xs.len() as f64
-    }
-}
+use buoy_base::stats::mean;
 
 impl EpisodeMetrics {
     /// Computes the metrics from e_1, e_2, …; windows that start past the end are NaN.

@@ -292,13 +292,7 @@ impl Metrics {
     }
 }
 
-fn mean(xs: &[f64]) -> f64 {
-    if xs.is_empty() {
-        f64::NAN
-    } else {
-        xs.iter().sum::<f64>() / xs.len() as f64
-    }
-}
+use buoy_base::stats::mean;
 
 /// The mean of the first (`tail = false`) or last `frac` of `pts`' values (at least one).
 fn part_mean(pts: &[(u64, f64)], frac: f64, tail: bool) -> f64 {
@@ -315,14 +309,7 @@ fn part_mean(pts: &[(u64, f64)], frac: f64, tail: bool) -> f64 {
 }
 
 /// Quantile `q` of sorted `v` (linear between order statistics).
-fn quantile(v: &[f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    let pos = q * (v.len() - 1) as f64;
-    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
-    v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
-}
+use buoy_base::stats::quantile_sorted as quantile;
 
 /// Trailing moving average over `k` points.
 pub fn smooth(pts: &[(f64, f64)], k: usize) -> Vec<(f64, f64)> {
