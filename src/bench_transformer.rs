@@ -6,8 +6,8 @@
 use std::time::Instant;
 
 use buoy_dataset::{L_DIM, Standardizer, TOKEN_DIM};
-use buoy_learner::distill::{Batch, WinchModel, WinchTrainer};
 use buoy_model::WinchConfig;
+use buoy_winch::{Batch, WinchModel, WinchTrainer};
 use serde::Serialize;
 
 use crate::cli::BenchTransformerArgs;

@@ -87,7 +87,7 @@ pub struct Config {
     /// The embedded training job.
     pub train: TrainConfig,
     /// Distilling the winch transformer.
-    pub distill: buoy_learner::distill::DistillConfig,
+    pub distill: buoy_winch::DistillConfig,
 }
 
 /// Named starting points for the config.
@@ -191,7 +191,7 @@ impl Config {
         self.learner.validate().map_err(usage)?;
         self.actor.validate().map_err(|e| usage(e.to_string()))?;
         self.train.validate().map_err(usage)?;
-        self.distill.validate().map_err(usage)?;
+        self.distill.validate().map_err(|e| usage(e.to_string()))?;
         Ok(())
     }
 }

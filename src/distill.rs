@@ -1,13 +1,13 @@
-//! `buoy distill`: trains the winch transformer on a collected dataset.
+//! `buoy distill`: trains the winch transformer on a collected dataset (the work is
+//! `buoy_winch::distill`).
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
 
-use buoy_dataset::Rollouts;
-use buoy_learner::distill::distill;
+use buoy_winch::Scores;
+use buoy_winch::distill::{default_out, distill, read_dataset};
 
 use crate::cli::DistillArgs;
-use crate::usage;
+use crate::{usage, winch_error};
 
 /// Runs `buoy distill`.
 pub fn run(args: &DistillArgs) -> anyhow::Result<()> {
@@ -19,39 +19,12 @@ pub fn run(args: &DistillArgs) -> anyhow::Result<()> {
     if let Some(n) = args.windows_per_epoch {
         cfg.windows_per_epoch = Some(n);
     }
-    cfg.validate().map_err(usage)?;
-    let read = |name: &str| -> anyhow::Result<Option<Rollouts>> {
-        let p = args.dataset.join(format!("{name}.safetensors"));
-        if !p.exists() {
-            return Ok(None);
-        }
-        Rollouts::read(&p)
-            .map(Some)
-            .map_err(|e| usage(e.to_string()))
-    };
-    let mut train = Vec::new();
-    for name in ["env1", "env2"] {
-        if let Some(r) = read(name)? {
-            train.push(r);
-        }
-    }
-    if train.is_empty() {
-        return Err(usage(format!(
-            "{}: no env1.safetensors or env2.safetensors (run `buoy collect` first)",
-            args.dataset.display()
-        )));
-    }
-    let mut heldout = Vec::new();
-    for name in ["path1", "path2"] {
-        if let Some(r) = read(name)? {
-            heldout.push(r);
-        }
-    }
-    let out: PathBuf = args.out.clone().unwrap_or_else(|| {
-        args.dataset
-            .parent()
-            .map_or_else(|| PathBuf::from("winch"), |p| p.join("winch"))
-    });
+    cfg.validate().map_err(|e| usage(e.to_string()))?;
+    let (train, heldout) = read_dataset(&args.dataset).map_err(winch_error)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out(&args.dataset));
     let tty = std::io::stderr().is_terminal();
     let report = distill(&cfg, &train, &heldout, &out, |p| match p.val_loss {
         Some(v) => eprintln!(
@@ -68,38 +41,35 @@ pub fn run(args: &DistillArgs) -> anyhow::Result<()> {
         ),
         None => {}
     })
-    .map_err(|e| anyhow::anyhow!(e))?;
-    let plots = out.join("plots");
-    std::fs::create_dir_all(&plots)?;
-    crate::collab::draw_loss(&report.curve, &plots.join("loss.png"))?;
+    .map_err(winch_error)?;
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
-    } else {
-        let row = |name: &str, s: &buoy_learner::distill::Scores| {
-            println!(
-                "{name:<10} raw MSE {:.3e} (persistence {:.3e}, linear {:.3e})   std. Δl MSE {:.4} (persistence {:.4}, linear {:.4})",
-                s.raw_mse,
-                s.persistence_raw_mse,
-                s.linear_raw_mse,
-                s.dl_mse,
-                s.persistence_dl_mse,
-                s.linear_dl_mse
-            );
-        };
-        row("train", &report.train);
-        row("validation", &report.val);
-        let mut names: Vec<_> = report.heldout.keys().cloned().collect();
-        names.sort();
-        for n in names {
-            row(&n, &report.heldout[&n]);
-        }
-        println!(
-            "best epoch {} of {}, {:.0} windows/s, model {}",
-            report.best_epoch,
-            report.epochs,
-            report.windows_per_s,
-            report.model_path.display()
-        );
+        return Ok(());
     }
+    let row = |name: &str, s: &Scores| {
+        println!(
+            "{name:<10} raw MSE {:.3e} (persistence {:.3e}, linear {:.3e})   std. Δl MSE {:.4} (persistence {:.4}, linear {:.4})",
+            s.raw_mse,
+            s.persistence_raw_mse,
+            s.linear_raw_mse,
+            s.dl_mse,
+            s.persistence_dl_mse,
+            s.linear_dl_mse
+        );
+    };
+    row("train", &report.train);
+    row("validation", &report.val);
+    let mut names: Vec<_> = report.heldout.keys().cloned().collect();
+    names.sort();
+    for n in names {
+        row(&n, &report.heldout[&n]);
+    }
+    println!(
+        "best epoch {} of {}, {:.0} windows/s, model {}",
+        report.best_epoch,
+        report.epochs,
+        report.windows_per_s,
+        report.model_path.display()
+    );
     Ok(())
 }

@@ -1,57 +1,12 @@
-//! `buoy eval`: the learner's evaluation for any saved policy.
+//! `buoy eval`: the learner's evaluation for any saved policy, and with `--winch` the
+//! collaborative run (the work is `buoy_learner::eval` and `buoy_winch::collab`).
 
-use std::sync::Arc;
-
-use std::path::{Path, PathBuf};
-
-use buoy_learner::distill::WinchModel;
-
-use buoy_learner::checkpoint::{PolicyFiles, load_policy};
 use buoy_learner::eval::{EvalConfig, evaluate};
-use buoy_model::PolicyRunner;
-use buoy_sim::EnvConfig;
+use buoy_learner::saved::SavedPolicy;
+use buoy_winch::collab;
 
 use crate::cli::EvalArgs;
-use crate::collab;
-use crate::config::Config;
-use crate::usage;
-
-/// A saved policy ready to run: its files, the run's config, the network and environment.
-pub struct SavedPolicy {
-    /// What was read.
-    pub files: PolicyFiles,
-    /// The run's config.
-    pub cfg: Config,
-    /// The policy network.
-    pub runner: PolicyRunner,
-    /// The environment it was trained for.
-    pub env: Arc<EnvConfig>,
-}
-
-impl SavedPolicy {
-    /// Loads the policy `path` names (see `load_policy`); every problem is a usage error.
-    pub fn load(path: &Path) -> anyhow::Result<Self> {
-        let files = load_policy(path).map_err(|e| usage(e.to_string()))?;
-        let cfg = Config::from_toml_over(Config::default(), &files.config_toml)
-            .map_err(|e| usage(format!("{}/config.toml: {e}", files.dir.display())))?;
-        let runner = PolicyRunner::from_bytes(&files.policy)
-            .map_err(|e| usage(format!("{}: {e}", files.dir.display())))?;
-        let env = Arc::new(cfg.env.clone());
-        if runner.config().input != env.policy_obs_dim() {
-            return Err(usage(format!(
-                "the policy takes {} inputs but its config's environment gives {}",
-                runner.config().input,
-                env.policy_obs_dim()
-            )));
-        }
-        Ok(Self {
-            files,
-            cfg,
-            runner,
-            env,
-        })
-    }
-}
+use crate::{usage, winch_error};
 
 /// Runs `buoy eval`.
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
@@ -59,11 +14,11 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     buoy_model::flush_denormals_to_zero();
     let SavedPolicy {
         files,
-        cfg,
         runner,
         env,
-    } = SavedPolicy::load(&args.checkpoint)?;
-    let mut eval = cfg.learner.eval.clone();
+        eval,
+    } = SavedPolicy::load(&args.checkpoint).map_err(|e| usage(e.to_string()))?;
+    let mut eval = eval;
     if let Some(n) = args.episodes {
         eval.episodes = n;
     }
@@ -73,11 +28,13 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let collab = match &args.winch {
         None => None,
         Some(dir) => {
-            let (mut winch, model_file) = load_winch(dir)?;
+            let (mut winch, model_file) = buoy_winch::load_model(dir)
+                .map_err(|e| usage(format!("winch model {}: {e}", dir.display())))?;
             let plots = args.plots.clone().unwrap_or_else(|| dir.join("plots"));
             std::fs::create_dir_all(&plots)
                 .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", plots.display()))?;
-            let paths = collab::evaluate(&runner, &mut winch, &env, Some(&plots))?;
+            let paths =
+                collab::evaluate(&runner, &mut winch, &env, Some(&plots)).map_err(winch_error)?;
             // The distillation's loss curve beside the drives (Fig. 14), when its report is there.
             if let Ok(text) = std::fs::read_to_string(dir.join("report.json"))
                 && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
@@ -85,7 +42,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
                     .get("curve")
                     .and_then(|c| serde_json::from_value::<Vec<(usize, f64, f64)>>(c.clone()).ok())
             {
-                collab::draw_loss(&curve, &plots.join("loss.png"))?;
+                collab::draw_loss(&curve, &plots.join("loss.png")).map_err(winch_error)?;
             }
             Some((paths, model_file, plots))
         }
@@ -157,22 +114,4 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
-}
-
-/// Loads the winch model in `dir` (a `buoy distill` folder) or the file `dir` names.
-fn load_winch(dir: &Path) -> anyhow::Result<(WinchModel, PathBuf)> {
-    let file = if dir.is_dir() {
-        dir.join("model.safetensors")
-    } else {
-        dir.to_path_buf()
-    };
-    let bytes = std::fs::read(&file).map_err(|e| {
-        usage(format!(
-            "cannot read the winch model {}: {e}",
-            file.display()
-        ))
-    })?;
-    let model =
-        WinchModel::from_bytes(&bytes).map_err(|e| usage(format!("{}: {e}", file.display())))?;
-    Ok((model, file))
 }

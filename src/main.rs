@@ -9,7 +9,6 @@ mod bench_replay;
 mod bench_transformer;
 mod cli;
 mod cluster;
-mod collab;
 mod collect;
 mod config;
 #[cfg(test)]
@@ -19,7 +18,6 @@ mod eval;
 mod experiment;
 mod learner;
 mod loadtest;
-mod plot;
 mod probe;
 mod replay;
 mod rollout;
@@ -42,6 +40,15 @@ impl std::fmt::Display for UsageError {
 }
 
 impl std::error::Error for UsageError {}
+
+/// A winch failure for `main`: the user's settings and files are usage errors.
+pub fn winch_error(e: buoy_winch::WinchError) -> anyhow::Error {
+    if e.is_usage() {
+        usage(e.to_string())
+    } else {
+        anyhow::Error::new(e)
+    }
+}
 
 /// Shorthand for a usage error inside `anyhow`.
 pub fn usage(msg: impl Into<String>) -> anyhow::Error {

@@ -45,6 +45,14 @@ pub enum DatasetError {
         /// Why.
         source: std::io::Error,
     },
+    /// The rows contradict themselves.
+    #[error("{path}: {problem}")]
+    Inconsistent {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        problem: Inconsistent,
+    },
     /// The file is not a valid dataset.
     #[error("{path}: {reason}")]
     Invalid {
@@ -52,6 +60,35 @@ pub enum DatasetError {
         path: String,
         /// What is wrong.
         reason: String,
+    },
+}
+
+/// How a set of rollouts can contradict itself.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum Inconsistent {
+    /// Value columns of another length than the rows.
+    #[error("u has {u} values and l {l} for {rows} rows")]
+    ColumnSizes {
+        /// Values in `u`.
+        u: usize,
+        /// Values in `l`.
+        l: usize,
+        /// Rows.
+        rows: usize,
+    },
+    /// Episode or step columns of another length than the rows.
+    #[error("episode and step columns do not match the rows")]
+    IndexColumns,
+    /// NaN or infinite values.
+    #[error("non-finite values")]
+    NonFinite,
+    /// An episode whose steps do not count 0, 1, 2, … .
+    #[error("episode {episode} is not consecutive from t = 0 (row {row})")]
+    NotConsecutive {
+        /// The episode.
+        episode: i32,
+        /// The first row out of order.
+        row: usize,
     },
 }
 
@@ -134,29 +171,28 @@ impl Rollouts {
     }
 
     /// Checks the invariants the reader relies on.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Inconsistent> {
         let n = self.rows();
         if self.u.len() != n * U_DIM || self.l.len() != n * L_DIM {
-            return Err(format!(
-                "u has {} values and l {} for {n} rows",
-                self.u.len(),
-                self.l.len()
-            ));
+            return Err(Inconsistent::ColumnSizes {
+                u: self.u.len(),
+                l: self.l.len(),
+                rows: n,
+            });
         }
         if self.episode.len() != n || self.step.len() != n {
-            return Err("episode and step columns do not match the rows".into());
+            return Err(Inconsistent::IndexColumns);
         }
         if self.u.iter().chain(&self.l).any(|v| !v.is_finite()) {
-            return Err("non-finite values".into());
+            return Err(Inconsistent::NonFinite);
         }
         for (start, len) in self.episodes() {
             for k in 0..len {
                 if self.step[start + k] != k as i32 {
-                    return Err(format!(
-                        "episode {} is not consecutive from t = 0 (row {})",
-                        self.episode[start],
-                        start + k
-                    ));
+                    return Err(Inconsistent::NotConsecutive {
+                        episode: self.episode[start],
+                        row: start + k,
+                    });
                 }
             }
         }
@@ -166,10 +202,11 @@ impl Rollouts {
     /// Writes the file (via a temporary name and a rename).
     pub fn write(&self, path: &Path) -> Result<(), DatasetError> {
         let p = path.display().to_string();
-        self.validate().map_err(|reason| DatasetError::Invalid {
-            path: p.clone(),
-            reason,
-        })?;
+        self.validate()
+            .map_err(|problem| DatasetError::Inconsistent {
+                path: p.clone(),
+                problem,
+            })?;
         let f32b = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
         let i32b = |v: &[i32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
         let n = self.rows();
@@ -282,7 +319,10 @@ impl Rollouts {
             episode: i32s(&e),
             step: i32s(&s),
         };
-        r.validate().map_err(bad)?;
+        r.validate().map_err(|problem| DatasetError::Inconsistent {
+            path: p.clone(),
+            problem,
+        })?;
         Ok(r)
     }
 

@@ -7,16 +7,17 @@
 //! - [`process`]: the learner process (prefetch, training thread, publication, evaluation,
 //!   metrics, checkpoints); [`policy_service`] is its gRPC face, [`checkpoint`] its files,
 //!   [`eval`] the evaluator, [`metrics`] and [`tfevents`] its logs.
+//! - [`saved::SavedPolicy`]: a trained policy loaded from its checkpoint, ready to drive.
 
 pub mod adam;
 pub mod checkpoint;
-pub mod distill;
 pub mod eval;
 pub mod losses;
 pub mod metrics;
 pub mod policy_service;
 pub mod process;
 pub mod sac;
+pub mod saved;
 pub mod tfevents;
 
 pub use process::{LearnerConfig, LearnerError, LearnerRun, LearnerSummary, run};

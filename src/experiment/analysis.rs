@@ -7,15 +7,15 @@ use std::path::Path;
 use std::sync::Arc;
 
 use anyhow::Context;
-use buoy_learner::distill::Scores;
 use buoy_sim::controllers::{Controller, GreedyController, MpcController};
 use buoy_sim::{Env, EnvConfig, Mode, Observation};
+use buoy_winch::Scores;
 use serde::{Deserialize, Serialize};
 
 use super::{ENVS, PI1, PI2, Plan, run_dir, winch_dir};
-use crate::collab::CollabPath;
-use crate::eval::SavedPolicy;
-use crate::plot::{self, BoxGroup, Series};
+use buoy_learner::saved::SavedPolicy;
+use buoy_plot::{self as plot, BoxGroup, Series};
+use buoy_winch::collab::CollabPath;
 
 /// Mean and sample standard deviation over seeds.
 #[derive(Clone, Copy, Debug, Default, Serialize)]
@@ -789,7 +789,7 @@ pub fn analyse(plan: &Plan, out: &Path) -> anyhow::Result<Results> {
         serde_json::from_value(collab_v["collaborative"]["paths"].clone())
             .context("winch/collab.json: collaborative.paths")?;
     let name = fig(&mut figures, "winch_loss.png");
-    crate::collab::draw_loss(&distill.curve, &figures_dir.join(name))?;
+    buoy_winch::collab::draw_loss(&distill.curve, &figures_dir.join(name))?;
     for path in ["path1", "path2"] {
         for kind in ["tracking", "lengths"] {
             let f = format!("winch/{path}_{kind}.png");

@@ -253,7 +253,7 @@ pub fn claims(r: &Results) -> Vec<Claim> {
         measured: format!("raw MSE of l_(t+1): {raw_text}. Persistence meets this bound too, so it says little on its own"),
         verdict: Verdict::of(raw_ok),
     });
-    let held: Vec<(&String, &buoy_learner::distill::Scores)> = d.heldout.iter().collect();
+    let held: Vec<(&String, &buoy_winch::Scores)> = d.heldout.iter().collect();
     let dl_text = held
         .iter()
         .map(|(k, s)| {

@@ -1,18 +1,18 @@
 //! The collaborative control system: the buoy acts with its policy while the winch model, fed
-//! the last τ steps of [u_t, l_t], sets the cable lengths for the next step. Scored per path
-//! against the lengths the simulation then produces, beside persistence (pay out what is out
-//! now) and linear extrapolation.
+//! the last τ steps of [u_t, l_t], predicts the cable lengths of the next step. Open loop: the
+//! prediction is scored per path against the lengths the simulation then produces, beside
+//! persistence (pay out what is out now) and linear extrapolation; it drives nothing yet.
 
 use std::path::Path;
 use std::sync::Arc;
 
 use buoy_dataset::{L_DIM, TOKEN_DIM};
-use buoy_learner::distill::WinchModel;
 use buoy_model::PolicyRunner;
+use buoy_plot::{self as plot, Series};
 use buoy_sim::{Env, EnvConfig, Mode};
 use serde::{Deserialize, Serialize};
 
-use crate::plot::{self, Series};
+use crate::{WinchError, WinchModel};
 
 /// Mean and largest absolute error of one predictor on one cable length.
 #[derive(Clone, Copy, Debug, Default, Serialize, Deserialize)]
@@ -87,7 +87,7 @@ fn drive(
     winch: &mut WinchModel,
     env_cfg: &Arc<EnvConfig>,
     mode: Mode,
-) -> anyhow::Result<(CollabPath, Trace)> {
+) -> Result<(CollabPath, Trace), WinchError> {
     let mut env = Env::new(env_cfg.clone(), mode, 0)?;
     let dim = env_cfg.policy_obs_dim();
     let mut obs = vec![0.0f32; dim];
@@ -99,16 +99,12 @@ fn drive(
     let mut trace = Trace::default();
     let mut error_sum = 0.0;
     for _ in 0..env_cfg.horizon {
-        let next = winch
-            .predict_next(&history)
-            .map_err(|e| anyhow::anyhow!("winch model: {e}"))?;
+        let next = winch.predict_next(&history)?;
         trace.predicted.push(next.map(f64::from));
         pers.push(l_now);
         lin.push(std::array::from_fn(|j| 2.0 * l_now[j] - l_prev[j]));
         buoy_sim::env::write_policy_obs(env_cfg, &env.observation(), streak, &mut obs);
-        let action = runner
-            .greedy(&obs, 1)
-            .map_err(|e| anyhow::anyhow!("policy: {e}"))?[0];
+        let action = runner.greedy(&obs, 1)?[0];
         let st = env.step(action)?;
         streak = st.streak;
         error_sum += st.error();
@@ -132,7 +128,7 @@ fn drive(
     Ok((report, trace))
 }
 
-fn draw(trace: &Trace, name: &str, dir: &Path) -> anyhow::Result<()> {
+fn draw(trace: &Trace, name: &str, dir: &Path) -> Result<(), WinchError> {
     let dt = 1.0;
     let over = |f: &dyn Fn(usize) -> f64, n: usize| -> Vec<(f64, f64)> {
         (0..n).map(|i| ((i + 1) as f64 * dt, f(i))).collect()
@@ -162,13 +158,13 @@ fn draw(trace: &Trace, name: &str, dir: &Path) -> anyhow::Result<()> {
             over(&|i| trace.predicted[i][j], n),
         ));
     }
-    plot::lines(
+    Ok(plot::lines(
         &dir.join(format!("{name}_lengths.png")),
         &format!("{name}: cable lengths, winch model vs simulation"),
         "step",
         "length",
         &series,
-    )
+    )?)
 }
 
 /// Drives path1 and path2 with `runner` and `winch`, drawing `<path>_tracking.png` and
@@ -178,7 +174,7 @@ pub fn evaluate(
     winch: &mut WinchModel,
     env_cfg: &Arc<EnvConfig>,
     plots: Option<&Path>,
-) -> anyhow::Result<Vec<CollabPath>> {
+) -> Result<Vec<CollabPath>, WinchError> {
     let mut out = Vec::new();
     for mode in [Mode::Path1, Mode::Path2] {
         let (report, trace) = drive(runner, winch, env_cfg, mode)?;
@@ -191,14 +187,14 @@ pub fn evaluate(
 }
 
 /// Draws the distillation's training and validation loss per epoch (the paper's Fig. 14).
-pub fn draw_loss(curve: &[(usize, f64, f64)], path: &Path) -> anyhow::Result<()> {
+pub fn draw_loss(curve: &[(usize, f64, f64)], path: &Path) -> Result<(), WinchError> {
     let pts = |k: usize| -> Vec<(f64, f64)> {
         curve
             .iter()
             .map(|c| (c.0 as f64, if k == 0 { c.1 } else { c.2 }))
             .collect()
     };
-    plot::lines(
+    Ok(plot::lines(
         path,
         "winch transformer: loss (standardised Δl MSE)",
         "epoch",
@@ -207,5 +203,5 @@ pub fn draw_loss(curve: &[(usize, f64, f64)], path: &Path) -> anyhow::Result<()>
             Series::new("training", pts(0)),
             Series::new("validation", pts(1)),
         ],
-    )
+    )?)
 }

@@ -1,15 +1,32 @@
-//! PNG figures with plotters; text is drawn with the DejaVu Sans Mono font compiled into the
-//! binary, so no system font library is needed.
+//! `buoy-plot`: the PNG figures of buoy's reports (line charts and Tukey box plots, 800×480)
+//! with plotters; text is drawn with the DejaVu Sans Mono font compiled into the binary, so no
+//! system font library is needed. Entry points: [`lines`], [`boxes`].
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Once;
 
-use anyhow::Context;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
 const FONT: &str = "buoy-sans";
 static FONT_BYTES: &[u8] = include_bytes!("../assets/fonts/DejaVuSansMono.ttf");
+
+/// A figure that could not be drawn.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw {}: {reason}", path.display())]
+pub struct PlotError {
+    /// The PNG being drawn.
+    pub path: PathBuf,
+    /// Why (plotters' message).
+    pub reason: String,
+}
+
+fn failed(path: &Path, reason: impl std::fmt::Display) -> PlotError {
+    PlotError {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    }
+}
 
 fn register_font() {
     static ONCE: Once = Once::new();
@@ -106,7 +123,7 @@ pub fn lines(
     x_label: &str,
     y_label: &str,
     series: &[Series],
-) -> anyhow::Result<()> {
+) -> Result<(), PlotError> {
     register_font();
     let pts = || series.iter().flat_map(|s| s.points.iter());
     let (x0, x1) = padded(pts().map(|p| p.0));
@@ -164,9 +181,7 @@ pub fn lines(
         root.present()?;
         Ok(())
     };
-    draw()
-        .map_err(|e| anyhow::anyhow!("{e}"))
-        .with_context(|| format!("cannot draw {}", path.display()))
+    draw().map_err(|e| failed(path, e))
 }
 
 /// One group of a box-plot chart: a category on the x axis and one box per set of values.
@@ -187,10 +202,10 @@ pub fn boxes(
     y_label: &str,
     box_labels: &[&str],
     groups: &[BoxGroup],
-) -> anyhow::Result<()> {
+) -> Result<(), PlotError> {
     register_font();
     if groups.is_empty() {
-        anyhow::bail!("cannot draw {}: no groups", path.display());
+        return Err(failed(path, "no groups"));
     }
     let labels: Vec<String> = groups.iter().map(|g| g.label.clone()).collect();
     let (y0, y1) = padded(groups.iter().flat_map(|g| g.sets.iter().flatten()).copied());
@@ -257,9 +272,7 @@ pub fn boxes(
         root.present()?;
         Ok(())
     };
-    draw()
-        .map_err(|e| anyhow::anyhow!("{e}"))
-        .with_context(|| format!("cannot draw {}", path.display()))
+    draw().map_err(|e| failed(path, e))
 }
 
 #[cfg(test)]

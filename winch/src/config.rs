@@ -1,0 +1,85 @@
+//! `[distill]`: the settings of a distillation, checked before anything runs.
+
+use buoy_dataset::{L_DIM, TOKEN_DIM};
+use buoy_model::WinchConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::WinchError;
+
+/// `[distill]`: behaviour-cloning settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DistillConfig {
+    /// Window length τ.
+    pub tau: usize,
+    /// Windows per step (paper: 50).
+    pub batch_size: usize,
+    /// AdamW learning rate (paper: 1e-4).
+    pub lr: f64,
+    /// AdamW weight decay.
+    pub weight_decay: f64,
+    /// Epochs at most.
+    pub max_epochs: usize,
+    /// Stop after this many epochs without a better validation loss.
+    pub patience: usize,
+    /// Fraction of episodes held out for validation.
+    pub val_fraction: f64,
+    /// Training windows per epoch at most (a seeded sample; none = all).
+    pub windows_per_epoch: Option<usize>,
+    /// Seed of the split and the shuffles.
+    pub seed: u64,
+    /// Network sizes.
+    pub model: WinchConfig,
+}
+
+impl Default for DistillConfig {
+    fn default() -> Self {
+        Self {
+            tau: 50,
+            batch_size: 50,
+            lr: 1e-4,
+            weight_decay: 0.01,
+            max_epochs: 20,
+            patience: 3,
+            val_fraction: 0.1,
+            windows_per_epoch: None,
+            seed: 0,
+            model: WinchConfig::default(),
+        }
+    }
+}
+
+impl DistillConfig {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), WinchError> {
+        let bad = |key, problem: String| Err(WinchError::InvalidConfig { key, problem });
+        if self.tau == 0 || self.tau > self.model.max_len {
+            return bad(
+                "distill.tau",
+                format!("must be in 1..={}", self.model.max_len),
+            );
+        }
+        if self.batch_size == 0 || self.max_epochs == 0 {
+            return bad(
+                "distill.batch_size",
+                "and max_epochs must be at least 1".into(),
+            );
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite() && self.weight_decay >= 0.0) {
+            return bad(
+                "distill.lr",
+                "must be positive and weight_decay non-negative".into(),
+            );
+        }
+        if !(0.0..1.0).contains(&self.val_fraction) {
+            return bad("distill.val_fraction", "must be in [0, 1)".into());
+        }
+        if self.model.input != TOKEN_DIM || self.model.output != L_DIM {
+            return bad(
+                "distill.model",
+                format!("must take {TOKEN_DIM} inputs and give {L_DIM} outputs"),
+            );
+        }
+        Ok(self.model.validate()?)
+    }
+}
