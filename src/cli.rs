@@ -14,6 +14,35 @@ pub struct Cli {
     pub command: Command,
 }
 
+/// `--preset`: the config a command starts from (see [`buoy_config::Preset`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PresetArg {
+    /// The paper's reward (uncapped streak bonus, μ = 1) and hyperparameters.
+    Paper,
+    /// The fastest configuration found that meets the targets.
+    Default,
+}
+
+impl PresetArg {
+    /// The preset named.
+    pub fn preset(self) -> buoy_config::Preset {
+        match self {
+            Self::Paper => buoy_config::Preset::Paper,
+            Self::Default => buoy_config::Preset::Default,
+        }
+    }
+
+    /// The config it starts from.
+    pub fn config(self) -> buoy_config::Config {
+        self.preset().config()
+    }
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        self.preset().name()
+    }
+}
+
 /// Top-level subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
@@ -497,7 +526,7 @@ pub struct TrainArgs {
     /// Starting configuration: `paper` (the paper's reward and hyperparameters) or `default`
     /// (the fastest configuration found that meets the targets).
     #[arg(long, value_enum, default_value = "default")]
-    pub preset: crate::config::Preset,
+    pub preset: PresetArg,
     /// Actors started.
     #[arg(long)]
     pub actors: Option<usize>,
@@ -567,7 +596,7 @@ pub struct LearnerArgs {
     pub auth_token_file: Option<PathBuf>,
     /// Starting configuration.
     #[arg(long, value_enum, default_value = "default")]
-    pub preset: crate::config::Preset,
+    pub preset: PresetArg,
     /// TOML config file merged over the preset.
     #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
     pub config: Option<PathBuf>,
@@ -609,7 +638,7 @@ pub struct ActorArgs {
     pub tls_ca: Option<PathBuf>,
     /// Starting configuration.
     #[arg(long, value_enum, default_value = "default")]
-    pub preset: crate::config::Preset,
+    pub preset: PresetArg,
     /// TOML config file merged over the preset.
     #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
     pub config: Option<PathBuf>,

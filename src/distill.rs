@@ -12,7 +12,7 @@ use crate::{usage, winch_error};
 /// Runs `buoy distill`.
 pub fn run(args: &DistillArgs) -> anyhow::Result<()> {
     buoy_model::flush_denormals_to_zero();
-    let mut cfg = crate::config::Config::load(args.config.as_deref())?.distill;
+    let mut cfg = buoy_config::Config::load(args.config.as_deref())?.distill;
     if let Some(n) = args.epochs {
         cfg.max_epochs = n;
     }

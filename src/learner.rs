@@ -10,9 +10,9 @@ use buoy_net::channel::ChannelOptions;
 use buoy_net::stop::os_signal;
 
 use crate::cli::{ActorArgs, LearnerArgs};
-use crate::config::Config;
 use crate::replay::read_token;
 use crate::usage;
+use buoy_config::Config;
 
 /// A learner failure for `main`: bad settings and unusable checkpoints are the user's
 /// (exit 64), the rest runtime failures.

@@ -10,7 +10,6 @@ mod bench_transformer;
 mod cli;
 mod cluster;
 mod collect;
-mod config;
 #[cfg(test)]
 mod deploy_check;
 mod distill;
@@ -127,7 +126,10 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            let code = if e.downcast_ref::<UsageError>().is_some() {
+            // The user's input: flags, config files, settings the libraries refused as such.
+            let code = if e.downcast_ref::<UsageError>().is_some()
+                || e.downcast_ref::<buoy_config::ConfigError>().is_some()
+            {
                 EXIT_USAGE
             } else {
                 1

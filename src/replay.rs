@@ -8,8 +8,8 @@ use buoy_replay::service::{ReplayService, ServiceConfig};
 use buoy_replay::{ReplayTable, SamplerConfig};
 
 use crate::cli::{ReplayArgs, SamplerArg};
-use crate::config::Config;
 use crate::usage;
+use buoy_config::Config;
 
 /// Reads a token file: its first line, trimmed; empty is an error.
 pub fn read_token(path: &std::path::Path) -> anyhow::Result<String> {

@@ -11,8 +11,8 @@ use buoy_sim::{Env, EpisodeMetrics, Mode, Step};
 use serde::Serialize;
 
 use crate::cli::RolloutArgs;
-use crate::config::Config;
 use crate::usage;
+use buoy_config::Config;
 
 /// The JSON summary of one episode.
 #[derive(Debug, Serialize)]

@@ -19,8 +19,8 @@ use buoy_replay::{RateLimiterConfig, ReplayTable};
 use serde_json::json;
 
 use crate::cli::TrainArgs;
-use crate::config::{Config, Preset};
 use crate::usage;
+use buoy_config::Config;
 
 fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
     let (mut cfg, run_dir) = match &args.resume {
@@ -36,14 +36,13 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
             let text = std::fs::read_to_string(run_dir.join("config.toml")).with_context(|| {
                 format!("cannot read {}", run_dir.join("config.toml").display())
             })?;
-            let cfg = Config::from_toml_over(Config::default(), &text)
-                .map_err(|e| usage(format!("{}: {e}", run_dir.join("config.toml").display())))?;
+            let origin = run_dir.join("config.toml").display().to_string();
+            let cfg = Config::from_toml_over(Config::default(), &text, &origin)?;
             let cfg = match &args.config {
                 Some(p) => {
                     let text = std::fs::read_to_string(p)
                         .map_err(|e| usage(format!("cannot read config {}: {e}", p.display())))?;
-                    Config::from_toml_over(cfg, &text)
-                        .map_err(|e| usage(format!("config {}: {e}", p.display())))?
+                    Config::from_toml_over(cfg, &text, &p.display().to_string())?
                 }
                 None => cfg,
             };
@@ -54,10 +53,7 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
             let env = args
                 .env
                 .map_or(cfg.actor.env.clone(), |e| e.name().to_string());
-            let preset = match args.preset {
-                Preset::Paper => "paper",
-                Preset::Default => "default",
-            };
+            let preset = args.preset.name();
             let run_dir = args.run_dir.clone().unwrap_or_else(|| {
                 cfg.train
                     .runs_dir

@@ -28,8 +28,8 @@ use anyhow::Context;
 use serde::{Deserialize, Serialize};
 
 use crate::cli::{BudgetArg, ExperimentArgs};
-use crate::config::{Config, Preset};
 use crate::usage;
+use buoy_config::{Config, Preset};
 
 /// The bonus weights of the paper's sweep.
 pub const MUS: [f64; 4] = [1.0, 2.0, 3.0, 5.0];
@@ -107,7 +107,11 @@ impl Plan {
 
     /// The config the runs use.
     pub fn config(&self) -> anyhow::Result<Config> {
-        Config::from_toml_over(Config::default(), &self.config_toml).map_err(usage)
+        Ok(Config::from_toml_over(
+            Config::default(),
+            &self.config_toml,
+            "experiment.json",
+        )?)
     }
 }
 

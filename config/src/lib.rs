@@ -1,4 +1,5 @@
-//! The system's TOML config file: one section per component, every field defaulted.
+//! `buoy-config`: the system's one TOML config file, one section per component, every field
+//! defaulted ([`Config`]; the presets are [`Preset`]).
 //!
 //! Layers, later ones winning: the preset (`--preset`), the config file, `BUOY_*` environment
 //! variables bound to flags, and flags. The file is merged key by key over the preset, so a
@@ -12,7 +13,35 @@ use buoy_replay::ReplayServerConfig;
 use buoy_sim::EnvConfig;
 use serde::{Deserialize, Serialize};
 
-use crate::usage;
+/// A config that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file cannot be read.
+    #[error("cannot read config {}: {source}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The text is not valid TOML for the config (syntax, unknown keys, wrong types).
+    #[error("config {origin}: {message}")]
+    Parse {
+        /// Where the text came from (a file, a run's `config.toml`).
+        origin: String,
+        /// The parser's message.
+        message: String,
+    },
+    /// A value out of range.
+    #[error("[{section}] {problem}")]
+    Invalid {
+        /// The section (`env`, `sac`, …).
+        section: &'static str,
+        /// What is wrong (the component's own message).
+        problem: String,
+    },
+}
 
 /// `[train]`: the embedded `buoy train` job.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -53,7 +82,8 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
-    fn validate(&self) -> Result<(), String> {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), String> {
         if self.actors == 0 || self.actors > 64 {
             return Err("train.actors must be in 1..=64".into());
         }
@@ -91,7 +121,7 @@ pub struct Config {
 }
 
 /// Named starting points for the config.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Preset {
     /// The paper's reward (uncapped streak bonus, μ = 1) and hyperparameters (γ 0.99,
@@ -102,6 +132,14 @@ pub enum Preset {
 }
 
 impl Preset {
+    /// The preset's name, as flags and run folders spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Paper => "paper",
+            Preset::Default => "default",
+        }
+    }
+
     /// The config this preset starts from.
     pub fn config(self) -> Config {
         let mut c = Config::default();
@@ -142,34 +180,39 @@ fn merge(base: &mut toml::Value, top: toml::Value) {
 }
 
 impl Config {
-    /// Loads `path` (or the defaults without one) and validates it; failures are usage errors.
-    pub fn load(path: Option<&Path>) -> anyhow::Result<Self> {
+    /// Loads `path` (or the defaults without one) and validates it.
+    pub fn load(path: Option<&Path>) -> Result<Self, ConfigError> {
         Self::load_over(Self::default(), path)
     }
 
     /// Loads `path` merged over `base` and validates the result.
-    pub fn load_over(base: Self, path: Option<&Path>) -> anyhow::Result<Self> {
+    pub fn load_over(base: Self, path: Option<&Path>) -> Result<Self, ConfigError> {
         let Some(path) = path else {
             base.validate()?;
             return Ok(base);
         };
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| usage(format!("cannot read config {}: {e}", path.display())))?;
-        let cfg = Self::from_toml_over(base, &text)
-            .map_err(|e| usage(format!("config {}: {e}", path.display())))?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let cfg = Self::from_toml_over(base, &text, &path.display().to_string())?;
         cfg.validate()?;
         Ok(cfg)
     }
 
-    /// Parses `text` merged over `base` (no validation).
-    pub fn from_toml_over(base: Self, text: &str) -> Result<Self, String> {
+    /// Parses `text` (from `origin`, for messages) merged over `base`, without validation.
+    pub fn from_toml_over(base: Self, text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let parse = |message: String| ConfigError::Parse {
+            origin: origin.to_string(),
+            message,
+        };
         let top: toml::Value =
-            toml::from_str(text).map_err(|e: toml::de::Error| e.message().to_string())?;
-        let mut merged = toml::Value::try_from(&base).map_err(|e| e.to_string())?;
+            toml::from_str(text).map_err(|e: toml::de::Error| parse(e.message().to_string()))?;
+        let mut merged = toml::Value::try_from(&base).map_err(|e| parse(e.to_string()))?;
         merge(&mut merged, top);
         merged
             .try_into()
-            .map_err(|e: toml::de::Error| e.message().to_string())
+            .map_err(|e: toml::de::Error| parse(e.message().to_string()))
     }
 
     /// The config as TOML (what a run folder's `config.toml` holds).
@@ -178,20 +221,28 @@ impl Config {
     }
 
     /// Checks every section.
-    pub fn validate(&self) -> anyhow::Result<()> {
-        self.env.validate().map_err(|e| usage(e.to_string()))?;
-        self.replay.validate().map_err(|e| usage(e.to_string()))?;
-        self.replay
-            .table_config(self.env.policy_obs_dim(), buoy_sim::NUM_ACTIONS as u32)
-            .validate()
-            .map_err(|e| usage(e.to_string()))?;
-        self.sac
-            .validate()
-            .map_err(|e| usage(format!("[sac] {e}")))?;
-        self.learner.validate().map_err(usage)?;
-        self.actor.validate().map_err(|e| usage(e.to_string()))?;
-        self.train.validate().map_err(usage)?;
-        self.distill.validate().map_err(|e| usage(e.to_string()))?;
-        Ok(())
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        fn check<E: std::fmt::Display>(
+            section: &'static str,
+            r: Result<(), E>,
+        ) -> Result<(), ConfigError> {
+            r.map_err(|e| ConfigError::Invalid {
+                section,
+                problem: e.to_string(),
+            })
+        }
+        check("env", self.env.validate())?;
+        check("replay", self.replay.validate())?;
+        check(
+            "replay",
+            self.replay
+                .table_config(self.env.policy_obs_dim(), buoy_sim::NUM_ACTIONS as u32)
+                .validate(),
+        )?;
+        check("sac", self.sac.validate())?;
+        check("learner", self.learner.validate())?;
+        check("actor", self.actor.validate())?;
+        check("train", self.train.validate())?;
+        check("distill", self.distill.validate())
     }
 }
