@@ -1,299 +1,10 @@
-//! The paper's claims checked against the results, and `report.md`.
+//! `report.md`: the setup, the claims, then one section per experiment with its figures and
+//! tables.
 
 use std::fmt::Write as _;
 
-use serde::Serialize;
-
-use super::analysis::{Results, Stat, SweepRow, TrackingRow};
-use super::{PI1, PI2};
-
-/// What a run says about a claim.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Verdict {
-    /// The measurement agrees.
-    Held,
-    /// It disagrees.
-    NotHeld,
-    /// The run has no data for it.
-    NotMeasured,
-}
-
-impl Verdict {
-    /// As the report prints it.
-    pub fn label(self) -> &'static str {
-        match self {
-            Self::Held => "held",
-            Self::NotHeld => "not held",
-            Self::NotMeasured => "not measured",
-        }
-    }
-
-    fn of(ok: Option<bool>) -> Self {
-        match ok {
-            Some(true) => Self::Held,
-            Some(false) => Self::NotHeld,
-            None => Self::NotMeasured,
-        }
-    }
-}
-
-/// One claim of the paper beside this run's numbers.
-#[derive(Clone, Debug, Serialize)]
-pub struct Claim {
-    /// Short id.
-    pub id: &'static str,
-    /// The paper's section (or "this project" for a stricter check of our own).
-    pub source: &'static str,
-    /// The claim.
-    pub claim: String,
-    /// What was measured, with the numbers.
-    pub measured: String,
-    /// Held / not held / not measured.
-    pub verdict: Verdict,
-}
-
-fn pm(s: &Stat, digits: usize) -> String {
-    if !s.mean.is_finite() {
-        return "–".into();
-    }
-    if s.n > 1 {
-        format!("{:.digits$} ± {:.digits$}", s.mean, s.sd)
-    } else {
-        format!("{:.digits$}", s.mean)
-    }
-}
-
-fn finite(xs: &[f64]) -> Option<()> {
-    xs.iter().all(|x| x.is_finite()).then_some(())
-}
-
-fn row<'a>(r: &'a Results, env: &str, mu: f64) -> Option<&'a SweepRow> {
-    r.sweep.iter().find(|s| s.env == env && s.mu == mu)
-}
-
-fn track<'a>(r: &'a Results, path: &str, controller: &str) -> Option<&'a TrackingRow> {
-    r.tracking
-        .iter()
-        .find(|t| t.path == path && t.controller == controller)
-}
-
-/// The sweep claim for `env`: `best_mu` should have the highest evaluation Σ r_base.
-fn mu_claim(r: &Results, env: &str, best_mu: f64) -> (String, Option<bool>) {
-    let rows: Vec<&SweepRow> = r.sweep.iter().filter(|s| s.env == env).collect();
-    let measured = rows
-        .iter()
-        .map(|s| {
-            format!(
-                "μ {}: {} (path1 {})",
-                s.mu,
-                pm(&s.eval_base_last30, 1),
-                pm(&s.path1, 3)
-            )
-        })
-        .collect::<Vec<_>>()
-        .join("; ");
-    let vals: Vec<f64> = rows.iter().map(|s| s.eval_base_last30.mean).collect();
-    let ok = finite(&vals).and_then(|_| {
-        let best = rows
-            .iter()
-            .max_by(|a, b| a.eval_base_last30.mean.total_cmp(&b.eval_base_last30.mean))?;
-        Some(best.mu == best_mu)
-    });
-    (
-        format!(
-            "evaluation Σ r_base per episode (last 30 % of evaluations, mean ± sd over seeds) — {measured}"
-        ),
-        ok,
-    )
-}
-
-/// The claims, checked.
-pub fn claims(r: &Results) -> Vec<Claim> {
-    let mut out = Vec::new();
-    let short = if r.plan.steps < 1_000_000 {
-        format!(
-            " At {} env steps per run, shorter than the paper's training.",
-            r.plan.steps
-        )
-    } else {
-        String::new()
-    };
-    let (m, ok) = mu_claim(r, "env1", 1.0);
-    let spread = match (row(r, "env1", 1.0), row(r, "env1", 5.0)) {
-        (Some(a), Some(b)) if a.eval_base_last30.n > 1 => {
-            let gap = a.eval_base_last30.mean - b.eval_base_last30.mean;
-            if gap.abs() < a.eval_base_last30.sd + b.eval_base_last30.sd {
-                " The μ 1 – μ 5 gap is within the seeds' spread."
-            } else {
-                " The μ 1 – μ 5 gap exceeds the seeds' spread."
-            }
-        }
-        _ => " One seed: no spread.",
-    };
-    out.push(Claim {
-        id: "mu-env1",
-        source: "5.1.2",
-        claim: "A higher bonus weight μ degrades π₁ in Env1 after long training: μ = 1 gives the best basic reward (the paper's π₁).".into(),
-        measured: format!("{m}.{spread}{short}"),
-        verdict: Verdict::of(ok),
-    });
-    let (m, ok) = mu_claim(r, "env2", 5.0);
-    out.push(Claim {
-        id: "mu-env2",
-        source: "5.1.2",
-        claim: "In Env2, where the bonus is elusive, a large μ pays off: μ = 5 gives the best basic reward (the paper's π₂).".into(),
-        measured: format!("{m}.{short}"),
-        verdict: Verdict::of(ok),
-    });
-
-    let mut rise = Vec::new();
-    let mut narrow = Vec::new();
-    let mut rise_ok = Some(true);
-    let mut narrow_ok = Some(true);
-    for c in &r.components {
-        for p in &c.parts {
-            if !(p.iqr_whole.is_finite() && p.iqr_last10.is_finite()) {
-                narrow_ok = None;
-                rise_ok = None;
-                continue;
-            }
-            narrow.push(format!(
-                "{} {}: IQR {:.2} → {:.2}",
-                c.policy, p.name, p.iqr_whole, p.iqr_last10
-            ));
-            narrow_ok = narrow_ok.map(|b| b && p.iqr_last10 < p.iqr_whole);
-            if p.name != "r_rope" {
-                rise.push(format!(
-                    "{} {}: median {:.2} → {:.2}",
-                    c.policy, p.name, p.median_first10, p.median_last10
-                ));
-                rise_ok = rise_ok.map(|b| b && p.median_last10 > p.median_first10);
-            }
-        }
-    }
-    if r.components.is_empty() {
-        rise_ok = None;
-        narrow_ok = None;
-    }
-    out.push(Claim {
-        id: "parts-rise",
-        source: "5.1.3, Fig. 8",
-        claim: "Over training the basic reward and the bonus rise (normalised r_base and r^B are higher in the last 10 % of training than in the first 10 %).".into(),
-        measured: format!("normalised, first 10 % → last 10 %: {}", rise.join("; ")),
-        verdict: Verdict::of(rise_ok),
-    });
-    out.push(Claim {
-        id: "parts-settle",
-        source: "5.1.3, Figs. 9–11",
-        claim: "The reward parts settle: over the last 10 % of training each lies in a narrower interval than over the whole run.".into(),
-        measured: format!("normalised, whole run → last 10 %: {}", narrow.join("; ")),
-        verdict: Verdict::of(narrow_ok),
-    });
-
-    let paths = ["path1", "path2"];
-    let mut all = Vec::new();
-    let mut below = Some(true);
-    for policy in ["π₁", "π₂"] {
-        for path in paths {
-            match track(r, path, policy) {
-                Some(t) if t.error.mean.is_finite() => {
-                    all.push(format!("{policy} {path} {}", pm(&t.error, 4)));
-                    below = below.map(|b| b && t.per_seed.iter().all(|&e| e < 0.05));
-                }
-                _ => below = None,
-            }
-        }
-    }
-    out.push(Claim {
-        id: "track-005",
-        source: "5.1.4",
-        claim: "π₁ and π₂ both track path1 and path2 with a mean error below 0.05.".into(),
-        measured: format!(
-            "best policy of every seed, mean ± sd: {} (held only if every seed is below)",
-            all.join("; ")
-        ),
-        verdict: Verdict::of(below),
-    });
-    let (p1, p2) = (track(r, "path1", "π₁"), track(r, "path1", "π₂"));
-    let (m, ok) = match (p1, p2) {
-        (Some(a), Some(b)) if a.error.mean.is_finite() && b.error.mean.is_finite() => (
-            format!("path1: π₂ {} vs π₁ {}", pm(&b.error, 4), pm(&a.error, 4)),
-            Some(b.error.mean < a.error.mean),
-        ),
-        _ => ("no path1 runs".into(), None),
-    };
-    out.push(Claim {
-        id: "pi2-path1",
-        source: "5.1.4",
-        claim: "π₂ tracks better than π₁ on path1, the fast-changing target.".into(),
-        measured: m,
-        verdict: Verdict::of(ok),
-    });
-
-    let d = &r.winch.distill;
-    let mut raws = vec![("validation".to_string(), d.val)];
-    raws.extend(d.heldout.iter().map(|(k, v)| (k.clone(), *v)));
-    let raw_text = raws
-        .iter()
-        .map(|(k, s)| {
-            format!(
-                "{k} {:.1e} (persistence {:.1e})",
-                s.raw_mse, s.persistence_raw_mse
-            )
-        })
-        .collect::<Vec<_>>()
-        .join("; ");
-    let raw_ok = finite(&raws.iter().map(|(_, s)| s.raw_mse).collect::<Vec<_>>())
-        .map(|_| raws.iter().all(|(_, s)| s.raw_mse < 0.03));
-    out.push(Claim {
-        id: "winch-003",
-        source: "5.2",
-        claim: "The winch transformer predicts the next cable lengths with an error below 0.03.".into(),
-        measured: format!("raw MSE of l_(t+1): {raw_text}. Persistence meets this bound too, so it says little on its own"),
-        verdict: Verdict::of(raw_ok),
-    });
-    let held: Vec<(&String, &buoy_winch::Scores)> = d.heldout.iter().collect();
-    let dl_text = held
-        .iter()
-        .map(|(k, s)| {
-            format!(
-                "{k} {:.3} (persistence {:.3}, linear {:.3})",
-                s.dl_mse, s.persistence_dl_mse, s.linear_dl_mse
-            )
-        })
-        .collect::<Vec<_>>()
-        .join("; ");
-    let dl_ok =
-        (!held.is_empty()).then(|| held.iter().all(|(_, s)| s.dl_mse < s.persistence_dl_mse));
-    out.push(Claim {
-        id: "winch-beats-persistence",
-        source: "this project",
-        claim: "(A stricter test than the paper's.) On the held-out paths the transformer's standardised Δl error is below persistence.".into(),
-        measured: format!("standardised-Δl MSE: {dl_text}"),
-        verdict: Verdict::of(dl_ok),
-    });
-    let c = &r.winch.collab;
-    let c_text = c
-        .iter()
-        .map(|p| {
-            format!(
-                "{} tracking {:.4}, L_AB |error| {:.1e} (persistence {:.1e})",
-                p.path, p.tracking_error, p.winch.l_ab.mean, p.persistence.l_ab.mean
-            )
-        })
-        .collect::<Vec<_>>()
-        .join("; ");
-    let c_ok = (!c.is_empty()).then(|| c.iter().all(|p| p.tracking_error < 0.05));
-    out.push(Claim {
-        id: "collab",
-        source: "5.2",
-        claim: "Together, the buoy policy (π₂) and the winch model keep the tracking error below 0.05 on both paths while the winch sets the cable lengths.".into(),
-        measured: c_text,
-        verdict: Verdict::of(c_ok),
-    });
-    out
-}
+use crate::plan::{PI1, PI2};
+use crate::results::{Results, TrackingRow, Verdict};
 
 fn img(s: &mut String, file: &str, alt: &str) {
     let _ = writeln!(s, "![{alt}]({file})\n");
@@ -443,13 +154,13 @@ pub fn markdown(r: &Results, wall_s: f64) -> String {
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             w.env,
             w.mu,
-            pm(&w.train_base_first10, 1),
-            pm(&w.train_base_last10, 1),
-            pm(&w.eval_base_last30, 1),
-            pm(&w.train_bonus_last10, 0),
-            pm(&w.train_rope_last10, 2),
-            pm(&w.path1, 4),
-            pm(&w.path2, 4)
+            w.train_base_first10.pm(1),
+            w.train_base_last10.pm(1),
+            w.eval_base_last30.pm(1),
+            w.train_bonus_last10.pm(0),
+            w.train_rope_last10.pm(2),
+            w.path1.pm(4),
+            w.path2.pm(4)
         );
     }
     let _ = writeln!(
@@ -519,8 +230,8 @@ pub fn markdown(r: &Results, wall_s: f64) -> String {
         "| controller | path1 | path2 | per seed (path1; path2) |\n| --- | --- | --- | --- |"
     );
     for c in ["π₁", "π₂", "mpc", "greedy"] {
-        let (a, b) = (track(r, "path1", c), track(r, "path2", c));
-        let f = |t: Option<&TrackingRow>| t.map_or("–".into(), |t| pm(&t.error, 4));
+        let (a, b) = (r.track("path1", c), r.track("path2", c));
+        let f = |t: Option<&TrackingRow>| t.map_or("–".into(), |t| t.error.pm(4));
         let seeds = |t: Option<&TrackingRow>| {
             t.map_or(String::new(), |t| {
                 t.per_seed
@@ -557,12 +268,12 @@ pub fn markdown(r: &Results, wall_s: f64) -> String {
     );
     let _ = writeln!(s, "| policy | path1 | path2 |\n| --- | --- | --- |");
     for (name, (env, mu)) in [("π₁ (last)", PI1), ("π₂ (last)", PI2)] {
-        if let Some(w) = row(r, env, mu) {
+        if let Some(w) = r.sweep_row(env, mu) {
             let _ = writeln!(
                 s,
                 "| {name} | {} | {} |",
-                pm(&w.final_path1, 4),
-                pm(&w.final_path2, 4)
+                w.final_path1.pm(4),
+                w.final_path2.pm(4)
             );
         }
     }

@@ -1,298 +1,22 @@
 //! Reads the experiment's run folders, computes every table, draws every figure and writes the
 //! numbers behind them to `data/`.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::Arc;
 
-use anyhow::Context;
-use buoy_sim::controllers::{Controller, GreedyController, MpcController};
-use buoy_sim::{Env, EnvConfig, Mode, Observation};
-use buoy_winch::Scores;
-use serde::{Deserialize, Serialize};
-
-use super::{ENVS, PI1, PI2, Plan, run_dir, winch_dir};
+use buoy_base::stats::{mean, quantile_sorted as quantile};
+use buoy_learner::metrics::MetricsCsv as Metrics;
 use buoy_learner::saved::SavedPolicy;
 use buoy_plot::{self as plot, BoxGroup, Series};
+use buoy_sim::controllers::{Controller, GreedyController, MpcController};
+use buoy_sim::{Env, EnvConfig, Mode, Observation};
 use buoy_winch::collab::CollabPath;
 
-/// Mean and sample standard deviation over seeds.
-#[derive(Clone, Copy, Debug, Default, Serialize)]
-pub struct Stat {
-    /// Mean.
-    pub mean: f64,
-    /// Sample standard deviation (0 for one value).
-    pub sd: f64,
-    /// Values.
-    pub n: usize,
-}
-
-impl Stat {
-    /// Of `xs` (non-finite values dropped).
-    pub fn of(xs: &[f64]) -> Self {
-        let v: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
-        let n = v.len();
-        if n == 0 {
-            return Self {
-                mean: f64::NAN,
-                sd: f64::NAN,
-                n,
-            };
-        }
-        let mean = v.iter().sum::<f64>() / n as f64;
-        let sd = if n > 1 {
-            (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
-        } else {
-            0.0
-        };
-        Self { mean, sd, n }
-    }
-}
-
-/// One training run of the sweep.
-#[derive(Clone, Debug, Serialize)]
-pub struct RunRow {
-    /// Training environment.
-    pub env: String,
-    /// Bonus weight.
-    pub mu: f64,
-    /// Seed.
-    pub seed: u64,
-    /// Mean episode Σ r_base over the first 10 % of the logged training windows.
-    pub train_base_first10: f64,
-    /// … over the last 10 %.
-    pub train_base_last10: f64,
-    /// Mean episode Σ r^B over the last 10 %.
-    pub train_bonus_last10: f64,
-    /// Mean episode Σ r_rope over the last 10 %.
-    pub train_rope_last10: f64,
-    /// Mean greedy-evaluation Σ r_base (seeded episodes of the training environment) over the
-    /// last 30 % of the evaluations.
-    pub eval_base_last30: f64,
-    /// The best policy's path1 tracking error.
-    pub path1: f64,
-    /// The best policy's path2 tracking error.
-    pub path2: f64,
-    /// The last policy's path1 tracking error (no selection on the paths).
-    pub final_path1: f64,
-    /// The last policy's path2 tracking error.
-    pub final_path2: f64,
-    /// Environment steps trained.
-    pub env_steps: u64,
-    /// SAC updates.
-    pub updates: u64,
-    /// Wall time of the run.
-    pub wall_s: f64,
-}
-
-/// One setting (env, μ) over its seeds.
-#[derive(Clone, Debug, Serialize)]
-pub struct SweepRow {
-    /// Training environment.
-    pub env: String,
-    /// Bonus weight.
-    pub mu: f64,
-    /// See [`RunRow`].
-    pub train_base_first10: Stat,
-    /// See [`RunRow`].
-    pub train_base_last10: Stat,
-    /// See [`RunRow`].
-    pub train_bonus_last10: Stat,
-    /// See [`RunRow`].
-    pub train_rope_last10: Stat,
-    /// See [`RunRow`].
-    pub eval_base_last30: Stat,
-    /// See [`RunRow`].
-    pub path1: Stat,
-    /// See [`RunRow`].
-    pub path2: Stat,
-    /// See [`RunRow`].
-    pub final_path1: Stat,
-    /// See [`RunRow`].
-    pub final_path2: Stat,
-}
-
-/// Interval statistics of one normalised reward component.
-#[derive(Clone, Debug, Serialize)]
-pub struct Component {
-    /// r_base, r^B or r_rope.
-    pub name: String,
-    /// Interquartile range of the normalised values over the whole run (mean over seeds).
-    pub iqr_whole: f64,
-    /// … over the last 10 % of the run.
-    pub iqr_last10: f64,
-    /// Median of the normalised values over the whole run (mean over seeds).
-    pub median_whole: f64,
-    /// … over the first 10 % of the run.
-    pub median_first10: f64,
-    /// … over the last 10 %.
-    pub median_last10: f64,
-    /// Mean raw per-episode sum over the last 10 % (mean over seeds).
-    pub raw_last10: f64,
-}
-
-/// The reward components of one policy's training runs.
-#[derive(Clone, Debug, Serialize)]
-pub struct Components {
-    /// π₁ or π₂.
-    pub policy: String,
-    /// Training environment.
-    pub env: String,
-    /// Bonus weight.
-    pub mu: f64,
-    /// r_base, r^B, r_rope.
-    pub parts: Vec<Component>,
-}
-
-/// Tracking errors of one controller on one path.
-#[derive(Clone, Debug, Serialize)]
-pub struct TrackingRow {
-    /// path1 or path2.
-    pub path: String,
-    /// π₁, π₂, mpc or greedy.
-    pub controller: String,
-    /// Mean tracking error over the seeds' policies (one value for a scripted controller).
-    pub error: Stat,
-    /// Per seed.
-    pub per_seed: Vec<f64>,
-}
-
-/// The distillation report as `buoy distill` writes it (the fields used here).
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct DistillView {
-    /// Epochs run.
-    pub epochs: usize,
-    /// The epoch kept.
-    pub best_epoch: usize,
-    /// (epoch, training loss, validation loss).
-    pub curve: Vec<(usize, f64, f64)>,
-    /// Training split.
-    pub train: Scores,
-    /// Validation split.
-    pub val: Scores,
-    /// Held-out paths.
-    pub heldout: BTreeMap<String, Scores>,
-    /// Training wall time.
-    pub wall_s: f64,
-}
-
-/// The winch section.
-#[derive(Clone, Debug, Serialize)]
-pub struct Winch {
-    /// Transitions in the dataset per source.
-    pub rows: BTreeMap<String, u64>,
-    /// The distillation.
-    pub distill: DistillView,
-    /// The collaborative run per path.
-    pub collab: Vec<CollabPath>,
-}
-
-/// Everything the report states.
-#[derive(Clone, Debug, Serialize)]
-pub struct Results {
-    /// Budget, seeds and the training config.
-    pub plan: Plan,
-    /// The training settings the report states.
-    pub training: Training,
-    /// Every training run.
-    pub runs: Vec<RunRow>,
-    /// Per setting.
-    pub sweep: Vec<SweepRow>,
-    /// π₁ and π₂'s reward components.
-    pub components: Vec<Components>,
-    /// Path tracking.
-    pub tracking: Vec<TrackingRow>,
-    /// The winch.
-    pub winch: Winch,
-    /// The paper's claims against this run.
-    pub claims: Vec<super::report::Claim>,
-    /// Figure files, relative to the output folder.
-    pub figures: Vec<String>,
-    /// Wall seconds of every stage (including those an earlier, interrupted invocation ran).
-    pub stage_seconds: BTreeMap<String, f64>,
-}
-
-/// The training settings the report states (read from the plan's config).
-#[derive(Clone, Debug, Serialize)]
-pub struct Training {
-    /// Bonus cap of the training reward (None: the paper's uncapped streak).
-    pub bonus_cap: Option<u32>,
-    /// Learning rate.
-    pub lr: f64,
-    /// Hidden layers.
-    pub hidden: Vec<usize>,
-    /// Updates per environment step.
-    pub updates_per_step: f64,
-    /// Evaluations every this many updates.
-    pub eval_every: u64,
-}
-
-/// A run's `metrics.csv`: tag → (update, value) in order.
-pub struct Metrics {
-    tags: HashMap<String, Vec<(u64, f64)>>,
-}
-
-impl Metrics {
-    /// Reads `path`.
-    pub fn read(path: &Path) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        Self::parse(&text).with_context(|| format!("{}", path.display()))
-    }
-
-    /// Parses `step,wall_s,tag,value` lines (the first is the header).
-    pub fn parse(text: &str) -> anyhow::Result<Self> {
-        let mut tags: HashMap<String, Vec<(u64, f64)>> = HashMap::new();
-        for (i, line) in text.lines().enumerate().skip(1) {
-            if line.trim().is_empty() {
-                continue;
-            }
-            let mut f = line.split(',');
-            let (Some(step), Some(_), Some(tag), Some(value)) =
-                (f.next(), f.next(), f.next(), f.next())
-            else {
-                anyhow::bail!("line {}: expected step,wall_s,tag,value", i + 1);
-            };
-            let step: u64 = step
-                .parse()
-                .with_context(|| format!("line {}: step `{step}`", i + 1))?;
-            let value: f64 = value
-                .parse()
-                .with_context(|| format!("line {}: value `{value}`", i + 1))?;
-            tags.entry(tag.to_string()).or_default().push((step, value));
-        }
-        Ok(Self { tags })
-    }
-
-    /// The points of `tag` (empty when never logged).
-    pub fn get(&self, tag: &str) -> &[(u64, f64)] {
-        self.tags.get(tag).map_or(&[], Vec::as_slice)
-    }
-
-    /// Environment steps at update `u`, interpolated between the logged `progress/env_steps`.
-    pub fn env_steps_at(&self, u: u64) -> f64 {
-        let p = self.get("progress/env_steps");
-        let Some(&(u_last, s_last)) = p.last() else {
-            return u as f64;
-        };
-        let k = p.partition_point(|&(x, _)| x < u);
-        if k == 0 {
-            let (u0, s0) = p[0];
-            return s0 * u as f64 / (u0.max(1) as f64);
-        }
-        if k >= p.len() {
-            return s_last * u as f64 / (u_last.max(1) as f64);
-        }
-        let ((u0, s0), (u1, s1)) = (p[k - 1], p[k]);
-        if u1 == u0 {
-            return s1;
-        }
-        s0 + (s1 - s0) * (u - u0) as f64 / (u1 - u0) as f64
-    }
-}
-
-use buoy_base::stats::mean;
+use crate::ExperimentError;
+use crate::plan::{ENVS, PI1, PI2, Plan, run_dir, winch_dir};
+use crate::results::*;
 
 /// The mean of the first (`tail = false`) or last `frac` of `pts`' values (at least one).
 fn part_mean(pts: &[(u64, f64)], frac: f64, tail: bool) -> f64 {
@@ -307,9 +31,6 @@ fn part_mean(pts: &[(u64, f64)], frac: f64, tail: bool) -> f64 {
     };
     mean(&v)
 }
-
-/// Quantile `q` of sorted `v` (linear between order statistics).
-use buoy_base::stats::quantile_sorted as quantile;
 
 /// Trailing moving average over `k` points.
 pub fn smooth(pts: &[(f64, f64)], k: usize) -> Vec<(f64, f64)> {
@@ -357,10 +78,16 @@ fn key(env: &str, mu: f64, seed: u64) -> (String, String, u64) {
     (env.to_string(), mu.to_string(), seed)
 }
 
-fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{}", path.display()))
+fn read_json(path: &Path) -> Result<serde_json::Value, ExperimentError> {
+    let text = std::fs::read_to_string(path).map_err(crate::io(path))?;
+    serde_json::from_str(&text).map_err(|e| bad_file(path, e))
+}
+
+fn bad_file(path: &Path, problem: impl std::fmt::Display) -> ExperimentError {
+    ExperimentError::BadFile {
+        path: path.to_path_buf(),
+        problem: problem.to_string(),
+    }
 }
 
 /// Seed-averaged curve of `tag` for (env, μ): (update, mean env steps, mean, sd) at the updates
@@ -397,8 +124,8 @@ fn fig(figures: &mut Vec<String>, name: &str) -> String {
 fn drive(
     env_cfg: &Arc<EnvConfig>,
     mode: Mode,
-    mut act: impl FnMut(&Observation, u32) -> anyhow::Result<u32>,
-) -> anyhow::Result<(f64, Vec<[f64; 4]>)> {
+    mut act: impl FnMut(&Observation, u32) -> Result<u32, ExperimentError>,
+) -> Result<(f64, Vec<[f64; 4]>), ExperimentError> {
     let mut env = Env::new(env_cfg.clone(), mode, 0)?;
     let mut obs = env.observation();
     let mut streak = 0;
@@ -415,28 +142,26 @@ fn drive(
     Ok((err / trace.len().max(1) as f64, trace))
 }
 
-fn policy_drive(p: &SavedPolicy, mode: Mode) -> anyhow::Result<(f64, Vec<[f64; 4]>)> {
+fn policy_drive(p: &SavedPolicy, mode: Mode) -> Result<(f64, Vec<[f64; 4]>), ExperimentError> {
     let mut buf = vec![0.0f32; p.env.policy_obs_dim()];
     drive(&p.env, mode, |obs, streak| {
         buoy_sim::env::write_policy_obs(&p.env, obs, streak, &mut buf);
-        Ok(p.runner
-            .greedy(&buf, 1)
-            .map_err(|e| anyhow::anyhow!("policy: {e}"))?[0])
+        Ok(p.runner.greedy(&buf, 1)?[0])
     })
 }
 
-fn write(path: &Path, text: &str) -> anyhow::Result<()> {
-    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+fn write(path: &Path, text: &str) -> Result<(), ExperimentError> {
+    crate::write(path, text.as_bytes())
 }
 
 /// Computes the results, draws `figures/` and writes `data/` under `out`.
-pub fn analyse(plan: &Plan, out: &Path) -> anyhow::Result<Results> {
+pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
     let cfg = plan.config()?;
     let figures_dir = out.join("figures");
     let data = out.join("data");
     std::fs::create_dir_all(&figures_dir)
         .and_then(|_| std::fs::create_dir_all(&data))
-        .with_context(|| format!("cannot create {}", data.display()))?;
+        .map_err(crate::io(&data))?;
     let mut figures = Vec::new();
 
     // --- the runs -------------------------------------------------------------------------
@@ -781,13 +506,14 @@ pub fn analyse(plan: &Plan, out: &Path) -> anyhow::Result<Results> {
         .flatten()
         .map(|(k, v)| (k.clone(), v["rows"].as_u64().unwrap_or(0)))
         .collect();
+    let report_json = w.join("model").join("report.json");
     let distill: DistillView =
-        serde_json::from_value(read_json(&w.join("model").join("report.json"))?)
-            .context("winch/model/report.json")?;
-    let collab_v = read_json(&w.join("collab.json"))?;
+        serde_json::from_value(read_json(&report_json)?).map_err(|e| bad_file(&report_json, e))?;
+    let collab_json = w.join("collab.json");
+    let collab_v = read_json(&collab_json)?;
     let collab: Vec<CollabPath> =
         serde_json::from_value(collab_v["collaborative"]["paths"].clone())
-            .context("winch/collab.json: collaborative.paths")?;
+            .map_err(|e| bad_file(&collab_json, format!("collaborative.paths: {e}")))?;
     let name = fig(&mut figures, "winch_loss.png");
     buoy_winch::collab::draw_loss(&distill.curve, &figures_dir.join(name))?;
     for path in ["path1", "path2"] {
@@ -811,7 +537,7 @@ pub fn analyse(plan: &Plan, out: &Path) -> anyhow::Result<Results> {
         updates_per_step: cfg.train.updates_per_step,
         eval_every: cfg.learner.eval_every,
     };
-    let mut results = Results {
+    let results = Results {
         plan: plan.clone(),
         training,
         runs: rows,
@@ -827,7 +553,6 @@ pub fn analyse(plan: &Plan, out: &Path) -> anyhow::Result<Results> {
         figures,
         stage_seconds: BTreeMap::new(),
     };
-    results.claims = super::report::claims(&results);
     Ok(results)
 }
 

@@ -1,0 +1,249 @@
+//! `experiment paper`: the paper's section 5 as one resumable pipeline.
+//!
+//! 1. the bonus sweep: `buoy train` for μ ∈ {1, 2, 3, 5} × {Env1, Env2} × seeds, each a child
+//!    process writing its own run folder under `runs/`;
+//! 2. from those runs: the r_base curves (train and evaluation), the reward components of π₁
+//!    (μ = 1, Env1) and π₂ (μ = 5, Env2), normalised and as interval diagrams;
+//! 3. π₁ and π₂ driven on path1 and path2 beside the scripted MPC and greedy controllers;
+//! 4. the winch: `buoy collect` from π₂, `buoy distill`, `buoy eval --winch`;
+//! 5. `report.md`: every figure, its numbers, and the paper's claims marked held / not held /
+//!    not measured.
+//!
+//! Every stage leaves a file that says it finished (`summary.json`, `dataset.json`,
+//! `report.json`, `collab.json`); running the same command again skips what is done and
+//! resumes an interrupted training run from its checkpoint.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crate::plan::{Budget, ENVS, PI2, Plan, run_dir, winch_dir};
+use crate::results::Results;
+use crate::stages::{Job, clock, os, run_jobs, stage_seconds};
+use crate::{ExperimentError, analysis, io, report, write};
+
+/// Whether a training run finished its budget (a run stopped by a signal did not).
+fn train_done(dir: &Path) -> bool {
+    let Ok(text) = std::fs::read_to_string(dir.join("summary.json")) else {
+        return false;
+    };
+    serde_json::from_str::<serde_json::Value>(&text)
+        .ok()
+        .and_then(|v| v["stop_reason"].as_str().map(|s| s != "shutdown requested"))
+        .unwrap_or(false)
+}
+
+fn train_job(out: &Path, cfg_file: &Path, steps: u64, env: &str, mu: f64, seed: u64) -> Job {
+    let dir = run_dir(out, env, mu, seed);
+    let name = format!("train {env} μ={mu} seed {seed}");
+    let log = out
+        .join("logs")
+        .join(format!("train-{env}-mu{mu}-s{seed}.log"));
+    let steps = steps.to_string();
+    // A folder with a checkpoint continues from it; anything else starts over.
+    let args = if dir.join("checkpoints").join("latest").is_file() {
+        os(&[&"train", &"--resume", &dir, &"--steps", &steps, &"--json"])
+    } else {
+        let _ = std::fs::remove_dir_all(&dir);
+        os(&[
+            &"train",
+            &"--config",
+            &cfg_file,
+            &"--env",
+            &env,
+            &"--mu",
+            &mu.to_string(),
+            &"--seed",
+            &seed.to_string(),
+            &"--steps",
+            &steps,
+            &"--run-dir",
+            &dir,
+            &"--json",
+        ])
+    };
+    let d = dir.clone();
+    Job {
+        name,
+        args,
+        log,
+        stdout: None,
+        done: Box::new(move || train_done(&d)),
+    }
+}
+
+/// What `experiment paper` is asked to run.
+#[derive(Clone, Debug)]
+pub struct PaperOptions {
+    /// The budget.
+    pub budget: Budget,
+    /// Training seeds per setting (overrides the budget's).
+    pub seeds: Option<u64>,
+    /// Environment steps per training run (overrides the budget's).
+    pub steps: Option<u64>,
+    /// Training runs at a time (default: the number of cores).
+    pub jobs: Option<usize>,
+    /// Output folder (default: `runs/experiment-paper-<budget>`).
+    pub out: Option<PathBuf>,
+    /// TOML config merged over the default preset for every training run.
+    pub config: Option<PathBuf>,
+    /// The `buoy` binary the stages run.
+    pub exe: PathBuf,
+}
+
+/// Runs the paper's experiments (see the crate docs); returns the results and the folder
+/// they were written to (`report.md`, `results.json`, `figures/`, `data/`).
+pub fn paper(opts: &PaperOptions) -> Result<(Results, PathBuf), ExperimentError> {
+    buoy_model::flush_denormals_to_zero();
+    let started = Instant::now();
+    let plan = Plan::new(opts)?;
+    let out = opts
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("experiment-paper-{}", plan.budget)));
+    std::fs::create_dir_all(&out).map_err(io(&out))?;
+    let plan_file = out.join("experiment.json");
+    if let Ok(text) = std::fs::read_to_string(&plan_file) {
+        let before: Plan = serde_json::from_str(&text).map_err(|e| ExperimentError::BadFile {
+            path: plan_file.clone(),
+            problem: e.to_string(),
+        })?;
+        if before != plan {
+            return Err(ExperimentError::OtherPlan {
+                out,
+                budget: before.budget,
+                seeds: before.seeds.len(),
+                steps: before.steps,
+            });
+        }
+    } else {
+        write(&plan_file, &serde_json::to_vec_pretty(&plan)?)?;
+    }
+    let cfg_file = out.join("train.toml");
+    write(&cfg_file, plan.config_toml.as_bytes())?;
+    let exe = opts.exe.clone();
+    // Set by SIGINT/SIGTERM; running children are then asked to stop (training checkpoints).
+    let stop = buoy_net::stop::Stop::on_os_signal();
+    let parallel = opts
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+
+    let settings = ENVS.len() * plan.mus.len();
+    eprintln!(
+        "experiment paper ({} budget) in {}: {} training runs ({settings} settings × {} seeds, {} env steps each, {parallel} at a time), then the winch",
+        plan.budget,
+        out.display(),
+        settings * plan.seeds.len(),
+        plan.seeds.len(),
+        plan.steps
+    );
+    let mut trains = Vec::new();
+    // Seed-major order: a stopped quick run has every setting at least once.
+    for &seed in &plan.seeds {
+        for env in ENVS {
+            for &mu in &plan.mus {
+                trains.push(train_job(&out, &cfg_file, plan.steps, env, mu, seed));
+            }
+        }
+    }
+    run_jobs(&exe, &out, trains, parallel, &stop, started)?;
+
+    let pi2 = run_dir(&out, PI2.0, PI2.1, plan.seeds[0]);
+    let w = winch_dir(&out);
+    let figures = out.join("figures");
+    std::fs::create_dir_all(figures.join("winch")).map_err(io(&figures))?;
+    let (dataset, model, collab) = (w.join("dataset"), w.join("model"), w.join("collab.json"));
+    let winch_jobs = vec![
+        Job {
+            name: format!(
+                "collect π₂ ({} + {} episodes)",
+                plan.collect_episodes, plan.collect_episodes
+            ),
+            args: os(&[
+                &"collect",
+                &"--checkpoint",
+                &pi2,
+                &"--episodes",
+                &plan.collect_episodes.to_string(),
+                &"--out",
+                &dataset,
+                &"--json",
+            ]),
+            log: out.join("logs").join("collect.log"),
+            stdout: None,
+            done: {
+                let d = dataset.join("dataset.json");
+                Box::new(move || d.is_file())
+            },
+        },
+        Job {
+            name: format!(
+                "distill the winch transformer ({} epochs at most)",
+                plan.distill_epochs
+            ),
+            args: {
+                let mut a = os(&[
+                    &"distill",
+                    &"--dataset",
+                    &dataset,
+                    &"--out",
+                    &model,
+                    &"--config",
+                    &cfg_file,
+                    &"--epochs",
+                    &plan.distill_epochs.to_string(),
+                    &"--json",
+                ]);
+                if let Some(n) = plan.windows_per_epoch {
+                    a.extend(os(&[&"--windows-per-epoch", &n.to_string()]));
+                }
+                a
+            },
+            log: out.join("logs").join("distill.log"),
+            stdout: None,
+            done: {
+                let d = model.join("report.json");
+                Box::new(move || d.is_file())
+            },
+        },
+        Job {
+            name: "collaborative run (π₂ + winch transformer)".into(),
+            args: os(&[
+                &"eval",
+                &"--checkpoint",
+                &pi2,
+                &"--winch",
+                &model,
+                &"--plots",
+                &figures.join("winch"),
+                &"--json",
+            ]),
+            log: out.join("logs").join("collab.log"),
+            stdout: Some(collab.clone()),
+            done: {
+                let d = collab.clone();
+                Box::new(move || d.is_file())
+            },
+        },
+    ];
+    run_jobs(&exe, &out, winch_jobs, 1, &stop, started)?;
+
+    eprintln!("analysing the runs and drawing the figures");
+    let t0 = Instant::now();
+    let mut results = analysis::analyse(&plan, &out)?;
+    results.claims = crate::claims::claims(&results);
+    results.stage_seconds = stage_seconds(&out);
+    results
+        .stage_seconds
+        .insert("analysis and figures".into(), t0.elapsed().as_secs_f64());
+    let text = report::markdown(&results, started.elapsed().as_secs_f64());
+    write(&out.join("report.md"), text.as_bytes())?;
+    write(
+        &out.join("results.json"),
+        &serde_json::to_vec_pretty(&results)?,
+    )?;
+    eprintln!(
+        "experiment finished in {}",
+        clock(started.elapsed().as_secs_f64())
+    );
+    Ok((results, out))
+}

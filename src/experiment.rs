@@ -1,0 +1,38 @@
+//! `buoy experiment paper`: flags to `buoy_experiment::PaperOptions`, results to stdout.
+
+use anyhow::Context;
+use buoy_experiment::{Budget, ExperimentError, PaperOptions};
+
+use crate::cli::{BudgetArg, ExperimentArgs};
+use crate::usage;
+
+/// Runs `buoy experiment paper`.
+pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
+    let opts = PaperOptions {
+        budget: match args.budget {
+            BudgetArg::Smoke => Budget::Smoke,
+            BudgetArg::Quick => Budget::Quick,
+            BudgetArg::Full => Budget::Full,
+        },
+        seeds: args.seeds.map(u64::from),
+        steps: args.steps,
+        jobs: args.jobs.map(usize::from),
+        out: args.out.clone(),
+        config: args.config.clone(),
+        exe: std::env::current_exe().context("cannot find the buoy binary")?,
+    };
+    let (results, out) = buoy_experiment::paper(&opts).map_err(|e| match e {
+        e if e.is_usage() => usage(e.to_string()),
+        ExperimentError::Config(c) => anyhow::Error::new(c),
+        e => anyhow::Error::new(e),
+    })?;
+    if args.json {
+        println!("{}", serde_json::to_string(&results)?);
+    } else {
+        for c in &results.claims {
+            println!("{:<13} {}", c.verdict.label(), c.claim);
+        }
+        println!("report: {}", out.join("report.md").display());
+    }
+    Ok(())
+}
