@@ -7,7 +7,7 @@ use buoy_learner::saved::SavedPolicy;
 use buoy_winch::collect::{collect, default_out};
 
 use crate::cli::CollectArgs;
-use crate::{usage, winch_error};
+use crate::usage;
 
 /// Runs `buoy collect`.
 pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
@@ -34,7 +34,7 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
             }
         },
     )
-    .map_err(winch_error)?;
+    .map_err(anyhow::Error::new)?;
     if tty {
         eprintln!();
     }

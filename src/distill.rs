@@ -7,7 +7,7 @@ use buoy_winch::Scores;
 use buoy_winch::distill::{default_out, distill, read_dataset};
 
 use crate::cli::DistillArgs;
-use crate::{usage, winch_error};
+use crate::usage;
 
 /// Runs `buoy distill`.
 pub fn run(args: &DistillArgs) -> anyhow::Result<()> {
@@ -20,7 +20,7 @@ pub fn run(args: &DistillArgs) -> anyhow::Result<()> {
         cfg.windows_per_epoch = Some(n);
     }
     cfg.validate().map_err(|e| usage(e.to_string()))?;
-    let (train, heldout) = read_dataset(&args.dataset).map_err(winch_error)?;
+    let (train, heldout) = read_dataset(&args.dataset).map_err(anyhow::Error::new)?;
     let out = args
         .out
         .clone()
@@ -41,7 +41,7 @@ pub fn run(args: &DistillArgs) -> anyhow::Result<()> {
         ),
         None => {}
     })
-    .map_err(winch_error)?;
+    .map_err(anyhow::Error::new)?;
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
         return Ok(());

@@ -6,7 +6,7 @@ use buoy_learner::saved::SavedPolicy;
 use buoy_winch::collab;
 
 use crate::cli::EvalArgs;
-use crate::{usage, winch_error};
+use crate::usage;
 
 /// Runs `buoy eval`.
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
@@ -33,8 +33,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             let plots = args.plots.clone().unwrap_or_else(|| dir.join("plots"));
             std::fs::create_dir_all(&plots)
                 .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", plots.display()))?;
-            let paths =
-                collab::evaluate(&runner, &mut winch, &env, Some(&plots)).map_err(winch_error)?;
+            let paths = collab::evaluate(&runner, &mut winch, &env, Some(&plots))
+                .map_err(anyhow::Error::new)?;
             // The distillation's loss curve beside the drives (Fig. 14), when its report is there.
             if let Ok(text) = std::fs::read_to_string(dir.join("report.json"))
                 && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
@@ -42,7 +42,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
                     .get("curve")
                     .and_then(|c| serde_json::from_value::<Vec<(usize, f64, f64)>>(c.clone()).ok())
             {
-                collab::draw_loss(&curve, &plots.join("loss.png")).map_err(winch_error)?;
+                collab::draw_loss(&curve, &plots.join("loss.png")).map_err(anyhow::Error::new)?;
             }
             Some((paths, model_file, plots))
         }

@@ -1,10 +1,9 @@
 //! `buoy experiment paper`: flags to `buoy_experiment::PaperOptions`, results to stdout.
 
 use anyhow::Context;
-use buoy_experiment::{Budget, ExperimentError, PaperOptions};
+use buoy_experiment::{Budget, PaperOptions};
 
 use crate::cli::{BudgetArg, ExperimentArgs};
-use crate::usage;
 
 /// Runs `buoy experiment paper`.
 pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
@@ -21,11 +20,7 @@ pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
         config: args.config.clone(),
         exe: std::env::current_exe().context("cannot find the buoy binary")?,
     };
-    let (results, out) = buoy_experiment::paper(&opts).map_err(|e| match e {
-        e if e.is_usage() => usage(e.to_string()),
-        ExperimentError::Config(c) => anyhow::Error::new(c),
-        e => anyhow::Error::new(e),
-    })?;
+    let (results, out) = buoy_experiment::paper(&opts)?;
     if args.json {
         println!("{}", serde_json::to_string(&results)?);
     } else {

@@ -40,15 +40,6 @@ impl std::fmt::Display for UsageError {
 
 impl std::error::Error for UsageError {}
 
-/// A winch failure for `main`: the user's settings and files are usage errors.
-pub fn winch_error(e: buoy_winch::WinchError) -> anyhow::Error {
-    if e.is_usage() {
-        usage(e.to_string())
-    } else {
-        anyhow::Error::new(e)
-    }
-}
-
 /// Shorthand for a usage error inside `anyhow`.
 pub fn usage(msg: impl Into<String>) -> anyhow::Error {
     anyhow::Error::new(UsageError(msg.into()))
@@ -126,18 +117,26 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            // The user's input: flags, config files, settings the libraries refused as such.
-            let code = if e.downcast_ref::<UsageError>().is_some()
-                || e.downcast_ref::<buoy_config::ConfigError>().is_some()
-            {
-                EXIT_USAGE
-            } else {
-                1
-            };
+            let code = if is_usage(&e) { EXIT_USAGE } else { 1 };
             eprintln!("error: {}", one_line(&e));
             ExitCode::from(code)
         }
     }
+}
+
+/// Whether the user's input caused `e`: flags, config files, and what the libraries refuse as
+/// the user's (settings, unusable checkpoints or model files).
+fn is_usage(e: &anyhow::Error) -> bool {
+    e.downcast_ref::<UsageError>().is_some()
+        || e.downcast_ref::<buoy_config::ConfigError>().is_some()
+        || e.downcast_ref::<buoy_winch::WinchError>()
+            .is_some_and(buoy_winch::WinchError::is_usage)
+        || e.downcast_ref::<buoy_cluster::ClusterError>()
+            .is_some_and(buoy_cluster::ClusterError::is_usage)
+        || e.downcast_ref::<buoy_experiment::ExperimentError>()
+            .is_some_and(buoy_experiment::ExperimentError::is_usage)
+        || e.downcast_ref::<buoy_learner::LearnerError>()
+            .is_some_and(buoy_learner::LearnerError::is_usage)
 }
 
 /// The error and its causes on one line.

@@ -1,13 +1,12 @@
 //! `buoy health` and `buoy status`: one-shot questions to a running server, for probes,
-//! operators and the deployment tests (a health check, a learner's `Status`, a replay
-//! shard's `Info`), printed as one line.
+//! operators and the deployment tests (a health check; a learner's `Status` or a replay
+//! shard's `Info` through `buoy_cluster::probe`), printed as one line.
 
 use std::time::Duration;
 
 use anyhow::Context;
-use buoy_proto::auth::AttachBearer;
+use buoy_cluster::probe::{learner_status, replay_info};
 use buoy_proto::wire;
-use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 
 use crate::cli::{HealthArgs, StatusArgs};
@@ -51,36 +50,6 @@ pub fn health(args: &HealthArgs) -> anyhow::Result<()> {
     } else {
         anyhow::bail!("{} is {}", args.target, status.as_str_name())
     }
-}
-
-/// A replay shard's `Info`.
-pub async fn replay_info(
-    target: &str,
-    token: Option<&str>,
-    timeout: Duration,
-) -> anyhow::Result<wire::InfoResponse> {
-    let auth = AttachBearer::new(token).map_err(|e| usage(e.to_string()))?;
-    let ch = channel(target, timeout).await?;
-    let mut c = wire::replay_client::ReplayClient::new(InterceptedService::new(ch, auth));
-    Ok(c.info(wire::InfoRequest {})
-        .await
-        .with_context(|| format!("Info from {target} failed"))?
-        .into_inner())
-}
-
-/// A learner's `Status`.
-pub async fn learner_status(
-    target: &str,
-    token: Option<&str>,
-    timeout: Duration,
-) -> anyhow::Result<wire::LearnerStatus> {
-    let auth = AttachBearer::new(token).map_err(|e| usage(e.to_string()))?;
-    let ch = channel(target, timeout).await?;
-    let mut c = wire::policy_client::PolicyClient::new(InterceptedService::new(ch, auth));
-    Ok(c.status(wire::LearnerStatusRequest {})
-        .await
-        .with_context(|| format!("Status from {target} failed"))?
-        .into_inner())
 }
 
 fn learner_json(s: &wire::LearnerStatus) -> serde_json::Value {

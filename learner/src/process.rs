@@ -141,6 +141,13 @@ pub enum LearnerError {
     Io(String),
 }
 
+impl LearnerError {
+    /// Whether the user's input caused it (settings, an unusable checkpoint).
+    pub fn is_usage(&self) -> bool {
+        matches!(self, Self::Config(_) | Self::Checkpoint(_))
+    }
+}
+
 /// Everything a learner run needs besides its sockets.
 #[derive(Clone, Debug)]
 pub struct LearnerRun {

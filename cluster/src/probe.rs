@@ -1,0 +1,51 @@
+//! One-shot questions to running servers: a learner's `Status` and a replay shard's `Info`
+//! (with a token where the server needs one), each bounded by a timeout.
+
+use std::time::Duration;
+
+use buoy_net::channel::{ChannelOptions, Channels};
+use buoy_proto::wire;
+
+use crate::ClusterError;
+
+fn channels(token: Option<&str>) -> Result<Channels, ClusterError> {
+    Ok(Channels::new(&ChannelOptions {
+        auth_token: token.map(str::to_string),
+        ..ChannelOptions::default()
+    })?)
+}
+
+fn rpc(url: &str) -> impl FnOnce(tonic::Status) -> ClusterError + '_ {
+    move |status| ClusterError::Rpc {
+        url: url.to_string(),
+        status,
+    }
+}
+
+/// A replay shard's `Info`.
+pub async fn replay_info(
+    url: &str,
+    token: Option<&str>,
+    timeout: Duration,
+) -> Result<wire::InfoResponse, ClusterError> {
+    let ch = channels(token)?.connect(url, timeout).await?;
+    let mut c = wire::replay_client::ReplayClient::new(ch);
+    Ok(c.info(wire::InfoRequest {})
+        .await
+        .map_err(rpc(url))?
+        .into_inner())
+}
+
+/// A learner's `Status`.
+pub async fn learner_status(
+    url: &str,
+    token: Option<&str>,
+    timeout: Duration,
+) -> Result<wire::LearnerStatus, ClusterError> {
+    let ch = channels(token)?.connect(url, timeout).await?;
+    let mut c = wire::policy_client::PolicyClient::new(ch);
+    Ok(c.status(wire::LearnerStatusRequest {})
+        .await
+        .map_err(rpc(url))?
+        .into_inner())
+}
