@@ -14,16 +14,6 @@ use crate::replay::read_token;
 use crate::usage;
 use buoy_config::Config;
 
-/// A learner failure for `main`: bad settings and unusable checkpoints are the user's
-/// (exit 64), the rest runtime failures.
-pub fn learner_error(e: buoy_learner::LearnerError) -> anyhow::Error {
-    match e {
-        buoy_learner::LearnerError::Config(m) => usage(m),
-        buoy_learner::LearnerError::Checkpoint(c) => usage(c.to_string()),
-        other => anyhow::anyhow!(other),
-    }
-}
-
 /// Prints a result line; a closed stdout (the reader only wanted the ready line) is not an
 /// error worth failing a finished run for.
 fn print_line(line: &str) {
@@ -134,7 +124,7 @@ pub fn run_learner(args: &LearnerArgs) -> anyhow::Result<()> {
         );
         let summary = buoy_learner::run(run, listener, metrics, os_signal())
             .await
-            .map_err(learner_error)?;
+            ?;
         print_line(&serde_json::to_string(&summary)?);
         anyhow::Ok(())
     })
@@ -193,13 +183,7 @@ pub fn run_actor(args: &ActorArgs) -> anyhow::Result<()> {
                 "learner": cfg.actor.learner,
             })
         );
-        let s = buoy_actor::run(cfg.actor.clone(), env, net, os_signal())
-            .await
-            .map_err(|e| match e {
-                buoy_actor::ActorError::Config(m) => usage(m),
-                buoy_actor::ActorError::Net(n) if n.is_settings() => usage(n.to_string()),
-                other => anyhow::anyhow!(other),
-            })?;
+        let s = buoy_actor::run(cfg.actor.clone(), env, net, os_signal()).await?;
         print_line(&serde_json::to_string(&s)?);
         anyhow::Ok(())
     })

@@ -137,6 +137,8 @@ fn is_usage(e: &anyhow::Error) -> bool {
             .is_some_and(buoy_experiment::ExperimentError::is_usage)
         || e.downcast_ref::<buoy_learner::LearnerError>()
             .is_some_and(buoy_learner::LearnerError::is_usage)
+        || e.downcast_ref::<buoy_actor::ActorError>()
+            .is_some_and(buoy_actor::ActorError::is_usage)
 }
 
 /// The error and its causes on one line.

@@ -111,6 +111,22 @@ pub enum ActorError {
     Policy(String),
 }
 
+impl ActorError {
+    /// Whether the user's settings caused it.
+    pub fn is_usage(&self) -> bool {
+        match self {
+            Self::Config(_) => true,
+            Self::Net(n) => n.is_settings(),
+            Self::ReplayClient(e) => matches!(
+                e,
+                buoy_replay_client::ReplayClientError::Settings(_)
+                    | buoy_replay_client::ReplayClientError::NoEndpoints
+            ),
+            _ => false,
+        }
+    }
+}
+
 impl ActorConfig {
     /// The training mode named by `env`.
     pub fn mode(&self) -> Result<Mode, ActorError> {

@@ -1,9 +1,12 @@
 //! The evaluator: the greedy policy on the paper's two test paths and on a fixed set of seeded
-//! Env1/Env2 episodes, all stepped together so each step is one batched forward pass.
+//! Env1/Env2 episodes, all stepped together so each step is one batched forward pass. It is
+//! an actor without an adder: an [`Agent`] of the simulator's [`EpisodeRunner`].
 
 use std::sync::Arc;
 
-use buoy_sim::{Env, EnvConfig, EpisodeMetrics, Mode};
+use buoy_sim::{
+    Acting, Agent, EnvConfig, Episode, EpisodeMetrics, EpisodeRunner, Mode, SimError, VecEnv,
+};
 use serde::{Deserialize, Serialize};
 
 /// What the evaluator runs.
@@ -100,59 +103,83 @@ impl EvalReport {
     }
 }
 
+/// What an evaluation can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError<E: std::fmt::Display> {
+    /// The environment refused a step.
+    #[error("environment: {0}")]
+    Sim(#[from] SimError),
+    /// The policy failed.
+    #[error("policy failed: {0}")]
+    Policy(E),
+    /// The policy answered with another number of actions than rows.
+    #[error("policy gave {got} actions for {rows} rows")]
+    Actions {
+        /// Actions given.
+        got: usize,
+        /// Rows asked about.
+        rows: usize,
+    },
+}
+
+/// The evaluator as an agent: the greedy policy, no adder; it keeps each episode's totals.
+struct Evaluator<F> {
+    greedy: F,
+    episodes: Vec<Option<Episode>>,
+}
+
+impl<E, F> Agent for Evaluator<F>
+where
+    E: std::fmt::Display,
+    F: FnMut(&[f32], usize) -> Result<Vec<u32>, E>,
+{
+    type Error = EvalError<E>;
+
+    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), Self::Error> {
+        let rows = acting.envs();
+        let a = (self.greedy)(acting.obs, rows).map_err(EvalError::Policy)?;
+        if a.len() != rows {
+            return Err(EvalError::Actions { got: a.len(), rows });
+        }
+        actions.extend(a);
+        Ok(())
+    }
+
+    fn episode_end(&mut self, env: usize, episode: &Episode) -> Result<(), Self::Error> {
+        self.episodes[env] = Some(episode.clone());
+        Ok(())
+    }
+}
+
 /// Runs the evaluation with `greedy(obs, rows)`, which maps row-major policy observations
-/// `[rows, policy_obs_dim]` to one action per row.
+/// `[rows, policy_obs_dim]` to one action per row: path1, path2 and the seeded Env1 and Env2
+/// episodes, one episode each, all in one [`EpisodeRunner`] (one forward pass per step).
 pub fn evaluate<E: std::fmt::Display>(
     env_cfg: &Arc<EnvConfig>,
     cfg: &EvalConfig,
-    mut greedy: impl FnMut(&[f32], usize) -> Result<Vec<u32>, E>,
-) -> Result<EvalReport, String> {
+    greedy: impl FnMut(&[f32], usize) -> Result<Vec<u32>, E>,
+) -> Result<EvalReport, EvalError<E>> {
     let mut modes = vec![(Mode::Path1, 0u64), (Mode::Path2, 0)];
     for mode in [Mode::Env1, Mode::Env2] {
         modes.extend((0..cfg.episodes as u64).map(|k| (mode, cfg.seed + k)));
     }
-    let mut envs = modes
-        .iter()
-        .map(|&(m, s)| Env::new(env_cfg.clone(), m, s))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| e.to_string())?;
-    let dim = env_cfg.policy_obs_dim();
-    let rows = envs.len();
-    let mut obs = vec![0.0f32; rows * dim];
-    let mut streaks = vec![0u32; rows];
-    let mut errors = vec![Vec::with_capacity(env_cfg.horizon as usize); rows];
-    let mut parts = vec![[0.0f64; 3]; rows];
-    for _ in 0..env_cfg.horizon {
-        for ((env, row), &streak) in envs.iter().zip(obs.chunks_mut(dim)).zip(&streaks) {
-            buoy_sim::env::write_policy_obs(env_cfg, &env.observation(), streak, row);
-        }
-        let actions = greedy(&obs, rows).map_err(|e| format!("policy failed: {e}"))?;
-        if actions.len() != rows {
-            return Err(format!(
-                "policy gave {} actions for {rows} rows",
-                actions.len()
-            ));
-        }
-        for (i, env) in envs.iter_mut().enumerate() {
-            let step = env.step(actions[i]).map_err(|e| e.to_string())?;
-            streaks[i] = step.streak;
-            errors[i].push(step.error());
-            parts[i][0] += step.reward.base;
-            parts[i][1] += step.reward.bonus;
-            parts[i][2] += step.reward.rope;
-        }
-    }
-    let metrics: Vec<Scored> = errors
-        .iter()
-        .zip(&parts)
-        .map(|(e, p)| (EpisodeMetrics::from_errors(e, env_cfg), *p))
+    let mut runner = EpisodeRunner::new(VecEnv::with_seeds(env_cfg.clone(), &modes, 1)?);
+    let mut agent = Evaluator {
+        greedy,
+        episodes: vec![None; modes.len()],
+    };
+    runner.run(&mut agent, env_cfg.horizon)?;
+    let episodes: Vec<Episode> = agent
+        .episodes
+        .into_iter()
+        .map(Option::unwrap_or_default)
         .collect();
     let of = |mode: Mode| -> Vec<Scored> {
         modes
             .iter()
-            .zip(&metrics)
+            .zip(&episodes)
             .filter(|((m, _), _)| *m == mode)
-            .map(|(_, x)| *x)
+            .map(|(_, e)| (e.metrics(env_cfg), e.parts))
             .collect()
     };
     let (p1, p2, e1, e2) = (
@@ -171,14 +198,15 @@ pub fn evaluate<E: std::fmt::Display>(
         path2: p2,
         env1: e1,
         env2: e2,
-        path1_errors: errors[0].clone(),
-        path2_errors: errors[1].clone(),
+        path1_errors: episodes[0].errors.clone(),
+        path2_errors: episodes[1].errors.clone(),
     })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use buoy_sim::Env;
     use buoy_sim::controllers::{Controller, GreedyController};
 
     #[test]
@@ -255,7 +283,8 @@ mod tests {
         let err = evaluate(&env_cfg, &EvalConfig::default(), |_, _| {
             Ok::<_, String>(vec![0; 3])
         })
-        .expect_err("refused");
+        .expect_err("refused")
+        .to_string();
         assert!(err.contains("3 actions"), "{err}");
     }
 }

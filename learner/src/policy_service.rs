@@ -34,6 +34,16 @@ pub struct Published {
 
 pub use buoy_base::clock::unix_us;
 
+/// A publication whose version is not newer than the current one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("policy version {version} is not newer than {current}")]
+pub struct StaleVersion {
+    /// The version offered.
+    pub version: u64,
+    /// The version already published.
+    pub current: u64,
+}
+
 /// What the hub keeps per actor.
 #[derive(Clone, Debug)]
 struct ActorSeen {
@@ -119,15 +129,15 @@ impl PolicyHub {
     }
 
     /// Publishes a new policy. Versions must grow; an older or equal one is refused.
-    pub fn publish(&self, mut p: Published) -> Result<(), String> {
+    pub fn publish(&self, mut p: Published) -> Result<(), StaleVersion> {
         p.published_unix_us = unix_us();
         let mut result = Ok(());
         self.current.send_if_modified(|cur| match cur {
             Some(c) if c.version >= p.version => {
-                result = Err(format!(
-                    "policy version {} is not newer than {}",
-                    p.version, c.version
-                ));
+                result = Err(StaleVersion {
+                    version: p.version,
+                    current: c.version,
+                });
                 false
             }
             _ => {

@@ -17,13 +17,14 @@ use std::time::{Duration, Instant};
 
 use buoy_net::channel::ChannelOptions;
 use buoy_proto::Transitions;
-use buoy_replay_client::{ClientOptions, ReplayClient};
+use buoy_replay_client::{ClientOptions, ReplayClient, ReplayClientError};
 use buoy_sim::{EnvConfig, NUM_ACTIONS};
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
 
+use crate::InvalidConfig;
 use crate::checkpoint::{self, Checkpoint, CheckpointError, LearnerState};
 use crate::eval::{EvalConfig, EvalReport, evaluate};
 use crate::metrics::{Gauges, ScalarLog};
@@ -93,29 +94,38 @@ impl Default for LearnerConfig {
 
 impl LearnerConfig {
     /// Checks the values.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidConfig> {
         if self.replay.is_empty() {
-            return Err("learner.replay needs at least one endpoint".into());
+            return Err(InvalidConfig::new(
+                "learner.replay",
+                "needs at least one endpoint",
+            ));
         }
         for (name, v) in [
-            ("publish_every", self.publish_every),
-            ("log_every", self.log_every),
-            ("eval_every", self.eval_every),
-            ("checkpoint_every", self.checkpoint_every),
-            ("sample_timeout_ms", self.sample_timeout_ms),
+            ("learner.publish_every", self.publish_every),
+            ("learner.log_every", self.log_every),
+            ("learner.eval_every", self.eval_every),
+            ("learner.checkpoint_every", self.checkpoint_every),
+            ("learner.sample_timeout_ms", self.sample_timeout_ms),
         ] {
             if v == 0 {
-                return Err(format!("learner.{name} must be at least 1"));
+                return Err(InvalidConfig::new(name, "must be at least 1"));
             }
         }
         if self.prefetch == 0 || self.keep_checkpoints == 0 {
-            return Err("learner.prefetch and learner.keep_checkpoints must be at least 1".into());
+            return Err(InvalidConfig::new(
+                "learner.prefetch",
+                "and learner.keep_checkpoints must be at least 1",
+            ));
         }
         if !(self.target_error > 0.0 && self.target_error.is_finite()) {
-            return Err("learner.target_error must be positive".into());
+            return Err(InvalidConfig::new(
+                "learner.target_error",
+                "must be positive",
+            ));
         }
         if self.stop_error.is_some_and(|e| !(e > 0.0 && e.is_finite())) {
-            return Err("learner.stop_error must be positive".into());
+            return Err(InvalidConfig::new("learner.stop_error", "must be positive"));
         }
         Ok(())
     }
@@ -124,27 +134,76 @@ impl LearnerConfig {
 /// Errors that end a learner run.
 #[derive(Debug, thiserror::Error)]
 pub enum LearnerError {
-    /// Bad settings.
-    #[error("{0}")]
-    Config(String),
+    /// A setting out of range.
+    #[error(transparent)]
+    Config(#[from] InvalidConfig),
+    /// The replay holds observations of another size than the learner's environment.
+    #[error(
+        "the replay holds observations of {replay} values, the learner's environment has {learner}"
+    )]
+    ObsDim {
+        /// Values per observation in the replay.
+        replay: usize,
+        /// Values per observation of the environment.
+        learner: usize,
+    },
     /// A checkpoint could not be read or written.
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
-    /// The replay servers failed for good.
+    /// The replay servers failed for good (or cannot be reached with these settings).
     #[error("replay: {0}")]
-    Replay(String),
-    /// Training itself failed.
+    Replay(#[from] ReplayClientError),
+    /// A tensor operation of training failed.
     #[error("training: {0}")]
-    Train(String),
-    /// A file could not be written.
-    #[error("{0}")]
-    Io(String),
+    Tensor(#[from] candle_core::Error),
+    /// Weights that do not serialise.
+    #[error("training: {0}")]
+    Weights(#[from] buoy_model::ModelError),
+    /// The losses stopped being finite.
+    #[error("training: losses became non-finite at update {update}: {stats}")]
+    Diverged {
+        /// The update.
+        update: u64,
+        /// Its statistics.
+        stats: String,
+    },
+    /// The evaluation failed.
+    #[error("evaluation: {0}")]
+    Eval(#[from] crate::eval::EvalError<buoy_model::ModelError>),
+    /// A version was published out of order.
+    #[error(transparent)]
+    Publish(#[from] crate::policy_service::StaleVersion),
+    /// The training thread died.
+    #[error("training thread: {0}")]
+    Thread(#[from] tokio::task::JoinError),
+    /// A file or folder of the run could not be written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> LearnerError + '_ {
+    move |source| LearnerError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 impl LearnerError {
     /// Whether the user's input caused it (settings, an unusable checkpoint).
     pub fn is_usage(&self) -> bool {
-        matches!(self, Self::Config(_) | Self::Checkpoint(_))
+        matches!(
+            self,
+            Self::Config(_) | Self::Checkpoint(_) | Self::ObsDim { .. }
+        ) || matches!(
+            self,
+            Self::Replay(ReplayClientError::Settings(_) | ReplayClientError::NoEndpoints)
+        )
     }
 }
 
@@ -221,7 +280,7 @@ enum Fetched {
     /// training thread re-checks its stop conditions.
     Idle,
     /// The replay failed for good.
-    Failed(String),
+    Failed(ReplayClientError),
 }
 
 /// Streams sampled batches into `tx` until `stop`, reconnecting through replay outages.
@@ -237,7 +296,7 @@ async fn prefetch(
         let mut stream = tokio::select! {
             s = client.sample_stream(batch_size, per_shard, timeout) => match s {
                 Ok(s) => s,
-                Err(e) => { let _ = tx.send(Fetched::Failed(e.to_string())).await; return; }
+                Err(e) => { let _ = tx.send(Fetched::Failed(e)).await; return; }
             },
             _ = stopped(&mut stop) => return,
         };
@@ -265,7 +324,7 @@ async fn prefetch(
                         break;
                     }
                     _ => {
-                        let _ = tx.send(Fetched::Failed(e.to_string())).await;
+                        let _ = tx.send(Fetched::Failed(e)).await;
                         return;
                     }
                 },
@@ -283,8 +342,8 @@ pub async fn run(
     metrics: Option<TcpListener>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<LearnerSummary, LearnerError> {
-    run.learner.validate().map_err(LearnerError::Config)?;
-    run.sac.validate().map_err(LearnerError::Config)?;
+    run.learner.validate()?;
+    run.sac.validate()?;
     let obs_dim = run.env.policy_obs_dim();
     let (agent, state) = match &run.resume {
         Some(path) => {
@@ -306,8 +365,7 @@ pub async fn run(
             (agent, state)
         }
         None => {
-            let agent = SacAgent::new(run.sac.clone(), obs_dim, NUM_ACTIONS)
-                .map_err(|e| LearnerError::Train(e.to_string()))?;
+            let agent = SacAgent::new(run.sac.clone(), obs_dim, NUM_ACTIONS)?;
             let state = LearnerState {
                 updates: 0,
                 policy_version: 0,
@@ -320,8 +378,7 @@ pub async fn run(
             (agent, state)
         }
     };
-    std::fs::create_dir_all(&run.run_dir)
-        .map_err(|e| LearnerError::Io(format!("cannot create {}: {e}", run.run_dir.display())))?;
+    std::fs::create_dir_all(&run.run_dir).map_err(io(&run.run_dir))?;
     let client = ReplayClient::new(&ClientOptions {
         endpoints: run.learner.replay.clone(),
         auth_token: run.net.auth_token.clone(),
@@ -329,13 +386,11 @@ pub async fn run(
         tls_identity: run.net.tls_identity.clone(),
         tls_domain: run.net.tls_domain.clone(),
         ..ClientOptions::default()
-    })
-    .map_err(|e| LearnerError::Config(e.to_string()))?;
+    })?;
     let hub = PolicyHub::new(state.env_steps, state.episodes);
     hub.resume_at(state.updates, state.policy_version);
     let gauges = Arc::new(Gauges::default());
-    let log = ScalarLog::open(&run.run_dir, gauges.clone())
-        .map_err(|e| LearnerError::Io(format!("cannot open the metrics files: {e}")))?;
+    let log = ScalarLog::open(&run.run_dir, gauges.clone()).map_err(io(&run.run_dir))?;
 
     let (stop_tx, stop_rx) = watch::channel(false);
     let (server_stop_tx, server_stop_rx) = watch::channel(false);
@@ -393,9 +448,7 @@ pub async fn run(
         last_checkpoint: None,
         published_at: None,
     };
-    let result = tokio::task::spawn_blocking(move || trainer.train(rx))
-        .await
-        .map_err(|e| LearnerError::Train(format!("training thread: {e}")))?;
+    let result = tokio::task::spawn_blocking(move || trainer.train(rx)).await?;
     let interrupted = *stop_tx.borrow();
     let _ = stop_tx.send(true);
     hub.finish(!interrupted && result.is_ok());
@@ -446,18 +499,13 @@ impl Trainer {
             return Ok(());
         }
         let version = self.state.policy_version + 1;
-        let bytes = self
-            .agent
-            .policy_safetensors(version)
-            .map_err(|e| LearnerError::Train(e.to_string()))?;
-        self.hub
-            .publish(Published {
-                version,
-                updates: self.state.updates,
-                weights: bytes.into(),
-                published_unix_us: 0,
-            })
-            .map_err(LearnerError::Train)?;
+        let bytes = self.agent.policy_safetensors(version)?;
+        self.hub.publish(Published {
+            version,
+            updates: self.state.updates,
+            weights: bytes.into(),
+            published_unix_us: 0,
+        })?;
         self.state.policy_version = version;
         self.published_at = Some(self.state.updates);
         Ok(())
@@ -465,10 +513,7 @@ impl Trainer {
 
     fn checkpoint(&mut self) -> Result<(), LearnerError> {
         self.publish()?;
-        let agent = self
-            .agent
-            .state(self.state.policy_version)
-            .map_err(|e| LearnerError::Train(e.to_string()))?;
+        let agent = self.agent.state(self.state.policy_version)?;
         let dir = checkpoint::save(
             &self.run_dir.join("checkpoints"),
             &Checkpoint {
@@ -488,10 +533,9 @@ impl Trainer {
         let dim = self.obs_dim;
         let policy = self.agent.policy().clone();
         let report = evaluate(&self.env, &self.cfg.eval, |obs, rows| {
-            let x = Tensor::from_slice(obs, (rows, dim), &dev).map_err(|e| e.to_string())?;
-            policy.greedy(&x).map_err(|e| e.to_string())
-        })
-        .map_err(LearnerError::Train)?;
+            let x = Tensor::from_slice(obs, (rows, dim), &dev)?;
+            policy.greedy(&x)
+        })?;
         let u = self.state.updates;
         self.log
             .write(
@@ -514,7 +558,7 @@ impl Trainer {
                     ("eval/env2_return_rope", report.env2.return_rope),
                 ],
             )
-            .map_err(|e| LearnerError::Io(format!("metrics: {e}")))?;
+            .map_err(io(&self.run_dir))?;
         let eval_dir = self.run_dir.join("eval");
         let json = serde_json::json!({
             "updates": u,
@@ -530,7 +574,7 @@ impl Trainer {
                     serde_json::to_vec_pretty(&json).unwrap_or_default(),
                 )
             })
-            .map_err(|e| LearnerError::Io(format!("eval report: {e}")))?;
+            .map_err(io(&self.run_dir))?;
         let score = report.worst_path_error();
         if self.state.target_reached.is_none() && score <= self.cfg.target_error {
             self.state.target_reached = Some((wall_s, self.hub.env_steps(), u));
@@ -546,10 +590,7 @@ impl Trainer {
         if self.state.best_score.is_none_or(|b| score < b) {
             self.state.best_score = Some(score);
             self.publish()?;
-            let bytes = self
-                .agent
-                .policy_safetensors(self.state.policy_version)
-                .map_err(|e| LearnerError::Train(e.to_string()))?;
+            let bytes = self.agent.policy_safetensors(self.state.policy_version)?;
             let eval = serde_json::to_vec_pretty(&json).unwrap_or_default();
             checkpoint::write_folder(
                 &self.run_dir.join("checkpoints").join("best"),
@@ -610,10 +651,10 @@ impl Trainer {
                 Fetched::Failed(e) => return Err(LearnerError::Replay(e)),
             };
             if b.obs_dim != self.obs_dim {
-                return Err(LearnerError::Config(format!(
-                    "the replay holds observations of {} values, the learner's environment has {}",
-                    b.obs_dim, self.obs_dim
-                )));
+                return Err(LearnerError::ObsDim {
+                    replay: b.obs_dim,
+                    learner: self.obs_dim,
+                });
             }
             let batch = SacBatch::from_host(
                 b.obs_dim,
@@ -623,17 +664,13 @@ impl Trainer {
                 &b.next_obs,
                 &b.terminated,
                 &dev,
-            )
-            .map_err(|e| LearnerError::Train(e.to_string()))?;
-            let stats = self
-                .agent
-                .update(&batch)
-                .map_err(|e| LearnerError::Train(e.to_string()))?;
+            )?;
+            let stats = self.agent.update(&batch)?;
             if !(stats.q1_loss.is_finite() && stats.policy_loss.is_finite()) {
-                return Err(LearnerError::Train(format!(
-                    "losses became non-finite at update {}: {stats:?}",
-                    self.state.updates + 1
-                )));
+                return Err(LearnerError::Diverged {
+                    update: self.state.updates + 1,
+                    stats: format!("{stats:?}"),
+                });
             }
             self.state.updates += 1;
             let u = self.state.updates;
@@ -676,7 +713,7 @@ impl Trainer {
                 }
                 self.log
                     .write(u, wall, &values)
-                    .map_err(|e| LearnerError::Io(format!("metrics: {e}")))?;
+                    .map_err(io(&self.run_dir))?;
                 let _ = self.log.flush();
                 let last_eval = self
                     .final_eval

@@ -8,6 +8,8 @@ use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
+use crate::InvalidConfig;
+
 use crate::adam::{Adam, AdamParams, AdamState};
 use crate::losses;
 
@@ -46,42 +48,51 @@ pub struct SacConfig {
 
 impl SacConfig {
     /// Checks the values.
-    pub fn validate(&self) -> Result<(), String> {
-        let bad = |m: String| Err(m);
+    pub fn validate(&self) -> Result<(), InvalidConfig> {
+        let bad = |key: &'static str, problem: String| Err(InvalidConfig::new(key, problem));
         if !(self.gamma > 0.0 && self.gamma < 1.0) {
-            return bad(format!("gamma must be in (0, 1), got {}", self.gamma));
+            return bad(
+                "sac.gamma",
+                format!("must be in (0, 1), got {}", self.gamma),
+            );
         }
         if !(self.lr > 0.0 && self.lr.is_finite()) {
-            return bad(format!("lr must be positive, got {}", self.lr));
+            return bad("sac.lr", format!("must be positive, got {}", self.lr));
         }
         if !(self.adam_eps > 0.0 && self.adam_eps.is_finite()) {
-            return bad(format!("adam_eps must be positive, got {}", self.adam_eps));
+            return bad(
+                "sac.adam_eps",
+                format!("must be positive, got {}", self.adam_eps),
+            );
         }
         if self.batch_size == 0 {
-            return bad("batch_size must be at least 1".into());
+            return bad("sac.batch_size", "must be at least 1".into());
         }
         if !(self.target_entropy_ratio >= 0.0 && self.target_entropy_ratio <= 1.0) {
-            return bad(format!(
-                "target_entropy_ratio must be in [0, 1], got {}",
-                self.target_entropy_ratio
-            ));
+            return bad(
+                "sac.target_entropy_ratio",
+                format!("must be in [0, 1], got {}", self.target_entropy_ratio),
+            );
         }
         if !(self.tau > 0.0 && self.tau <= 1.0) {
-            return bad(format!("tau must be in (0, 1], got {}", self.tau));
+            return bad("sac.tau", format!("must be in (0, 1], got {}", self.tau));
         }
         if !(self.initial_alpha > 0.0 && self.initial_alpha.is_finite()) {
-            return bad(format!(
-                "initial_alpha must be positive, got {}",
-                self.initial_alpha
-            ));
+            return bad(
+                "sac.initial_alpha",
+                format!("must be positive, got {}", self.initial_alpha),
+            );
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return bad(format!("hidden widths must be >= 1, got {:?}", self.hidden));
+            return bad(
+                "sac.hidden",
+                format!("widths must be >= 1, got {:?}", self.hidden),
+            );
         }
         if let Some(c) = self.max_grad_norm
             && !(c > 0.0 && c.is_finite())
         {
-            return bad(format!("max_grad_norm must be positive, got {c}"));
+            return bad("sac.max_grad_norm", format!("must be positive, got {c}"));
         }
         Ok(())
     }

@@ -210,7 +210,7 @@ pub(crate) struct EnvCore {
     t: u32,
     buoy: Particle,
     robot: Particle,
-    depth: f64,
+    pub(crate) depth: f64,
     robot_action: u8,
     depth_dir: i8,
     streak: u32,

@@ -7,6 +7,8 @@
 //! converted to `f32` at the edge.
 //!
 //! - [`Env`] steps one environment; [`VecEnv`] steps many with auto-reset on rayon.
+//! - [`runner::EpisodeRunner`] is the one episode loop: an [`runner::Agent`] acts, the runner
+//!   steps, observes and totals the episodes (actors, the evaluator, collection, rollouts).
 //! - [`controllers`] holds the scripted references (`random`, `greedy`, `mpc`).
 //! - [`metrics`] computes the tracking, steady, settled and hit-rate figures of section 9.
 //!
@@ -23,6 +25,7 @@ pub mod metrics;
 pub mod particle;
 pub mod paths;
 pub mod reward;
+pub mod runner;
 pub mod vec_env;
 
 pub use cable::CableLengths;
@@ -34,4 +37,5 @@ pub use env::{Env, Mode, Observation, Step};
 pub use error::SimError;
 pub use metrics::EpisodeMetrics;
 pub use reward::Reward;
+pub use runner::{Acting, Agent, Episode, EpisodeRunner, Transition};
 pub use vec_env::{VecEnv, VecStep};

@@ -16,9 +16,10 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use crate::SimError;
+use crate::cable::CableLengths;
 use crate::cable::{CableBlock, CableEnds};
-use crate::config::{EnvConfig, NUM_ACTIONS};
-use crate::env::{EnvCore, Mode, Observation, Step, path_for, write_policy_obs};
+use crate::config::{EnvConfig, NUM_ACTIONS, WINCH_INPUT_DIM};
+use crate::env::{EnvCore, Mode, Observation, Step, path_for, winch_input, write_policy_obs};
 
 /// Environments per cable block (two AVX2 registers of f64 per row).
 pub const LANES: usize = 8;
@@ -111,7 +112,9 @@ impl VecEnv {
         splitmix(seed ^ splitmix(index as u64))
     }
 
-    /// `n` environments, already reset, stepped on `threads` threads (1 = the caller's thread).
+    /// `n` environments of `mode`, already reset, environment i seeded with
+    /// [`env_seed`](Self::env_seed)`(seed, i)`, stepped on `threads` threads (1 = the caller's
+    /// thread).
     pub fn new(
         cfg: impl Into<Arc<EnvConfig>>,
         mode: Mode,
@@ -119,8 +122,21 @@ impl VecEnv {
         seed: u64,
         threads: usize,
     ) -> Result<Self, SimError> {
+        let specs: Vec<(Mode, u64)> = (0..n).map(|i| (mode, Self::env_seed(seed, i))).collect();
+        Self::with_seeds(cfg, &specs, threads)
+    }
+
+    /// One environment per `(mode, seed)` of `specs`, environment i exactly
+    /// `Env::new(cfg, specs[i].0, specs[i].1)` (the evaluator's mixed paths and seeded
+    /// episodes, a dataset's episodes, a single rollout).
+    pub fn with_seeds(
+        cfg: impl Into<Arc<EnvConfig>>,
+        specs: &[(Mode, u64)],
+        threads: usize,
+    ) -> Result<Self, SimError> {
         let cfg = cfg.into();
         cfg.validate()?;
+        let n = specs.len();
         if n == 0 {
             return Err(SimError::WrongBatch {
                 expected: 1,
@@ -139,7 +155,20 @@ impl VecEnv {
         } else {
             None
         };
-        let path = path_for(&cfg, mode);
+        // One path per mode, shared by its environments.
+        let mut paths: Vec<(Mode, _)> = Vec::new();
+        for &(mode, _) in specs {
+            if !paths.iter().any(|(m, _)| *m == mode) {
+                paths.push((mode, path_for(&cfg, mode)));
+            }
+        }
+        let path_of = |mode: Mode| {
+            paths
+                .iter()
+                .find(|(m, _)| *m == mode)
+                .map(|(_, p)| p.clone())
+                .unwrap_or_default()
+        };
         let mut acting = Vec::with_capacity(n);
         let blocks = (0..n.div_ceil(LANES))
             .map(|b| {
@@ -147,8 +176,8 @@ impl VecEnv {
                 let cores = (b * LANES..n.min((b + 1) * LANES))
                     .enumerate()
                     .map(|(lane, i)| {
-                        let mut core =
-                            EnvCore::new(&cfg, mode, Self::env_seed(seed, i), path.clone());
+                        let (mode, seed) = specs[i];
+                        let mut core = EnvCore::new(&cfg, mode, seed, path_of(mode));
                         let ends = core.reset(&cfg);
                         cables.reset_lane(lane, &ends);
                         acting.push((core.observation(&cfg), 0));
@@ -226,9 +255,20 @@ impl VecEnv {
         Ok(&self.out)
     }
 
-    /// The results of the last step (all-default before the first).
-    pub fn last_steps(&self) -> &[VecStep] {
-        &self.out
+    /// Every environment's next observation and bonus streak, in order.
+    pub fn acting(&self) -> &[(Observation, u32)] {
+        &self.acting
+    }
+
+    /// Environment `index`'s winch input and cable lengths now (at a reset: of s_0).
+    pub fn state(&self, index: usize) -> Option<([f64; WINCH_INPUT_DIM], CableLengths)> {
+        let block = self.blocks.get(index / LANES)?;
+        let core = block.cores.get(index % LANES)?;
+        let obs = &self.acting.get(index)?.0;
+        Some((
+            winch_input(obs, core.depth),
+            block.cables.lengths()[index % LANES],
+        ))
     }
 
     /// The observation each environment acts on next.
