@@ -11,7 +11,7 @@ use buoy_learner::metrics::MetricsCsv as Metrics;
 use buoy_learner::saved::SavedPolicy;
 use buoy_plot::{self as plot, BoxGroup, Series};
 use buoy_sim::controllers::{Controller, GreedyController, MpcController};
-use buoy_sim::{Env, EnvConfig, Mode, Observation};
+use buoy_sim::{Acting, Agent, EnvConfig, EpisodeRunner, Mode, Observation, Transition, VecEnv};
 use buoy_winch::collab::CollabPath;
 
 use crate::ExperimentError;
@@ -120,34 +120,52 @@ fn fig(figures: &mut Vec<String>, name: &str) -> String {
     name.to_string()
 }
 
-/// Drives `mode` with `act`; the buoy's and robot's (x, y) per step and the tracking error.
+/// A controller driving one environment, keeping the buoy's and robot's (x, y) per step.
+struct Driver<F> {
+    act: F,
+    trace: Vec<[f64; 4]>,
+    error_sum: f64,
+}
+
+impl<F> Agent for Driver<F>
+where
+    F: FnMut(&[f32], &Observation) -> Result<u32, ExperimentError>,
+{
+    type Error = ExperimentError;
+
+    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), Self::Error> {
+        actions.push((self.act)(acting.obs, &acting.raw[0].0)?);
+        Ok(())
+    }
+
+    fn observe(&mut self, _env: usize, t: &Transition<'_>) -> Result<(), Self::Error> {
+        let s = t.step;
+        self.error_sum += s.error();
+        self.trace
+            .push([s.buoy.p[0], s.buoy.p[1], s.robot.p[0], s.robot.p[1]]);
+        Ok(())
+    }
+}
+
+/// Drives `mode` with `act(policy input, observation)`; the tracking error and the buoy's and
+/// robot's (x, y) per step.
 fn drive(
     env_cfg: &Arc<EnvConfig>,
     mode: Mode,
-    mut act: impl FnMut(&Observation, u32) -> Result<u32, ExperimentError>,
+    act: impl FnMut(&[f32], &Observation) -> Result<u32, ExperimentError>,
 ) -> Result<(f64, Vec<[f64; 4]>), ExperimentError> {
-    let mut env = Env::new(env_cfg.clone(), mode, 0)?;
-    let mut obs = env.observation();
-    let mut streak = 0;
-    let mut trace = Vec::new();
-    let mut err = 0.0;
-    for _ in 0..env_cfg.horizon {
-        let a = act(&obs, streak)?;
-        let s = env.step(a)?;
-        err += s.error();
-        trace.push([s.buoy.p[0], s.buoy.p[1], s.robot.p[0], s.robot.p[1]]);
-        obs = s.obs;
-        streak = s.streak;
-    }
-    Ok((err / trace.len().max(1) as f64, trace))
+    let envs = VecEnv::with_seeds(env_cfg.clone(), &[(mode, 0)], 1)?;
+    let mut d = Driver {
+        act,
+        trace: Vec::new(),
+        error_sum: 0.0,
+    };
+    EpisodeRunner::new(envs).run(&mut d, env_cfg.horizon)?;
+    Ok((d.error_sum / d.trace.len().max(1) as f64, d.trace))
 }
 
 fn policy_drive(p: &SavedPolicy, mode: Mode) -> Result<(f64, Vec<[f64; 4]>), ExperimentError> {
-    let mut buf = vec![0.0f32; p.env.policy_obs_dim()];
-    drive(&p.env, mode, |obs, streak| {
-        buoy_sim::env::write_policy_obs(&p.env, obs, streak, &mut buf);
-        Ok(p.runner.greedy(&buf, 1)?[0])
-    })
+    drive(&p.env, mode, |obs, _| Ok(p.runner.greedy(obs, 1)?[0]))
 }
 
 fn write(path: &Path, text: &str) -> Result<(), ExperimentError> {
@@ -449,7 +467,7 @@ pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
             ("greedy", Box::new(GreedyController::new(&env_cfg))),
         ];
         for (name, mut c) in scripted {
-            let (e, trace) = drive(&env_cfg, mode, |obs, _| Ok(c.act(obs)))?;
+            let (e, trace) = drive(&env_cfg, mode, |_, obs| Ok(c.act(obs)))?;
             for (t, r) in trace.iter().enumerate() {
                 let _ = writeln!(
                     csv,

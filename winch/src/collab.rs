@@ -9,7 +9,7 @@ use std::sync::Arc;
 use buoy_dataset::{L_DIM, TOKEN_DIM};
 use buoy_model::PolicyRunner;
 use buoy_plot::{self as plot, Series};
-use buoy_sim::{Env, EnvConfig, Mode};
+use buoy_sim::{Acting, Agent, EnvConfig, EpisodeRunner, Mode, Transition, VecEnv};
 use serde::{Deserialize, Serialize};
 
 use crate::{WinchError, WinchModel};
@@ -82,47 +82,77 @@ fn token(u: &[f64; 12], l: &[f64; L_DIM]) -> [f32; TOKEN_DIM] {
     std::array::from_fn(|i| if i < 12 { u[i] } else { l[i - 12] } as f32)
 }
 
+/// The collaborative system as an agent: before each step the winch model predicts the
+/// lengths the step will produce (beside persistence and linear extrapolation), then the buoy
+/// policy acts; after it, the history grows by the new [u_t, l_t].
+struct Collaborative<'a> {
+    runner: &'a PolicyRunner,
+    winch: &'a mut WinchModel,
+    history: Vec<[f32; TOKEN_DIM]>,
+    l_prev: [f64; L_DIM],
+    l_now: [f64; L_DIM],
+    pers: Vec<[f64; L_DIM]>,
+    lin: Vec<[f64; L_DIM]>,
+    trace: Trace,
+    error_sum: f64,
+}
+
+impl Agent for Collaborative<'_> {
+    type Error = WinchError;
+
+    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), WinchError> {
+        let next = self.winch.predict_next(&self.history)?;
+        self.trace.predicted.push(next.map(f64::from));
+        self.pers.push(self.l_now);
+        let (now, prev) = (self.l_now, self.l_prev);
+        self.lin
+            .push(std::array::from_fn(|j| 2.0 * now[j] - prev[j]));
+        actions.extend(self.runner.greedy(acting.obs, 1)?);
+        Ok(())
+    }
+
+    fn observe(&mut self, _env: usize, t: &Transition<'_>) -> Result<(), WinchError> {
+        self.error_sum += t.step.error();
+        let u = t.step.winch_input();
+        self.l_prev = self.l_now;
+        self.l_now = t.step.l();
+        self.trace.actual.push(self.l_now);
+        self.trace.buoy.push((u[0], u[1]));
+        self.trace.robot.push((u[2], u[3]));
+        self.history.push(token(&u, &self.l_now));
+        Ok(())
+    }
+}
+
 fn drive(
     runner: &PolicyRunner,
     winch: &mut WinchModel,
     env_cfg: &Arc<EnvConfig>,
     mode: Mode,
 ) -> Result<(CollabPath, Trace), WinchError> {
-    let mut env = Env::new(env_cfg.clone(), mode, 0)?;
-    let dim = env_cfg.policy_obs_dim();
-    let mut obs = vec![0.0f32; dim];
-    let mut streak = 0u32;
-    let mut l_prev = env.lengths().l();
-    let mut l_now = l_prev;
-    let mut history = vec![token(&env.winch_input(), &l_now)];
-    let (mut pers, mut lin) = (Vec::new(), Vec::new());
-    let mut trace = Trace::default();
-    let mut error_sum = 0.0;
-    for _ in 0..env_cfg.horizon {
-        let next = winch.predict_next(&history)?;
-        trace.predicted.push(next.map(f64::from));
-        pers.push(l_now);
-        lin.push(std::array::from_fn(|j| 2.0 * l_now[j] - l_prev[j]));
-        buoy_sim::env::write_policy_obs(env_cfg, &env.observation(), streak, &mut obs);
-        let action = runner.greedy(&obs, 1)?[0];
-        let st = env.step(action)?;
-        streak = st.streak;
-        error_sum += st.error();
-        let u = st.winch_input();
-        l_prev = l_now;
-        l_now = st.l();
-        trace.actual.push(l_now);
-        trace.buoy.push((u[0], u[1]));
-        trace.robot.push((u[2], u[3]));
-        history.push(token(&u, &l_now));
-    }
+    let envs = VecEnv::with_seeds(env_cfg.clone(), &[(mode, 0)], 1)?;
+    let (u0, l0) = envs.state(0).unwrap_or_default();
+    let l0 = l0.l();
+    let mut agent = Collaborative {
+        runner,
+        winch,
+        history: vec![token(&u0, &l0)],
+        l_prev: l0,
+        l_now: l0,
+        pers: Vec::new(),
+        lin: Vec::new(),
+        trace: Trace::default(),
+        error_sum: 0.0,
+    };
+    EpisodeRunner::new(envs).run(&mut agent, env_cfg.horizon)?;
+    let trace = agent.trace;
     let steps = trace.actual.len();
     let report = CollabPath {
         path: format!("{mode:?}").to_lowercase(),
-        tracking_error: error_sum / steps.max(1) as f64,
+        tracking_error: agent.error_sum / steps.max(1) as f64,
         winch: errors(&trace.predicted, &trace.actual),
-        persistence: errors(&pers, &trace.actual),
-        linear: errors(&lin, &trace.actual),
+        persistence: errors(&agent.pers, &trace.actual),
+        linear: errors(&agent.lin, &trace.actual),
         steps,
     };
     Ok((report, trace))

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use buoy_dataset::{Meta, Rollouts};
 use buoy_learner::saved::SavedPolicy;
 use buoy_model::PolicyRunner;
-use buoy_sim::{Env, EnvConfig, Mode};
+use buoy_sim::{Acting, Agent, EnvConfig, EpisodeRunner, Mode, Transition, VecEnv};
 use serde::Serialize;
 
 use crate::{WinchError, io};
@@ -18,6 +18,28 @@ type Row = ([f64; 12], [f64; 3], i32);
 
 /// Environments stepped together (one batched forward pass per step).
 const BATCH: usize = 256;
+
+/// The greedy policy recording every state it visits, episode by episode.
+struct Recorder<'a> {
+    runner: &'a PolicyRunner,
+    rows: Vec<Vec<Row>>,
+    error_sum: f64,
+}
+
+impl Agent for Recorder<'_> {
+    type Error = WinchError;
+
+    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), WinchError> {
+        actions.extend(self.runner.greedy(acting.obs, acting.envs())?);
+        Ok(())
+    }
+
+    fn observe(&mut self, env: usize, t: &Transition<'_>) -> Result<(), WinchError> {
+        self.error_sum += t.step.error();
+        self.rows[env].push((t.step.winch_input(), t.step.l(), t.action as i32));
+        Ok(())
+    }
+}
 
 /// Runs `episodes` greedy episodes of `mode` (seeds `seed + k`) and records every state;
 /// returns them with the mean tracking error. `progress` gets the episodes done so far.
@@ -30,42 +52,33 @@ pub fn rollouts(
     meta: Meta,
     mut progress: impl FnMut(usize),
 ) -> Result<(Rollouts, f64), WinchError> {
-    let dim = env_cfg.policy_obs_dim();
     let mut out = Rollouts::new(meta);
     let mut error_sum = 0.0;
     let mut done = 0;
     for first in (0..episodes).step_by(BATCH) {
         let ids: Vec<usize> = (first..episodes.min(first + BATCH)).collect();
-        let mut envs = ids
-            .iter()
-            .map(|&k| Env::new(env_cfg.clone(), mode, seed + k as u64))
-            .collect::<Result<Vec<_>, _>>()?;
-        let n = envs.len();
-        // Rows are appended episode by episode, so gather each episode's rows first.
-        let mut rows: Vec<Vec<Row>> = envs
-            .iter()
-            .map(|e| vec![(e.winch_input(), e.lengths().l(), -1)])
+        let specs: Vec<(Mode, u64)> = ids.iter().map(|&k| (mode, seed + k as u64)).collect();
+        let envs = VecEnv::with_seeds(env_cfg.clone(), &specs, 1)?;
+        // Each episode starts with its t = 0 row (no action led to it).
+        let rows = (0..envs.len())
+            .map(|i| {
+                let (u, l) = envs.state(i).unwrap_or_default();
+                vec![(u, l.l(), -1)]
+            })
             .collect();
-        let mut streaks = vec![0u32; n];
-        let mut obs = vec![0.0f32; n * dim];
-        for _ in 0..env_cfg.horizon {
-            for ((env, row), &s) in envs.iter().zip(obs.chunks_mut(dim)).zip(&streaks) {
-                buoy_sim::env::write_policy_obs(env_cfg, &env.observation(), s, row);
-            }
-            let actions = runner.greedy(&obs, n)?;
-            for (i, env) in envs.iter_mut().enumerate() {
-                let st = env.step(actions[i])?;
-                streaks[i] = st.streak;
-                error_sum += st.error();
-                rows[i].push((st.winch_input(), st.l(), actions[i] as i32));
-            }
-        }
-        for (i, ep) in rows.into_iter().enumerate() {
+        let mut rec = Recorder {
+            runner,
+            rows,
+            error_sum: 0.0,
+        };
+        EpisodeRunner::new(envs).run(&mut rec, env_cfg.horizon)?;
+        error_sum += rec.error_sum;
+        for (i, ep) in rec.rows.into_iter().enumerate() {
             for (t, (u, l, a)) in ep.iter().enumerate() {
                 out.push(u, l, *a, ids[i] as i32, t as i32);
             }
         }
-        done += n;
+        done += ids.len();
         progress(done);
     }
     let steps = (episodes.max(1) as f64) * f64::from(env_cfg.horizon);

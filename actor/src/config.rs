@@ -1,0 +1,151 @@
+//! `[actor]`: an actor's settings, what can end it, and what it reports when it stops.
+
+use std::path::PathBuf;
+
+use buoy_sim::Mode;
+use serde::{Deserialize, Serialize};
+
+/// `[actor]`: one actor's settings. Every field has a default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ActorConfig {
+    /// This actor's id (replay shard choice, seeds, logs).
+    pub actor_id: u64,
+    /// Environment copies stepped together.
+    pub envs: usize,
+    /// Threads stepping them (1 = the stepping thread alone).
+    pub env_threads: usize,
+    /// Training environment: `env1` or `env2`.
+    pub env: String,
+    /// Base seed; environment i of actor k uses `VecEnv::env_seed(seed + k, i)`.
+    pub seed: u64,
+    /// Replay shards.
+    pub replay: Vec<String>,
+    /// The learner's policy service.
+    pub learner: String,
+    /// File holding the shared auth token (first line).
+    pub auth_token_file: Option<PathBuf>,
+    /// Transitions per inserted batch.
+    pub insert_rows: usize,
+    /// Inserted batches awaiting acknowledgement at most.
+    pub max_in_flight: usize,
+    /// Batches buffered between the stepping thread and the network at most.
+    pub buffer_batches: usize,
+    /// Milliseconds between episode reports to the learner.
+    pub report_every_ms: u64,
+    /// Greedy actions instead of sampled ones (evaluation mode; still streams transitions).
+    pub greedy: bool,
+    /// Stop after this many environment steps (all copies together).
+    pub max_env_steps: Option<u64>,
+}
+
+impl Default for ActorConfig {
+    fn default() -> Self {
+        Self {
+            actor_id: 0,
+            envs: 16,
+            env_threads: 1,
+            env: "env2".into(),
+            seed: 1,
+            replay: vec!["http://127.0.0.1:50051".into()],
+            learner: "http://127.0.0.1:50061".into(),
+            auth_token_file: None,
+            insert_rows: 64,
+            max_in_flight: 2,
+            buffer_batches: 2,
+            report_every_ms: 1000,
+            greedy: false,
+            max_env_steps: None,
+        }
+    }
+}
+
+/// Errors that end an actor.
+#[derive(Debug, thiserror::Error)]
+pub enum ActorError {
+    /// Bad settings.
+    #[error("{0}")]
+    Config(String),
+    /// Unusable network settings (token, TLS files, URLs).
+    #[error(transparent)]
+    Net(#[from] buoy_net::NetError),
+    /// The replay client could not be set up.
+    #[error(transparent)]
+    ReplayClient(#[from] buoy_replay_client::ReplayClientError),
+    /// The environment refused something.
+    #[error("environment: {0}")]
+    Sim(#[from] buoy_sim::SimError),
+    /// The replay refused our data for good.
+    #[error("replay: {0}")]
+    Replay(String),
+    /// Inference failed.
+    #[error("policy: {0}")]
+    Policy(String),
+}
+
+impl ActorError {
+    /// Whether the user's settings caused it.
+    pub fn is_usage(&self) -> bool {
+        match self {
+            Self::Config(_) => true,
+            Self::Net(n) => n.is_settings(),
+            Self::ReplayClient(e) => matches!(
+                e,
+                buoy_replay_client::ReplayClientError::Settings(_)
+                    | buoy_replay_client::ReplayClientError::NoEndpoints
+            ),
+            _ => false,
+        }
+    }
+}
+
+impl ActorConfig {
+    /// The training mode named by `env`.
+    pub fn mode(&self) -> Result<Mode, ActorError> {
+        match self.env.as_str() {
+            "env1" => Ok(Mode::Env1),
+            "env2" => Ok(Mode::Env2),
+            other => Err(ActorError::Config(format!(
+                "actor.env must be env1 or env2, got {other:?}"
+            ))),
+        }
+    }
+
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), ActorError> {
+        self.mode()?;
+        let bad = |m: &str| Err(ActorError::Config(m.into()));
+        if self.envs == 0 || self.env_threads == 0 {
+            return bad("actor.envs and actor.env_threads must be at least 1");
+        }
+        if self.insert_rows == 0 || self.max_in_flight == 0 || self.buffer_batches == 0 {
+            return bad("actor.insert_rows, max_in_flight and buffer_batches must be at least 1");
+        }
+        if self.report_every_ms == 0 {
+            return bad("actor.report_every_ms must be at least 1");
+        }
+        if self.replay.is_empty() {
+            return bad("actor.replay needs at least one endpoint");
+        }
+        Ok(())
+    }
+}
+
+/// What an actor did.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ActorSummary {
+    /// Environment steps taken (all copies).
+    pub env_steps: u64,
+    /// Transitions acknowledged by the replay.
+    pub inserted: u64,
+    /// Episodes finished.
+    pub episodes: u64,
+    /// Policy versions adopted.
+    pub policy_updates: u64,
+    /// Newest policy version used.
+    pub policy_version: u64,
+    /// Failed RPCs (inserts, policy watches, episode reports), each retried.
+    pub rpc_errors: u64,
+    /// Why it stopped.
+    pub stop_reason: String,
+}

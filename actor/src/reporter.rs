@@ -1,0 +1,78 @@
+//! The reporter: finished-episode statistics, step counts and adoption latencies sent to the
+//! learner every `report_every_ms` (kept for the next report when a report fails); the
+//! learner's answer says when training is over.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use buoy_proto::wire;
+
+use crate::follower::PolicyGrpc;
+use crate::{MAX_UNREPORTED_EPISODES, Shared};
+
+/// Sends finished-episode statistics and step counts to the learner every `every`.
+pub(crate) async fn report_episodes(
+    mut client: PolicyGrpc,
+    actor_id: u64,
+    shared: Arc<Shared>,
+    every: Duration,
+) {
+    let mut tick = tokio::time::interval(every);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tick.tick().await;
+        let last = shared.stop.load(Ordering::Relaxed);
+        let episodes = shared
+            .finished
+            .lock()
+            .map(|mut f| std::mem::take(&mut *f))
+            .unwrap_or_default();
+        let steps = shared.unreported_steps.swap(0, Ordering::Relaxed);
+        let latencies = shared
+            .latencies
+            .lock()
+            .map(|mut l| std::mem::take(&mut *l))
+            .unwrap_or_default();
+        let report = wire::EpisodeReport {
+            actor_id,
+            episodes: episodes.clone(),
+            env_steps: steps,
+            policy_version: shared.policy_version.load(Ordering::Relaxed),
+            adoption_latency_us: latencies.clone(),
+        };
+        match tokio::time::timeout(Duration::from_secs(5), client.report_episodes(report)).await {
+            Ok(Ok(ack)) => {
+                if ack.into_inner().stop {
+                    shared.learner_done.store(true, Ordering::Relaxed);
+                    shared.stop.store(true, Ordering::Relaxed);
+                }
+            }
+            failed => {
+                // Keep what was not delivered for the next report.
+                if let Ok(Err(s)) = &failed {
+                    tracing::debug!(status = %s, "episode report failed");
+                }
+                shared.rpc_errors.fetch_add(1, Ordering::Relaxed);
+                shared.unreported_steps.fetch_add(steps, Ordering::Relaxed);
+                if let Ok(mut l) = shared.latencies.lock() {
+                    let mut back = latencies;
+                    back.append(&mut l);
+                    let over = back.len().saturating_sub(MAX_UNREPORTED_EPISODES);
+                    back.drain(..over);
+                    *l = back;
+                }
+                if let Ok(mut f) = shared.finished.lock() {
+                    let mut back = episodes;
+                    back.append(&mut f);
+                    let over = back.len().saturating_sub(MAX_UNREPORTED_EPISODES);
+                    back.drain(..over);
+                    *f = back;
+                }
+            }
+        }
+        if last {
+            return;
+        }
+    }
+}

@@ -1,0 +1,165 @@
+//! The stepping thread: the actor's [`Agent`] on the simulator's [`EpisodeRunner`]. It acts
+//! at random until the learner has made an update, then samples from the newest policy (or
+//! picks its most likely action in evaluation mode); every transition goes to the adder's
+//! batch, every finished episode becomes statistics for the learner, and between steps the
+//! follower swaps in new weights.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+use buoy_model::runner::sample_categorical;
+use buoy_proto::{Transitions, wire};
+use buoy_sim::{Acting, Agent, EnvConfig, Episode, EpisodeRunner, NUM_ACTIONS, Transition, VecEnv};
+use rand_core::SeedableRng;
+use tokio::sync::{mpsc, watch};
+
+use crate::adder::hand_over;
+use crate::follower::Follower;
+use crate::{ActorConfig, ActorError, MAX_UNREPORTED_EPISODES, Shared};
+
+/// The actor as an agent: policy, exploration and adder.
+struct ActorAgent {
+    follower: Follower,
+    greedy: bool,
+    rng: rand_pcg::Pcg64,
+    batch: Transitions,
+    /// The policy version the current step acts with (recorded in the episode statistics).
+    version: u64,
+    env_cfg: Arc<EnvConfig>,
+    shared: Arc<Shared>,
+}
+
+impl Agent for ActorAgent {
+    type Error = ActorError;
+
+    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), ActorError> {
+        let n = acting.envs();
+        match (&self.follower.policy, self.follower.learning) {
+            (Some(p), true) => {
+                let logits = p
+                    .logits(acting.obs, n)
+                    .map_err(|e| ActorError::Policy(e.to_string()))?;
+                for row in logits.chunks_exact(NUM_ACTIONS) {
+                    actions.push(if self.greedy {
+                        buoy_model::runner::argmax(row)
+                    } else {
+                        sample_categorical(row, buoy_base::draw::uniform(&mut self.rng))
+                    });
+                }
+            }
+            _ => actions.extend((0..n).map(|_| {
+                let u = buoy_base::draw::uniform(&mut self.rng);
+                ((u * NUM_ACTIONS as f64) as u32).min(NUM_ACTIONS as u32 - 1)
+            })),
+        }
+        Ok(())
+    }
+
+    fn observe(&mut self, _env: usize, t: &Transition<'_>) -> Result<(), ActorError> {
+        self.batch.push(
+            t.obs,
+            t.action,
+            t.step.reward.total as f32,
+            t.next_obs,
+            t.step.terminated,
+            t.step.truncated,
+        );
+        Ok(())
+    }
+
+    fn episode_end(&mut self, _env: usize, ep: &Episode) -> Result<(), ActorError> {
+        let m = ep.metrics(&self.env_cfg);
+        let finite_or_zero = |x: f64| if x.is_finite() { x } else { 0.0 };
+        let stats = wire::EpisodeStats {
+            policy_version: self.version,
+            episode_return: ep.ret,
+            return_base: ep.parts[0],
+            return_bonus: ep.parts[1],
+            return_rope: ep.parts[2],
+            tracking_error: m.tracking_error,
+            settled_error: finite_or_zero(m.settled_error),
+            hit_rate: finite_or_zero(m.hit_rate),
+            steps: ep.errors.len() as u32,
+        };
+        if let Ok(mut f) = self.shared.finished.lock()
+            && f.len() < MAX_UNREPORTED_EPISODES
+        {
+            f.push(stats);
+        }
+        self.shared.episodes.fetch_add(1, Ordering::Relaxed);
+        Ok(())
+    }
+}
+
+/// The stepping loop (runs on its own thread) until a stop, the step budget, or the insert
+/// task ending; returns why it stopped.
+pub(crate) fn step_loop(
+    cfg: ActorConfig,
+    env_cfg: Arc<EnvConfig>,
+    mut weights: watch::Receiver<Option<Arc<wire::PolicyWeights>>>,
+    out: mpsc::Sender<Transitions>,
+    shared: Arc<Shared>,
+) -> Result<String, ActorError> {
+    buoy_model::flush_denormals_to_zero();
+    let envs = VecEnv::new(
+        env_cfg.clone(),
+        cfg.mode()?,
+        cfg.envs,
+        cfg.seed.wrapping_add(cfg.actor_id),
+        cfg.env_threads,
+    )?;
+    let n = envs.len() as u64;
+    let dim = env_cfg.policy_obs_dim();
+    let mut runner = EpisodeRunner::new(envs);
+    let new_batch = || {
+        let mut b = Transitions::with_obs_dim(dim);
+        b.actor_id = cfg.actor_id;
+        b
+    };
+    let mut agent = ActorAgent {
+        follower: Follower::default(),
+        greedy: cfg.greedy,
+        rng: rand_pcg::Pcg64::seed_from_u64(
+            cfg.seed ^ cfg.actor_id.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xAC70,
+        ),
+        batch: new_batch(),
+        version: 0,
+        env_cfg: env_cfg.clone(),
+        shared: shared.clone(),
+    };
+    let budget_spent = || {
+        cfg.max_env_steps
+            .is_some_and(|m| shared.env_steps.load(Ordering::Relaxed) >= m)
+    };
+    while !shared.stop.load(Ordering::Relaxed) {
+        if budget_spent() {
+            shared.stop.store(true, Ordering::Relaxed);
+            break;
+        }
+        agent
+            .follower
+            .adopt(&mut weights, dim, cfg.actor_id, &shared)?;
+        agent.version = shared.policy_version.load(Ordering::Relaxed);
+        runner.step(&mut agent)?;
+        shared.env_steps.fetch_add(n, Ordering::Relaxed);
+        shared.unreported_steps.fetch_add(n, Ordering::Relaxed);
+        if agent.batch.rows() >= cfg.insert_rows {
+            let mut full = std::mem::replace(&mut agent.batch, new_batch());
+            full.policy_version = agent.version;
+            if !hand_over(&out, full, &shared) {
+                return Ok("the insert task ended".into());
+            }
+        }
+    }
+    if agent.batch.rows() > 0 {
+        agent.batch.policy_version = shared.policy_version.load(Ordering::Relaxed);
+        let _ = out.try_send(agent.batch);
+    }
+    Ok(if shared.learner_done.load(Ordering::Relaxed) {
+        "the learner finished".into()
+    } else if budget_spent() {
+        "max_env_steps reached".into()
+    } else {
+        "shutdown requested".into()
+    })
+}
