@@ -1,4 +1,4 @@
-//! `buoy-actor`: an actor steps a [`VecEnv`] of Env1 or Env2 copies with the learner's newest
+//! `buoy-actor`: an actor steps a [`buoy_sim::VecEnv`] of Env1 or Env2 copies with the learner's newest
 //! policy and streams the transitions to a replay shard.
 //!
 //! ```text

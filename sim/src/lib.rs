@@ -25,6 +25,7 @@ pub mod metrics;
 pub mod particle;
 pub mod paths;
 pub mod reward;
+pub mod rollout;
 pub mod runner;
 pub mod vec_env;
 
