@@ -6,12 +6,14 @@
 //!   and flags of the compose file), supervised and stopped in order;
 //! - [`loadtest`]: `buoy loadtest`, that topology under full load, measured from outside.
 //!
-//! [`probe`] holds the one-shot `Status` and `Info` calls they (and `buoy status`) use.
+//! [`probe`] holds the one-shot `Status` and `Info` calls they (and `buoy status`) use;
+//! [`replay_bench`] measures a replay server from outside (`buoy bench replay`).
 
 pub mod embedded;
 pub mod loadtest;
 pub mod local;
 pub mod probe;
+pub mod replay_bench;
 
 use std::path::{Path, PathBuf};
 
@@ -65,6 +67,17 @@ pub enum ClusterError {
         /// What it said.
         status: tonic::Status,
     },
+    /// The benchmark sends observations of another size than the server stores.
+    #[error("the server stores obs_dim {server}, the bench sends {bench}")]
+    BenchObsDim {
+        /// The server's.
+        server: usize,
+        /// The benchmark's.
+        bench: usize,
+    },
+    /// A replay client call failed.
+    #[error(transparent)]
+    ReplayClient(#[from] buoy_replay_client::ReplayClientError),
     /// The network settings.
     #[error(transparent)]
     Net(#[from] buoy_net::NetError),

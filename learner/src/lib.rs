@@ -10,6 +10,7 @@
 //! - [`saved::SavedPolicy`]: a trained policy loaded from its checkpoint, ready to drive.
 
 pub mod adam;
+pub mod bench;
 pub mod checkpoint;
 pub mod eval;
 pub mod losses;

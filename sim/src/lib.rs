@@ -16,6 +16,7 @@
 //! kernel generic over the number of environments it advances in lock step ([`cable`]), so a
 //! `VecEnv` trajectory is bit-identical to the `Env` with the same seed.
 
+pub mod bench;
 pub mod cable;
 pub mod config;
 pub mod controllers;

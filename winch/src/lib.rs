@@ -6,6 +6,7 @@
 //!
 //! Entry points: [`collect::collect`], [`distill::distill`], [`collab::evaluate`].
 
+pub mod bench;
 pub mod collab;
 pub mod collect;
 pub mod config;
