@@ -1,8 +1,8 @@
 //! `buoy bench sim` (the work is `buoy_sim::bench`) and the `--seconds` check every bench
 //! shares.
 
-use crate::cli::BenchSimArgs;
 use crate::usage;
+use buoy::cli::BenchSimArgs;
 
 /// Refuses a `--seconds` outside (0, 600].
 pub(crate) fn check_seconds(seconds: f64) -> anyhow::Result<()> {

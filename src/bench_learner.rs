@@ -1,6 +1,6 @@
 //! `buoy bench learner`: thread counts set, then `buoy_learner::bench`, printed.
 
-use crate::cli::BenchLearnerArgs;
+use buoy::cli::BenchLearnerArgs;
 
 /// Runs `buoy bench learner`.
 pub fn learner(args: &BenchLearnerArgs) -> anyhow::Result<()> {

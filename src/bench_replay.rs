@@ -3,7 +3,7 @@
 use anyhow::Context;
 use buoy_cluster::replay_bench::{ReplayBenchOptions, run};
 
-use crate::cli::BenchReplayArgs;
+use buoy::cli::BenchReplayArgs;
 
 /// Runs `buoy bench replay`.
 pub fn replay(args: &BenchReplayArgs) -> anyhow::Result<()> {

@@ -1,6 +1,6 @@
 //! `buoy bench transformer`: thread counts set, then `buoy_winch::bench`, printed.
 
-use crate::cli::BenchTransformerArgs;
+use buoy::cli::BenchTransformerArgs;
 
 /// Runs `buoy bench transformer`.
 pub fn transformer(args: &BenchTransformerArgs) -> anyhow::Result<()> {

@@ -5,7 +5,7 @@ use std::time::Duration;
 use anyhow::Context;
 use buoy_cluster::local::{Local, LocalOptions, default_dir, supervise};
 
-use crate::cli::ClusterLocalArgs;
+use buoy::cli::ClusterLocalArgs;
 
 /// Runs `buoy cluster local` until the learner finishes or a signal arrives.
 pub fn run_local(args: &ClusterLocalArgs) -> anyhow::Result<()> {

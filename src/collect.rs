@@ -6,8 +6,8 @@ use std::io::IsTerminal;
 use buoy_learner::saved::SavedPolicy;
 use buoy_winch::collect::{collect, default_out};
 
-use crate::cli::CollectArgs;
 use crate::usage;
+use buoy::cli::CollectArgs;
 
 /// Runs `buoy collect`.
 pub fn run(args: &CollectArgs) -> anyhow::Result<()> {

@@ -6,8 +6,8 @@ use std::io::IsTerminal;
 use buoy_winch::Scores;
 use buoy_winch::distill::{default_out, distill, read_dataset};
 
-use crate::cli::DistillArgs;
 use crate::usage;
+use buoy::cli::DistillArgs;
 
 /// Runs `buoy distill`.
 pub fn run(args: &DistillArgs) -> anyhow::Result<()> {

@@ -5,8 +5,8 @@ use buoy_learner::eval::{EvalConfig, evaluate};
 use buoy_learner::saved::SavedPolicy;
 use buoy_winch::collab;
 
-use crate::cli::EvalArgs;
 use crate::usage;
+use buoy::cli::EvalArgs;
 
 /// Runs `buoy eval`.
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {

@@ -3,7 +3,7 @@
 use anyhow::Context;
 use buoy_experiment::{Budget, PaperOptions};
 
-use crate::cli::{BudgetArg, ExperimentArgs};
+use buoy::cli::{BudgetArg, ExperimentArgs};
 
 /// Runs `buoy experiment paper`.
 pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {

@@ -9,9 +9,9 @@ use buoy_learner::LearnerRun;
 use buoy_net::channel::ChannelOptions;
 use buoy_net::stop::os_signal;
 
-use crate::cli::{ActorArgs, LearnerArgs};
 use crate::replay::read_token;
 use crate::usage;
+use buoy::cli::{ActorArgs, LearnerArgs};
 use buoy_config::Config;
 
 /// Prints a result line; a closed stdout (the reader only wanted the ready line) is not an

@@ -3,8 +3,8 @@
 use anyhow::Context;
 use buoy_cluster::loadtest::{LoadtestOptions, run as loadtest};
 
-use crate::cli::LoadtestArgs;
 use crate::usage;
+use buoy::cli::LoadtestArgs;
 
 /// Runs `buoy loadtest`.
 pub fn run(args: &LoadtestArgs) -> anyhow::Result<()> {

@@ -7,11 +7,8 @@ mod bench;
 mod bench_learner;
 mod bench_replay;
 mod bench_transformer;
-mod cli;
 mod cluster;
 mod collect;
-#[cfg(test)]
-mod deploy_check;
 mod distill;
 mod eval;
 mod experiment;
@@ -26,7 +23,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
-use crate::cli::{BenchCommand, Cli, ClusterCommand, Command, ExperimentCommand, SimCommand};
+use buoy::cli::{BenchCommand, Cli, ClusterCommand, Command, ExperimentCommand, SimCommand};
 
 /// An error caused by what the user asked for (flags, config, input files): exit code 64.
 #[derive(Debug)]

@@ -7,8 +7,8 @@ use buoy_replay::server::{ServerOptions, TlsFiles, serve};
 use buoy_replay::service::{ReplayService, ServiceConfig};
 use buoy_replay::{ReplayTable, SamplerConfig};
 
-use crate::cli::{ReplayArgs, SamplerArg};
 use crate::usage;
+use buoy::cli::{ReplayArgs, SamplerArg};
 use buoy_config::Config;
 
 /// Reads a token file: its first line, trimmed; empty is an error.

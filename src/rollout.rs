@@ -9,8 +9,8 @@ use buoy_config::Config;
 use buoy_sim::controllers::{ControllerKind, MpcController};
 use buoy_sim::rollout::{CSV_HEADER, Driver, RolloutError, read_actions, rollout};
 
-use crate::cli::RolloutArgs;
 use crate::usage;
+use buoy::cli::RolloutArgs;
 
 /// Runs `buoy sim rollout`.
 pub fn run(args: &RolloutArgs) -> anyhow::Result<()> {

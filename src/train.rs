@@ -7,8 +7,8 @@ use std::time::Instant;
 
 use anyhow::Context;
 
-use crate::cli::TrainArgs;
 use crate::usage;
+use buoy::cli::TrainArgs;
 use buoy_config::Config;
 
 fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {

@@ -1,4 +1,4 @@
-//! The deployment files against the binary: every `buoy` command line in the compose file and
+//! The deployment files against the command line: every `buoy` command line in the compose file and
 //! the Kubernetes manifests is accepted by this CLI, the files they reference exist, Prometheus
 //! scrapes the metrics ports the processes open, and every Kubernetes Pod template meets the
 //! Pod Security "restricted" profile. (The schemas themselves are checked in CI with
@@ -14,7 +14,7 @@ use clap::Parser;
 use serde::Deserialize;
 use serde_yaml::Value;
 
-use crate::cli::Cli;
+use buoy::cli::Cli;
 
 fn deploy() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy")
