@@ -9,9 +9,9 @@ use buoy_cluster::probe::{learner_status, replay_info};
 use buoy_proto::wire;
 use tonic::transport::Channel;
 
-use crate::replay::read_token;
 use crate::usage;
 use buoy::cli::{HealthArgs, StatusArgs};
+use buoy_cluster::roles::read_token;
 
 fn current_thread() -> anyhow::Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_current_thread()

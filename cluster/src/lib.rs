@@ -6,7 +6,7 @@
 //!   and flags of the compose file), supervised and stopped in order;
 //! - [`loadtest`]: `buoy loadtest`, that topology under full load, measured from outside.
 //!
-//! [`probe`] holds the one-shot `Status` and `Info` calls they (and `buoy status`) use;
+//! [`roles`] runs one role (replay, learner, actor) as a process; [`probe`] holds the one-shot `Status` and `Info` calls they (and `buoy status`) use;
 //! [`replay_bench`] measures a replay server from outside (`buoy bench replay`).
 
 pub mod embedded;
@@ -14,6 +14,7 @@ pub mod loadtest;
 pub mod local;
 pub mod probe;
 pub mod replay_bench;
+pub mod roles;
 
 use std::path::{Path, PathBuf};
 
@@ -87,6 +88,9 @@ pub enum ClusterError {
     /// The in-process replay server.
     #[error(transparent)]
     Replay(#[from] buoy_replay::ReplayError),
+    /// The in-process actor.
+    #[error(transparent)]
+    Actor(#[from] buoy_actor::ActorError),
     /// A checkpoint to resume from.
     #[error(transparent)]
     Checkpoint(#[from] buoy_learner::checkpoint::CheckpointError),
@@ -109,6 +113,7 @@ impl ClusterError {
             Self::Net(n) => n.is_settings(),
             Self::Replay(buoy_replay::ReplayError::Config(_)) => true,
             Self::Learner(l) => l.is_usage(),
+            Self::Actor(a) => a.is_usage(),
             _ => false,
         }
     }
