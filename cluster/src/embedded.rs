@@ -151,6 +151,8 @@ pub async fn train(
     resume: Option<PathBuf>,
     started: Instant,
 ) -> Result<serde_json::Value, ClusterError> {
+    // The handlers are installed now: a signal during start-up stops the run cleanly too.
+    let signal = buoy_net::stop::os_signal();
     // The budget is split between the actors, so the run takes the steps it was given (the
     // replay's rate limiter lets actors run ahead of the learner by `ratio_slack` transitions).
     let done = match &resume {
@@ -227,7 +229,7 @@ pub async fn train(
     let mut learner = learner;
     let summary = tokio::select! {
         r = &mut learner => r,
-        _ = buoy_net::stop::os_signal() => {
+        _ = signal => {
             eprintln!();
             tracing::info!("stopping: checkpointing the learner");
             learner_stop.trigger();

@@ -135,6 +135,7 @@ pub fn replay(
         },
     );
     runtime("buoy-replay", r.worker_threads)?.block_on(async move {
+        let stop = os_signal();
         let (listener, metrics) = bind_both(r.listen, r.metrics_listen).await?;
         ready(ready_line(&listener, metrics.as_ref()));
         let opts = ServerOptions {
@@ -143,7 +144,7 @@ pub fn replay(
             checkpoint_every: r.checkpoint_every(),
             metrics,
         };
-        Ok(serve(svc, listener, opts, os_signal()).await?)
+        Ok(serve(svc, listener, opts, stop).await?)
     })
 }
 
@@ -213,9 +214,10 @@ pub fn learner(
     };
     let l = &cfg.learner;
     runtime("buoy-learner", 2)?.block_on(async move {
+        let stop = os_signal();
         let (listener, metrics) = bind_both(l.listen, l.metrics_listen).await?;
         ready(ready_line(&listener, metrics.as_ref()));
-        Ok(buoy_learner::run(run, listener, metrics, os_signal()).await?)
+        Ok(buoy_learner::run(run, listener, metrics, stop).await?)
     })
 }
 
@@ -239,7 +241,8 @@ pub fn actor(
     };
     let (a, env) = (cfg.actor.clone(), Arc::new(cfg.env.clone()));
     runtime("buoy-actor", 2)?.block_on(async move {
+        let stop = os_signal();
         ready(json!({ "actor_id": a.actor_id, "replay": a.replay, "learner": a.learner }));
-        Ok(buoy_actor::run(a, env, net, os_signal()).await?)
+        Ok(buoy_actor::run(a, env, net, stop).await?)
     })
 }

@@ -97,6 +97,24 @@ pub struct EvalReport {
 }
 
 impl EvalReport {
+    /// The report as `buoy eval` prints it (`episodes` seeded episodes per mode).
+    pub fn text(&self, episodes: usize) -> String {
+        format!(
+            "path1             tracking error {:.4}  settled {:.4}\n\
+             path2             tracking error {:.4}  settled {:.4}\n\
+             env1 ({episodes} seeds)   settled error {:.4}  hit rate {:.3}\n\
+             env2 ({episodes} seeds)   settled error {:.4}  hit rate {:.3}",
+            self.path1_error,
+            self.path1.settled_error,
+            self.path2_error,
+            self.path2.settled_error,
+            self.env1_settled_error,
+            self.env1.hit_rate,
+            self.env2_settled_error,
+            self.env2_hit_rate
+        )
+    }
+
     /// The larger of the two path errors (what "reaches the target" is judged on).
     pub fn worst_path_error(&self) -> f64 {
         self.path1_error.max(self.path2_error)

@@ -57,6 +57,7 @@ impl Stop {
     pub fn on_os_signal() -> Self {
         let stop = Self::new();
         let s = stop.clone();
+        let (installed_tx, installed) = std::sync::mpsc::channel();
         let started = std::thread::Builder::new()
             .name("buoy-signals".into())
             .spawn(move || {
@@ -66,37 +67,59 @@ impl Stop {
                 else {
                     return;
                 };
-                rt.block_on(os_signal());
+                rt.block_on(async move {
+                    let signal = os_signal();
+                    let _ = installed_tx.send(());
+                    signal.await;
+                });
                 s.trigger();
             });
-        if let Err(e) = started {
-            tracing::warn!(error = %e, "cannot watch for SIGINT/SIGTERM");
+        match started {
+            // Return once the handlers are in place, so no early signal is lost.
+            Ok(_) => {
+                let _ = installed.recv_timeout(std::time::Duration::from_secs(5));
+            }
+            Err(e) => tracing::warn!(error = %e, "cannot watch for SIGINT/SIGTERM"),
         }
         stop
     }
 }
 
-/// Resolves when the process gets SIGINT or SIGTERM (inside a tokio runtime).
-pub async fn os_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
+/// A future that resolves when the process gets SIGINT or SIGTERM. The handlers are installed
+/// when this is called (inside a tokio runtime), not when the future is first polled, so a
+/// signal that arrives between the call and the first poll is not lost (nor does it kill the
+/// process with the default action).
+pub fn os_signal() -> impl Future<Output = ()> + Send + 'static {
     #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
-        }
+    let (int, term) = {
+        use tokio::signal::unix::{SignalKind, signal};
+        (
+            signal(SignalKind::interrupt()).ok(),
+            signal(SignalKind::terminate()).ok(),
+        )
     };
     #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        _ = ctrl_c => {},
-        _ = term => {},
+    let (int, term) = (None::<()>, None::<()>);
+    async move {
+        #[cfg(unix)]
+        async fn next(s: Option<tokio::signal::unix::Signal>) {
+            match s {
+                Some(mut s) => {
+                    s.recv().await;
+                }
+                None => std::future::pending::<()>().await,
+            }
+        }
+        #[cfg(not(unix))]
+        async fn next(_: Option<()>) {
+            let _ = tokio::signal::ctrl_c().await;
+        }
+        tokio::select! {
+            _ = next(int) => {},
+            _ = next(term) => {},
+        }
+        tracing::info!("shutdown requested");
     }
-    tracing::info!("shutdown requested");
 }
 
 #[cfg(test)]

@@ -3,7 +3,7 @@
 //! prediction is scored per path against the lengths the simulation then produces, beside
 //! persistence (pay out what is out now) and linear extrapolation; it drives nothing yet.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use buoy_dataset::{L_DIM, TOKEN_DIM};
@@ -234,4 +234,74 @@ pub fn draw_loss(curve: &[(usize, f64, f64)], path: &Path) -> Result<(), WinchEr
             Series::new("validation", pts(1)),
         ],
     )?)
+}
+
+/// A collaborative run of both paths with a distilled model (what `buoy eval --winch` adds).
+#[derive(Clone, Debug, Serialize)]
+pub struct CollabRun {
+    /// The winch model file.
+    pub winch_model: PathBuf,
+    /// Where the figures are.
+    pub plots: PathBuf,
+    /// Per path.
+    pub paths: Vec<CollabPath>,
+}
+
+impl std::fmt::Display for CollabRun {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "winch model       {}", self.winch_model.display())?;
+        for p in &self.paths {
+            writeln!(
+                f,
+                "{:<6} collaborative: tracking error {:.4}; winch |error| mean / max",
+                p.path, p.tracking_error
+            )?;
+            for (name, e) in [
+                ("transformer", &p.winch),
+                ("persistence", &p.persistence),
+                ("linear", &p.linear),
+            ] {
+                writeln!(
+                    f,
+                    "  {name:<12} L_AB {:.2e} / {:.2e}   L_BC(A) {:.2e} / {:.2e}   L_BC(L) {:.2e} / {:.2e}",
+                    e.l_ab.mean,
+                    e.l_ab.max,
+                    e.l_bc_h.mean,
+                    e.l_bc_h.max,
+                    e.l_bc_v.mean,
+                    e.l_bc_v.max
+                )?;
+            }
+        }
+        write!(f, "figures           {}", self.plots.display())
+    }
+}
+
+/// Loads the winch model of `winch_dir` (a `buoy distill` folder or a model file), drives both
+/// paths with it and `runner`, and draws the figures into `plots` (default
+/// `<winch_dir>/plots`), the distillation's loss curve (Fig. 14) among them when its report is
+/// there.
+pub fn run(
+    runner: &PolicyRunner,
+    env_cfg: &Arc<EnvConfig>,
+    winch_dir: &Path,
+    plots: Option<PathBuf>,
+) -> Result<CollabRun, WinchError> {
+    let (mut winch, winch_model) = crate::load_model(winch_dir)?;
+    let plots = plots.unwrap_or_else(|| winch_dir.join("plots"));
+    std::fs::create_dir_all(&plots).map_err(crate::io(&plots))?;
+    let paths = evaluate(runner, &mut winch, env_cfg, Some(&plots))?;
+    if let Ok(text) = std::fs::read_to_string(winch_dir.join("report.json"))
+        && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
+        && let Some(curve) = v
+            .get("curve")
+            .and_then(|c| serde_json::from_value::<Vec<(usize, f64, f64)>>(c.clone()).ok())
+    {
+        draw_loss(&curve, &plots.join("loss.png"))?;
+    }
+    Ok(CollabRun {
+        winch_model,
+        plots,
+        paths,
+    })
 }

@@ -109,6 +109,15 @@ pub enum WinchError {
     /// A prediction asked for with no history.
     #[error("empty history")]
     EmptyHistory,
+    /// A winch model file that cannot be read or used.
+    #[error("winch model {}: {source}", path.display())]
+    ModelFile {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: Box<WinchError>,
+    },
     /// A file or folder that cannot be read or written.
     #[error("{}: {source}", path.display())]
     Io {
@@ -140,6 +149,7 @@ impl WinchError {
                 | Self::Inconsistent(_)
                 | Self::NoTrainingData
                 | Self::NoTrainingFiles { .. }
+                | Self::ModelFile { .. }
         )
     }
 }
@@ -159,6 +169,12 @@ pub fn load_model(dir: &Path) -> Result<(WinchModel, PathBuf), WinchError> {
     } else {
         dir.to_path_buf()
     };
-    let bytes = std::fs::read(&file).map_err(io(&file))?;
-    Ok((WinchModel::from_bytes(&bytes)?, file))
+    let model = std::fs::read(&file)
+        .map_err(io(&file))
+        .and_then(|bytes| WinchModel::from_bytes(&bytes))
+        .map_err(|e| WinchError::ModelFile {
+            path: file.clone(),
+            source: Box::new(e),
+        })?;
+    Ok((model, file))
 }
