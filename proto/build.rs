@@ -12,6 +12,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         out.join("buoy_v1_descriptor.bin"),
         prost::Message::encode_to_vec(&fds),
     )?;
-    tonic_prost_build::configure().bytes(".").compile_fds(fds)?;
+    // The status messages operators read (`buoy status`) serialise to JSON as they are.
+    let mut cfg = tonic_prost_build::configure().bytes(".");
+    for m in [
+        "LearnerStatus",
+        "ActorView",
+        "InfoResponse",
+        "RateLimiterInfo",
+    ] {
+        cfg = cfg.type_attribute(format!("buoy.v1.{m}"), "#[derive(serde::Serialize)]");
+    }
+    cfg.compile_fds(fds)?;
     Ok(())
 }

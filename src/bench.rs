@@ -25,23 +25,6 @@ pub fn sim(args: &BenchSimArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(&out)?);
         return Ok(());
     }
-    println!(
-        "simulator ({}, {} cable nodes × {} substeps):",
-        out.env, out.cable_nodes, out.substeps
-    );
-    println!(
-        "  one env:           {:>12.0} steps/s (median of {})",
-        out.steps_per_s_single, out.reps
-    );
-    println!(
-        "  VecEnv n={} t={}: {:>12.0} steps/s",
-        out.envs, out.threads, out.steps_per_s_vec
-    );
-    if out.threads > 1 {
-        println!(
-            "  VecEnv n={} t=1: {:>12.0} steps/s (scaling {:.2}×)",
-            out.envs, out.steps_per_s_vec_1thread, out.vec_thread_scaling
-        );
-    }
+    println!("{out}");
     Ok(())
 }

@@ -21,23 +21,6 @@ pub fn replay(args: &BenchReplayArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(&out)?);
         return Ok(());
     }
-    println!(
-        "replay server {} ({} clients, batch {}, obs_dim {}):",
-        out.target, out.clients, out.batch, out.obs_dim
-    );
-    println!(
-        "  insert {:>12.0} items/s   round trip p50 {:.3} ms  p99 {:.3} ms",
-        out.insert_items_per_s, out.insert_p50_ms, out.insert_p99_ms
-    );
-    println!(
-        "  sample {:>12.0} items/s   round trip p50 {:.3} ms  p99 {:.3} ms",
-        out.sample_items_per_s, out.sample_p50_ms, out.sample_p99_ms
-    );
-    if let Some(b) = out.rss_bytes_per_item {
-        println!(
-            "  server memory {b:.0} bytes per item stored ({} items; raw {} bytes)",
-            out.items_stored, out.raw_bytes_per_item
-        );
-    }
+    println!("{out}");
     Ok(())
 }

@@ -41,13 +41,7 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
-        for (name, s) in &report.sources {
-            println!(
-                "{name:>5}  {:>4} episodes  {:>6} rows  tracking error {:.4}",
-                s.episodes, s.rows, s.tracking_error
-            );
-        }
-        println!("written to {}", out.display());
+        println!("{report}");
     }
     Ok(())
 }

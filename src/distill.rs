@@ -3,7 +3,6 @@
 
 use std::io::IsTerminal;
 
-use buoy_winch::Scores;
 use buoy_winch::distill::{default_out, distill, read_dataset};
 
 use crate::usage;
@@ -46,30 +45,6 @@ pub fn run(args: &DistillArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(&report)?);
         return Ok(());
     }
-    let row = |name: &str, s: &Scores| {
-        println!(
-            "{name:<10} raw MSE {:.3e} (persistence {:.3e}, linear {:.3e})   std. Δl MSE {:.4} (persistence {:.4}, linear {:.4})",
-            s.raw_mse,
-            s.persistence_raw_mse,
-            s.linear_raw_mse,
-            s.dl_mse,
-            s.persistence_dl_mse,
-            s.linear_dl_mse
-        );
-    };
-    row("train", &report.train);
-    row("validation", &report.val);
-    let mut names: Vec<_> = report.heldout.keys().cloned().collect();
-    names.sort();
-    for n in names {
-        row(&n, &report.heldout[&n]);
-    }
-    println!(
-        "best epoch {} of {}, {:.0} windows/s, model {}",
-        report.best_epoch,
-        report.epochs,
-        report.windows_per_s,
-        report.model_path.display()
-    );
+    println!("{report}");
     Ok(())
 }

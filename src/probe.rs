@@ -6,7 +6,6 @@ use std::time::Duration;
 
 use anyhow::Context;
 use buoy_cluster::probe::{learner_status, replay_info};
-use buoy_proto::wire;
 use tonic::transport::Channel;
 
 use crate::usage;
@@ -52,55 +51,6 @@ pub fn health(args: &HealthArgs) -> anyhow::Result<()> {
     }
 }
 
-fn learner_json(s: &wire::LearnerStatus) -> serde_json::Value {
-    serde_json::json!({
-        "updates": s.updates,
-        "policy_version": s.policy_version,
-        "env_steps": s.env_steps,
-        "episodes": s.episodes,
-        "alpha": s.alpha,
-        "last_path1_error": s.last_path1_error,
-        "last_path2_error": s.last_path2_error,
-        "finished": s.finished,
-        "adoptions": s.adoptions,
-        "adoption_latency_p50_ms": s.adoption_latency_p50_ms,
-        "adoption_latency_p99_ms": s.adoption_latency_p99_ms,
-        "actors": s.actors.iter().map(|a| serde_json::json!({
-            "actor_id": a.actor_id,
-            "policy_version": a.policy_version,
-            "env_steps": a.env_steps,
-            "episodes": a.episodes,
-            "last_report_ms_ago": a.last_report_ms_ago,
-        })).collect::<Vec<_>>(),
-    })
-}
-
-fn replay_json(i: &wire::InfoResponse) -> serde_json::Value {
-    let rl = i.rate_limiter.unwrap_or_default();
-    serde_json::json!({
-        "size": i.size,
-        "capacity": i.capacity,
-        "obs_dim": i.obs_dim,
-        "sampler": i.sampler,
-        "inserted_total": i.inserted_total,
-        "sampled_total": i.sampled_total,
-        "removed_total": i.removed_total,
-        "rejected_batches": i.rejected_batches,
-        "next_key": i.next_key,
-        "rate_limiter": {
-            "samples_per_insert": rl.samples_per_insert,
-            "min_size": rl.min_size,
-            "error_buffer": rl.error_buffer,
-            "can_insert": rl.can_insert,
-            "can_sample": rl.can_sample,
-            "insert_waits": rl.insert_waits,
-            "sample_waits": rl.sample_waits,
-            "timeouts": rl.timeouts,
-            "diff": rl.diff,
-        },
-    })
-}
-
 /// Runs `buoy status`: a learner's `Status` or a replay shard's `Info` as one JSON line.
 pub fn status(args: &StatusArgs) -> anyhow::Result<()> {
     let token = args
@@ -112,9 +62,11 @@ pub fn status(args: &StatusArgs) -> anyhow::Result<()> {
     let line = current_thread()?.block_on(async {
         anyhow::Ok(match (&args.learner, &args.replay) {
             (Some(url), None) => {
-                learner_json(&learner_status(url, token.as_deref(), timeout).await?)
+                serde_json::to_value(learner_status(url, token.as_deref(), timeout).await?)?
             }
-            (None, Some(url)) => replay_json(&replay_info(url, token.as_deref(), timeout).await?),
+            (None, Some(url)) => {
+                serde_json::to_value(replay_info(url, token.as_deref(), timeout).await?)?
+            }
             _ => return Err(usage("give exactly one of --learner URL and --replay URL")),
         })
     })?;

@@ -82,28 +82,6 @@ pub fn run(args: &RolloutArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(&summary)?);
         return Ok(());
     }
-    let first = summary
-        .steps_to_first_hit
-        .map_or("never".to_string(), |t| format!("step {t}"));
-    println!(
-        "{} with {} (seed {}, μ = {}), {} steps:",
-        summary.env, summary.controller, summary.seed, summary.mu, summary.steps
-    );
-    println!(
-        "  tracking error {:.5}   steady {:.5}   settled {:.5}",
-        summary.tracking_error, summary.steady_error, summary.settled_error
-    );
-    println!(
-        "  hit rate {:.1} %   first hit {first}",
-        100.0 * summary.hit_rate
-    );
-    println!(
-        "  return {:.3} (base {:.3}, bonus {:.3}, rope {:.3})",
-        summary.return_total, summary.return_base, summary.return_bonus, summary.return_rope
-    );
-    println!(
-        "  mean cable lengths: L_AB {:.4}  L_BC(A) {:.4}  L_BC(L) {:.4}  |R_BC| {:.4}",
-        summary.mean_l_ab, summary.mean_l_bc_a, summary.mean_l_bc_l, summary.mean_r_bc_len
-    );
+    println!("{summary}");
     Ok(())
 }

@@ -107,47 +107,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     if args.json {
         println!("{summary}");
     } else {
-        print_summary(&summary);
+        println!("{}", buoy_cluster::embedded::summary_text(&summary));
     }
     Ok(())
-}
-
-fn print_summary(s: &serde_json::Value) {
-    let f = |k: &str| {
-        s.get(k)
-            .and_then(|v| v.as_f64())
-            .map_or("-".into(), |v| format!("{v:.4}"))
-    };
-    let n = |k: &str| {
-        s.get(k)
-            .and_then(|v| v.as_u64())
-            .map_or("-".into(), |v| v.to_string())
-    };
-    println!("run folder        {}", s["run_dir"].as_str().unwrap_or(""));
-    println!(
-        "stopped because   {}",
-        s["stop_reason"].as_str().unwrap_or("")
-    );
-    println!(
-        "best policy       path1 {}  path2 {}  env1 settled {}  env2 settled {}  env2 hit rate {}",
-        f("path1_error"),
-        f("path2_error"),
-        f("env1_settled_error"),
-        f("env2_settled_error"),
-        f("env2_hit_rate")
-    );
-    println!(
-        "time to target    {} s ({} env steps, {} updates) for both path errors <= {}",
-        f("time_to_target_s"),
-        n("steps_to_target"),
-        n("updates_to_target"),
-        f("target_error")
-    );
-    println!(
-        "totals            {} env steps, {} updates, {} s, policy version {}",
-        n("env_steps"),
-        n("updates"),
-        f("wall_s"),
-        n("policy_version")
-    );
 }

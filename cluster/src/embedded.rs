@@ -263,3 +263,39 @@ pub async fn train(
     })??;
     Ok(summary_json(&cfg, &run_dir, &summary, &actor_json))
 }
+
+/// `summary.json` as `buoy train` prints it.
+pub fn summary_text(s: &serde_json::Value) -> String {
+    let f = |k: &str| {
+        s.get(k)
+            .and_then(|v| v.as_f64())
+            .map_or("-".into(), |v| format!("{v:.4}"))
+    };
+    let n = |k: &str| {
+        s.get(k)
+            .and_then(|v| v.as_u64())
+            .map_or("-".into(), |v| v.to_string())
+    };
+    let text = |k: &str| s[k].as_str().unwrap_or("").to_string();
+    format!(
+        "run folder        {}\nstopped because   {}\n\
+         best policy       path1 {}  path2 {}  env1 settled {}  env2 settled {}  env2 hit rate {}\n\
+         time to target    {} s ({} env steps, {} updates) for both path errors <= {}\n\
+         totals            {} env steps, {} updates, {} s, policy version {}",
+        text("run_dir"),
+        text("stop_reason"),
+        f("path1_error"),
+        f("path2_error"),
+        f("env1_settled_error"),
+        f("env2_settled_error"),
+        f("env2_hit_rate"),
+        f("time_to_target_s"),
+        n("steps_to_target"),
+        n("updates_to_target"),
+        f("target_error"),
+        n("env_steps"),
+        n("updates"),
+        f("wall_s"),
+        n("policy_version")
+    )
+}

@@ -63,6 +63,48 @@ pub struct LoadtestReport {
     pub memory: BTreeMap<String, ProcessMemory>,
 }
 
+impl std::fmt::Display for LoadtestReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let r = self;
+        writeln!(
+            f,
+            "{} actors, {} replay shard(s), {:.1} s under full load:",
+            r.actors, r.replay_shards, r.seconds
+        )?;
+        writeln!(
+            f,
+            "  into replay   {:>10.0} transitions/s   ({} of {} items held at the end)",
+            r.transitions_in_per_s, r.replay_items_at_end, r.replay_capacity
+        )?;
+        writeln!(f, "  out of replay {:>10.0} samples/s", r.samples_out_per_s)?;
+        writeln!(
+            f,
+            "  learner       {:>10.1} updates/s, {} versions published",
+            r.learner_updates_per_s, r.policy_versions
+        )?;
+        writeln!(
+            f,
+            "  weights       publish → adoption p50 {:.2} ms, p99 {:.2} ms ({} adoptions)",
+            r.adoption_latency_p50_ms, r.adoption_latency_p99_ms, r.adoptions
+        )?;
+        write!(
+            f,
+            "  errors        {} rejected batches, {} actor RPC errors",
+            r.replay_rejected_batches, r.actor_rpc_errors
+        )?;
+        for (name, m) in &r.memory {
+            let mib = |b: u64| (b as f64 / 1048576.0 * 10.0).round() / 10.0;
+            let quarters: Vec<f64> = m.rss_bytes_at_quarters.iter().map(|&b| mib(b)).collect();
+            write!(
+                f,
+                "\n  {name:<12} peak RSS {:>7.1} MiB; RSS at quarters {quarters:?} MiB",
+                m.peak_rss_bytes as f64 / 1048576.0
+            )?;
+        }
+        Ok(())
+    }
+}
+
 /// What to start and for how long.
 #[derive(Clone, Debug)]
 pub struct LoadtestOptions {

@@ -81,6 +81,34 @@ pub struct ReplayBench {
     pub rss_ratio_to_raw: Option<f64>,
 }
 
+impl std::fmt::Display for ReplayBench {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "replay server {} ({} clients, batch {}, obs_dim {}):",
+            self.target, self.clients, self.batch, self.obs_dim
+        )?;
+        writeln!(
+            f,
+            "  insert {:>12.0} items/s   round trip p50 {:.3} ms  p99 {:.3} ms",
+            self.insert_items_per_s, self.insert_p50_ms, self.insert_p99_ms
+        )?;
+        write!(
+            f,
+            "  sample {:>12.0} items/s   round trip p50 {:.3} ms  p99 {:.3} ms",
+            self.sample_items_per_s, self.sample_p50_ms, self.sample_p99_ms
+        )?;
+        if let Some(b) = self.rss_bytes_per_item {
+            write!(
+                f,
+                "\n  server memory {b:.0} bytes per item stored ({} items; raw {} bytes)",
+                self.items_stored, self.raw_bytes_per_item
+            )?;
+        }
+        Ok(())
+    }
+}
+
 /// The server child, killed on drop.
 struct ServerProcess {
     child: Child,

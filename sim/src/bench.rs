@@ -42,6 +42,34 @@ pub struct SimBench {
     pub substeps: u32,
 }
 
+impl std::fmt::Display for SimBench {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "simulator ({}, {} cable nodes × {} substeps):",
+            self.env, self.cable_nodes, self.substeps
+        )?;
+        writeln!(
+            f,
+            "  one env:           {:>12.0} steps/s (median of {})",
+            self.steps_per_s_single, self.reps
+        )?;
+        write!(
+            f,
+            "  VecEnv n={} t={}: {:>12.0} steps/s",
+            self.envs, self.threads, self.steps_per_s_vec
+        )?;
+        if self.threads > 1 {
+            write!(
+                f,
+                "\n  VecEnv n={} t=1: {:>12.0} steps/s (scaling {:.2}×)",
+                self.envs, self.steps_per_s_vec_1thread, self.vec_thread_scaling
+            )?;
+        }
+        Ok(())
+    }
+}
+
 /// A fixed, cheap pseudo-random action stream (xorshift), so the timed loop draws nothing
 /// expensive and both figures step the same kind of trajectories.
 struct Actions(u64);

@@ -120,6 +120,39 @@ pub struct RolloutSummary {
     pub wall_ms: f64,
 }
 
+impl std::fmt::Display for RolloutSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let first = self
+            .steps_to_first_hit
+            .map_or("never".to_string(), |t| format!("step {t}"));
+        writeln!(
+            f,
+            "{} with {} (seed {}, μ = {}), {} steps:",
+            self.env, self.controller, self.seed, self.mu, self.steps
+        )?;
+        writeln!(
+            f,
+            "  tracking error {:.5}   steady {:.5}   settled {:.5}",
+            self.tracking_error, self.steady_error, self.settled_error
+        )?;
+        writeln!(
+            f,
+            "  hit rate {:.1} %   first hit {first}",
+            100.0 * self.hit_rate
+        )?;
+        writeln!(
+            f,
+            "  return {:.3} (base {:.3}, bonus {:.3}, rope {:.3})",
+            self.return_total, self.return_base, self.return_bonus, self.return_rope
+        )?;
+        write!(
+            f,
+            "  mean cable lengths: L_AB {:.4}  L_BC(A) {:.4}  L_BC(L) {:.4}  |R_BC| {:.4}",
+            self.mean_l_ab, self.mean_l_bc_a, self.mean_l_bc_l, self.mean_r_bc_len
+        )
+    }
+}
+
 /// The CSV header of a trajectory (`buoy sim rollout --csv`).
 pub const CSV_HEADER: &str = "step,action,obs_0,obs_1,obs_2,obs_3,obs_4,obs_5,obs_6,obs_7,obs_8,obs_9,obs_10,\
 l_ab,l_bc_a,l_bc_l,r_bc_len,r_base,r_bonus,r_rope,reward,buoy_x,buoy_y,buoy_vx,buoy_vy,\

@@ -111,6 +111,19 @@ pub struct CollectReport {
     pub sources: std::collections::BTreeMap<String, Source>,
 }
 
+impl std::fmt::Display for CollectReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for (name, s) in &self.sources {
+            writeln!(
+                f,
+                "{name:>5}  {:>4} episodes  {:>6} rows  tracking error {:.4}",
+                s.episodes, s.rows, s.tracking_error
+            )?;
+        }
+        write!(f, "written to {}", self.out)
+    }
+}
+
 /// The default output folder: `dataset/` in a run folder, else `./dataset`.
 pub fn default_out(checkpoint: &Path) -> PathBuf {
     if checkpoint.join("checkpoints").is_dir() {

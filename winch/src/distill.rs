@@ -54,6 +54,38 @@ pub struct DistillReport {
     pub model_path: PathBuf,
 }
 
+impl std::fmt::Display for DistillReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut row = |name: &str, s: &Scores| {
+            writeln!(
+                f,
+                "{name:<10} raw MSE {:.3e} (persistence {:.3e}, linear {:.3e})   std. Δl MSE {:.4} (persistence {:.4}, linear {:.4})",
+                s.raw_mse,
+                s.persistence_raw_mse,
+                s.linear_raw_mse,
+                s.dl_mse,
+                s.persistence_dl_mse,
+                s.linear_dl_mse
+            )
+        };
+        row("train", &self.train)?;
+        row("validation", &self.val)?;
+        let mut names: Vec<_> = self.heldout.keys().collect();
+        names.sort();
+        for n in names {
+            row(n, &self.heldout[n])?;
+        }
+        write!(
+            f,
+            "best epoch {} of {}, {:.0} windows/s, model {}",
+            self.best_epoch,
+            self.epochs,
+            self.windows_per_s,
+            self.model_path.display()
+        )
+    }
+}
+
 /// Trains on `train_sets` (their episodes split into training and validation), scores on
 /// `heldout`, writes `out/model.safetensors`, `out/report.json`, `out/metrics.csv`, event
 /// files and `out/plots/loss.png`, and reports [`Progress`] every 100 steps and after every
