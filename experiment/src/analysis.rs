@@ -172,17 +172,8 @@ fn write(path: &Path, text: &str) -> Result<(), ExperimentError> {
     crate::write(path, text.as_bytes())
 }
 
-/// Computes the results, draws `figures/` and writes `data/` under `out`.
-pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
-    let cfg = plan.config()?;
-    let figures_dir = out.join("figures");
-    let data = out.join("data");
-    std::fs::create_dir_all(&figures_dir)
-        .and_then(|_| std::fs::create_dir_all(&data))
-        .map_err(crate::io(&data))?;
-    let mut figures = Vec::new();
-
-    // --- the runs -------------------------------------------------------------------------
+/// Reads every run's metrics and summary.
+fn load_runs(plan: &Plan, out: &Path) -> Result<(Vec<RunRow>, Runs), ExperimentError> {
     let mut runs = Runs {
         metrics: BTreeMap::new(),
     };
@@ -219,6 +210,15 @@ pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
             }
         }
     }
+    Ok((rows, runs))
+}
+
+/// Per setting, the mean ± sd over seeds; every run's row to `data/sweep_runs.csv`.
+fn sweep_table(
+    plan: &Plan,
+    rows: &[RunRow],
+    data: &Path,
+) -> Result<Vec<SweepRow>, ExperimentError> {
     let mut sweep = Vec::new();
     for env in ENVS {
         for &mu in &plan.mus {
@@ -243,7 +243,7 @@ pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
     let mut csv = String::from(
         "env,mu,seed,train_base_first10,train_base_last10,train_bonus_last10,train_rope_last10,eval_base_last30,path1,path2,env_steps,updates,wall_s,final_path1,final_path2\n",
     );
-    for r in &rows {
+    for r in rows {
         let _ = writeln!(
             csv,
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
@@ -266,7 +266,17 @@ pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
     }
     write(&data.join("sweep_runs.csv"), &csv)?;
 
-    // --- Figs. 4–7: r_base against training for each μ ------------------------------------
+    Ok(sweep)
+}
+
+/// Figs. 4–7: r_base against training for each μ; the curves to `data/sweep_curves.csv`.
+fn sweep_figures(
+    plan: &Plan,
+    runs: &Runs,
+    figures_dir: &Path,
+    data: &Path,
+    figures: &mut Vec<String>,
+) -> Result<(), ExperimentError> {
     let mut csv = String::from("env,split,mu,update,env_steps,r_base_mean,r_base_sd,seeds\n");
     for env in ENVS {
         for (split, smooth_k) in [("train", 5), ("eval", 1)] {
@@ -277,7 +287,7 @@ pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
             };
             let mut series = Vec::new();
             for &mu in &plan.mus {
-                let c = curve(&runs, plan, env, mu, &tag);
+                let c = curve(runs, plan, env, mu, &tag);
                 for &(u, x, m, sd) in &c {
                     let _ = writeln!(
                         csv,
@@ -288,7 +298,7 @@ pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
                 let pts: Vec<(f64, f64)> = c.iter().map(|p| (p.1, p.2)).collect();
                 series.push(Series::new(format!("μ = {mu}"), smooth(&pts, smooth_k)));
             }
-            let name = fig(&mut figures, &format!("sweep_{env}_{split}.png"));
+            let name = fig(figures, &format!("sweep_{env}_{split}.png"));
             let what = if split == "train" {
                 "training episodes, moving average of 5 logs"
             } else {
@@ -305,7 +315,66 @@ pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
     }
     write(&data.join("sweep_curves.csv"), &csv)?;
 
-    // --- Figs. 8–11: reward components of π₁ and π₂ ---------------------------------------
+    Ok(())
+}
+
+/// One policy's reward-part figures: the normalised parts against training (Fig. 8) and
+/// their box plots, whole run against the last 10 % (Figs. 9–11).
+fn component_figures(
+    (policy, file, env, mu, seed0): (&str, &str, &str, f64, u64),
+    x: &[f64],
+    norm: &[Vec<f64>],
+    figures_dir: &Path,
+    figures: &mut Vec<String>,
+) -> Result<(), ExperimentError> {
+    let names = ["r_base", "r^B", "r_rope"];
+    let series: Vec<Series> = (0..norm.len())
+        .map(|j| {
+            let pts: Vec<(f64, f64)> = x.iter().copied().zip(norm[j].iter().copied()).collect();
+            Series::new(names[j], smooth(&pts, 5))
+        })
+        .collect();
+    let name = fig(figures, &format!("components_{file}.png"));
+    plot::lines(
+        &figures_dir.join(name),
+        &format!(
+            "{policy} ({}, μ = {mu}, seed {}): reward parts normalised to [0, 1]",
+            env.to_uppercase(),
+            seed0
+        ),
+        "environment steps",
+        "normalised Σ per episode (moving average of 5)",
+        &series,
+    )?;
+    let groups: Vec<BoxGroup> = (0..names.len())
+        .map(|j| {
+            let v = norm.get(j).map_or(&[][..], Vec::as_slice);
+            let tail = v.len() - ((v.len() as f64 * 0.1).ceil() as usize).min(v.len());
+            BoxGroup {
+                label: names[j].into(),
+                sets: vec![v.to_vec(), v[tail..].to_vec()],
+            }
+        })
+        .collect();
+    let name = fig(figures, &format!("components_box_{file}.png"));
+    plot::boxes(
+        &figures_dir.join(name),
+        &format!("{policy}: interval diagram of the normalised reward parts"),
+        "normalised Σ per episode",
+        &["whole run", "last 10 %"],
+        &groups,
+    )?;
+    Ok(())
+}
+
+/// Figs. 8–11: the reward components of π₁ and π₂; to `data/components.csv`.
+fn components(
+    plan: &Plan,
+    runs: &Runs,
+    figures_dir: &Path,
+    data: &Path,
+    figures: &mut Vec<String>,
+) -> Result<Vec<Components>, ExperimentError> {
     let names = ["r_base", "r^B", "r_rope"];
     let tags = [
         "train/return_base",
@@ -379,47 +448,30 @@ pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
             parts,
         });
         let (x, norm) = first.unwrap_or_default();
-        let series: Vec<Series> = (0..norm.len())
-            .map(|j| {
-                let pts: Vec<(f64, f64)> = x.iter().copied().zip(norm[j].iter().copied()).collect();
-                Series::new(names[j], smooth(&pts, 5))
-            })
-            .collect();
-        let name = fig(&mut figures, &format!("components_{file}.png"));
-        plot::lines(
-            &figures_dir.join(name),
-            &format!(
-                "{policy} ({}, μ = {mu}, seed {}): reward parts normalised to [0, 1]",
-                env.to_uppercase(),
-                plan.seeds[0]
-            ),
-            "environment steps",
-            "normalised Σ per episode (moving average of 5)",
-            &series,
-        )?;
-        let groups: Vec<BoxGroup> = (0..names.len())
-            .map(|j| {
-                let v = norm.get(j).map_or(&[][..], Vec::as_slice);
-                let tail = v.len() - ((v.len() as f64 * 0.1).ceil() as usize).min(v.len());
-                BoxGroup {
-                    label: names[j].into(),
-                    sets: vec![v.to_vec(), v[tail..].to_vec()],
-                }
-            })
-            .collect();
-        let name = fig(&mut figures, &format!("components_box_{file}.png"));
-        plot::boxes(
-            &figures_dir.join(name),
-            &format!("{policy}: interval diagram of the normalised reward parts"),
-            "normalised Σ per episode",
-            &["whole run", "last 10 %"],
-            &groups,
+        let seed0 = plan.seeds[0];
+        component_figures(
+            (policy, file, env, mu, seed0),
+            &x,
+            &norm,
+            figures_dir,
+            figures,
         )?;
     }
     write(&data.join("components.csv"), &csv)?;
 
-    // --- Figs. 12–13: tracking --------------------------------------------------------------
-    let env_cfg = Arc::new(cfg.env.clone());
+    Ok(components)
+}
+
+/// Figs. 12–13: π₁, π₂, MPC and greedy on path1 and path2; to `data/tracking.csv`.
+fn tracking(
+    plan: &Plan,
+    out: &Path,
+    env: &EnvConfig,
+    figures_dir: &Path,
+    data: &Path,
+    figures: &mut Vec<String>,
+) -> Result<Vec<TrackingRow>, ExperimentError> {
+    let env_cfg = Arc::new(env.clone());
     let mut tracking = Vec::new();
     let mut csv = String::from("path,controller,seed,t,buoy_x,buoy_y,robot_x,robot_y\n");
     // Each seed's π₁ and π₂, loaded once for both paths.
@@ -503,7 +555,7 @@ pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
             for (label, tr) in &shown {
                 series.push(Series::new(label.clone(), over(tr, off)));
             }
-            let name = fig(&mut figures, &format!("tracking_{path}_{axis}.png"));
+            let name = fig(figures, &format!("tracking_{path}_{axis}.png"));
             plot::lines(
                 &figures_dir.join(name),
                 &format!("{path}: {axis} of the robot and of the buoy under each controller"),
@@ -515,7 +567,17 @@ pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
     }
     write(&data.join("tracking.csv"), &csv)?;
 
-    // --- 5.2: the winch ---------------------------------------------------------------------
+    Ok(tracking)
+}
+
+/// Section 5.2: the winch stages' dataset, distillation and collaborative run; the loss
+/// figure (Fig. 14) and `data/winch_loss.csv`.
+fn winch(
+    out: &Path,
+    figures_dir: &Path,
+    data: &Path,
+    figures: &mut Vec<String>,
+) -> Result<Winch, ExperimentError> {
     let w = winch_dir(out);
     let ds = read_json(&w.join("dataset").join("dataset.json"))?;
     let rows_by_source: BTreeMap<String, u64> = ds["sources"]
@@ -532,7 +594,7 @@ pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
     let collab: Vec<CollabPath> =
         serde_json::from_value(collab_v["collaborative"]["paths"].clone())
             .map_err(|e| bad_file(&collab_json, format!("collaborative.paths: {e}")))?;
-    let name = fig(&mut figures, "winch_loss.png");
+    let name = fig(figures, "winch_loss.png");
     buoy_winch::collab::draw_loss(&distill.curve, &figures_dir.join(name))?;
     for path in ["path1", "path2"] {
         for kind in ["tracking", "lengths"] {
@@ -548,6 +610,28 @@ pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
     }
     write(&data.join("winch_loss.csv"), &csv)?;
 
+    Ok(Winch {
+        rows: rows_by_source,
+        distill,
+        collab,
+    })
+}
+
+/// Computes the results, draws `figures/` and writes `data/` under `out`.
+pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
+    let cfg = plan.config()?;
+    let figures_dir = out.join("figures");
+    let data = out.join("data");
+    std::fs::create_dir_all(&figures_dir)
+        .and_then(|_| std::fs::create_dir_all(&data))
+        .map_err(crate::io(&data))?;
+    let mut figures = Vec::new();
+    let (rows, runs) = load_runs(plan, out)?;
+    let sweep = sweep_table(plan, &rows, &data)?;
+    sweep_figures(plan, &runs, &figures_dir, &data, &mut figures)?;
+    let components = components(plan, &runs, &figures_dir, &data, &mut figures)?;
+    let tracking = tracking(plan, out, &cfg.env, &figures_dir, &data, &mut figures)?;
+    let winch = winch(out, &figures_dir, &data, &mut figures)?;
     let training = Training {
         bonus_cap: cfg.env.bonus_cap,
         lr: cfg.sac.lr,
@@ -562,11 +646,7 @@ pub fn analyse(plan: &Plan, out: &Path) -> Result<Results, ExperimentError> {
         sweep,
         components,
         tracking,
-        winch: Winch {
-            rows: rows_by_source,
-            distill,
-            collab,
-        },
+        winch,
         claims: Vec::new(),
         figures,
         stage_seconds: BTreeMap::new(),

@@ -37,9 +37,8 @@ fn mu_claim(r: &Results, env: &str, best_mu: f64) -> (String, Option<bool>) {
     )
 }
 
-/// The claims, checked.
-pub fn claims(r: &Results) -> Vec<Claim> {
-    let mut out = Vec::new();
+/// Claims 1–2: the bonus sweep's best μ in Env1 and Env2.
+fn sweep_claims(r: &Results, out: &mut Vec<Claim>) {
     let short = if r.plan.steps < 1_000_000 {
         format!(
             " At {} env steps per run, shorter than the paper's training.",
@@ -75,7 +74,10 @@ pub fn claims(r: &Results) -> Vec<Claim> {
         measured: format!("{m}.{short}"),
         verdict: Verdict::of(ok),
     });
+}
 
+/// Claims 3–4: the reward parts rise and settle.
+fn component_claims(r: &Results, out: &mut Vec<Claim>) {
     let mut rise = Vec::new();
     let mut narrow = Vec::new();
     let mut rise_ok = Some(true);
@@ -119,7 +121,10 @@ pub fn claims(r: &Results) -> Vec<Claim> {
         measured: format!("normalised, whole run → last 10 %: {}", narrow.join("; ")),
         verdict: Verdict::of(narrow_ok),
     });
+}
 
+/// Claims 5–6: both policies track both paths; π₂ beats π₁ on path1.
+fn tracking_claims(r: &Results, out: &mut Vec<Claim>) {
     let paths = ["path1", "path2"];
     let mut all = Vec::new();
     let mut below = Some(true);
@@ -159,7 +164,10 @@ pub fn claims(r: &Results) -> Vec<Claim> {
         measured: m,
         verdict: Verdict::of(ok),
     });
+}
 
+/// Claims 7–9: the winch model's error, ours against persistence, the collaborative run.
+fn winch_claims(r: &Results, out: &mut Vec<Claim>) {
     let d = &r.winch.distill;
     let mut raws = vec![("validation".to_string(), d.val)];
     raws.extend(d.heldout.iter().map(|(k, v)| (k.clone(), *v)));
@@ -221,5 +229,14 @@ pub fn claims(r: &Results) -> Vec<Claim> {
         measured: c_text,
         verdict: Verdict::of(c_ok),
     });
+}
+
+/// The claims, checked.
+pub fn claims(r: &Results) -> Vec<Claim> {
+    let mut out = Vec::new();
+    sweep_claims(r, &mut out);
+    component_claims(r, &mut out);
+    tracking_claims(r, &mut out);
+    winch_claims(r, &mut out);
     out
 }

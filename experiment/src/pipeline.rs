@@ -71,6 +71,89 @@ fn train_job(out: &Path, cfg_file: &Path, steps: u64, env: &str, mu: f64, seed: 
     }
 }
 
+/// The winch stages: collect from π₂ (the first seed's), distill, the collaborative run
+/// (its JSON on stdout is the stage's result).
+fn winch_jobs(plan: &Plan, out: &Path, cfg_file: &Path) -> Result<Vec<Job>, ExperimentError> {
+    let pi2 = run_dir(out, PI2.0, PI2.1, plan.seeds[0]);
+    let w = winch_dir(out);
+    let figures = out.join("figures");
+    std::fs::create_dir_all(figures.join("winch")).map_err(io(&figures))?;
+    let (dataset, model, collab) = (w.join("dataset"), w.join("model"), w.join("collab.json"));
+    Ok(vec![
+        Job {
+            name: format!(
+                "collect π₂ ({} + {} episodes)",
+                plan.collect_episodes, plan.collect_episodes
+            ),
+            args: os(&[
+                &"collect",
+                &"--checkpoint",
+                &pi2,
+                &"--episodes",
+                &plan.collect_episodes.to_string(),
+                &"--out",
+                &dataset,
+                &"--json",
+            ]),
+            log: out.join("logs").join("collect.log"),
+            stdout: None,
+            done: {
+                let d = dataset.join("dataset.json");
+                Box::new(move || d.is_file())
+            },
+        },
+        Job {
+            name: format!(
+                "distill the winch transformer ({} epochs at most)",
+                plan.distill_epochs
+            ),
+            args: {
+                let mut a = os(&[
+                    &"distill",
+                    &"--dataset",
+                    &dataset,
+                    &"--out",
+                    &model,
+                    &"--config",
+                    &cfg_file,
+                    &"--epochs",
+                    &plan.distill_epochs.to_string(),
+                    &"--json",
+                ]);
+                if let Some(n) = plan.windows_per_epoch {
+                    a.extend(os(&[&"--windows-per-epoch", &n.to_string()]));
+                }
+                a
+            },
+            log: out.join("logs").join("distill.log"),
+            stdout: None,
+            done: {
+                let d = model.join("report.json");
+                Box::new(move || d.is_file())
+            },
+        },
+        Job {
+            name: "collaborative run (π₂ + winch transformer)".into(),
+            args: os(&[
+                &"eval",
+                &"--checkpoint",
+                &pi2,
+                &"--winch",
+                &model,
+                &"--plots",
+                &figures.join("winch"),
+                &"--json",
+            ]),
+            log: out.join("logs").join("collab.log"),
+            stdout: Some(collab.clone()),
+            done: {
+                let d = collab.clone();
+                Box::new(move || d.is_file())
+            },
+        },
+    ])
+}
+
 /// What `experiment paper` is asked to run.
 #[derive(Clone, Debug)]
 pub struct PaperOptions {
@@ -147,84 +230,7 @@ pub fn paper(opts: &PaperOptions) -> Result<(Results, PathBuf), ExperimentError>
     }
     run_jobs(&exe, &out, trains, parallel, &stop, started)?;
 
-    let pi2 = run_dir(&out, PI2.0, PI2.1, plan.seeds[0]);
-    let w = winch_dir(&out);
-    let figures = out.join("figures");
-    std::fs::create_dir_all(figures.join("winch")).map_err(io(&figures))?;
-    let (dataset, model, collab) = (w.join("dataset"), w.join("model"), w.join("collab.json"));
-    let winch_jobs = vec![
-        Job {
-            name: format!(
-                "collect π₂ ({} + {} episodes)",
-                plan.collect_episodes, plan.collect_episodes
-            ),
-            args: os(&[
-                &"collect",
-                &"--checkpoint",
-                &pi2,
-                &"--episodes",
-                &plan.collect_episodes.to_string(),
-                &"--out",
-                &dataset,
-                &"--json",
-            ]),
-            log: out.join("logs").join("collect.log"),
-            stdout: None,
-            done: {
-                let d = dataset.join("dataset.json");
-                Box::new(move || d.is_file())
-            },
-        },
-        Job {
-            name: format!(
-                "distill the winch transformer ({} epochs at most)",
-                plan.distill_epochs
-            ),
-            args: {
-                let mut a = os(&[
-                    &"distill",
-                    &"--dataset",
-                    &dataset,
-                    &"--out",
-                    &model,
-                    &"--config",
-                    &cfg_file,
-                    &"--epochs",
-                    &plan.distill_epochs.to_string(),
-                    &"--json",
-                ]);
-                if let Some(n) = plan.windows_per_epoch {
-                    a.extend(os(&[&"--windows-per-epoch", &n.to_string()]));
-                }
-                a
-            },
-            log: out.join("logs").join("distill.log"),
-            stdout: None,
-            done: {
-                let d = model.join("report.json");
-                Box::new(move || d.is_file())
-            },
-        },
-        Job {
-            name: "collaborative run (π₂ + winch transformer)".into(),
-            args: os(&[
-                &"eval",
-                &"--checkpoint",
-                &pi2,
-                &"--winch",
-                &model,
-                &"--plots",
-                &figures.join("winch"),
-                &"--json",
-            ]),
-            log: out.join("logs").join("collab.log"),
-            stdout: Some(collab.clone()),
-            done: {
-                let d = collab.clone();
-                Box::new(move || d.is_file())
-            },
-        },
-    ];
+    let winch_jobs = winch_jobs(&plan, &out, &cfg_file)?;
     run_jobs(&exe, &out, winch_jobs, 1, &stop, started)?;
 
     eprintln!("analysing the runs and drawing the figures");

@@ -10,12 +10,9 @@ fn img(s: &mut String, file: &str, alt: &str) {
     let _ = writeln!(s, "![{alt}]({file})\n");
 }
 
-/// `report.md`.
-pub fn markdown(r: &Results, wall_s: f64) -> String {
-    let plan = &r.plan;
-    let mut s = String::new();
+/// The title and the time the experiment took.
+fn header(s: &mut String, r: &Results, wall_s: f64) {
     let p = &r.plan;
-    let t = &r.training;
     let _ = writeln!(
         s,
         "# The paper's experiments — `{}` budget\n\n\
@@ -45,6 +42,13 @@ pub fn markdown(r: &Results, wall_s: f64) -> String {
         r.runs.len(),
         (total - train) / 60.0,
     );
+}
+
+/// Setup: budget, seeds, training settings.
+fn setup(s: &mut String, r: &Results) {
+    let plan = &r.plan;
+    let p = &r.plan;
+    let t = &r.training;
     let _ = writeln!(s, "## Setup\n");
     let _ = writeln!(s, "| | |\n| --- | --- |");
     let _ = writeln!(
@@ -101,7 +105,10 @@ pub fn markdown(r: &Results, wall_s: f64) -> String {
          run is `train.toml`; each run's folder under `runs/` holds its metrics, evaluations and \
          checkpoints.\n"
     );
+}
 
+/// The paper's claims, each with its verdict.
+fn claims_section(s: &mut String, r: &Results) {
     let _ = writeln!(s, "## The paper's claims at this budget\n");
     let _ = writeln!(
         s,
@@ -124,7 +131,10 @@ pub fn markdown(r: &Results, wall_s: f64) -> String {
         .filter(|c| c.verdict == Verdict::Held)
         .count();
     let _ = writeln!(s, "\n{held} of {} held.\n", r.claims.len());
+}
 
+/// 1. The bonus sweep (Figs. 4–7).
+fn sweep_section(s: &mut String, r: &Results) {
     let _ = writeln!(s, "## 1. Bonus sweep (5.1.2, Figs. 4–7)\n");
     let _ = writeln!(
         s,
@@ -133,12 +143,12 @@ pub fn markdown(r: &Results, wall_s: f64) -> String {
     );
     for env in ["env1", "env2"] {
         img(
-            &mut s,
+            s,
             &format!("figures/sweep_{env}_train.png"),
             &format!("{env} training"),
         );
         img(
-            &mut s,
+            s,
             &format!("figures/sweep_{env}_eval.png"),
             &format!("{env} evaluation"),
         );
@@ -167,7 +177,11 @@ pub fn markdown(r: &Results, wall_s: f64) -> String {
         s,
         "\nPath errors are each run's best policy (by its evaluations). Per run: `data/sweep_runs.csv`; curves: `data/sweep_curves.csv`.\n"
     );
+}
 
+/// 2. The reward components (Figs. 8–11).
+fn components_section(s: &mut String, r: &Results) {
+    let plan = &r.plan;
     let _ = writeln!(s, "## 2. Reward components (5.1.3, Figs. 8–11)\n");
     let _ = writeln!(
         s,
@@ -177,12 +191,12 @@ pub fn markdown(r: &Results, wall_s: f64) -> String {
     );
     for f in ["pi1", "pi2"] {
         img(
-            &mut s,
+            s,
             &format!("figures/components_{f}.png"),
             &format!("{f} components"),
         );
         img(
-            &mut s,
+            s,
             &format!("figures/components_box_{f}.png"),
             &format!("{f} intervals"),
         );
@@ -211,16 +225,20 @@ pub fn markdown(r: &Results, wall_s: f64) -> String {
         "\nMeans over seeds; the figures show seed {}. Data: `data/components.csv`.\n",
         plan.seeds[0]
     );
+}
 
+/// 3. Tracking (Figs. 12–13).
+fn tracking_section(s: &mut String, r: &Results) {
+    let plan = &r.plan;
     let _ = writeln!(s, "## 3. Tracking (5.1.4, Figs. 12–13)\n");
     for path in ["path1", "path2"] {
         img(
-            &mut s,
+            s,
             &format!("figures/tracking_{path}_x.png"),
             &format!("{path} x"),
         );
         img(
-            &mut s,
+            s,
             &format!("figures/tracking_{path}_y.png"),
             &format!("{path} y"),
         );
@@ -278,7 +296,10 @@ pub fn markdown(r: &Results, wall_s: f64) -> String {
         }
     }
     let _ = writeln!(s);
+}
 
+/// 4. The winch (Fig. 14).
+fn winch_section(s: &mut String, r: &Results) {
     let _ = writeln!(s, "## 4. The winch (5.2, Fig. 14)\n");
     let rows: Vec<String> = r
         .winch
@@ -295,7 +316,7 @@ pub fn markdown(r: &Results, wall_s: f64) -> String {
         d.best_epoch,
         d.wall_s
     );
-    img(&mut s, "figures/winch_loss.png", "winch loss");
+    img(s, "figures/winch_loss.png", "winch loss");
     let _ = writeln!(
         s,
         "| split | transitions | raw MSE of l_(t+1): transformer | persistence | linear | standardised-Δl MSE: transformer | persistence | linear |\n\
@@ -356,9 +377,13 @@ pub fn markdown(r: &Results, wall_s: f64) -> String {
     for path in ["path1", "path2"] {
         let f = format!("figures/winch/{path}_lengths.png");
         if r.figures.contains(&f) {
-            img(&mut s, &f, &format!("{path} lengths"));
+            img(s, &f, &format!("{path} lengths"));
         }
     }
+}
+
+/// The files written.
+fn files_section(s: &mut String, r: &Results) {
     let _ = writeln!(s, "## Files\n");
     let _ = writeln!(
         s,
@@ -370,5 +395,18 @@ pub fn markdown(r: &Results, wall_s: f64) -> String {
          - `logs/`: every stage's output",
         r.figures.len()
     );
+}
+
+/// `report.md`: every section in order (`wall_s`: this invocation's time).
+pub fn markdown(r: &Results, wall_s: f64) -> String {
+    let mut s = String::new();
+    header(&mut s, r, wall_s);
+    setup(&mut s, r);
+    claims_section(&mut s, r);
+    sweep_section(&mut s, r);
+    components_section(&mut s, r);
+    tracking_section(&mut s, r);
+    winch_section(&mut s, r);
+    files_section(&mut s, r);
     s
 }
