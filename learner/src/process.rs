@@ -29,7 +29,7 @@ use crate::checkpoint::{self, Checkpoint, CheckpointError, LearnerState};
 use crate::eval::{EvalConfig, EvalReport, evaluate};
 use crate::metrics::{Gauges, ScalarLog};
 use crate::policy_service::{PolicyHub, Published, StatusView};
-use crate::sac::{SacAgent, SacBatch, SacConfig};
+use crate::sac::{SacAgent, SacBatch, SacConfig, UpdateStats};
 
 /// `[learner]`: the learner process's settings. Every field has a default.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -334,18 +334,13 @@ async fn prefetch(
     }
 }
 
-/// Runs a learner until its budget is spent, its stop error is reached, `shutdown` resolves,
-/// or the replay fails for good. `listener` carries the policy service.
-pub async fn run(
-    run: LearnerRun,
-    listener: TcpListener,
-    metrics: Option<TcpListener>,
-    shutdown: impl Future<Output = ()> + Send + 'static,
-) -> Result<LearnerSummary, LearnerError> {
-    run.learner.validate()?;
-    run.sac.validate()?;
-    let obs_dim = run.env.policy_obs_dim();
-    let (agent, state) = match &run.resume {
+/// A fresh agent, or the checkpointed one of `run.resume` with its counters; a resumed run
+/// skips past every version number the interrupted one could have published.
+fn start_or_resume(
+    run: &LearnerRun,
+    obs_dim: usize,
+) -> Result<(SacAgent, LearnerState), LearnerError> {
+    Ok(match &run.resume {
         Some(path) => {
             let (dir, ck) = checkpoint::load(path)?;
             let agent = SacAgent::restore(run.sac.clone(), obs_dim, NUM_ACTIONS, &ck.agent)
@@ -377,7 +372,21 @@ pub async fn run(
             };
             (agent, state)
         }
-    };
+    })
+}
+
+/// Runs a learner until its budget is spent, its stop error is reached, `shutdown` resolves,
+/// or the replay fails for good. `listener` carries the policy service.
+pub async fn run(
+    run: LearnerRun,
+    listener: TcpListener,
+    metrics: Option<TcpListener>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<LearnerSummary, LearnerError> {
+    run.learner.validate()?;
+    run.sac.validate()?;
+    let obs_dim = run.env.policy_obs_dim();
+    let (agent, state) = start_or_resume(&run, obs_dim)?;
     std::fs::create_dir_all(&run.run_dir).map_err(io(&run.run_dir))?;
     let client = ReplayClient::new(&ClientOptions {
         endpoints: run.learner.replay.clone(),
@@ -613,6 +622,141 @@ impl Trainer {
         Ok(report)
     }
 
+    /// Why the run should stop now (a stop request or a spent budget), if it should.
+    fn stop_now(&self) -> Option<String> {
+        if *self.stop.borrow() {
+            return Some("shutdown requested".to_string());
+        }
+        if let Some(m) = self.cfg.max_updates
+            && self.state.updates >= m
+        {
+            return Some(format!("max_updates {m} reached"));
+        }
+        if let Some(m) = self.cfg.max_env_steps
+            && self.hub.env_steps() >= m
+        {
+            return Some(format!("max_env_steps {m} reached"));
+        }
+        None
+    }
+
+    /// Logs the update's statistics, the rates since the last log and the actors' finished
+    /// episodes; refreshes the status the service reports.
+    fn log_scalars(
+        &mut self,
+        stats: &UpdateStats,
+        last_log: &mut (Instant, u64, u64),
+        waited: &mut Duration,
+        wall: f64,
+    ) -> Result<(), LearnerError> {
+        let u = self.state.updates;
+        let dt = last_log.0.elapsed().as_secs_f64().max(1e-9);
+        let env_steps = self.hub.env_steps();
+        let episodes = self.hub.take_episodes();
+        let mut values = vec![
+            ("loss/q1", f64::from(stats.q1_loss)),
+            ("loss/q2", f64::from(stats.q2_loss)),
+            ("loss/policy", f64::from(stats.policy_loss)),
+            ("loss/alpha", f64::from(stats.alpha_loss)),
+            ("alpha", f64::from(stats.alpha)),
+            ("entropy", f64::from(stats.entropy)),
+            ("perf/updates_per_s", (u - last_log.1) as f64 / dt),
+            (
+                "perf/env_steps_per_s",
+                env_steps.saturating_sub(last_log.2) as f64 / dt,
+            ),
+            ("perf/batch_wait_fraction", waited.as_secs_f64() / dt),
+            ("progress/env_steps", env_steps as f64),
+            ("progress/policy_version", self.state.policy_version as f64),
+            ("progress/episodes", self.hub.episodes() as f64),
+        ];
+        if !episodes.is_empty() {
+            let n = episodes.len() as f64;
+            let mean = |f: fn(&crate::policy_service::ReportedEpisode) -> f64| {
+                episodes.iter().map(f).sum::<f64>() / n
+            };
+            values.push(("train/episode_return", mean(|e| e.stats.episode_return)));
+            values.push(("train/return_base", mean(|e| e.stats.return_base)));
+            values.push(("train/return_bonus", mean(|e| e.stats.return_bonus)));
+            values.push(("train/return_rope", mean(|e| e.stats.return_rope)));
+            values.push(("train/tracking_error", mean(|e| e.stats.tracking_error)));
+            values.push(("train/settled_error", mean(|e| e.stats.settled_error)));
+        }
+        self.log
+            .write(u, wall, &values)
+            .map_err(io(&self.run_dir))?;
+        let _ = self.log.flush();
+        let last_eval = self
+            .final_eval
+            .as_ref()
+            .map(|r| (r.path1_error, r.path2_error));
+        self.hub.set_status(StatusView {
+            updates: u,
+            alpha: f64::from(stats.alpha),
+            last_path_errors: last_eval,
+        });
+        *last_log = (Instant::now(), u, env_steps);
+        *waited = Duration::ZERO;
+        Ok(())
+    }
+
+    /// One update on a fetched batch.
+    fn update(
+        &mut self,
+        b: &Transitions,
+        dev: &candle_core::Device,
+    ) -> Result<UpdateStats, LearnerError> {
+        if b.obs_dim != self.obs_dim {
+            return Err(LearnerError::ObsDim {
+                replay: b.obs_dim,
+                learner: self.obs_dim,
+            });
+        }
+        let batch = SacBatch::from_host(
+            b.obs_dim,
+            &b.obs,
+            &b.action,
+            &b.reward,
+            &b.next_obs,
+            &b.terminated,
+            dev,
+        )?;
+        let stats = self.agent.update(&batch)?;
+        if !(stats.q1_loss.is_finite() && stats.policy_loss.is_finite()) {
+            return Err(LearnerError::Diverged {
+                update: self.state.updates + 1,
+                stats: format!("{stats:?}"),
+            });
+        }
+        self.state.updates += 1;
+        Ok(stats)
+    }
+
+    /// Evaluates; the reason to stop when both path errors reached the stop error.
+    fn evaluate_and_check(
+        &mut self,
+        wall: f64,
+        alpha: f32,
+    ) -> Result<Option<String>, LearnerError> {
+        let r = self.evaluate(wall)?;
+        tracing::info!(
+            updates = self.state.updates,
+            env_steps = self.hub.env_steps(),
+            path1 = r.path1_error,
+            path2 = r.path2_error,
+            env2_settled = r.env2_settled_error,
+            alpha,
+            "evaluated"
+        );
+        Ok(self
+            .cfg
+            .stop_error
+            .filter(|&e| r.worst_path_error() <= e)
+            .map(|e| format!("both path errors <= stop_error {e}")))
+    }
+
+    /// The training loop: batches in, updates, publication, logs, evaluations, checkpoints,
+    /// until a stop, a budget or the stop error; then the final evaluation and checkpoint.
     fn train(mut self, mut rx: mpsc::Receiver<Fetched>) -> Result<LearnerSummary, LearnerError> {
         buoy_model::flush_denormals_to_zero();
         let start = Instant::now();
@@ -621,28 +765,13 @@ impl Trainer {
         self.publish()?;
         let mut last_log = (Instant::now(), self.state.updates, self.hub.env_steps());
         let mut waited = Duration::ZERO;
-        let stop_reason;
-        loop {
-            if *self.stop.borrow() {
-                stop_reason = "shutdown requested".to_string();
-                break;
-            }
-            if let Some(m) = self.cfg.max_updates
-                && self.state.updates >= m
-            {
-                stop_reason = format!("max_updates {m} reached");
-                break;
-            }
-            if let Some(m) = self.cfg.max_env_steps
-                && self.hub.env_steps() >= m
-            {
-                stop_reason = format!("max_env_steps {m} reached");
-                break;
+        let stop_reason = loop {
+            if let Some(why) = self.stop_now() {
+                break why;
             }
             let t_wait = Instant::now();
             let Some(batch) = rx.blocking_recv() else {
-                stop_reason = "shutdown requested".to_string();
-                break;
+                break "shutdown requested".to_string();
             };
             waited += t_wait.elapsed();
             let b = match batch {
@@ -650,100 +779,19 @@ impl Trainer {
                 Fetched::Idle => continue,
                 Fetched::Failed(e) => return Err(LearnerError::Replay(e)),
             };
-            if b.obs_dim != self.obs_dim {
-                return Err(LearnerError::ObsDim {
-                    replay: b.obs_dim,
-                    learner: self.obs_dim,
-                });
-            }
-            let batch = SacBatch::from_host(
-                b.obs_dim,
-                &b.obs,
-                &b.action,
-                &b.reward,
-                &b.next_obs,
-                &b.terminated,
-                &dev,
-            )?;
-            let stats = self.agent.update(&batch)?;
-            if !(stats.q1_loss.is_finite() && stats.policy_loss.is_finite()) {
-                return Err(LearnerError::Diverged {
-                    update: self.state.updates + 1,
-                    stats: format!("{stats:?}"),
-                });
-            }
-            self.state.updates += 1;
+            let stats = self.update(&b, &dev)?;
             let u = self.state.updates;
             if u.is_multiple_of(self.cfg.publish_every) {
                 self.publish()?;
             }
             if u.is_multiple_of(self.cfg.log_every) {
                 let wall = self.wall_s(start, base_wall);
-                let dt = last_log.0.elapsed().as_secs_f64().max(1e-9);
-                let env_steps = self.hub.env_steps();
-                let episodes = self.hub.take_episodes();
-                let mut values = vec![
-                    ("loss/q1", f64::from(stats.q1_loss)),
-                    ("loss/q2", f64::from(stats.q2_loss)),
-                    ("loss/policy", f64::from(stats.policy_loss)),
-                    ("loss/alpha", f64::from(stats.alpha_loss)),
-                    ("alpha", f64::from(stats.alpha)),
-                    ("entropy", f64::from(stats.entropy)),
-                    ("perf/updates_per_s", (u - last_log.1) as f64 / dt),
-                    (
-                        "perf/env_steps_per_s",
-                        env_steps.saturating_sub(last_log.2) as f64 / dt,
-                    ),
-                    ("perf/batch_wait_fraction", waited.as_secs_f64() / dt),
-                    ("progress/env_steps", env_steps as f64),
-                    ("progress/policy_version", self.state.policy_version as f64),
-                    ("progress/episodes", self.hub.episodes() as f64),
-                ];
-                if !episodes.is_empty() {
-                    let n = episodes.len() as f64;
-                    let mean = |f: fn(&crate::policy_service::ReportedEpisode) -> f64| {
-                        episodes.iter().map(f).sum::<f64>() / n
-                    };
-                    values.push(("train/episode_return", mean(|e| e.stats.episode_return)));
-                    values.push(("train/return_base", mean(|e| e.stats.return_base)));
-                    values.push(("train/return_bonus", mean(|e| e.stats.return_bonus)));
-                    values.push(("train/return_rope", mean(|e| e.stats.return_rope)));
-                    values.push(("train/tracking_error", mean(|e| e.stats.tracking_error)));
-                    values.push(("train/settled_error", mean(|e| e.stats.settled_error)));
-                }
-                self.log
-                    .write(u, wall, &values)
-                    .map_err(io(&self.run_dir))?;
-                let _ = self.log.flush();
-                let last_eval = self
-                    .final_eval
-                    .as_ref()
-                    .map(|r| (r.path1_error, r.path2_error));
-                self.hub.set_status(StatusView {
-                    updates: u,
-                    alpha: f64::from(stats.alpha),
-                    last_path_errors: last_eval,
-                });
-                last_log = (Instant::now(), u, env_steps);
-                waited = Duration::ZERO;
+                self.log_scalars(&stats, &mut last_log, &mut waited, wall)?;
             }
             if u.is_multiple_of(self.cfg.eval_every) {
                 let wall = self.wall_s(start, base_wall);
-                let r = self.evaluate(wall)?;
-                tracing::info!(
-                    updates = u,
-                    env_steps = self.hub.env_steps(),
-                    path1 = r.path1_error,
-                    path2 = r.path2_error,
-                    env2_settled = r.env2_settled_error,
-                    alpha = stats.alpha,
-                    "evaluated"
-                );
-                if let Some(e) = self.cfg.stop_error
-                    && r.worst_path_error() <= e
-                {
-                    stop_reason = format!("both path errors <= stop_error {e}");
-                    break;
+                if let Some(why) = self.evaluate_and_check(wall, stats.alpha)? {
+                    break why;
                 }
             }
             if u.is_multiple_of(self.cfg.checkpoint_every) {
@@ -752,9 +800,19 @@ impl Trainer {
                 self.state.wall_s = self.wall_s(start, base_wall);
                 self.checkpoint()?;
             }
-        }
+        };
+        self.finish(stop_reason, start, base_wall)
+    }
+
+    /// The end of a run: the final weights evaluated (unless that just happened) and
+    /// checkpointed; the summary.
+    fn finish(
+        mut self,
+        stop_reason: String,
+        start: Instant,
+        base_wall: f64,
+    ) -> Result<LearnerSummary, LearnerError> {
         let wall = self.wall_s(start, base_wall);
-        // The summary describes the final weights: evaluate them unless that just happened.
         if self.state.updates > 0 && self.evaluated_at != Some(self.state.updates) {
             self.evaluate(wall)?;
         }
