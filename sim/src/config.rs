@@ -274,8 +274,8 @@ impl EnvConfig {
         self.dt_s / f64::from(self.substeps)
     }
 
-    /// Checks every field; the first violation is returned with the field's name.
-    pub fn validate(&self) -> Result<(), SimError> {
+    /// Every magnitude positive, non-negative or finite as its physics needs.
+    fn check_magnitudes(&self) -> Result<(), SimError> {
         let bad =
             |field: &'static str, reason: String| Err(SimError::InvalidConfig { field, reason });
         let positive = [
@@ -353,6 +353,13 @@ impl EnvConfig {
                 return bad(field, format!("must be finite, got {x}"));
             }
         }
+        Ok(())
+    }
+
+    /// Damping, boxes and depths that describe a world.
+    fn check_geometry(&self) -> Result<(), SimError> {
+        let bad =
+            |field: &'static str, reason: String| Err(SimError::InvalidConfig { field, reason });
         if !(0.0..1.0).contains(&self.damping) {
             return bad(
                 "damping",
@@ -386,6 +393,13 @@ impl EnvConfig {
                 ),
             );
         }
+        Ok(())
+    }
+
+    /// Horizon, cable nodes and a stable substep.
+    fn check_discretisation(&self) -> Result<(), SimError> {
+        let bad =
+            |field: &'static str, reason: String| Err(SimError::InvalidConfig { field, reason });
         if self.horizon == 0 {
             return bad("horizon", "must be at least 1 step".into());
         }
@@ -417,6 +431,13 @@ impl EnvConfig {
                 ),
             );
         }
+        Ok(())
+    }
+
+    /// The bonus cap, the evaluation paths and the metric windows.
+    fn check_reward_and_paths(&self) -> Result<(), SimError> {
+        let bad =
+            |field: &'static str, reason: String| Err(SimError::InvalidConfig { field, reason });
         if self.bonus_cap == Some(0) {
             return bad("bonus_cap", "must be at least 1 when set".into());
         }
@@ -439,5 +460,13 @@ impl EnvConfig {
             }
         }
         Ok(())
+    }
+
+    /// Checks every field; the first violation is returned with the field's name.
+    pub fn validate(&self) -> Result<(), SimError> {
+        self.check_magnitudes()?;
+        self.check_geometry()?;
+        self.check_discretisation()?;
+        self.check_reward_and_paths()
     }
 }
