@@ -222,6 +222,159 @@ fn sum8(n: usize, f: impl Fn(usize) -> f32) -> f32 {
     total
 }
 
+/// The shape of a multi-head attention pass: `b` sequences of `t` positions, `heads` heads
+/// of `hd` values each in rows of width `w` (= heads · hd).
+#[derive(Clone, Copy, Debug)]
+struct Heads {
+    b: usize,
+    t: usize,
+    heads: usize,
+    hd: usize,
+    w: usize,
+}
+
+/// Causal, key-masked scaled dot-product attention: for every sequence and head, the
+/// probabilities `probs` (`[b, heads, t, t]`, the causal half filled, padding never attended)
+/// and the context `ctx` (`[b, t, w]`) from `q, k, v` (`[b, t, w]`).
+fn causal_attention(
+    shape: Heads,
+    (q, k, v): (&[f32], &[f32], &[f32]),
+    keep: &[f32],
+    probs_all: &mut [f32],
+    ctx: &mut [f32],
+) {
+    let Heads { b, t, heads, hd, w } = shape;
+    let scale = 1.0 / (hd as f32).sqrt();
+    for bi in 0..b {
+        let keep = &keep[bi * t..(bi + 1) * t];
+        for h in 0..heads {
+            let base = bi * t * w + h * hd;
+            let probs = &mut probs_all[(bi * heads + h) * t * t..(bi * heads + h + 1) * t * t];
+            // Scores Q·Kᵀ (the full square; the causal half is used).
+            mm(
+                (t, t, hd),
+                probs,
+                t,
+                false,
+                &q[base..],
+                (w, 1),
+                &k[base..],
+                (1, w),
+            );
+            for i in 0..t {
+                let row = &mut probs[i * t..(i + 1) * t];
+                let mut max = f32::NEG_INFINITY;
+                for j in 0..=i {
+                    if keep[j] != 0.0 {
+                        max = max.max(row[j] * scale);
+                    }
+                }
+                if max == f32::NEG_INFINITY {
+                    // Nothing to attend to (a padding position): no context.
+                    row.fill(0.0);
+                    continue;
+                }
+                let mut sum = 0.0f32;
+                for j in 0..=i {
+                    let e = if keep[j] != 0.0 {
+                        (row[j] * scale - max).exp()
+                    } else {
+                        0.0
+                    };
+                    row[j] = e;
+                    sum += e;
+                }
+                let inv = 1.0 / sum;
+                for v in &mut row[..=i] {
+                    *v *= inv;
+                }
+                row[i + 1..].fill(0.0);
+            }
+            mm(
+                (t, hd, t),
+                &mut ctx[base..],
+                w,
+                false,
+                probs,
+                (t, 1),
+                &v[base..],
+                (w, 1),
+            );
+        }
+    }
+}
+
+/// The gradients of [`causal_attention`]: from the context's gradient `dctx`, those of
+/// `q, k, v`, through the softmax (`dp` is scratch of `[t, t]`).
+fn causal_attention_backward(
+    shape: Heads,
+    (q, k, v): (&[f32], &[f32], &[f32]),
+    probs_all: &[f32],
+    dctx: &[f32],
+    dp: &mut [f32],
+    (dq, dk, dv): (&mut [f32], &mut [f32], &mut [f32]),
+) {
+    let Heads { b, t, heads, hd, w } = shape;
+    let scale = 1.0 / (hd as f32).sqrt();
+    for bi in 0..b {
+        for h in 0..heads {
+            let base = bi * t * w + h * hd;
+            let probs = &probs_all[(bi * heads + h) * t * t..(bi * heads + h + 1) * t * t];
+            // dP = dC·Vᵀ, dV = Pᵀ·dC.
+            mm(
+                (t, t, hd),
+                dp,
+                t,
+                false,
+                &dctx[base..],
+                (w, 1),
+                &v[base..],
+                (1, w),
+            );
+            mm(
+                (t, hd, t),
+                &mut dv[base..],
+                w,
+                false,
+                probs,
+                (1, t),
+                &dctx[base..],
+                (w, 1),
+            );
+            // dS = P ⊙ (dP − Σⱼ P·dP), times the score scale.
+            for i in 0..t {
+                let (pr, dr) = (&probs[i * t..(i + 1) * t], &mut dp[i * t..(i + 1) * t]);
+                let dot = sum8(i + 1, |j| pr[j] * dr[j]);
+                for j in 0..=i {
+                    dr[j] = pr[j] * (dr[j] - dot) * scale;
+                }
+                dr[i + 1..].fill(0.0);
+            }
+            // dQ = dS·K, dK = dSᵀ·Q.
+            mm(
+                (t, hd, t),
+                &mut dq[base..],
+                w,
+                false,
+                dp,
+                (t, 1),
+                &k[base..],
+                (w, 1),
+            );
+            mm(
+                (t, hd, t),
+                &mut dk[base..],
+                w,
+                false,
+                dp,
+                (1, t),
+                &q[base..],
+                (w, 1),
+            );
+        }
+    }
+}
+
 fn resize(v: &mut Vec<f32>, n: usize) {
     v.resize(n, 0.0);
 }
@@ -530,64 +683,13 @@ impl WinchNet {
         linear(&ws.n1, n, lay.q, p, &mut ws.q);
         linear(&ws.n1, n, lay.k, p, &mut ws.k);
         linear(&ws.n1, n, lay.v, p, &mut ws.v);
-        let scale = 1.0 / (hd as f32).sqrt();
-        for bi in 0..b {
-            let keep = &keep[bi * t..(bi + 1) * t];
-            for h in 0..heads {
-                let base = bi * t * w + h * hd;
-                let probs = &mut ws.p[(bi * heads + h) * t * t..(bi * heads + h + 1) * t * t];
-                // Scores Q·Kᵀ (the full square; the causal half is used).
-                mm(
-                    (t, t, hd),
-                    probs,
-                    t,
-                    false,
-                    &ws.q[base..],
-                    (w, 1),
-                    &ws.k[base..],
-                    (1, w),
-                );
-                for i in 0..t {
-                    let row = &mut probs[i * t..(i + 1) * t];
-                    let mut max = f32::NEG_INFINITY;
-                    for j in 0..=i {
-                        if keep[j] != 0.0 {
-                            max = max.max(row[j] * scale);
-                        }
-                    }
-                    if max == f32::NEG_INFINITY {
-                        // Nothing to attend to (a padding position): no context.
-                        row.fill(0.0);
-                        continue;
-                    }
-                    let mut sum = 0.0f32;
-                    for j in 0..=i {
-                        let e = if keep[j] != 0.0 {
-                            (row[j] * scale - max).exp()
-                        } else {
-                            0.0
-                        };
-                        row[j] = e;
-                        sum += e;
-                    }
-                    let inv = 1.0 / sum;
-                    for v in &mut row[..=i] {
-                        *v *= inv;
-                    }
-                    row[i + 1..].fill(0.0);
-                }
-                mm(
-                    (t, hd, t),
-                    &mut ws.ctx[base..],
-                    w,
-                    false,
-                    probs,
-                    (t, 1),
-                    &ws.v[base..],
-                    (w, 1),
-                );
-            }
-        }
+        causal_attention(
+            Heads { b, t, heads, hd, w },
+            (&ws.q, &ws.k, &ws.v),
+            keep,
+            &mut ws.p,
+            &mut ws.ctx,
+        );
         linear(&ws.ctx, n, lay.out, p, &mut ws.h1);
         for (a, h) in ws.h1.iter_mut().zip(&ws.h0) {
             *a += h;
@@ -707,64 +809,14 @@ impl WinchNet {
             grad,
             Some((&mut ws.d1, false)),
         );
-        let scale = 1.0 / (hd as f32).sqrt();
-        for bi in 0..b {
-            for h in 0..heads {
-                let base = bi * t * w + h * hd;
-                let probs = &ws.p[(bi * heads + h) * t * t..(bi * heads + h + 1) * t * t];
-                // dP = dC·Vᵀ, dV = Pᵀ·dC.
-                mm(
-                    (t, t, hd),
-                    &mut ws.dp,
-                    t,
-                    false,
-                    &ws.d1[base..],
-                    (w, 1),
-                    &ws.v[base..],
-                    (1, w),
-                );
-                mm(
-                    (t, hd, t),
-                    &mut ws.dv[base..],
-                    w,
-                    false,
-                    probs,
-                    (1, t),
-                    &ws.d1[base..],
-                    (w, 1),
-                );
-                // dS = P ⊙ (dP − Σⱼ P·dP), times the score scale.
-                for i in 0..t {
-                    let (pr, dr) = (&probs[i * t..(i + 1) * t], &mut ws.dp[i * t..(i + 1) * t]);
-                    let dot = sum8(i + 1, |j| pr[j] * dr[j]);
-                    for j in 0..=i {
-                        dr[j] = pr[j] * (dr[j] - dot) * scale;
-                    }
-                    dr[i + 1..].fill(0.0);
-                }
-                // dQ = dS·K, dK = dSᵀ·Q.
-                mm(
-                    (t, hd, t),
-                    &mut ws.dq[base..],
-                    w,
-                    false,
-                    &ws.dp,
-                    (t, 1),
-                    &ws.k[base..],
-                    (w, 1),
-                );
-                mm(
-                    (t, hd, t),
-                    &mut ws.dk[base..],
-                    w,
-                    false,
-                    &ws.dp,
-                    (1, t),
-                    &ws.q[base..],
-                    (w, 1),
-                );
-            }
-        }
+        causal_attention_backward(
+            Heads { b, t, heads, hd, w },
+            (&ws.q, &ws.k, &ws.v),
+            &ws.p,
+            &ws.d1,
+            &mut ws.dp,
+            (&mut ws.dq, &mut ws.dk, &mut ws.dv),
+        );
         linear_backward(&ws.dq, &ws.n1, n, lay.q, p, grad, Some((&mut ws.d2, false)));
         linear_backward(&ws.dk, &ws.n1, n, lay.k, p, grad, Some((&mut ws.d2, true)));
         linear_backward(&ws.dv, &ws.n1, n, lay.v, p, grad, Some((&mut ws.d2, true)));
