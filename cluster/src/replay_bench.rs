@@ -206,6 +206,102 @@ fn ms_percentiles(mut v: Vec<Duration>) -> (f64, f64) {
     (percentile(&ms, 0.5), percentile(&ms, 0.99))
 }
 
+/// Insert phase: every writer streams pipelined batches for `seconds`; items per second.
+async fn insert_phase(
+    client: &ReplayClient,
+    batches: &[Transitions],
+    clients: usize,
+    seconds: f64,
+) -> Result<f64, ClusterError> {
+    // Insert phase: every writer streams pipelined batches for `seconds`.
+    let start = Instant::now();
+    let mut tasks = Vec::new();
+    for w in 0..clients {
+        let (client, batches) = (client.clone(), batches.to_vec());
+        tasks.push(tokio::spawn(async move {
+            let mut writer = client.writer(w as u64, 16);
+            let mut sent = 0u64;
+            let mut i = w;
+            while start.elapsed().as_secs_f64() < seconds {
+                writer.send(&batches[i % batches.len()]).await?;
+                sent += batches[i % batches.len()].rows() as u64;
+                i += 1;
+            }
+            writer.flush().await?;
+            Ok::<_, ClusterError>(sent)
+        }));
+    }
+    let mut inserted = 0;
+    for t in tasks {
+        inserted += t.await.map_err(task)??;
+    }
+    let insert_rate = inserted as f64 / start.elapsed().as_secs_f64();
+    Ok(insert_rate)
+}
+
+/// Sample phase: every sampler consumes a prefetching stream for `seconds`; items per second.
+async fn sample_phase(
+    client: &ReplayClient,
+    batch: usize,
+    clients: usize,
+    seconds: f64,
+) -> Result<f64, ClusterError> {
+    let start = Instant::now();
+    let mut tasks = Vec::new();
+    for _ in 0..clients {
+        let client = client.clone();
+        tasks.push(tokio::spawn(async move {
+            let mut stream = client
+                .sample_stream(batch as u32, 8, Duration::from_secs(10))
+                .await?;
+            let mut got = 0u64;
+            while start.elapsed().as_secs_f64() < seconds {
+                match stream.next().await {
+                    Some(b) => got += b?.keys.len() as u64,
+                    None => break,
+                }
+            }
+            Ok::<_, ClusterError>(got)
+        }));
+    }
+    let mut sampled = 0;
+    for t in tasks {
+        sampled += t.await.map_err(task)??;
+    }
+    let sample_rate = sampled as f64 / start.elapsed().as_secs_f64();
+
+    Ok(sample_rate)
+}
+
+/// Round trips, one batch at a time, 300 of each: insert and sample latencies (p50, p99 ms).
+async fn round_trips(
+    client: &ReplayClient,
+    batches: &[Transitions],
+    batch: usize,
+) -> Result<((f64, f64), (f64, f64)), ClusterError> {
+    let mut insert_lat = Vec::with_capacity(300);
+    let mut writer = client.writer(0, 1);
+    for b in batches.iter().cycle().take(300) {
+        let t0 = Instant::now();
+        writer.send(b).await?;
+        writer.flush().await?;
+        insert_lat.push(t0.elapsed());
+    }
+    let mut sample_lat = Vec::with_capacity(300);
+    for _ in 0..300 {
+        let mut stream = client
+            .sample_stream(batch as u32, 1, Duration::from_secs(10))
+            .await?;
+        let t0 = Instant::now();
+        stream.next().await.ok_or(ClusterError::Task {
+            what: "sample stream",
+            reason: "closed".into(),
+        })??;
+        sample_lat.push(t0.elapsed());
+    }
+    Ok((ms_percentiles(insert_lat), ms_percentiles(sample_lat)))
+}
+
 /// Runs the benchmark (see the module docs).
 pub fn run(args: &ReplayBenchOptions) -> Result<ReplayBench, ClusterError> {
     let obs_dim = args.obs_dim as usize;
@@ -241,80 +337,13 @@ pub fn run(args: &ReplayBenchOptions) -> Result<ReplayBench, ClusterError> {
         tokio::time::sleep(Duration::from_millis(200)).await;
         let rss_empty = pid.and_then(rss_bytes);
 
-        // Insert phase: every writer streams pipelined batches for `seconds`.
-        let start = Instant::now();
-        let mut tasks = Vec::new();
-        for w in 0..clients {
-            let (client, batches) = (client.clone(), batches.clone());
-            tasks.push(tokio::spawn(async move {
-                let mut writer = client.writer(w as u64, 16);
-                let mut sent = 0u64;
-                let mut i = w;
-                while start.elapsed().as_secs_f64() < seconds {
-                    writer.send(&batches[i % batches.len()]).await?;
-                    sent += batches[i % batches.len()].rows() as u64;
-                    i += 1;
-                }
-                writer.flush().await?;
-                Ok::<_, ClusterError>(sent)
-            }));
-        }
-        let mut inserted = 0;
-        for t in tasks {
-            inserted += t.await.map_err(task)??;
-        }
-        let insert_rate = inserted as f64 / start.elapsed().as_secs_f64();
+        let insert_rate = insert_phase(&client, &batches, clients, seconds).await?;
         let rss_full = pid.and_then(rss_bytes);
         let stored = client.info(0).await?.size;
 
-        // Sample phase: every sampler consumes a prefetching stream for `seconds`.
-        let start = Instant::now();
-        let mut tasks = Vec::new();
-        for _ in 0..clients {
-            let client = client.clone();
-            tasks.push(tokio::spawn(async move {
-                let mut stream = client
-                    .sample_stream(batch as u32, 8, Duration::from_secs(10))
-                    .await?;
-                let mut got = 0u64;
-                while start.elapsed().as_secs_f64() < seconds {
-                    match stream.next().await {
-                        Some(b) => got += b?.keys.len() as u64,
-                        None => break,
-                    }
-                }
-                Ok::<_, ClusterError>(got)
-            }));
-        }
-        let mut sampled = 0;
-        for t in tasks {
-            sampled += t.await.map_err(task)??;
-        }
-        let sample_rate = sampled as f64 / start.elapsed().as_secs_f64();
+        let sample_rate = sample_phase(&client, batch, clients, seconds).await?;
 
-        // Round trips: one batch at a time, 300 of each.
-        let mut insert_lat = Vec::with_capacity(300);
-        let mut writer = client.writer(0, 1);
-        for b in batches.iter().cycle().take(300) {
-            let t0 = Instant::now();
-            writer.send(b).await?;
-            writer.flush().await?;
-            insert_lat.push(t0.elapsed());
-        }
-        let mut sample_lat = Vec::with_capacity(300);
-        for _ in 0..300 {
-            let mut stream = client
-                .sample_stream(batch as u32, 1, Duration::from_secs(10))
-                .await?;
-            let t0 = Instant::now();
-            stream.next().await.ok_or(ClusterError::Task {
-                what: "sample stream",
-                reason: "closed".into(),
-            })??;
-            sample_lat.push(t0.elapsed());
-        }
-        let (ip50, ip99) = ms_percentiles(insert_lat);
-        let (sp50, sp99) = ms_percentiles(sample_lat);
+        let ((ip50, ip99), (sp50, sp99)) = round_trips(&client, &batches, batch).await?;
         let raw = (8 * obs_dim + 4 + 4 + 1) as u32;
         let per_item = match (rss_empty, rss_full) {
             (Some(e), Some(f)) if stored > 0 => Some(f.saturating_sub(e) as f64 / stored as f64),

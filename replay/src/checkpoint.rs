@@ -133,32 +133,52 @@ impl ReplayTable {
         }
     }
 
+    /// Reads item `key` (values, flags, version and, when stored, its priority) into its slot.
+    fn read_item(
+        &mut self,
+        r: &mut Reader<'_>,
+        key: u64,
+        with_priorities: bool,
+        max_priority: f64,
+        path: &Path,
+    ) -> Result<(), ReplayError> {
+        let d = self.cfg.obs_dim;
+        let bad = || refuse(path, "item data ends early");
+        let s = self.slot(key);
+        for i in 0..d {
+            self.obs[s * d + i] = r.f32().ok_or_else(bad)?;
+        }
+        for i in 0..d {
+            self.next_obs[s * d + i] = r.f32().ok_or_else(bad)?;
+        }
+        self.action[s] = r.u32().ok_or_else(bad)?;
+        self.reward[s] = r.f32().ok_or_else(bad)?;
+        self.flags[s] = r.u8().ok_or_else(bad)?;
+        self.policy_version[s] = r.u64().ok_or_else(bad)?;
+        let leaf = if with_priorities {
+            Some(r.f64().ok_or_else(bad)?)
+        } else {
+            None
+        };
+        if let Some(tree) = self.priorities.as_mut() {
+            let value = match leaf {
+                Some(v) if v.is_finite() && v >= 0.0 => v,
+                Some(_) => {
+                    return Err(refuse(path, format!("item {key} has an invalid priority")));
+                }
+                None => self.cfg.sampler_leaf(max_priority.max(1.0)),
+            };
+            tree.set(s, value);
+        }
+        Ok(())
+    }
+
     /// Builds a table with `cfg` from the checkpoint at `path`. The file must hold items of
     /// `cfg.obs_dim` and no more than `cfg.capacity` of them; priorities are kept when both the
     /// file and `cfg` use the prioritized sampler. O(size · obs_dim).
     pub fn restore(cfg: TableConfig, path: &Path) -> Result<Self, ReplayError> {
         let buf = std::fs::read(path).map_err(|e| io(path, e))?;
-        if buf.len() < HEADER + 4 {
-            return Err(refuse(
-                path,
-                format!(
-                    "truncated: {} bytes, the header alone is {}",
-                    buf.len(),
-                    HEADER + 4
-                ),
-            ));
-        }
-        let (body, tail) = buf.split_at(buf.len() - 4);
-        let stored = u32::from_le_bytes([tail[0], tail[1], tail[2], tail[3]]);
-        if !body.starts_with(MAGIC) {
-            return Err(refuse(path, "not a replay checkpoint (bad magic)"));
-        }
-        if crc32fast::hash(body) != stored {
-            return Err(refuse(
-                path,
-                "checksum mismatch: the file is corrupt or truncated",
-            ));
-        }
+        let body = checked_body(path, &buf)?;
         let mut r = Reader {
             buf: body,
             at: MAGIC.len(),
@@ -223,34 +243,8 @@ impl ReplayTable {
             ));
         }
         let mut t = ReplayTable::new(cfg)?;
-        let bad = || refuse(path, "item data ends early");
         for key in next_key - size..next_key {
-            let s = t.slot(key);
-            for i in 0..d {
-                t.obs[s * d + i] = r.f32().ok_or_else(bad)?;
-            }
-            for i in 0..d {
-                t.next_obs[s * d + i] = r.f32().ok_or_else(bad)?;
-            }
-            t.action[s] = r.u32().ok_or_else(bad)?;
-            t.reward[s] = r.f32().ok_or_else(bad)?;
-            t.flags[s] = r.u8().ok_or_else(bad)?;
-            t.policy_version[s] = r.u64().ok_or_else(bad)?;
-            let leaf = if with_priorities {
-                Some(r.f64().ok_or_else(bad)?)
-            } else {
-                None
-            };
-            if let Some(tree) = t.priorities.as_mut() {
-                let value = match leaf {
-                    Some(v) if v.is_finite() && v >= 0.0 => v,
-                    Some(_) => {
-                        return Err(refuse(path, format!("item {key} has an invalid priority")));
-                    }
-                    None => t.cfg.sampler_leaf(max_priority.max(1.0)),
-                };
-                tree.set(s, value);
-            }
+            t.read_item(&mut r, key, with_priorities, max_priority, path)?;
         }
         t.size = size;
         t.next_key = next_key;
@@ -264,6 +258,32 @@ impl ReplayTable {
         t.limiter = RateLimiter::with_counts(cfg.rate_limiter, inserted, sampled);
         Ok(t)
     }
+}
+
+/// The file's body, once its size, magic and CRC are right.
+fn checked_body<'a>(path: &Path, buf: &'a [u8]) -> Result<&'a [u8], ReplayError> {
+    if buf.len() < HEADER + 4 {
+        return Err(refuse(
+            path,
+            format!(
+                "truncated: {} bytes, the header alone is {}",
+                buf.len(),
+                HEADER + 4
+            ),
+        ));
+    }
+    let (body, tail) = buf.split_at(buf.len() - 4);
+    let stored = u32::from_le_bytes([tail[0], tail[1], tail[2], tail[3]]);
+    if !body.starts_with(MAGIC) {
+        return Err(refuse(path, "not a replay checkpoint (bad magic)"));
+    }
+    if crc32fast::hash(body) != stored {
+        return Err(refuse(
+            path,
+            "checksum mismatch: the file is corrupt or truncated",
+        ));
+    }
+    Ok(body)
 }
 
 /// An encoded checkpoint, ready to be written.

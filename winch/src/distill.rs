@@ -86,6 +86,28 @@ impl std::fmt::Display for DistillReport {
     }
 }
 
+/// The standardisation of the tokens and of the length changes, fitted on the training
+/// episodes' rows only (a change is taken within an episode, never across two).
+fn fit_standardizers(data: &Rollouts, train_eps: &[usize]) -> (Standardizer, Standardizer) {
+    let eps = data.episodes();
+    let train_rows: Vec<usize> = train_eps
+        .iter()
+        .flat_map(|&e| eps[e].0..eps[e].0 + eps[e].1)
+        .collect();
+    let toks: Vec<[f32; TOKEN_DIM]> = train_rows.iter().map(|&r| data.token(r)).collect();
+    let tokens = Standardizer::fit(TOKEN_DIM, toks.iter().map(|t| &t[..]));
+    let deltas: Vec<[f32; L_DIM]> = train_rows
+        .iter()
+        .filter(|&&r| r + 1 < data.rows() && data.episode[r + 1] == data.episode[r])
+        .map(|&r| {
+            let (a, b) = (data.lengths(r), data.lengths(r + 1));
+            std::array::from_fn(|j| b[j] - a[j])
+        })
+        .collect();
+    let delta = Standardizer::fit(L_DIM, deltas.iter().map(|d| &d[..]));
+    (tokens, delta)
+}
+
 /// Trains on `train_sets` (their episodes split into training and validation), scores on
 /// `heldout`, writes `out/model.safetensors`, `out/report.json`, `out/metrics.csv`, event
 /// files and `out/plots/loss.png`, and reports [`Progress`] every 100 steps and after every
@@ -106,23 +128,7 @@ pub fn distill(
     if train_w.windows.is_empty() {
         return Err(WinchError::NoTrainingData);
     }
-    // Statistics from training rows only.
-    let eps = data.episodes();
-    let train_rows: Vec<usize> = train_eps
-        .iter()
-        .flat_map(|&e| eps[e].0..eps[e].0 + eps[e].1)
-        .collect();
-    let toks: Vec<[f32; TOKEN_DIM]> = train_rows.iter().map(|&r| data.token(r)).collect();
-    let tokens = Standardizer::fit(TOKEN_DIM, toks.iter().map(|t| &t[..]));
-    let deltas: Vec<[f32; L_DIM]> = train_rows
-        .iter()
-        .filter(|&&r| r + 1 < data.rows() && data.episode[r + 1] == data.episode[r])
-        .map(|&r| {
-            let (a, b) = (data.lengths(r), data.lengths(r + 1));
-            std::array::from_fn(|j| b[j] - a[j])
-        })
-        .collect();
-    let delta = Standardizer::fit(L_DIM, deltas.iter().map(|d| &d[..]));
+    let (tokens, delta) = fit_standardizers(&data, &train_eps);
     let m = WinchModel::fresh(&cfg.model, tokens, delta, cfg.tau, cfg.seed)?;
     let mut trainer = WinchTrainer::new(m, cfg.lr, cfg.weight_decay)?;
     std::fs::create_dir_all(out).map_err(io(out))?;
