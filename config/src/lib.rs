@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use buoy_actor::ActorConfig;
-use buoy_learner::{LearnerConfig, SacConfig};
+use buoy_learner::{InvalidConfig, LearnerConfig, SacConfig};
 use buoy_replay::ReplayServerConfig;
 use buoy_sim::EnvConfig;
 use serde::{Deserialize, Serialize};
@@ -83,18 +83,22 @@ impl Default for TrainConfig {
 
 impl TrainConfig {
     /// Checks the values.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidConfig> {
+        let bad = |key, problem| Err(InvalidConfig::new(key, problem));
         if self.actors == 0 || self.actors > 64 {
-            return Err("train.actors must be in 1..=64".into());
+            return bad("train.actors", "must be in 1..=64");
         }
         if self.envs_per_actor == 0 {
-            return Err("train.envs_per_actor must be at least 1".into());
+            return bad("train.envs_per_actor", "must be at least 1");
         }
         if !(self.updates_per_step > 0.0 && self.updates_per_step.is_finite()) {
-            return Err("train.updates_per_step must be positive".into());
+            return bad("train.updates_per_step", "must be positive");
         }
         if self.env_steps == 0 || self.ratio_slack == 0 {
-            return Err("train.env_steps and train.ratio_slack must be at least 1".into());
+            return bad(
+                "train.env_steps",
+                "and train.ratio_slack must be at least 1",
+            );
         }
         Ok(())
     }

@@ -289,11 +289,6 @@ impl SacAgent {
         &self.critics
     }
 
-    /// The target critics.
-    pub fn targets(&self) -> &TwinQ {
-        &self.targets
-    }
-
     /// The critics' variables.
     pub fn critic_vars(&self) -> &VarMap {
         &self.critic_vars
@@ -545,4 +540,34 @@ fn trainable(vars: &VarMap) -> candle_core::Result<Vec<(String, Var)>> {
 
 fn m(e: buoy_model::ModelError) -> candle_core::Error {
     candle_core::Error::Msg(e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn flat(t: &Tensor) -> Vec<f32> {
+        t.flatten_all()
+            .and_then(|t| t.to_vec1::<f32>())
+            .expect("values")
+    }
+
+    #[test]
+    fn targets_start_as_copies_of_the_critics() {
+        let cfg = SacConfig {
+            hidden: vec![32, 32],
+            ..SacConfig::default()
+        };
+        let agent = SacAgent::new(cfg, 3, 5).expect("agent");
+        let obs = Tensor::from_vec(
+            (0..30).map(|i| (i as f32 * 0.37).sin()).collect::<Vec<_>>(),
+            (10, 3),
+            &Device::Cpu,
+        )
+        .expect("obs");
+        let (q1, q2) = agent.critics().forward(&obs).expect("q");
+        let (t1, t2) = agent.targets.forward(&obs).expect("targets");
+        assert_eq!(flat(&q1), flat(&t1));
+        assert_eq!(flat(&q2), flat(&t2));
+    }
 }

@@ -61,26 +61,56 @@ pub fn frame(payload: &[u8], out: &mut Vec<u8>) {
     out.extend_from_slice(&masked_crc32c(payload).to_le_bytes());
 }
 
+/// A TFRecord file that does not read back.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum BadRecord {
+    /// The file ends inside a record's header.
+    #[error("truncated record header at byte {at}")]
+    TruncatedHeader {
+        /// Where the record starts.
+        at: usize,
+    },
+    /// The file ends inside a record.
+    #[error("truncated record at byte {at}")]
+    Truncated {
+        /// Where the record starts.
+        at: usize,
+    },
+    /// A length or payload whose CRC does not match.
+    #[error("bad {part} CRC at byte {at}")]
+    Crc {
+        /// `length` or `payload`.
+        part: &'static str,
+        /// Where the record starts.
+        at: usize,
+    },
+}
+
 /// Splits a TFRecord file into payloads, checking both CRCs of every record.
-pub fn read_records(bytes: &[u8]) -> Result<Vec<Vec<u8>>, String> {
+pub fn read_records(bytes: &[u8]) -> Result<Vec<Vec<u8>>, BadRecord> {
     let mut out = Vec::new();
     let mut at = 0;
     while at < bytes.len() {
         let head = bytes
             .get(at..at + 12)
-            .ok_or_else(|| format!("truncated record header at byte {at}"))?;
+            .ok_or(BadRecord::TruncatedHeader { at })?;
         let (len, crc) = head.split_at(8);
         let crc = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
         if masked_crc32c(len) != crc {
-            return Err(format!("bad length CRC at byte {at}"));
+            return Err(BadRecord::Crc { part: "length", at });
         }
-        let n = u64::from_le_bytes(len.try_into().map_err(|_| "length")?) as usize;
+        let mut len8 = [0u8; 8];
+        len8.copy_from_slice(len);
+        let n = u64::from_le_bytes(len8) as usize;
         let body = bytes
             .get(at + 12..at + 12 + n + 4)
-            .ok_or_else(|| format!("truncated record at byte {at}"))?;
+            .ok_or(BadRecord::Truncated { at })?;
         let (payload, crc) = body.split_at(n);
         if masked_crc32c(payload) != u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]) {
-            return Err(format!("bad payload CRC at byte {at}"));
+            return Err(BadRecord::Crc {
+                part: "payload",
+                at,
+            });
         }
         out.push(payload.to_vec());
         at += 12 + n + 4;

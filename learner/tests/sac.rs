@@ -45,16 +45,6 @@ fn flat(t: &Tensor) -> Vec<f32> {
 }
 
 #[test]
-fn targets_start_as_copies_of_the_critics() {
-    let agent = SacAgent::new(small(), 3, 5).expect("agent");
-    let b = bandit_batch();
-    let (q1, q2) = agent.critics().forward(&b.obs).expect("q");
-    let (t1, t2) = agent.targets().forward(&b.obs).expect("targets");
-    assert_eq!(flat(&q1), flat(&t1));
-    assert_eq!(flat(&q2), flat(&t2));
-}
-
-#[test]
 fn one_update_moves_every_policy_and_critic_parameter() {
     let mut agent = SacAgent::new(small(), 3, 5).expect("agent");
     let snapshot = |vars: &candle_nn::VarMap| -> Vec<(String, Vec<f32>)> {
