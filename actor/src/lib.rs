@@ -1,5 +1,6 @@
-//! `buoy-actor`: an actor steps a [`buoy_sim::VecEnv`] of Env1 or Env2 copies with the learner's newest
-//! policy and streams the transitions to a replay shard.
+//! `buoy-actor`: an actor steps Env1 or Env2 copies with the learner's newest policy and
+//! streams the transitions to a replay shard ([`run`]): the stepping agent on the simulator's
+//! episode runner, the weight follower, the adder and the reporter.
 //!
 //! ```text
 //! learner ──Watch──► weights task ──watch channel──┐

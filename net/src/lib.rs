@@ -1,4 +1,4 @@
-//! The network layer every buoy process shares, so the replay server, the learner and the
+//! `buoy-net`: the network layer every buoy process shares, so the replay server, the learner and the
 //! actors set up gRPC one way: [`server`] (health, reflection, bearer auth, TLS, message
 //! limits, a bounded drain on shutdown, the Prometheus endpoint), [`channel`] (client
 //! channels with TLS, token and limits), [`backoff`] (exponential reconnect delays with

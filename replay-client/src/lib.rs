@@ -1,4 +1,4 @@
-//! [`ReplayClient`]: what actors and the learner use to talk to one or more replay shards;
+//! `buoy-replay-client`: [`ReplayClient`], what actors and the learner use to talk to one or more replay shards;
 //! a crate of its own so that clients do not link the server.
 //!
 //! - Writers: an [`InsertWriter`] streams batches to the shard picked by the actor id, keeps

@@ -1,5 +1,8 @@
-//! `buoy-replay`: the replay table behind the replay server, in the manner of Reverb: storage
-//! (fixed capacity, FIFO removal), a sampler (uniform or prioritized), and a rate limiter.
+//! `buoy-replay`: the replay server. The table, in the manner of Reverb: storage (fixed
+//! capacity, FIFO removal), a sampler (uniform or prioritized), and a rate limiter
+//! ([`ReplayTable`]); its checkpoints ([`checkpoint`]); the `Replay` gRPC service over it
+//! ([`service`]) and the server around that ([`server::serve`]). Clients are in
+//! `buoy-replay-client`.
 //!
 //! The table is plain synchronous code and not thread-safe; the server serialises access to
 //! it. Costs per operation are on each method of [`ReplayTable`].
