@@ -1,11 +1,15 @@
-//! `buoy bench sim` (the work is `buoy_sim::bench`) and the `--seconds` check every bench
-//! shares.
+//! `buoy bench …`: the `--seconds` check and thread counts every benchmark shares, then the
+//! measurement where the measured code lives (`buoy_sim::bench`, `buoy_learner::bench`,
+//! `buoy_winch::bench`, `buoy_cluster::replay_bench`), printed as text or one JSON object.
+
+use anyhow::Context;
+use buoy::cli::{BenchCommand, BenchLearnerArgs, BenchTransformerArgs};
+use serde::Serialize;
 
 use crate::usage;
-use buoy::cli::BenchSimArgs;
 
 /// Refuses a `--seconds` outside (0, 600].
-pub(crate) fn check_seconds(seconds: f64) -> anyhow::Result<()> {
+fn check_seconds(seconds: f64) -> anyhow::Result<()> {
     if seconds.is_finite() && seconds > 0.0 && seconds <= 600.0 {
         Ok(())
     } else {
@@ -15,16 +19,89 @@ pub(crate) fn check_seconds(seconds: f64) -> anyhow::Result<()> {
     }
 }
 
-/// Runs `buoy bench sim`.
-pub fn sim(args: &BenchSimArgs) -> anyhow::Result<()> {
-    check_seconds(args.seconds)?;
-    let mode: buoy_sim::Mode = args.env.into();
-    tracing::info!(mode = %mode, n = args.envs, threads = args.threads, reps = args.reps, "benchmarking the simulator");
-    let out = buoy_sim::bench::run(mode, args.envs, args.threads, args.reps, args.seconds)?;
-    if args.json {
-        println!("{}", serde_json::to_string(&out)?);
-        return Ok(());
+/// Sets the size of rayon's global pool, which candle's CPU kernels split their work over.
+fn tensor_threads(threads: u16) {
+    let _ = rayon::ThreadPoolBuilder::new()
+        .num_threads(usize::from(threads))
+        .build_global();
+}
+
+/// The report as one JSON object with the tensor thread count beside it.
+fn json_with_threads(report: &impl Serialize) -> anyhow::Result<String> {
+    let mut v = serde_json::to_value(report)?;
+    v["rayon_threads"] = rayon::current_num_threads().into();
+    Ok(v.to_string())
+}
+
+/// Runs `buoy bench …`.
+pub fn run(command: &BenchCommand) -> anyhow::Result<()> {
+    match command {
+        BenchCommand::Sim(a) => {
+            check_seconds(a.seconds)?;
+            let out = buoy_sim::bench::run(a.env.into(), a.envs, a.threads, a.reps, a.seconds)?;
+            print(a.json, serde_json::to_string(&out)?, out.to_string());
+        }
+        BenchCommand::Learner(a) => learner(a)?,
+        BenchCommand::Transformer(a) => transformer(a)?,
+        BenchCommand::Replay(a) => {
+            check_seconds(a.seconds)?;
+            let out =
+                buoy_cluster::replay_bench::run(&buoy_cluster::replay_bench::ReplayBenchOptions {
+                    exe: std::env::current_exe().context("cannot find the buoy binary")?,
+                    target: a.target.clone(),
+                    clients: a.clients,
+                    batch: a.batch,
+                    obs_dim: a.obs_dim,
+                    capacity: a.capacity,
+                    seconds: a.seconds,
+                })?;
+            print(a.json, serde_json::to_string(&out)?, out.to_string());
+        }
     }
-    println!("{out}");
+    Ok(())
+}
+
+fn print(json: bool, as_json: String, as_text: String) {
+    println!("{}", if json { as_json } else { as_text });
+}
+
+fn learner(a: &BenchLearnerArgs) -> anyhow::Result<()> {
+    check_seconds(a.seconds)?;
+    tensor_threads(a.threads);
+    let out = buoy_learner::bench::run(a.batch as usize, a.obs_dim as usize, a.reps, a.seconds)?;
+    let text = format!(
+        "discrete SAC, batch {}, obs {}, hidden {:?}, threads {} (candle {}):\n  \
+         {:.1} updates/s (median of {})\n  greedy policy inference, batch 1: {:.1} µs",
+        out.batch,
+        out.obs_dim,
+        out.hidden,
+        rayon::current_num_threads(),
+        out.candle_threads,
+        out.updates_per_s,
+        out.update_reps.len(),
+        out.inference_batch1_us
+    );
+    print(a.json, json_with_threads(&out)?, text);
+    Ok(())
+}
+
+fn transformer(a: &BenchTransformerArgs) -> anyhow::Result<()> {
+    check_seconds(a.seconds)?;
+    tensor_threads(a.threads);
+    let out = buoy_winch::bench::run(a.batch as usize, a.reps, a.seconds)?;
+    let text = format!(
+        "winch transformer ({} parameters), batch {}, context {}, threads {}:\n  \
+         training: {:.1} sequences/s (median of {})\n  \
+         one winch decision (batch 1, context {}): {:.1} µs",
+        out.params,
+        out.batch,
+        out.context,
+        rayon::current_num_threads(),
+        out.train_sequences_per_s,
+        out.train_sequences_per_s_runs.len(),
+        out.context,
+        out.decision_latency_us
+    );
+    print(a.json, json_with_threads(&out)?, text);
     Ok(())
 }

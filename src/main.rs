@@ -4,9 +4,6 @@
 //! Exit codes: 0 success, 64 bad arguments or config (with a one-line cause), 1 runtime failure.
 
 mod bench;
-mod bench_learner;
-mod bench_replay;
-mod bench_transformer;
 mod cluster;
 mod collect;
 mod distill;
@@ -23,7 +20,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
-use buoy::cli::{BenchCommand, Cli, ClusterCommand, Command, ExperimentCommand, SimCommand};
+use buoy::cli::{Cli, ClusterCommand, Command, ExperimentCommand, SimCommand};
 
 /// An error caused by what the user asked for (flags, config, input files): exit code 64.
 #[derive(Debug)]
@@ -112,18 +109,7 @@ fn main() -> ExitCode {
         Command::Cluster {
             command: ClusterCommand::Local(args),
         } => cluster::run_local(&args),
-        Command::Bench {
-            command: BenchCommand::Sim(args),
-        } => bench::sim(&args),
-        Command::Bench {
-            command: BenchCommand::Replay(args),
-        } => bench_replay::replay(&args),
-        Command::Bench {
-            command: BenchCommand::Learner(args),
-        } => bench_learner::learner(&args),
-        Command::Bench {
-            command: BenchCommand::Transformer(args),
-        } => bench_transformer::transformer(&args),
+        Command::Bench { command } => bench::run(&command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -264,6 +264,41 @@ pub async fn train(
     Ok(summary_json(&cfg, &run_dir, &summary, &actor_json))
 }
 
+/// Runs the job on a runtime of its own: the run folder with its `config.toml`, the training
+/// ([`train`]), then `summary.json`, which it returns.
+pub fn run(
+    cfg: &Config,
+    run_dir: &Path,
+    resume: Option<PathBuf>,
+) -> Result<serde_json::Value, ClusterError> {
+    std::fs::create_dir_all(run_dir).map_err(io(run_dir))?;
+    let config_toml = cfg.to_toml();
+    let write = |name: &str, bytes: &[u8]| {
+        let path = run_dir.join(name);
+        buoy_base::durable::write_file(&path, bytes).map_err(|e| io(&path)(e.source))
+    };
+    write("config.toml", config_toml.as_bytes())?;
+    tracing::info!(run_dir = %run_dir.display(), env = %cfg.actor.env, actors = cfg.train.actors, env_steps = cfg.train.env_steps, "training");
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .max_blocking_threads(cfg.train.actors + 8)
+        .thread_name("buoy-train")
+        .enable_all()
+        .build()
+        .map_err(io(run_dir))?;
+    let started = Instant::now();
+    let summary = rt.block_on(train(
+        cfg.clone(),
+        run_dir.to_path_buf(),
+        config_toml,
+        resume,
+        started,
+    ))?;
+    let text = serde_json::to_vec_pretty(&summary).unwrap_or_default();
+    write("summary.json", &text)?;
+    Ok(summary)
+}
+
 /// `summary.json` as `buoy train` prints it.
 pub fn summary_text(s: &serde_json::Value) -> String {
     let f = |k: &str| {

@@ -1,5 +1,5 @@
-//! One-shot questions to running servers: a learner's `Status` and a replay shard's `Info`
-//! (with a token where the server needs one), each bounded by a timeout.
+//! One-shot questions to running servers: a health check, a learner's `Status` and a replay
+//! shard's `Info` (with a token where the server needs one), each bounded by a timeout.
 
 use std::time::Duration;
 
@@ -48,4 +48,32 @@ pub async fn learner_status(
         .await
         .map_err(rpc(url))?
         .into_inner())
+}
+
+/// What the server's gRPC health service says about `service` ("" = the server as a whole).
+pub async fn health(
+    url: &str,
+    service: &str,
+    timeout: Duration,
+) -> Result<tonic_health::pb::health_check_response::ServingStatus, ClusterError> {
+    let ch = channels(None)?.connect(url, timeout).await?;
+    let mut c = tonic_health::pb::health_client::HealthClient::new(ch);
+    let r = c
+        .check(tonic_health::pb::HealthCheckRequest {
+            service: service.to_string(),
+        })
+        .await
+        .map_err(rpc(url))?;
+    Ok(r.into_inner().status())
+}
+
+/// Runs one probe to completion on a small runtime of its own (one-shot commands).
+pub fn block_on<T>(
+    probe: impl Future<Output = Result<T, ClusterError>>,
+) -> Result<T, ClusterError> {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(crate::io(std::path::Path::new("tokio runtime")))?
+        .block_on(probe)
 }

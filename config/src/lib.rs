@@ -33,6 +33,12 @@ pub enum ConfigError {
         /// The parser's message.
         message: String,
     },
+    /// A folder that is not a training run's (no `config.toml` and `checkpoints/`).
+    #[error("{}: not a run folder (needs config.toml and checkpoints/)", dir.display())]
+    NotARun {
+        /// The folder.
+        dir: PathBuf,
+    },
     /// A value out of range.
     #[error("[{section}] {problem}")]
     Invalid {
@@ -202,6 +208,29 @@ impl Config {
         let cfg = Self::from_toml_over(base, &text, &path.display().to_string())?;
         cfg.validate()?;
         Ok(cfg)
+    }
+
+    /// The config the run in `dir` was trained with (its `config.toml`), with the file
+    /// `overrides` merged over it key by key when given; not validated (flags may follow).
+    pub fn of_run(dir: &Path, overrides: Option<&Path>) -> Result<Self, ConfigError> {
+        let file = dir.join("config.toml");
+        if !file.is_file() || !dir.join("checkpoints").is_dir() {
+            return Err(ConfigError::NotARun {
+                dir: dir.to_path_buf(),
+            });
+        }
+        let read = |path: &Path| {
+            std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+                path: path.to_path_buf(),
+                source,
+            })
+        };
+        let cfg =
+            Self::from_toml_over(Self::default(), &read(&file)?, &file.display().to_string())?;
+        match overrides {
+            Some(p) => Self::from_toml_over(cfg, &read(p)?, &p.display().to_string()),
+            None => Ok(cfg),
+        }
     }
 
     /// Parses `text` (from `origin`, for messages) merged over `base`, without validation.
