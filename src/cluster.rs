@@ -29,15 +29,7 @@ pub fn run_local(args: &ClusterLocalArgs) -> anyhow::Result<()> {
     };
     let stop = buoy_net::stop::Stop::on_os_signal();
     let mut local = Local::start(opts)?;
-    let line = serde_json::json!({
-        "run_dir": dir.display().to_string(),
-        "replay": local.replay_urls(),
-        "learner": local.learner_url(),
-        "metrics": local.all().filter_map(|p| p.metrics().map(|m| (p.name.clone(), m.to_string())))
-            .collect::<std::collections::BTreeMap<_, _>>(),
-        "actors": local.actors.len(),
-    });
-    println!("{line}");
+    println!("{}", local.addresses());
     eprintln!(
         "cluster up: {} replay shard(s), learner {}, {} actors; logs in {}",
         local.replay.len(),

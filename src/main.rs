@@ -23,16 +23,9 @@ use clap::Parser;
 use buoy::cli::{Cli, ClusterCommand, Command, ExperimentCommand, SimCommand};
 
 /// An error caused by what the user asked for (flags, config, input files): exit code 64.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
 pub struct UsageError(pub String);
-
-impl std::fmt::Display for UsageError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for UsageError {}
 
 /// Overrides a config value with a flag's, when given.
 pub fn set<T>(slot: &mut T, flag: Option<T>) {

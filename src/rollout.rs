@@ -6,51 +6,28 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use buoy_config::Config;
-use buoy_sim::controllers::{ControllerKind, MpcController};
-use buoy_sim::rollout::{CSV_HEADER, Driver, RolloutError, read_actions, rollout};
+use buoy_sim::rollout::{CSV_HEADER, Driver, RolloutError, rollout};
 
-use crate::usage;
+use crate::{set, usage};
 use buoy::cli::RolloutArgs;
 
 /// Runs `buoy sim rollout`.
 pub fn run(args: &RolloutArgs) -> anyhow::Result<()> {
     let mut cfg = Config::load(args.config.as_deref())?;
-    if let Some(mu) = args.mu {
-        cfg.env.mu = mu;
-    }
+    set(&mut cfg.env.mu, args.mu);
     cfg.validate()?;
     let env_cfg = Arc::new(cfg.env);
     let (driver, name) = match &args.actions {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| usage(format!("cannot read actions {}: {e}", path.display())))?;
-            let actions = read_actions(&text, env_cfg.horizon).map_err(|e| match e {
-                RolloutError::Actions { line, problem } if line > 0 => {
-                    usage(format!("{}:{line}: {problem}", path.display()))
-                }
-                RolloutError::Actions { problem, .. } => {
-                    usage(format!("{}: {problem}", path.display()))
-                }
-                e => usage(format!("{}: {e}", path.display())),
-            })?;
-            (Driver::Actions(actions), "actions".to_string())
-        }
-        None => match ControllerKind::from(args.controller) {
-            ControllerKind::Mpc => {
-                let h = args.mpc_horizon;
-                let name = if h == 8 {
-                    "mpc".into()
-                } else {
-                    format!("mpc-h{h}")
-                };
-                let c = MpcController::new(&env_cfg, usize::from(h));
-                (Driver::Controller(Box::new(c)), name)
-            }
-            other => (
-                Driver::Controller(other.build(&env_cfg, args.seed)),
-                other.name().to_string(),
-            ),
-        },
+        Some(path) => (
+            Driver::actions_file(path, env_cfg.horizon).map_err(|e| usage(e.to_string()))?,
+            "actions".to_string(),
+        ),
+        None => Driver::scripted(
+            args.controller.into(),
+            &env_cfg,
+            args.seed,
+            usize::from(args.mpc_horizon),
+        ),
     };
     let mut csv = match &args.csv {
         Some(path) => {
@@ -78,10 +55,9 @@ pub fn run(args: &RolloutArgs) -> anyhow::Result<()> {
         w.flush()
             .with_context(|| format!("writing {}", path.display()))?;
     }
-    if args.json {
-        println!("{}", serde_json::to_string(&summary)?);
-        return Ok(());
+    match args.json {
+        true => println!("{}", serde_json::to_string(&summary)?),
+        false => println!("{summary}"),
     }
-    println!("{summary}");
     Ok(())
 }

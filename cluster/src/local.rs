@@ -243,6 +243,22 @@ impl Local {
         spawn(&self.opts, &format!("actor-{id}"), &args)
     }
 
+    /// Where everything is, as one JSON object: the run folder, the gRPC URLs, each process's
+    /// metrics endpoint and the actor count (the launcher's ready line).
+    pub fn addresses(&mut self) -> Value {
+        let metrics: std::collections::BTreeMap<String, String> = self
+            .all()
+            .filter_map(|p| p.metrics().map(|m| (p.name.clone(), m.to_string())))
+            .collect();
+        serde_json::json!({
+            "run_dir": self.opts.dir.display().to_string(),
+            "replay": self.replay_urls(),
+            "learner": self.learner_url(),
+            "metrics": metrics,
+            "actors": self.actors.len(),
+        })
+    }
+
     /// Every process, for signalling and measuring.
     pub fn all(&mut self) -> impl Iterator<Item = &mut Proc> {
         self.actors

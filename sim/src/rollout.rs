@@ -8,7 +8,9 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::controllers::Controller;
+use std::path::Path;
+
+use crate::controllers::{Controller, ControllerKind, MpcController};
 use crate::runner::{Acting, Agent, EpisodeRunner, Transition};
 use crate::{EnvConfig, Mode, SimError, Step, VecEnv};
 
@@ -21,7 +23,17 @@ pub enum RolloutError {
     /// The trajectory could not be written.
     #[error("writing the trajectory: {0}")]
     Csv(#[from] std::io::Error),
-    /// An action file that cannot be replayed (a line that is not an action, none, too many).
+    /// An action file that cannot be read or replayed (`path:line: problem`).
+    #[error("{}{}: {problem}", path.display(), if *line > 0 { format!(":{line}") } else { String::new() })]
+    ActionsFile {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The line (from 1; 0 for the file as a whole).
+        line: usize,
+        /// What is wrong.
+        problem: String,
+    },
+    /// An action sequence that cannot be replayed (a line that is not an action, none, too many).
     #[error("line {line}: {problem}")]
     Actions {
         /// The line (from 1; 0 for the file as a whole).
@@ -37,6 +49,51 @@ pub enum Driver {
     Controller(Box<dyn Controller>),
     /// A recorded action sequence, replayed as it is.
     Actions(Vec<u32>),
+}
+
+impl Driver {
+    /// A scripted controller (`kind`; the MPC with a planning horizon of `mpc_horizon`
+    /// steps) and its name in reports (`mpc-h<H>` for a non-default horizon).
+    pub fn scripted(
+        kind: ControllerKind,
+        cfg: &EnvConfig,
+        seed: u64,
+        mpc_horizon: usize,
+    ) -> (Self, String) {
+        match kind {
+            ControllerKind::Mpc => {
+                let name = if mpc_horizon == 8 {
+                    "mpc".to_string()
+                } else {
+                    format!("mpc-h{mpc_horizon}")
+                };
+                (
+                    Self::Controller(Box::new(MpcController::new(cfg, mpc_horizon))),
+                    name,
+                )
+            }
+            other => (
+                Self::Controller(other.build(cfg, seed)),
+                other.name().to_string(),
+            ),
+        }
+    }
+
+    /// A recorded action file replayed (see [`read_actions`]); errors name the file and line.
+    pub fn actions_file(path: &Path, horizon: u32) -> Result<Self, RolloutError> {
+        let in_file = |line, problem| RolloutError::ActionsFile {
+            path: path.to_path_buf(),
+            line,
+            problem,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| in_file(0, e.to_string()))?;
+        read_actions(&text, horizon)
+            .map(Self::Actions)
+            .map_err(|e| match e {
+                RolloutError::Actions { line, problem } => in_file(line, problem),
+                e => in_file(0, e.to_string()),
+            })
+    }
 }
 
 /// Parses an action file: one integer in 0..=4 per line; blank lines and `#` comments
