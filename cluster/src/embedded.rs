@@ -123,8 +123,11 @@ pub fn summary_json(
         "steps_to_target": s.target_reached.map(|t| t.env_steps),
         "updates_to_target": s.target_reached.map(|t| t.updates),
         "best_updates": s.best_updates,
+        "selected_on": "validation",
+        "validation_error": best.map(|r| r.validation_error()),
         "best_policy": run_dir.join("checkpoints").join("best").display().to_string(),
         "final_eval": s.final_eval.as_ref().map(|r| json!({
+            "validation_error": r.validation_error(),
             "path1_error": r.path1_error,
             "path2_error": r.path2_error,
             "env1_settled_error": r.env1_settled_error,

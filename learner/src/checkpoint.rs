@@ -33,7 +33,8 @@ pub struct LearnerState {
     pub episodes: u64,
     /// Training wall time so far (seconds, summed over resumes).
     pub wall_s: f64,
-    /// Best worst-path error seen so far, if any evaluation ran.
+    /// Best validation error seen so far (`EvalReport::validation_error`), if any evaluation
+    /// ran.
     pub best_score: Option<f64>,
     /// When both path errors first reached the target: (wall_s, env_steps, updates).
     pub target_reached: Option<(f64, u64, u64)>,

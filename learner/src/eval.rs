@@ -115,6 +115,13 @@ impl EvalReport {
         )
     }
 
+    /// The validation score the best policy is chosen on: the larger of the seeded Env1 and
+    /// Env2 episodes' mean tracking errors. The paths are never used to choose, so their
+    /// errors are held-out test figures.
+    pub fn validation_error(&self) -> f64 {
+        self.env1.tracking_error.max(self.env2.tracking_error)
+    }
+
     /// The larger of the two path errors (what "reaches the target" is judged on).
     pub fn worst_path_error(&self) -> f64 {
         self.path1_error.max(self.path2_error)

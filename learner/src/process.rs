@@ -584,8 +584,8 @@ impl Trainer {
                 )
             })
             .map_err(io(&self.run_dir))?;
-        let score = report.worst_path_error();
-        if self.state.target_reached.is_none() && score <= self.cfg.target_error {
+        let path_error = report.worst_path_error();
+        if self.state.target_reached.is_none() && path_error <= self.cfg.target_error {
             self.state.target_reached = Some((wall_s, self.hub.env_steps(), u));
             tracing::info!(
                 wall_s,
@@ -596,6 +596,9 @@ impl Trainer {
                 "target reached"
             );
         }
+        // The best policy is chosen on validation (seeded Env1/Env2 episodes), not on the
+        // paths it is reported on.
+        let score = report.validation_error();
         if self.state.best_score.is_none_or(|b| score < b) {
             self.state.best_score = Some(score);
             self.publish()?;
