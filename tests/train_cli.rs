@@ -120,6 +120,25 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
     assert_eq!(eval["path1_error"], first["path1_error"], "{eval}");
     assert_eq!(eval["path2_error"], first["path2_error"], "{eval}");
 
+    // The best policy is the one with the lowest validation error (seeded Env1/Env2 episodes)
+    // over every evaluation; the paths are not used to choose.
+    assert_eq!(first["selected_on"], "validation", "{first}");
+    let validation = |r: &Value| {
+        let t = |m: &str| r[m]["tracking_error"].as_f64().expect("tracking error");
+        t("env1").max(t("env2"))
+    };
+    let lowest = std::fs::read_dir(run.join("eval"))
+        .expect("eval folder")
+        .filter_map(|e| e.ok())
+        .map(|e| {
+            let v: Value =
+                serde_json::from_slice(&std::fs::read(e.path()).expect("read")).expect("eval json");
+            validation(&v["report"])
+        })
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(first["validation_error"].as_f64(), Some(lowest), "{first}");
+    assert_eq!(validation(&eval), lowest, "{eval}");
+
     // The policy's rollouts become a dataset; replaying its actions reproduces every row.
     let data = dir.join("data");
     let c = stdout_json(&buoy(&[
