@@ -365,6 +365,16 @@ pub enum SamplerArg {
     Prioritized,
 }
 
+impl SamplerArg {
+    /// The sampler it names, with the default exponents (α 0.6, β 0.4).
+    pub fn config(self) -> buoy_replay::SamplerConfig {
+        match self {
+            Self::Uniform => buoy_replay::SamplerConfig::Uniform,
+            Self::Prioritized => buoy_replay::SamplerConfig::prioritized(0.6, 0.4),
+        }
+    }
+}
+
 /// Flags of `buoy replay` (each overrides the config's `[replay]` section).
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
@@ -545,6 +555,10 @@ pub struct TrainArgs {
     /// Base seed of the actors' environments.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// How the replay draws batches (overrides `[replay] sampler`): `prioritized` draws by
+    /// TD error (α 0.6; importance weights with β from `learner.priority_beta` to 1).
+    #[arg(long, value_enum)]
+    pub sampler: Option<SamplerArg>,
     /// TOML config file merged over the preset.
     #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
     pub config: Option<PathBuf>,

@@ -18,11 +18,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     match args.sampler {
         Some(SamplerArg::Uniform) => r.sampler = SamplerConfig::Uniform,
         Some(SamplerArg::Prioritized) => {
-            r.sampler = SamplerConfig::Prioritized {
-                alpha: args.alpha,
-                beta: args.beta,
-                eps: 1e-6,
-            };
+            r.sampler = SamplerConfig::prioritized(args.alpha, args.beta);
         }
         None => {}
     }

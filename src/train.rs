@@ -34,6 +34,9 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
     set(&mut cfg.train.env_steps, args.steps);
     set(&mut cfg.train.seed, args.seed);
     set_some(&mut cfg.learner.stop_error, args.stop_error);
+    if let Some(sampler) = args.sampler {
+        cfg.replay.sampler = sampler.config();
+    }
     cfg.learner.max_env_steps = Some(cfg.train.env_steps);
     cfg.validate()?;
     Ok((cfg, run_dir))

@@ -1,7 +1,8 @@
 //! The whole training pipeline over real gRPC on 127.0.0.1:0, with networks small enough to
 //! run in seconds: transitions reach the replay server, the learner's policy version advances,
 //! actors adopt new weights and report episodes, checkpoints are written, and a resumed
-//! learner continues from its update count and policy version.
+//! learner continues from its update count and policy version; with two prioritized shards,
+//! every batch's TD errors go back to the shard it came from as the items' new priorities.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -32,13 +33,13 @@ struct Replay {
     task: tokio::task::JoinHandle<Result<(), buoy_replay::ReplayError>>,
 }
 
-async fn start_replay(batch: usize) -> Replay {
+async fn start_replay(batch: usize, sampler: SamplerConfig) -> Replay {
     let table = ReplayTable::new(TableConfig {
         capacity: 100_000,
         obs_dim: buoy_sim::OBS_DIM,
         num_actions: 5,
         max_batch_rows: 4096,
-        sampler: SamplerConfig::Uniform,
+        sampler,
         rate_limiter: RateLimiterConfig {
             min_size: 64,
             // A quarter update per environment step.
@@ -62,13 +63,13 @@ async fn start_replay(batch: usize) -> Replay {
 
 fn learner_run(
     run_dir: &Path,
-    replay: &str,
+    replay: &[String],
     max_updates: u64,
     resume: Option<PathBuf>,
 ) -> LearnerRun {
     LearnerRun {
         learner: LearnerConfig {
-            replay: vec![replay.to_string()],
+            replay: replay.to_vec(),
             prefetch: 4,
             publish_every: 10,
             log_every: 50,
@@ -98,7 +99,7 @@ fn learner_run(
 }
 
 async fn start_actors(
-    replay: &str,
+    replay: &[String],
     learner: &str,
     stop: &watch::Receiver<bool>,
 ) -> Vec<tokio::task::JoinHandle<Result<ActorSummary, buoy_actor::ActorError>>> {
@@ -108,7 +109,7 @@ async fn start_actors(
                 actor_id: k,
                 envs: 4,
                 env: if k == 0 { "env2" } else { "env1" }.into(),
-                replay: vec![replay.to_string()],
+                replay: replay.to_vec(),
                 learner: learner.to_string(),
                 insert_rows: 16,
                 report_every_ms: 100,
@@ -126,7 +127,7 @@ async fn start_actors(
 
 /// One learner run with two actors; returns the learner's and the actors' summaries.
 async fn train_once(
-    replay: &Replay,
+    replay: &[String],
     run_dir: &Path,
     max_updates: u64,
     resume: Option<PathBuf>,
@@ -137,7 +138,7 @@ async fn train_once(
     let metrics_addr = metrics.local_addr().expect("addr");
     let (_learner_stop, learner_rx) = watch::channel(false);
     let learner = tokio::spawn(buoy_learner::run(
-        learner_run(run_dir, &replay.url, max_updates, resume),
+        learner_run(run_dir, replay, max_updates, resume),
         listener,
         Some(metrics),
         stop_future(&learner_rx),
@@ -160,7 +161,7 @@ async fn train_once(
         }
     });
     let (actor_stop, actor_rx) = watch::channel(false);
-    let actors = start_actors(&replay.url, &learner_url, &actor_rx).await;
+    let actors = start_actors(replay, &learner_url, &actor_rx).await;
     let text = tokio::time::timeout(Duration::from_secs(60), scrape)
         .await
         .expect("metrics served")
@@ -180,9 +181,12 @@ async fn actors_learner_and_replay_train_checkpoint_and_resume() {
     tokio::time::timeout(Duration::from_secs(240), async {
         let dir = std::env::temp_dir().join(format!("buoy-pipeline-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let replay = start_replay(32).await;
+        let replay = start_replay(32, SamplerConfig::Uniform).await;
+        let urls = [replay.url.clone()];
 
-        let (first, actors) = train_once(&replay, &dir, 300, None).await;
+        let (first, actors) = train_once(&urls, &dir, 300, None).await;
+        assert_eq!(first.sampler, "uniform");
+        assert_eq!(first.priority_updates, 0);
         assert_eq!(first.updates, 300);
         assert!(
             first.stop_reason.contains("max_updates"),
@@ -245,7 +249,7 @@ async fn actors_learner_and_replay_train_checkpoint_and_resume() {
         );
 
         // Resume: the update count and the policy version continue from the checkpoint.
-        let (second, actors) = train_once(&replay, &dir, 400, Some(dir.clone())).await;
+        let (second, actors) = train_once(&urls, &dir, 400, Some(dir.clone())).await;
         assert_eq!(second.updates, 400);
         assert!(
             second.policy_version > first.policy_version,
@@ -271,4 +275,71 @@ async fn actors_learner_and_replay_train_checkpoint_and_resume() {
     })
     .await
     .expect("pipeline finished in time");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_learner_on_two_prioritized_shards_sends_each_batchs_td_errors_to_its_shard() {
+    tokio::time::timeout(Duration::from_secs(180), async {
+        let dir = std::env::temp_dir().join(format!("buoy-pipeline-per-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let shards = [
+            start_replay(32, SamplerConfig::prioritized(0.6, 0.4)).await,
+            start_replay(32, SamplerConfig::prioritized(0.6, 0.4)).await,
+        ];
+        let urls: Vec<String> = shards.iter().map(|r| r.url.clone()).collect();
+
+        let (summary, actors) = train_once(&urls, &dir, 200, None).await;
+        assert_eq!(summary.updates, 200);
+        assert_eq!(summary.sampler, "prioritized");
+        // Every trained row's TD error was either set as its item's priority, skipped as
+        // missing or dropped; with a roomy queue and tables that replace nothing, all are set.
+        let rows = 200 * 32;
+        assert_eq!(
+            summary.priority_updates + summary.priority_missing + summary.priority_dropped,
+            rows,
+            "{summary:?}"
+        );
+        assert_eq!(summary.priority_missing, 0, "{summary:?}");
+        assert!(summary.priority_updates >= rows * 9 / 10, "{summary:?}");
+        assert!(actors.iter().all(|a| a.inserted > 0), "{actors:?}");
+        let csv = std::fs::read_to_string(dir.join("metrics.csv")).expect("csv");
+        assert!(csv.contains(",replay/priority_updates,") && csv.contains(",replay/beta,"));
+
+        // Both shards hold TD-error priorities now: their draws are no longer equally likely
+        // (every item inserted but never trained on carries the same initial priority).
+        let client = ReplayClient::new(&ClientOptions {
+            endpoints: urls.clone(),
+            ..ClientOptions::default()
+        })
+        .expect("client");
+        let mut stream = client
+            .sample_stream(64, 1, Duration::from_secs(5))
+            .await
+            .expect("stream");
+        let mut spread = [None::<f64>; 2];
+        while spread.iter().any(Option::is_none) {
+            let b = stream.next().await.expect("a batch").expect("sampled");
+            assert!(b.prioritized && b.table_epoch != 0, "{:?}", b.table_epoch);
+            let (lo, hi) = b
+                .probability
+                .iter()
+                .fold((f64::MAX, 0.0f64), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+            spread[b.shard] = Some(hi / lo);
+        }
+        for (shard, ratio) in spread.iter().enumerate() {
+            let ratio = ratio.expect("sampled");
+            assert!(
+                ratio > 1.5,
+                "shard {shard}: max/min draw probability {ratio}"
+            );
+        }
+        drop(stream);
+        for r in shards {
+            let _ = r.stop.send(true);
+            r.task.await.expect("replay task").expect("replay");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    })
+    .await
+    .expect("prioritized pipeline finished in time");
 }

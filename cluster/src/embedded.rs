@@ -124,6 +124,10 @@ pub fn summary_json(
         "updates_to_target": s.target_reached.map(|t| t.updates),
         "best_updates": s.best_updates,
         "selected_on": "validation",
+        "sampler": s.sampler,
+        "priority_updates": s.priority_updates,
+        "priority_missing": s.priority_missing,
+        "priority_dropped": s.priority_dropped,
         "validation_error": best.map(|r| r.validation_error()),
         "best_policy": run_dir.join("checkpoints").join("best").display().to_string(),
         "final_eval": s.final_eval.as_ref().map(|r| json!({
@@ -319,7 +323,8 @@ pub fn summary_text(s: &serde_json::Value) -> String {
         "run folder        {}\nstopped because   {}\n\
          best policy       path1 {}  path2 {}  env1 settled {}  env2 settled {}  env2 hit rate {}\n\
          time to target    {} s ({} env steps, {} updates) for both path errors <= {}\n\
-         totals            {} env steps, {} updates, {} s, policy version {}",
+         totals            {} env steps, {} updates, {} s, policy version {}\n\
+         sampler           {} ({} priorities set from TD errors, {} skipped, {} dropped)",
         text("run_dir"),
         text("stop_reason"),
         f("path1_error"),
@@ -334,6 +339,10 @@ pub fn summary_text(s: &serde_json::Value) -> String {
         n("env_steps"),
         n("updates"),
         f("wall_s"),
-        n("policy_version")
+        n("policy_version"),
+        text("sampler"),
+        n("priority_updates"),
+        n("priority_missing"),
+        n("priority_dropped"),
     )
 }

@@ -54,6 +54,7 @@ pub fn run(
         actions: Tensor::from_vec((0..b as u32).map(|i| i % 5).collect::<Vec<_>>(), b, &dev)?,
         rewards: Tensor::randn(0f32, 1.0, b, &dev)?,
         terminated: Tensor::zeros(b, DType::F32, &dev)?,
+        weights: None,
     };
     for _ in 0..20 {
         agent.update(&data)?;

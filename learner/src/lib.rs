@@ -6,7 +6,8 @@
 //!   hyperparameter.
 //! - [`process`]: the learner process (prefetch, training thread, publication, evaluation,
 //!   metrics, checkpoints); [`policy_service`] is its gRPC face, [`checkpoint`] its files,
-//!   [`eval`] the evaluator, [`metrics`] and [`tfevents`] its logs.
+//!   [`eval`] the evaluator, [`metrics`] and [`tfevents`] its logs, [`priorities`] its
+//!   prioritized-replay half (importance weights, priority updates sent back to the shards).
 //! - [`saved::SavedPolicy`]: a trained policy loaded from its checkpoint, ready to drive.
 
 pub mod adam;
@@ -16,6 +17,7 @@ pub mod eval;
 pub mod losses;
 pub mod metrics;
 pub mod policy_service;
+pub mod priorities;
 pub mod process;
 pub mod sac;
 pub mod saved;

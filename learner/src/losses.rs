@@ -5,7 +5,8 @@
 //!
 //! - soft value of the next state: V(s′) = Σ_a π(a|s′) · (min(Q̄₁, Q̄₂)(s′, a) − α · log π(a|s′))
 //! - critic target: y = r + γ · (1 − terminated) · V(s′) (truncation bootstraps)
-//! - critic loss, each critic: ½ · mean_B (Q_i(s, a) − y)²
+//! - critic loss, each critic: ½ · mean_B w · (Q_i(s, a) − y)², w the importance weights of
+//!   prioritized replay (1 without)
 //! - actor loss: mean_B Σ_a π(a|s) · (α · log π(a|s) − min(Q₁, Q₂)(s, a)), with Q held constant
 //! - temperature loss: mean_B Σ_a π(a|s) · (−α · (log π(a|s) + H̄)), π and log π held constant,
 //!   α = exp(log α); H̄ is the target entropy.
@@ -47,10 +48,26 @@ pub fn taken(q: &Tensor, actions: &Tensor) -> Result<Tensor> {
     q.gather(&actions.unsqueeze(1)?, 1)?.squeeze(1)
 }
 
-/// ½ · mean (Q(s, a) − y)², a scalar.
-pub fn critic_loss(q: &Tensor, actions: &Tensor, target: &Tensor) -> Result<Tensor> {
-    let diff = (taken(q, actions)? - target)?;
-    diff.sqr()?.mean_all()? * 0.5
+/// ½ · mean w · (Q(s, a) − y)², a scalar; `weights` (`[B]`) are prioritized replay's
+/// importance weights, none meaning all 1.
+pub fn critic_loss(
+    q: &Tensor,
+    actions: &Tensor,
+    target: &Tensor,
+    weights: Option<&Tensor>,
+) -> Result<Tensor> {
+    let sq = (taken(q, actions)? - target)?.sqr()?;
+    let sq = match weights {
+        Some(w) => (sq * w)?,
+        None => sq,
+    };
+    sq.mean_all()? * 0.5
+}
+
+/// |Q(s, a) − y| of each row, `[B]`: a critic's TD error, what prioritized replay's priorities
+/// are made of.
+pub fn td_error(q: &Tensor, actions: &Tensor, target: &Tensor) -> Result<Tensor> {
+    (taken(q, actions)? - target)?.abs()
 }
 
 /// mean_B Σ_a π · (α · log π − Q_min), a scalar; pass `q_min` detached.
@@ -128,8 +145,20 @@ mod tests {
         // ½·mean(1², 2²) = ½·2.5 = 1.25
         let q = t(&[&[1.0, 2.0, 3.0], &[4.0, 5.0, 6.0]]);
         let a = Tensor::new(&[2u32, 0], &Device::Cpu).expect("actions");
-        let loss = critic_loss(&q, &a, &v(&[2.0, 6.0])).expect("loss");
+        let loss = critic_loss(&q, &a, &v(&[2.0, 6.0]), None).expect("loss");
         close(loss.to_scalar::<f32>().expect("scalar"), 1.25);
+    }
+
+    #[test]
+    fn importance_weights_scale_each_rows_squared_error() {
+        // As above, errors [1, −2]; w = [0.5, 0.25]: ½·mean(0.5·1, 0.25·4) = ½·0.75 = 0.375.
+        let q = t(&[&[1.0, 2.0, 3.0], &[4.0, 5.0, 6.0]]);
+        let a = Tensor::new(&[2u32, 0], &Device::Cpu).expect("actions");
+        let w = v(&[0.5, 0.25]);
+        let loss = critic_loss(&q, &a, &v(&[2.0, 6.0]), Some(&w)).expect("loss");
+        close(loss.to_scalar::<f32>().expect("scalar"), 0.375);
+        let td = td_error(&q, &a, &v(&[2.0, 6.0])).expect("td");
+        assert_eq!(td.to_vec1::<f32>().expect("vec"), [1.0, 2.0]);
     }
 
     #[test]

@@ -16,8 +16,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use buoy_net::channel::ChannelOptions;
-use buoy_proto::Transitions;
-use buoy_replay_client::{ClientOptions, ReplayClient, ReplayClientError};
+use buoy_replay_client::{ClientOptions, ReplayClient, ReplayClientError, SampledBatch};
 use buoy_sim::{EnvConfig, NUM_ACTIONS};
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
@@ -29,6 +28,7 @@ use crate::checkpoint::{self, Checkpoint, CheckpointError, LearnerState};
 use crate::eval::{EvalConfig, EvalReport, evaluate};
 use crate::metrics::{Gauges, ScalarLog};
 use crate::policy_service::{PolicyHub, Published, StatusView};
+use crate::priorities::{self, Priorities, PriorityUpdate, beta_at, importance_weights};
 use crate::sac::{SacAgent, SacBatch, SacConfig, UpdateStats};
 
 /// `[learner]`: the learner process's settings. Every field has a default.
@@ -65,6 +65,14 @@ pub struct LearnerConfig {
     pub target_error: f64,
     /// Stop once both path errors are at or below this.
     pub stop_error: Option<f64>,
+    /// Start of the importance-weight exponent β for batches from a prioritized shard,
+    /// annealed linearly to 1 over the run (the larger of updates / `max_updates` and env
+    /// steps / `max_env_steps`). The learner computes the weights itself from each batch's
+    /// draw probabilities; the shard's own fixed-β weight column is not used.
+    pub priority_beta: f64,
+    /// Batches of new priorities queued for sending at most; past it they are dropped (and
+    /// counted) rather than slowing training.
+    pub priority_queue: usize,
     /// What the evaluator runs.
     pub eval: EvalConfig,
 }
@@ -87,6 +95,8 @@ impl Default for LearnerConfig {
             max_env_steps: None,
             target_error: 0.05,
             stop_error: None,
+            priority_beta: 0.4,
+            priority_queue: 64,
             eval: EvalConfig::default(),
         }
     }
@@ -126,6 +136,18 @@ impl LearnerConfig {
         }
         if self.stop_error.is_some_and(|e| !(e > 0.0 && e.is_finite())) {
             return Err(InvalidConfig::new("learner.stop_error", "must be positive"));
+        }
+        if !(0.0..=1.0).contains(&self.priority_beta) {
+            return Err(InvalidConfig::new(
+                "learner.priority_beta",
+                format!("must be in [0, 1], got {}", self.priority_beta),
+            ));
+        }
+        if self.priority_queue == 0 {
+            return Err(InvalidConfig::new(
+                "learner.priority_queue",
+                "must be at least 1",
+            ));
         }
         Ok(())
     }
@@ -265,6 +287,15 @@ pub struct LearnerSummary {
     pub best_updates: Option<u64>,
     /// The last checkpoint written.
     pub checkpoint: Option<PathBuf>,
+    /// How the batches trained on were drawn: `prioritized` when any came from a
+    /// prioritized shard, else `uniform`.
+    pub sampler: &'static str,
+    /// Items whose priority a shard set from a TD error (this process's run).
+    pub priority_updates: u64,
+    /// Items whose new priority was skipped: the shard no longer held them.
+    pub priority_missing: u64,
+    /// Items whose new priority was dropped: the queue was full or the call failed.
+    pub priority_dropped: u64,
 }
 
 /// Resolves once `stop` is true (or its sender is gone).
@@ -274,8 +305,8 @@ async fn stopped(stop: &mut watch::Receiver<bool>) {
 
 /// What the prefetch task hands the training thread.
 enum Fetched {
-    /// A sampled batch.
-    Batch(Transitions),
+    /// A sampled batch, with its keys and draw probabilities.
+    Batch(Box<SampledBatch>),
     /// No batch within the sample timeout (the rate limiter is waiting for actors): the
     /// training thread re-checks its stop conditions.
     Idle,
@@ -307,7 +338,7 @@ async fn prefetch(
             };
             match next {
                 Some(Ok(b)) => {
-                    if tx.send(Fetched::Batch(b.transitions)).await.is_err() {
+                    if tx.send(Fetched::Batch(Box::new(b))).await.is_err() {
                         return;
                     }
                 }
@@ -423,6 +454,13 @@ pub async fn run(
         }))
     });
     let (tx, rx) = mpsc::channel(run.learner.prefetch * client.shards());
+    let (prio, prio_rx) = Priorities::new(run.learner.priority_queue);
+    let prio_counters = prio.counters().clone();
+    let prio_task = tokio::spawn(priorities::send(
+        client.clone(),
+        prio_rx,
+        prio.counters().clone(),
+    ));
     let fetch = tokio::spawn(prefetch(
         client,
         run.sac.batch_size as u32,
@@ -456,6 +494,8 @@ pub async fn run(
         evaluated_at: None,
         last_checkpoint: None,
         published_at: None,
+        priorities: prio,
+        prioritized: false,
     };
     let result = tokio::task::spawn_blocking(move || trainer.train(rx)).await?;
     let interrupted = *stop_tx.borrow();
@@ -465,6 +505,17 @@ pub async fn run(
     tokio::time::sleep(Duration::from_millis(300)).await;
     let _ = server_stop_tx.send(true);
     let _ = fetch.await;
+    // The trainer (and with it the queue's sender) is gone: what is queued goes out, then the
+    // task ends.
+    let _ = tokio::time::timeout(Duration::from_secs(5), prio_task).await;
+    let result = result.map(|mut summary| {
+        (
+            summary.priority_updates,
+            summary.priority_missing,
+            summary.priority_dropped,
+        ) = prio_counters.get();
+        summary
+    });
     // The server gives open connections the drain period, then returns.
     match server.await {
         Ok(Err(e)) => tracing::error!(error = %e, "policy service failed"),
@@ -496,6 +547,10 @@ struct Trainer {
     last_checkpoint: Option<PathBuf>,
     /// Updates at the last publication.
     published_at: Option<u64>,
+    /// Where new priorities go.
+    priorities: Priorities,
+    /// Whether any batch came from a prioritized shard.
+    prioritized: bool,
 }
 
 impl Trainer {
@@ -673,6 +728,16 @@ impl Trainer {
             ("progress/policy_version", self.state.policy_version as f64),
             ("progress/episodes", self.hub.episodes() as f64),
         ];
+        if self.prioritized {
+            let (updated, missing, dropped) = self.priorities.counters().get();
+            values.push(("replay/priority_updates", updated as f64));
+            values.push(("replay/priority_missing", missing as f64));
+            values.push(("replay/priority_dropped", dropped as f64));
+            values.push((
+                "replay/beta",
+                beta_at(self.cfg.priority_beta, self.progress()),
+            ));
+        }
         if !episodes.is_empty() {
             let n = episodes.len() as f64;
             let mean = |f: fn(&crate::policy_service::ReportedEpisode) -> f64| {
@@ -703,12 +768,23 @@ impl Trainer {
         Ok(())
     }
 
-    /// One update on a fetched batch.
+    /// How far the run is, 0 to 1: the larger of its update and environment-step budgets'
+    /// spent fractions (0 without a budget).
+    fn progress(&self) -> f64 {
+        let frac =
+            |done: u64, budget: Option<u64>| budget.map_or(0.0, |m| done as f64 / m.max(1) as f64);
+        frac(self.state.updates, self.cfg.max_updates)
+            .max(frac(self.hub.env_steps(), self.cfg.max_env_steps))
+    }
+
+    /// One update on a fetched batch; from a prioritized shard, importance-weighted, and its
+    /// rows' TD errors sent back as their new priorities.
     fn update(
         &mut self,
-        b: &Transitions,
+        sampled: SampledBatch,
         dev: &candle_core::Device,
     ) -> Result<UpdateStats, LearnerError> {
+        let b = &sampled.transitions;
         if b.obs_dim != self.obs_dim {
             return Err(LearnerError::ObsDim {
                 replay: b.obs_dim,
@@ -724,7 +800,21 @@ impl Trainer {
             &b.terminated,
             dev,
         )?;
-        let stats = self.agent.update(&batch)?;
+        let stats = if sampled.prioritized {
+            self.prioritized = true;
+            let beta = beta_at(self.cfg.priority_beta, self.progress());
+            let w = importance_weights(&sampled.probability, sampled.table_size, beta);
+            let (stats, td) = self.agent.update_with_td(&batch.with_weights(&w)?)?;
+            self.priorities.submit(PriorityUpdate {
+                shard: sampled.shard,
+                table_epoch: sampled.table_epoch,
+                keys: sampled.keys,
+                priorities: td.into_iter().map(f64::from).collect(),
+            });
+            stats
+        } else {
+            self.agent.update(&batch)?
+        };
         if !(stats.q1_loss.is_finite() && stats.policy_loss.is_finite()) {
             return Err(LearnerError::Diverged {
                 update: self.state.updates + 1,
@@ -782,7 +872,7 @@ impl Trainer {
                 Fetched::Idle => continue,
                 Fetched::Failed(e) => return Err(LearnerError::Replay(e)),
             };
-            let stats = self.update(&b, &dev)?;
+            let stats = self.update(*b, &dev)?;
             let u = self.state.updates;
             if u.is_multiple_of(self.cfg.publish_every) {
                 self.publish()?;
@@ -825,7 +915,17 @@ impl Trainer {
         self.checkpoint()?;
         let _ = self.log.flush();
         tracing::info!(reason = %stop_reason, updates = self.state.updates, "learner finished");
+        let (priority_updates, priority_missing, priority_dropped) =
+            self.priorities.counters().get();
         Ok(LearnerSummary {
+            sampler: if self.prioritized {
+                "prioritized"
+            } else {
+                "uniform"
+            },
+            priority_updates,
+            priority_missing,
+            priority_dropped,
             stop_reason,
             updates: self.state.updates,
             policy_version: self.state.policy_version,

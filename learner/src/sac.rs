@@ -131,6 +131,8 @@ pub struct SacBatch {
     pub next_obs: Tensor,
     /// 1 where the episode terminated (never for this task; truncation bootstraps).
     pub terminated: Tensor,
+    /// Prioritized replay's importance weights, `[B]` (none: all 1).
+    pub weights: Option<Tensor>,
 }
 
 impl SacBatch {
@@ -153,7 +155,18 @@ impl SacBatch {
             rewards: Tensor::from_slice(rewards, rows, device)?,
             next_obs: Tensor::from_slice(next_obs, (rows, obs_dim), device)?,
             terminated: Tensor::from_vec(term, rows, device)?,
+            weights: None,
         })
+    }
+
+    /// The batch with importance weights (one per row) on the critic loss.
+    pub fn with_weights(mut self, weights: &[f32]) -> candle_core::Result<Self> {
+        self.weights = Some(Tensor::from_slice(
+            weights,
+            weights.len(),
+            self.rewards.device(),
+        )?);
+        Ok(self)
     }
 }
 
@@ -344,6 +357,12 @@ impl SacAgent {
 
     /// One update of critics, actor, temperature and targets.
     pub fn update(&mut self, b: &SacBatch) -> candle_core::Result<UpdateStats> {
+        self.update_with_td(b).map(|(stats, _)| stats)
+    }
+
+    /// [`update`](Self::update), also returning each row's TD error before the step: the
+    /// larger of the two critics' |Q(s, a) − y| (what prioritized replay's priorities are).
+    pub fn update_with_td(&mut self, b: &SacBatch) -> candle_core::Result<(UpdateStats, Vec<f32>)> {
         let alpha = self.alpha()?;
 
         // Critic target from the target critics and the current policy, held constant.
@@ -355,8 +374,12 @@ impl SacAgent {
 
         // Critics.
         let (q1, q2) = self.critics.forward(&b.obs).map_err(m)?;
-        let q1_loss = losses::critic_loss(&q1, &b.actions, &y)?;
-        let q2_loss = losses::critic_loss(&q2, &b.actions, &y)?;
+        let w = b.weights.as_ref();
+        let q1_loss = losses::critic_loss(&q1, &b.actions, &y, w)?;
+        let q2_loss = losses::critic_loss(&q2, &b.actions, &y, w)?;
+        let td = losses::td_error(&q1.detach(), &b.actions, &y)?
+            .maximum(&losses::td_error(&q2.detach(), &b.actions, &y)?)?
+            .to_vec1::<f32>()?;
         self.critic_opt.backward_step(&(&q1_loss + &q2_loss)?)?;
 
         // Actor, against the critics' values from before their step, held constant: one
@@ -381,14 +404,15 @@ impl SacAgent {
 
         self.polyak(self.cfg.tau)?;
         self.updates += 1;
-        Ok(UpdateStats {
+        let stats = UpdateStats {
             q1_loss: q1_loss.to_scalar()?,
             q2_loss: q2_loss.to_scalar()?,
             policy_loss: policy_loss.to_scalar()?,
             alpha_loss: alpha_loss.to_scalar()?,
             alpha: self.alpha()? as f32,
             entropy: losses::entropy(&p, &lp)?.mean_all()?.to_scalar()?,
-        })
+        };
+        Ok((stats, td))
     }
 }
 

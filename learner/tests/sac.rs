@@ -25,6 +25,7 @@ fn bandit_batch() -> SacBatch {
         actions: Tensor::from_vec(actions, n, &dev).expect("actions"),
         rewards: Tensor::from_vec(rewards, n, &dev).expect("rewards"),
         terminated: Tensor::ones(n, candle_core::DType::F32, &dev).expect("ones"),
+        weights: None,
     }
 }
 
@@ -161,4 +162,56 @@ fn a_corrupt_optimiser_state_is_refused() {
     let mut state = a.state(1).expect("state");
     state.critics = a.state(1).expect("state").policy;
     assert!(SacAgent::restore(small(), 3, 5, &state).is_err());
+}
+
+#[test]
+fn importance_weights_reach_the_critic_loss() {
+    let critics = |agent: &SacAgent| -> Vec<Vec<f32>> {
+        let mut v: Vec<_> = agent
+            .critic_vars()
+            .data()
+            .lock()
+            .expect("lock")
+            .iter()
+            .map(|(n, var)| (n.clone(), flat(var.as_tensor())))
+            .collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v.into_iter().map(|(_, x)| x).collect()
+    };
+    let agent = SacAgent::new(small(), 3, 5).expect("agent");
+    let copy = |a: &SacAgent| {
+        SacAgent::restore(small(), 3, 5, &a.state(1).expect("state")).expect("restore")
+    };
+    let b = bandit_batch();
+    let rows = b.rewards.dims()[0];
+    // Zero weights: no critic gradient, so the critics do not move (their Adam step is 0).
+    let mut zero = copy(&agent);
+    let before = critics(&zero);
+    let (_, td) = zero
+        .update_with_td(
+            &bandit_batch()
+                .with_weights(&vec![0.0; rows])
+                .expect("weights"),
+        )
+        .expect("update");
+    assert_eq!(
+        critics(&zero),
+        before,
+        "zero weights leave the critics as they were"
+    );
+    assert_eq!(td.len(), rows);
+    assert!(td.iter().all(|d| d.is_finite() && *d >= 0.0));
+    assert!(td.iter().any(|d| *d > 0.0), "{td:?}");
+    // Unit weights move them exactly as no weights do.
+    let mut ones = copy(&agent);
+    ones.update(
+        &bandit_batch()
+            .with_weights(&vec![1.0; rows])
+            .expect("weights"),
+    )
+    .expect("update");
+    let mut plain = copy(&agent);
+    plain.update(&b).expect("update");
+    assert_ne!(critics(&ones), before);
+    assert_eq!(critics(&ones), critics(&plain));
 }

@@ -224,10 +224,14 @@ impl ReplayClient {
         .await
     }
 
-    /// New priorities for keys of one shard (as returned in [`SampledBatch::shard`]).
+    /// New priorities for keys of one shard drawn from its table incarnation `table_epoch`
+    /// (as returned in [`SampledBatch::shard`] and [`SampledBatch::table_epoch`]; 0 = any).
+    /// Keys the shard no longer holds, or holds from another incarnation, come back as
+    /// `missing` and change nothing.
     pub async fn update_priorities(
         &self,
         shard: usize,
+        table_epoch: u64,
         keys: Vec<u64>,
         priorities: Vec<f64>,
     ) -> Result<wire::UpdatePrioritiesResponse, ReplayClientError> {
@@ -235,6 +239,7 @@ impl ReplayClient {
             let req = wire::UpdatePrioritiesRequest {
                 keys: keys.clone(),
                 priorities: priorities.clone(),
+                table_epoch,
             };
             async move { g.update_priorities(req).await }
         })
@@ -255,6 +260,12 @@ impl ReplayClient {
 
     /// Streams batches of `batch_size` from every shard, prefetching `prefetch` batches per
     /// shard; each batch may wait `timeout` for the rate limiter.
+    ///
+    /// Each shard is asked for `prefetch` batches per `Sample` call, so at most 2·`prefetch`
+    /// are drawn ahead of the consumer (the received ones waiting here, the rest of the call
+    /// in flight). One unbounded call would let HTTP/2's flow-control window (2 MiB per
+    /// stream) set the lead instead: hundreds of batches drawn seconds before they are used,
+    /// counted by the rate limiter as consumed and carrying stale priorities.
     pub async fn sample_stream(
         &self,
         batch_size: u32,
@@ -265,7 +276,12 @@ impl ReplayClient {
         for shard in 0..self.shards.len() {
             let (tx, rx) = mpsc::channel(prefetch.max(1));
             let client = self.clone();
-            tokio::spawn(async move { client.feed_shard(shard, batch_size, timeout, tx).await });
+            let chunk = prefetch.clamp(1, u32::MAX as usize) as u32;
+            tokio::spawn(async move {
+                client
+                    .feed_shard(shard, batch_size, chunk, timeout, tx)
+                    .await
+            });
             feeds.push(rx);
         }
         let mut s = SampleStream {
@@ -273,18 +289,20 @@ impl ReplayClient {
             feeds,
             sizes: vec![1; self.shards.len()],
             drawn: 0,
+            refreshed: tokio::time::Instant::now(),
             rng: SplitMix::new(SHARD_PICK ^ self.client_id),
         };
         s.refresh_sizes().await;
         Ok(s)
     }
 
-    /// Keeps one shard's sample stream open, reconnecting on `UNAVAILABLE`, until the
-    /// consumer goes away or a non-retryable error is delivered.
+    /// Keeps one shard's batches coming, `chunk` per `Sample` call, reconnecting on
+    /// `UNAVAILABLE`, until the consumer goes away or a non-retryable error is delivered.
     async fn feed_shard(
         &self,
         shard: usize,
         batch_size: u32,
+        chunk: u32,
         timeout: Duration,
         tx: mpsc::Sender<Result<SampledBatch, ReplayClientError>>,
     ) {
@@ -295,15 +313,17 @@ impl ReplayClient {
         loop {
             let req = wire::SampleRequest {
                 batch_size,
-                num_batches: u32::MAX,
+                num_batches: chunk,
                 timeout_ms,
             };
             let status = match self.shards[shard].grpc.clone().sample(req).await {
                 Ok(resp) => {
                     let mut stream = resp.into_inner();
+                    let mut received = 0;
                     loop {
                         match stream.message().await {
                             Ok(Some(b)) => {
+                                received += 1;
                                 attempt = 0;
                                 failing_since = None;
                                 let item = SampledBatch::from_wire(shard, b).map_err(|reason| {
@@ -316,6 +336,8 @@ impl ReplayClient {
                                     return;
                                 }
                             }
+                            // The call delivered all it was asked for: ask again.
+                            Ok(None) if received == chunk => break tonic::Status::ok(""),
                             Ok(None) => break tonic::Status::unavailable("sample stream ended"),
                             Err(s) => break s,
                         }
@@ -323,6 +345,9 @@ impl ReplayClient {
                 }
                 Err(s) => s,
             };
+            if status.code() == Code::Ok {
+                continue;
+            }
             let since = *failing_since.get_or_insert_with(tokio::time::Instant::now);
             if status.code() != Code::Unavailable || since.elapsed() >= self.backoff.give_up_after {
                 let _ = tx.send(Err(self.rpc_error(shard, status))).await;
@@ -345,8 +370,14 @@ pub struct SampledBatch {
     pub keys: Vec<u64>,
     /// Draw probabilities.
     pub probability: Vec<f64>,
-    /// Importance weights.
+    /// Importance weights (with the server's β).
     pub weight: Vec<f32>,
+    /// Items the shard held when the batch was drawn (N of the importance weights).
+    pub table_size: u64,
+    /// The shard's table incarnation the keys belong to.
+    pub table_epoch: u64,
+    /// Whether the shard samples by priority.
+    pub prioritized: bool,
 }
 
 impl SampledBatch {
@@ -367,6 +398,9 @@ impl SampledBatch {
             keys: b.keys,
             probability: b.probability,
             weight: b.weight,
+            table_size: b.table_size,
+            table_epoch: b.table_epoch,
+            prioritized: b.prioritized,
         })
     }
 }
@@ -378,14 +412,23 @@ pub struct SampleStream {
     feeds: Vec<mpsc::Receiver<Result<SampledBatch, ReplayClientError>>>,
     sizes: Vec<u64>,
     drawn: u64,
+    refreshed: tokio::time::Instant,
     rng: SplitMix,
 }
 
 impl SampleStream {
-    /// Sizes are re-read from `Info` every this many batches.
+    /// Sizes are re-read from `Info` every this many batches, or after
+    /// [`REFRESH_AFTER`](Self::REFRESH_AFTER), whichever comes first (so a shard that was
+    /// empty when the stream opened is drawn from soon after it fills).
     const REFRESH_EVERY: u64 = 256;
+    /// See [`REFRESH_EVERY`](Self::REFRESH_EVERY).
+    const REFRESH_AFTER: Duration = Duration::from_millis(500);
+    /// While a shard was last seen empty (at the start of a run), sizes are re-read this often:
+    /// until then every draw goes to the shards that had items.
+    const REFRESH_EMPTY_AFTER: Duration = Duration::from_millis(20);
 
     async fn refresh_sizes(&mut self) {
+        self.refreshed = tokio::time::Instant::now();
         if self.feeds.len() == 1 {
             return;
         }
@@ -398,7 +441,11 @@ impl SampleStream {
 
     /// The next batch. A shard's non-retryable error is returned once and ends that shard.
     pub async fn next(&mut self) -> Option<Result<SampledBatch, ReplayClientError>> {
-        if self.drawn.is_multiple_of(Self::REFRESH_EVERY) && self.drawn > 0 {
+        let since = self.refreshed.elapsed();
+        if (self.drawn.is_multiple_of(Self::REFRESH_EVERY) && self.drawn > 0)
+            || since >= Self::REFRESH_AFTER
+            || (self.sizes.contains(&0) && since >= Self::REFRESH_EMPTY_AFTER)
+        {
             self.refresh_sizes().await;
         }
         self.drawn += 1;

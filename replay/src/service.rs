@@ -189,13 +189,15 @@ impl ReplayService {
     }
 }
 
-fn sampled_to_wire(s: SampledItems, table_size: u64) -> wire::SampledBatch {
+fn sampled_to_wire(s: SampledItems, table_size: u64, table: (u64, bool)) -> wire::SampledBatch {
     wire::SampledBatch {
         batch: Some(wire::TransitionBatch::from(&s.transitions)),
         keys: s.keys,
         probability: s.probability,
         weight: s.weight,
         table_size,
+        table_epoch: table.0,
+        prioritized: table.1,
     }
 }
 
@@ -292,11 +294,17 @@ impl wire::replay_server::Replay for ReplayService {
                 let deadline = started + timeout;
                 let batch = shared
                     .when_ready(false, deadline, |t| {
-                        Ok((t.sample(r.batch_size as usize)?, t.size()))
+                        let prioritized =
+                            matches!(t.config().sampler, crate::SamplerConfig::Prioritized { .. });
+                        Ok((
+                            t.sample(r.batch_size as usize)?,
+                            t.size(),
+                            (t.epoch(), prioritized),
+                        ))
                     })
                     .await
                     // Encoding to the wire form happens after the table lock is released.
-                    .map(|(s, size)| sampled_to_wire(s, size));
+                    .map(|(s, size, table)| sampled_to_wire(s, size, table));
                 shared.rpc.sample.observe(started.elapsed());
                 let failed = batch.is_err();
                 let sent = tokio::select! {
@@ -319,10 +327,10 @@ impl wire::replay_server::Replay for ReplayService {
         request: Request<wire::UpdatePrioritiesRequest>,
     ) -> Result<Response<wire::UpdatePrioritiesResponse>, Status> {
         let r = request.into_inner();
-        let (updated, missing) = self
-            .shared
-            .lock()?
-            .update_priorities(&r.keys, &r.priorities)?;
+        let (updated, missing) =
+            self.shared
+                .lock()?
+                .update_priorities_from(r.table_epoch, &r.keys, &r.priorities)?;
         Ok(Response::new(wire::UpdatePrioritiesResponse {
             updated,
             missing,
@@ -346,6 +354,7 @@ impl wire::replay_server::Replay for ReplayService {
             removed_total: i.removed_total,
             rejected_batches: i.rejected_batches,
             next_key: i.next_key,
+            table_epoch: t.epoch(),
             rate_limiter: Some(wire::RateLimiterInfo {
                 samples_per_insert: rl.samples_per_insert.unwrap_or(0.0),
                 min_size: rl.min_size,

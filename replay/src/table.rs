@@ -37,6 +37,15 @@ impl SamplerConfig {
             Self::Prioritized { .. } => "prioritized",
         }
     }
+
+    /// The prioritized sampler with exponents `alpha` and `beta` and eps 1e-6.
+    pub fn prioritized(alpha: f64, beta: f64) -> Self {
+        Self::Prioritized {
+            alpha,
+            beta,
+            eps: 1e-6,
+        }
+    }
 }
 
 /// Settings of one table.
@@ -189,6 +198,21 @@ pub struct ReplayTable {
     pub(crate) rng: Pcg64,
     pub(crate) removed_total: u64,
     pub(crate) rejected_batches: u64,
+    /// This incarnation of the table (see [`ReplayTable::epoch`]).
+    pub(crate) epoch: u64,
+}
+
+/// A number that names one incarnation of a table: different at every start of a process and
+/// for every table made, never 0.
+fn fresh_epoch() -> u64 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static MADE: AtomicU64 = AtomicU64::new(0);
+    let seed = buoy_base::clock::unix_us()
+        ^ (u64::from(std::process::id()) << 32)
+        ^ MADE
+            .fetch_add(1, Ordering::Relaxed)
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    buoy_base::draw::SplitMix::new(seed).next_u64() | 1
 }
 
 impl ReplayTable {
@@ -213,8 +237,15 @@ impl ReplayTable {
             rng: Pcg64::seed_from_u64(cfg.seed),
             removed_total: 0,
             rejected_batches: 0,
+            epoch: fresh_epoch(),
             cfg,
         })
+    }
+
+    /// This incarnation of the table: a key drawn from another one (before a restart) may name
+    /// another item now, so its priority update is skipped. O(1).
+    pub fn epoch(&self) -> u64 {
+        self.epoch
     }
 
     /// The settings.
@@ -380,6 +411,17 @@ impl ReplayTable {
         keys: &[u64],
         priorities: &[f64],
     ) -> Result<(u32, u32), ReplayError> {
+        self.update_priorities_from(0, keys, priorities)
+    }
+
+    /// [`update_priorities`](Self::update_priorities) for keys drawn from incarnation `epoch`
+    /// (0: any): from another incarnation every key is counted missing and nothing changes.
+    pub fn update_priorities_from(
+        &mut self,
+        epoch: u64,
+        keys: &[u64],
+        priorities: &[f64],
+    ) -> Result<(u32, u32), ReplayError> {
         if keys.len() != priorities.len() {
             return Err(ReplayError::InvalidPriorities(format!(
                 "{} keys but {} priorities",
@@ -391,6 +433,9 @@ impl ReplayTable {
             return Err(ReplayError::InvalidPriorities(format!(
                 "priority {p} is not finite and >= 0"
             )));
+        }
+        if epoch != 0 && epoch != self.epoch {
+            return Ok((0, keys.len() as u32));
         }
         let (mut updated, mut missing) = (0, 0);
         for (&key, &p) in keys.iter().zip(priorities) {

@@ -559,6 +559,58 @@ async fn writers_split_by_actor_id_and_samples_come_from_both_shards() {
 }
 
 #[tokio::test]
+async fn a_sample_stream_draws_at_most_two_prefetches_ahead_and_finds_a_shard_that_fills_later() {
+    tokio::time::timeout(LIMIT, async {
+        let (a, b) = (
+            start(ServerOptions::default()).await,
+            start(ServerOptions::default()).await,
+        );
+        let c = ReplayClient::new(&ClientOptions {
+            endpoints: vec![format!("http://{}", a.addr), format!("http://{}", b.addr)],
+            ..ClientOptions::default()
+        })
+        .expect("valid");
+        let mut w0 = c.writer(0, 4);
+        w0.send(&rows(0, 300)).await.expect("sent");
+        w0.flush().await.expect("acked");
+        // Shard 1 is empty when the stream opens.
+        let mut stream = c
+            .sample_stream(8, 2, Duration::from_secs(5))
+            .await
+            .expect("stream");
+        for _ in 0..3 {
+            let batch = stream.next().await.expect("open").expect("batch");
+            assert_eq!(batch.shard, 0);
+        }
+        // Idle consumer: the shard draws the 2 buffered here and at most 2 more in flight.
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let drawn = c.info(0).await.expect("info").sampled_total;
+        assert!(
+            (3 * 8..=(3 + 4) * 8).contains(&drawn),
+            "{drawn} rows drawn for 3 batches consumed"
+        );
+        // Shard 1 fills: within a few draws the stream takes batches from it too.
+        let mut w1 = c.writer(1, 4);
+        w1.send(&rows(1000, 300)).await.expect("sent");
+        w1.flush().await.expect("acked");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        let mut from = [0usize; 2];
+        for _ in 0..100 {
+            from[stream.next().await.expect("open").expect("batch").shard] += 1;
+        }
+        assert!(
+            from[1] >= 25,
+            "draws per shard after shard 1 filled: {from:?}"
+        );
+        drop(stream);
+        a.shutdown().await;
+        b.shutdown().await;
+    })
+    .await
+    .expect("within the time limit");
+}
+
+#[tokio::test]
 async fn over_grpc_fifo_removal_and_prioritized_frequencies_and_weights() {
     tokio::time::timeout(LIMIT, async {
         let (alpha, beta) = (1.0, 0.5);
@@ -591,7 +643,7 @@ async fn over_grpc_fifo_removal_and_prioritized_frequencies_and_weights() {
             "keys 0 and 1 removed first"
         );
         let r = c
-            .update_priorities(0, vec![2, 3, 4, 5, 0], vec![1.0, 2.0, 3.0, 4.0, 9.0])
+            .update_priorities(0, 0, vec![2, 3, 4, 5, 0], vec![1.0, 2.0, 3.0, 4.0, 9.0])
             .await
             .expect("updated");
         assert_eq!((r.updated, r.missing), (4, 1), "key 0 is gone");
@@ -630,6 +682,127 @@ async fn over_grpc_fifo_removal_and_prioritized_frequencies_and_weights() {
             assert!((f - want).abs() < 0.014, "key {}: {f} vs {want}", i + 2);
         }
         s.shutdown().await;
+    })
+    .await
+    .expect("within the time limit");
+}
+
+#[tokio::test]
+async fn two_shards_sample_by_the_priorities_set_over_grpc_and_skip_stale_keys() {
+    tokio::time::timeout(LIMIT, async {
+        let table = || {
+            ReplayTable::new(TableConfig {
+                capacity: 4,
+                sampler: SamplerConfig::Prioritized {
+                    alpha: 1.0,
+                    beta: 0.5,
+                    eps: 1e-9,
+                },
+                ..table_cfg()
+            })
+            .expect("valid")
+        };
+        let mut servers = Vec::new();
+        for _ in 0..2 {
+            let l = TcpListener::bind("127.0.0.1:0").await.expect("bind");
+            servers.push(
+                start_on(
+                    l,
+                    table(),
+                    ServiceConfig::default(),
+                    ServerOptions::default(),
+                )
+                .await,
+            );
+        }
+        let c = ReplayClient::new(&ClientOptions {
+            endpoints: servers
+                .iter()
+                .map(|s| format!("http://{}", s.addr))
+                .collect(),
+            ..ClientOptions::default()
+        })
+        .expect("client");
+        // Actor k writes to shard k: four items each, keys 0..4.
+        for actor in 0..2u64 {
+            let mut w = c.writer(actor, 4);
+            w.send(&rows(0, 4)).await.expect("sent");
+            w.flush().await.expect("acked");
+        }
+        let mut epochs = Vec::new();
+        for shard in 0..2 {
+            epochs.push(c.info(shard).await.expect("info").table_epoch);
+        }
+        assert!(
+            epochs[0] != epochs[1] && epochs.iter().all(|&e| e != 0),
+            "{epochs:?}"
+        );
+        let set = |shard: usize, epoch: u64, keys: Vec<u64>, p: Vec<f64>| {
+            let c = c.clone();
+            async move {
+                c.update_priorities(shard, epoch, keys, p)
+                    .await
+                    .expect("rpc")
+            }
+        };
+        let r = set(0, epochs[0], vec![0, 1, 2, 3], vec![1.0, 2.0, 3.0, 4.0]).await;
+        assert_eq!((r.updated, r.missing), (4, 0));
+        let r = set(1, epochs[1], vec![0, 1, 2, 3], vec![4.0, 3.0, 2.0, 1.0]).await;
+        assert_eq!((r.updated, r.missing), (4, 0));
+        // Keys drawn from another incarnation of the table are skipped, all of them.
+        let r = set(0, epochs[1], vec![0, 1, 2, 3], vec![100.0, 0.0, 0.0, 0.0]).await;
+        assert_eq!(
+            (r.updated, r.missing),
+            (0, 4),
+            "another epoch changes nothing"
+        );
+        // Replaced items: two more inserts into shard 0 push keys 0 and 1 out.
+        let mut w = c.writer(0, 4);
+        w.send(&rows(4, 2)).await.expect("sent");
+        w.flush().await.expect("acked");
+        let r = set(0, epochs[0], vec![0, 1], vec![50.0, 50.0]).await;
+        assert_eq!((r.updated, r.missing), (0, 2), "keys 0 and 1 are gone");
+        // Shard 0 holds keys 2..6 with priorities 3, 4 and the largest seen (4) for the new
+        // ones: P = 3/15, 4/15, 4/15, 4/15. Shard 1: P = 0.4, 0.3, 0.2, 0.1.
+        let want = [
+            [3.0 / 15.0, 4.0 / 15.0, 4.0 / 15.0, 4.0 / 15.0],
+            [0.4, 0.3, 0.2, 0.1],
+        ];
+        let first = [2u64, 0];
+        let mut stream = c
+            .sample_stream(500, 2, Duration::from_secs(5))
+            .await
+            .expect("stream");
+        let mut counts = [[0usize; 4]; 2];
+        for _ in 0..60 {
+            let b = stream.next().await.expect("open").expect("batch");
+            assert_eq!(
+                b.table_epoch, epochs[b.shard],
+                "batches say their incarnation"
+            );
+            assert!(b.prioritized);
+            for (r, &k) in b.keys.iter().enumerate() {
+                let i = (k - first[b.shard]) as usize;
+                counts[b.shard][i] += 1;
+                assert!((b.probability[r] - want[b.shard][i]).abs() < 1e-9, "P({k})");
+            }
+        }
+        drop(stream);
+        for shard in 0..2 {
+            let n: usize = counts[shard].iter().sum();
+            assert!(n > 8_000, "both shards drawn from: {counts:?}");
+            for i in 0..4 {
+                let (p, f) = (want[shard][i], counts[shard][i] as f64 / n as f64);
+                let four_sigma = 4.0 * (p * (1.0 - p) / n as f64).sqrt();
+                assert!(
+                    (f - p).abs() < four_sigma,
+                    "shard {shard} item {i}: {f} vs {p}"
+                );
+            }
+        }
+        for s in servers {
+            s.shutdown().await;
+        }
     })
     .await
     .expect("within the time limit");
