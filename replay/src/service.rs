@@ -61,6 +61,12 @@ impl Default for ServiceConfig {
 struct Shared {
     table: Mutex<ReplayTable>,
     changed: Notify,
+    /// Inserts, and samples, that the rate limiter holds back wait their turn in arrival order
+    /// (tokio's mutex is first-in first-out): a writer whose next batch is always ready first
+    /// cannot starve the others.
+    insert_turn: tokio::sync::Mutex<()>,
+    /// See `insert_turn`.
+    sample_turn: tokio::sync::Mutex<()>,
     cfg: ServiceConfig,
     rpc: RpcMetrics,
     /// Set once at shutdown: open streams end with `UNAVAILABLE` so that clients reconnect
@@ -96,6 +102,21 @@ impl Shared {
         deadline: Instant,
         op: impl FnOnce(&mut ReplayTable) -> Result<R, ReplayError>,
     ) -> Result<R, Status> {
+        let turn = if insert {
+            &self.insert_turn
+        } else {
+            &self.sample_turn
+        };
+        let timed_out = |side: &str| {
+            Status::deadline_exceeded(format!(
+                "rate limiter did not admit the {side} in time (see Info.rate_limiter)"
+            ))
+        };
+        let side = if insert { "insert" } else { "sample" };
+        let Ok(_turn) = tokio::time::timeout_at(deadline, turn.lock()).await else {
+            self.lock()?.record_timeout();
+            return Err(timed_out(side));
+        };
         let mut waited = false;
         loop {
             let notified = self.changed.notified();
@@ -125,10 +146,7 @@ impl Shared {
             }
             if tokio::time::timeout_at(deadline, notified).await.is_err() {
                 self.lock()?.record_timeout();
-                let side = if insert { "insert" } else { "sample" };
-                return Err(Status::deadline_exceeded(format!(
-                    "rate limiter did not admit the {side} in time (see Info.rate_limiter)"
-                )));
+                return Err(timed_out(side));
             }
         }
     }
@@ -147,6 +165,8 @@ impl ReplayService {
             shared: Arc::new(Shared {
                 table: Mutex::new(table),
                 changed: Notify::new(),
+                insert_turn: tokio::sync::Mutex::new(()),
+                sample_turn: tokio::sync::Mutex::new(()),
                 cfg,
                 rpc: RpcMetrics::default(),
                 closing: watch::Sender::new(false),
@@ -391,5 +411,88 @@ impl wire::replay_server::Replay for ReplayService {
             items: stats.items,
             bytes: stats.bytes,
         }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{RateLimiterConfig, TableConfig};
+
+    fn one_row(tag: f32) -> Transitions {
+        let cfg = TableConfig::default();
+        let mut t = Transitions::with_obs_dim(cfg.obs_dim);
+        let obs = vec![tag; cfg.obs_dim];
+        t.push(&obs, 0, 0.0, &obs, false, false);
+        t
+    }
+
+    /// Two writers, each with another batch behind the one the limiter holds back: a one-row
+    /// sample frees room for exactly one one-row insert. The writer admitted last re-queues at
+    /// once and its waiter is woken last, so tokio's LIFO slot would run it first every time;
+    /// in turn, the other writer's batch goes next.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 1)]
+    async fn inserts_held_back_by_the_rate_limiter_are_admitted_in_arrival_order() {
+        tokio::time::timeout(Duration::from_secs(20), async {
+            let table = ReplayTable::new(TableConfig {
+                rate_limiter: RateLimiterConfig {
+                    min_size: 1,
+                    samples_per_insert: Some(1.0),
+                    error_buffer: 1.0,
+                },
+                capacity: 100,
+                ..TableConfig::default()
+            })
+            .expect("table");
+            let svc = ReplayService::new(table, ServiceConfig::default());
+            let shared = svc.shared.clone();
+            {
+                let mut t = shared.lock().expect("lock");
+                t.insert(&one_row(0.0)).expect("insert");
+                t.insert(&one_row(0.0)).expect("insert");
+                assert!(!t.can_insert(), "the limiter holds the next insert back");
+            }
+            let order = Arc::new(Mutex::new(Vec::<&'static str>::new()));
+            let deadline = Instant::now() + Duration::from_secs(15);
+            // Each writer inserts its batches one after another, as an insert stream does.
+            let writer = |name: [&'static str; 3]| {
+                let (shared, order) = (shared.clone(), order.clone());
+                tokio::spawn(async move {
+                    for n in name {
+                        let order = order.clone();
+                        shared
+                            .when_ready(true, deadline, move |t| {
+                                order.lock().expect("order").push(n);
+                                t.insert(&one_row(1.0))
+                            })
+                            .await
+                            .expect("admitted");
+                    }
+                })
+            };
+            let a = writer(["a1", "a2", "a3"]);
+            tokio::time::sleep(Duration::from_millis(50)).await;
+            let b = writer(["b1", "b2", "b3"]);
+            tokio::time::sleep(Duration::from_millis(50)).await;
+            for k in 1..=6 {
+                let s = shared.clone();
+                tokio::spawn(async move { s.when_ready(false, deadline, |t| t.sample(1)).await })
+                    .await
+                    .expect("sampler")
+                    .expect("sampled");
+                // Wait for the freed slot to be taken before freeing the next.
+                while order.lock().expect("order").len() < k {
+                    tokio::time::sleep(Duration::from_millis(5)).await;
+                }
+            }
+            a.await.expect("writer a");
+            b.await.expect("writer b");
+            assert_eq!(
+                *order.lock().expect("order"),
+                ["a1", "b1", "a2", "b2", "a3", "b3"]
+            );
+        })
+        .await
+        .expect("within the time limit");
     }
 }
