@@ -67,21 +67,26 @@ fn print(json: bool, as_json: String, as_text: String) {
 
 fn learner(a: &BenchLearnerArgs) -> anyhow::Result<()> {
     check_seconds(a.seconds)?;
-    tensor_threads(a.threads);
-    let out = buoy_learner::bench::run(a.batch as usize, a.obs_dim as usize, a.reps, a.seconds)?;
+    let out = buoy_learner::bench::run(
+        a.batch as usize,
+        a.obs_dim as usize,
+        usize::from(a.threads),
+        a.reps,
+        a.seconds,
+    )?;
     let text = format!(
-        "discrete SAC, batch {}, obs {}, hidden {:?}, threads {} (candle {}):\n  \
+        "discrete SAC, batch {}, obs {}, hidden {:?}, update threads {} (candle {}):\n  \
          {:.1} updates/s (median of {})\n  greedy policy inference, batch 1: {:.1} µs",
         out.batch,
         out.obs_dim,
         out.hidden,
-        rayon::current_num_threads(),
+        out.threads,
         out.candle_threads,
         out.updates_per_s,
         out.update_reps.len(),
         out.inference_batch1_us
     );
-    print(a.json, json_with_threads(&out)?, text);
+    print(a.json, serde_json::to_string(&out)?, text);
     Ok(())
 }
 

@@ -470,9 +470,9 @@ pub struct BenchLearnerArgs {
     /// Observation length (16 matches the PyTorch reference).
     #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..=4096))]
     pub obs_dim: u32,
-    /// Size of rayon's global pool, which candle's CPU kernels run on (set RAYON_NUM_THREADS to
-    /// the same value so candle splits its work that many ways).
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=256))]
+    /// Threads of one update (`sac.threads`): 1 runs it in sequence, 2 runs its halves side by
+    /// side. candle's matrix products stay on one thread unless RAYON_NUM_THREADS says more.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=2))]
     pub threads: u16,
     /// Seconds per timed repetition.
     #[arg(long, default_value_t = 2.0)]

@@ -1,6 +1,7 @@
 //! The learner's speed, measured (`buoy bench learner`): discrete-SAC updates per second on a
 //! fixed random batch and greedy policy inference at batch 1, with the networks of the
-//! PyTorch reference comparison (2×256 MLPs, 5 actions). The caller sets the thread counts.
+//! PyTorch reference comparison (2×256 MLPs, 5 actions), on `threads` update threads
+//! (`sac.threads`); candle's own matrix-product threads are the caller's (`RAYON_NUM_THREADS`).
 
 use std::time::Instant;
 
@@ -21,6 +22,8 @@ pub struct LearnerBench {
     pub obs_dim: usize,
     /// Hidden widths.
     pub hidden: Vec<usize>,
+    /// Threads of one update (`sac.threads`).
+    pub threads: usize,
     /// candle's matrix-product threads.
     pub candle_threads: usize,
     /// Median updates per second.
@@ -31,10 +34,12 @@ pub struct LearnerBench {
     pub inference_batch1_us: f64,
 }
 
-/// Times `reps` repetitions of `seconds` of updates at `batch` × `obs_dim`, after a warm-up.
+/// Times `reps` repetitions of `seconds` of updates at `batch` × `obs_dim` on `threads`
+/// update threads, after a warm-up.
 pub fn run(
     batch: usize,
     obs_dim: usize,
+    threads: usize,
     reps: u16,
     seconds: f64,
 ) -> Result<LearnerBench, buoy_model::ModelError> {
@@ -42,8 +47,11 @@ pub fn run(
     let (b, d) = (batch, obs_dim);
     let cfg = SacConfig {
         batch_size: b,
+        threads,
         ..SacConfig::default()
     };
+    cfg.validate()
+        .map_err(|e| buoy_model::ModelError::Weights(e.to_string()))?;
     let hidden = cfg.hidden.clone();
     let mut agent = SacAgent::new(cfg, d, 5)?;
     let dev = agent.device().clone();
@@ -81,6 +89,7 @@ pub fn run(
         batch: b,
         obs_dim: d,
         hidden,
+        threads,
         candle_threads: candle_core::utils::get_num_threads(),
         updates_per_s: median(&rates),
         update_reps: rates,

@@ -44,6 +44,10 @@ pub struct SacConfig {
     pub scale_inputs: bool,
     /// "Revisiting Discrete SAC": the actor maximises the mean of the twin Q instead of the min.
     pub avg_q_actor: bool,
+    /// Threads of one update: 1 runs it in sequence; 2 runs its two halves side by side
+    /// (the critics' forward pass beside the target's; then the critics' step beside the
+    /// actor's and the temperature's), which gives the same result. More are not used.
+    pub threads: usize,
 }
 
 impl SacConfig {
@@ -94,6 +98,12 @@ impl SacConfig {
         {
             return bad("sac.max_grad_norm", format!("must be positive, got {c}"));
         }
+        if !(1..=2).contains(&self.threads) {
+            return bad(
+                "sac.threads",
+                format!("must be 1 or 2, got {}", self.threads),
+            );
+        }
         Ok(())
     }
 }
@@ -113,6 +123,7 @@ impl Default for SacConfig {
             max_grad_norm: None,
             scale_inputs: false,
             avg_q_actor: false,
+            threads: 2,
         }
     }
 }
@@ -203,6 +214,8 @@ pub struct SacAgent {
     alpha_opt: Adam,
     target_entropy: f64,
     updates: u64,
+    /// The second thread of an update (`threads` 2).
+    pool: Option<rayon::ThreadPool>,
 }
 
 impl std::fmt::Debug for SacAgent {
@@ -267,6 +280,18 @@ impl SacAgent {
             },
         );
         let target_entropy = cfg.target_entropy_ratio * (actions as f64).ln();
+        let pool = if cfg.threads >= 2 {
+            Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(2)
+                    .thread_name(|i| format!("sac-update-{i}"))
+                    .start_handler(|_| buoy_model::flush_denormals_to_zero())
+                    .build()
+                    .map_err(|e| candle_core::Error::Msg(format!("update threads: {e}")))?,
+            )
+        } else {
+            None
+        };
         let agent = Self {
             cfg,
             device,
@@ -282,8 +307,9 @@ impl SacAgent {
             alpha_opt,
             target_entropy,
             updates: 0,
+            pool,
         };
-        agent.polyak(1.0)?;
+        polyak(&agent.critic_vars, &agent.target_vars, 1.0)?;
         Ok(agent)
     }
 
@@ -324,37 +350,6 @@ impl SacAgent {
         ))
     }
 
-    /// target ← τ·critic + (1 − τ)·target, variable by variable (same names in both maps).
-    fn polyak(&self, tau: f64) -> candle_core::Result<()> {
-        let critics = self
-            .critic_vars
-            .data()
-            .lock()
-            .map_err(|_| candle_core::Error::Msg("poisoned".into()))?;
-        let targets = self
-            .target_vars
-            .data()
-            .lock()
-            .map_err(|_| candle_core::Error::Msg("poisoned".into()))?;
-        let tau = tau as f32;
-        for (name, target) in targets.iter() {
-            let critic = critics
-                .get(name)
-                .ok_or_else(|| candle_core::Error::Msg(format!("no critic var {name}")))?;
-            if tau == 1.0 {
-                target.set(critic.as_tensor())?;
-                continue;
-            }
-            let c = critic.flatten_all()?.to_vec1::<f32>()?;
-            let mut t = target.flatten_all()?.to_vec1::<f32>()?;
-            for (t, c) in t.iter_mut().zip(&c) {
-                *t += tau * (c - *t);
-            }
-            target.set(&Tensor::from_vec(t, target.shape(), target.device())?)?;
-        }
-        Ok(())
-    }
-
     /// One update of critics, actor, temperature and targets.
     pub fn update(&mut self, b: &SacBatch) -> candle_core::Result<UpdateStats> {
         self.update_with_td(b).map(|(stats, _)| stats)
@@ -362,57 +357,107 @@ impl SacAgent {
 
     /// [`update`](Self::update), also returning each row's TD error before the step: the
     /// larger of the two critics' |Q(s, a) − y| (what prioritized replay's priorities are).
+    ///
+    /// Two phases, each of two independent halves (side by side with `threads` 2):
+    /// 1. the online critics' Q(s, ·) | the critic target y from the policy and the target
+    ///    critics at s';
+    /// 2. the critics' loss and step, then the target critics' Polyak step | the actor's
+    ///    loss and step against the critics' values from phase 1, then the temperature's.
+    ///
+    /// The actor's step uses the critics from before their step, held constant: one Adam
+    /// step earlier than re-evaluating them, which saves two of the eight forward passes.
     pub fn update_with_td(&mut self, b: &SacBatch) -> candle_core::Result<(UpdateStats, Vec<f32>)> {
         let alpha = self.alpha()?;
+        let Self {
+            cfg,
+            critic_vars,
+            target_vars,
+            policy,
+            critics,
+            targets,
+            log_alpha,
+            actor_opt,
+            critic_opt,
+            alpha_opt,
+            target_entropy,
+            pool,
+            ..
+        } = self;
+        let cfg = &*cfg;
 
-        // Critic target from the target critics and the current policy, held constant.
-        let (next_p, next_lp) =
-            losses::policy_distribution(&self.policy.logits(&b.next_obs).map_err(m)?)?;
-        let (tq1, tq2) = self.targets.forward(&b.next_obs).map_err(m)?;
-        let next_v = losses::soft_value(&next_p, &next_lp, &tq1, &tq2, alpha)?;
-        let y = losses::critic_target(&b.rewards, &b.terminated, &next_v, self.cfg.gamma)?.detach();
-
-        // Critics.
-        let (q1, q2) = self.critics.forward(&b.obs).map_err(m)?;
-        let w = b.weights.as_ref();
-        let q1_loss = losses::critic_loss(&q1, &b.actions, &y, w)?;
-        let q2_loss = losses::critic_loss(&q2, &b.actions, &y, w)?;
-        let td = losses::td_error(&q1.detach(), &b.actions, &y)?
-            .maximum(&losses::td_error(&q2.detach(), &b.actions, &y)?)?
-            .to_vec1::<f32>()?;
-        self.critic_opt.backward_step(&(&q1_loss + &q2_loss)?)?;
-
-        // Actor, against the critics' values from before their step, held constant: one
-        // Adam step earlier than re-evaluating them, which saves two of the eight forward
-        // passes of an update.
-        let (p, lp) = losses::policy_distribution(&self.policy.logits(&b.obs).map_err(m)?)?;
-        let q_min = if self.cfg.avg_q_actor {
+        let (q, y) = join(
+            pool.as_ref(),
+            || critics.forward(&b.obs).map_err(m),
+            || -> candle_core::Result<Tensor> {
+                let (next_p, next_lp) =
+                    losses::policy_distribution(&policy.logits(&b.next_obs).map_err(m)?)?;
+                let (tq1, tq2) = targets.forward(&b.next_obs).map_err(m)?;
+                let next_v = losses::soft_value(&next_p, &next_lp, &tq1, &tq2, alpha)?;
+                Ok(losses::critic_target(&b.rewards, &b.terminated, &next_v, cfg.gamma)?.detach())
+            },
+        );
+        let ((q1, q2), y) = (q?, y?);
+        let q_actor = if cfg.avg_q_actor {
             ((&q1 + &q2)? * 0.5)?.detach()
         } else {
             q1.minimum(&q2)?.detach()
         };
-        let policy_loss = losses::actor_loss(&p, &lp, &q_min, alpha)?;
-        self.actor_opt.backward_step(&policy_loss)?;
 
-        // Temperature.
-        let (p, lp) = (p.detach(), lp.detach());
-        let alpha_loss =
-            losses::alpha_loss(self.log_alpha.as_tensor(), &p, &lp, self.target_entropy)?;
-        if self.cfg.autotune_alpha {
-            self.alpha_opt.backward_step(&alpha_loss)?;
-        }
-
-        self.polyak(self.cfg.tau)?;
+        let (critic, actor) = join(
+            pool.as_ref(),
+            || -> candle_core::Result<_> {
+                let w = b.weights.as_ref();
+                let q1_loss = losses::critic_loss(&q1, &b.actions, &y, w)?;
+                let q2_loss = losses::critic_loss(&q2, &b.actions, &y, w)?;
+                let td = losses::td_error(&q1.detach(), &b.actions, &y)?
+                    .maximum(&losses::td_error(&q2.detach(), &b.actions, &y)?)?
+                    .to_vec1::<f32>()?;
+                critic_opt.backward_step(&(&q1_loss + &q2_loss)?)?;
+                polyak(critic_vars, target_vars, cfg.tau)?;
+                Ok((q1_loss.to_scalar::<f32>()?, q2_loss.to_scalar::<f32>()?, td))
+            },
+            || -> candle_core::Result<_> {
+                let (p, lp) = losses::policy_distribution(&policy.logits(&b.obs).map_err(m)?)?;
+                let policy_loss = losses::actor_loss(&p, &lp, &q_actor, alpha)?;
+                actor_opt.backward_step(&policy_loss)?;
+                let (p, lp) = (p.detach(), lp.detach());
+                let alpha_loss =
+                    losses::alpha_loss(log_alpha.as_tensor(), &p, &lp, *target_entropy)?;
+                if cfg.autotune_alpha {
+                    alpha_opt.backward_step(&alpha_loss)?;
+                }
+                Ok((
+                    policy_loss.to_scalar::<f32>()?,
+                    alpha_loss.to_scalar::<f32>()?,
+                    losses::entropy(&p, &lp)?.mean_all()?.to_scalar::<f32>()?,
+                ))
+            },
+        );
+        let ((q1_loss, q2_loss, td), (policy_loss, alpha_loss, entropy)) = (critic?, actor?);
         self.updates += 1;
         let stats = UpdateStats {
-            q1_loss: q1_loss.to_scalar()?,
-            q2_loss: q2_loss.to_scalar()?,
-            policy_loss: policy_loss.to_scalar()?,
-            alpha_loss: alpha_loss.to_scalar()?,
+            q1_loss,
+            q2_loss,
+            policy_loss,
+            alpha_loss,
             alpha: self.alpha()? as f32,
-            entropy: losses::entropy(&p, &lp)?.mean_all()?.to_scalar()?,
+            entropy,
         };
         Ok((stats, td))
+    }
+}
+
+/// `a` and `b`, side by side on `pool`'s two threads, or one after the other without it.
+fn join<A, B, RA, RB>(pool: Option<&rayon::ThreadPool>, a: A, b: B) -> (RA, RB)
+where
+    A: FnOnce() -> RA + Send,
+    B: FnOnce() -> RB + Send,
+    RA: Send,
+    RB: Send,
+{
+    match pool {
+        Some(pool) => pool.join(a, b),
+        None => (a(), b()),
     }
 }
 
@@ -548,6 +593,35 @@ impl SacAgent {
     pub fn config(&self) -> &SacConfig {
         &self.cfg
     }
+}
+
+/// target ← τ·critic + (1 − τ)·target, variable by variable (same names in both maps).
+fn polyak(critic_vars: &VarMap, target_vars: &VarMap, tau: f64) -> candle_core::Result<()> {
+    let critics = critic_vars
+        .data()
+        .lock()
+        .map_err(|_| candle_core::Error::Msg("poisoned".into()))?;
+    let targets = target_vars
+        .data()
+        .lock()
+        .map_err(|_| candle_core::Error::Msg("poisoned".into()))?;
+    let tau = tau as f32;
+    for (name, target) in targets.iter() {
+        let critic = critics
+            .get(name)
+            .ok_or_else(|| candle_core::Error::Msg(format!("no critic var {name}")))?;
+        if tau == 1.0 {
+            target.set(critic.as_tensor())?;
+            continue;
+        }
+        let c = critic.flatten_all()?.to_vec1::<f32>()?;
+        let mut t = target.flatten_all()?.to_vec1::<f32>()?;
+        for (t, c) in t.iter_mut().zip(&c) {
+            *t += tau * (c - *t);
+        }
+        target.set(&Tensor::from_vec(t, target.shape(), target.device())?)?;
+    }
+    Ok(())
 }
 
 /// The trainable variables of `vars` with their names.

@@ -152,6 +152,40 @@ fn a_restored_agent_continues_exactly() {
 }
 
 #[test]
+fn two_update_threads_give_the_same_update_as_one() {
+    let b = bandit_batch();
+    let one = SacConfig {
+        threads: 1,
+        ..small()
+    };
+    let two = SacConfig {
+        threads: 2,
+        ..small()
+    };
+    let mut a = SacAgent::new(one.clone(), 3, 5).expect("agent");
+    a.update(&b).expect("update");
+    let state = a.state(1).expect("state");
+    let mut p = SacAgent::restore(two, 3, 5, &state).expect("restore");
+    for _ in 0..3 {
+        assert_eq!(a.update(&b).expect("update"), p.update(&b).expect("update"));
+    }
+    let (qa, _) = a.critics().forward(&b.obs).expect("q");
+    let (qp, _) = p.critics().forward(&b.obs).expect("q");
+    assert_eq!(flat(&qa), flat(&qp));
+    let la = a.policy().logits(&b.obs).expect("logits");
+    let lp = p.policy().logits(&b.obs).expect("logits");
+    assert_eq!(flat(&la), flat(&lp));
+    assert!(
+        SacConfig {
+            threads: 3,
+            ..small()
+        }
+        .validate()
+        .is_err()
+    );
+}
+
+#[test]
 fn a_corrupt_optimiser_state_is_refused() {
     let a = SacAgent::new(small(), 3, 5).expect("agent");
     let mut state = a.state(1).expect("state");
