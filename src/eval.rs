@@ -1,5 +1,5 @@
 //! `buoy eval`: the learner's evaluation for any saved policy, and with `--winch` the
-//! collaborative run (the work is `buoy_learner::eval` and `buoy_winch::collab`).
+//! collaborative run, open and closed loop (the work is `buoy_learner::eval` and `buoy_winch::collab`).
 
 use buoy::cli::EvalArgs;
 use buoy_learner::eval::evaluate;
@@ -22,6 +22,10 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             &p.env,
             dir,
             args.plots.clone(),
+            buoy_winch::collab::Seeded {
+                episodes: eval.episodes,
+                seed: eval.seed,
+            },
         )?),
     };
     if args.json {

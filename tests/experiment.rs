@@ -106,7 +106,7 @@ fn the_smoke_budget_writes_every_figure_table_and_claim_and_a_rerun_redoes_only_
         );
     }
     let claims = v["claims"].as_array().expect("claims");
-    assert_eq!(claims.len(), 9, "{claims:?}");
+    assert_eq!(claims.len(), 10, "{claims:?}");
     for c in claims {
         let verdict = c["verdict"].as_str().expect("verdict");
         assert!(
@@ -159,7 +159,19 @@ fn the_smoke_budget_writes_every_figure_table_and_claim_and_a_rerun_redoes_only_
         .expect("error");
     assert!((0.01..0.025).contains(&mpc), "MPC path1 error {mpc}");
     assert_eq!(v["sweep"].as_array().map(Vec::len), Some(8));
-    assert_eq!(v["winch"]["collab"].as_array().map(Vec::len), Some(2));
+    // path1, path2 and the seeded Env1 and Env2 episodes, each with every winch controller.
+    let collab = v["winch"]["collab"].as_array().expect("collab");
+    assert_eq!(collab.len(), 4);
+    for c in collab {
+        assert_eq!(c["closed_loop"].as_array().map(Vec::len), Some(5), "{c}");
+    }
+    let closed = v["claims"]
+        .as_array()
+        .expect("claims")
+        .iter()
+        .find(|c| c["id"] == "winch-closed-loop")
+        .expect("closed-loop claim");
+    assert_ne!(closed["verdict"], "not_measured", "{closed}");
 
     // Lose one training run's result and the collaborative run: the rerun resumes that run
     // from its checkpoint, redoes the collaborative run, and reuses the other nine stages.

@@ -195,7 +195,32 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
         "--json",
     ]));
     let paths = ev["collaborative"]["paths"].as_array().expect("paths");
-    assert_eq!(paths.len(), 2, "{ev}");
+    // path1, path2, then the seeded Env1 and Env2 episodes (one each here: --episodes 1).
+    let names: Vec<_> = paths
+        .iter()
+        .map(|p| p["path"].as_str().unwrap_or(""))
+        .collect();
+    assert_eq!(names, ["path1", "path2", "env1", "env2"], "{ev}");
+    for p in paths {
+        // Every controller on its own reel.
+        let loops = p["closed_loop"].as_array().expect("closed_loop");
+        let who: Vec<_> = loops
+            .iter()
+            .map(|c| c["controller"].as_str().unwrap_or(""))
+            .collect();
+        assert_eq!(
+            who,
+            ["persistence", "linear", "transformer", "tension", "oracle"]
+        );
+        for c in loops {
+            let travel = c["reel_travel"].as_f64().expect("travel");
+            let peak = c["peak_tension"].as_f64().expect("peak");
+            assert!(
+                travel.is_finite() && travel > 0.0 && peak.is_finite(),
+                "{c}"
+            );
+        }
+    }
     for (p, name) in paths.iter().zip(["path1", "path2"]) {
         assert_eq!(p["path"], name);
         assert_eq!(p["steps"], 100);
@@ -209,7 +234,7 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
             );
             assert!(mean.is_finite() && mean > 0.0 && max >= mean, "{who}: {p}");
         }
-        for f in ["tracking", "lengths"] {
+        for f in ["tracking", "lengths", "tension", "payout"] {
             assert!(
                 plots.join(format!("{name}_{f}.png")).is_file(),
                 "{name}_{f}.png"

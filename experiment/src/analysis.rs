@@ -597,7 +597,7 @@ fn winch(
     let name = fig(figures, "winch_loss.png");
     buoy_winch::collab::draw_loss(&distill.curve, &figures_dir.join(name))?;
     for path in ["path1", "path2"] {
-        for kind in ["tracking", "lengths"] {
+        for kind in ["tracking", "lengths", "tension", "payout"] {
             let f = format!("winch/{path}_{kind}.png");
             if figures_dir.join(&f).is_file() {
                 figures.push(format!("figures/{f}"));

@@ -210,7 +210,12 @@ fn winch_claims(r: &Results, out: &mut Vec<Claim>) {
         measured: format!("standardised-Δl MSE: {dl_text}"),
         verdict: Verdict::of(dl_ok),
     });
-    let c = &r.winch.collab;
+    let c: Vec<_> = r
+        .winch
+        .collab
+        .iter()
+        .filter(|p| p.path.starts_with("path"))
+        .collect();
     let c_text = c
         .iter()
         .map(|p| {
@@ -229,6 +234,47 @@ fn winch_claims(r: &Results, out: &mut Vec<Claim>) {
         measured: c_text,
         verdict: Verdict::of(c_ok),
     });
+    out.push(closed_loop_claim(&r.winch.collab));
+}
+
+/// The closed loop: with the transformer, the cable is inside the safe band at least as often
+/// as with the tension controller, and the reel travels less (every path and seeded mode).
+fn closed_loop_claim(collab: &[buoy_winch::collab::CollabPath]) -> Claim {
+    let pick = |p: &buoy_winch::collab::CollabPath, name: &str| {
+        p.closed_loop.iter().find(|c| c.controller == name).cloned()
+    };
+    let mut text = Vec::new();
+    let mut ok = Some(true);
+    for p in collab {
+        match (pick(p, "transformer"), pick(p, "tension")) {
+            (Some(t), Some(pi)) => {
+                let inside = |c: &buoy_winch::closed_loop::ControllerScore| {
+                    1.0 - c.above_band - c.slack_beyond
+                };
+                text.push(format!(
+                    "{}: inside the band {:.1}% vs {:.1}%, reel travel {:.2} vs {:.2}",
+                    p.path,
+                    100.0 * inside(&t),
+                    100.0 * inside(&pi),
+                    t.reel_travel,
+                    pi.reel_travel
+                ));
+                let held = inside(&t) >= inside(&pi) && t.reel_travel < pi.reel_travel;
+                ok = ok.map(|o| o && held);
+            }
+            _ => ok = None,
+        }
+    }
+    if collab.is_empty() {
+        ok = None;
+    }
+    Claim {
+        id: "winch-closed-loop",
+        source: "this project",
+        claim: "With the transformer commanding the reel (its L_AB prediction plus the margin), the cable is inside the safe band (not above the tension limit, not slack beyond the allowance) at least as often as with the tension controller, while the reel travels less.".into(),
+        measured: text.join("; "),
+        verdict: Verdict::of(ok),
+    }
 }
 
 /// The claims, checked.

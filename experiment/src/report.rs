@@ -373,11 +373,43 @@ fn winch_section(s: &mut String, r: &Results) {
             );
         }
     }
+    let _ = writeln!(
+        s,
+        "\n**Closed loop** — each winch controller commands the reel's paid-out length for the \
+         next step (`docs/reel.md`); cable tension is the largest segment's, the band's edge \
+         and the slack allowance are `[env.reel]`'s; reel travel is per episode:\n"
+    );
+    let _ = writeln!(
+        s,
+        "| path | episodes | controller | peak tension | mean tension | above band | slack beyond | reel travel |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
+    for c in &r.winch.collab {
+        for k in &c.closed_loop {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {:.3} | {:.3} | {:.1}% | {:.1}% | {:.3} |",
+                c.path,
+                c.episodes,
+                k.controller,
+                k.peak_tension,
+                k.mean_tension,
+                100.0 * k.above_band,
+                100.0 * k.slack_beyond,
+                k.reel_travel
+            );
+        }
+    }
     let _ = writeln!(s);
     for path in ["path1", "path2"] {
-        let f = format!("figures/winch/{path}_lengths.png");
-        if r.figures.contains(&f) {
-            img(s, &f, &format!("{path} lengths"));
+        for (kind, what) in [
+            ("lengths", "lengths"),
+            ("tension", "tension per controller"),
+            ("payout", "paid-out against needed length"),
+        ] {
+            let f = format!("figures/winch/{path}_{kind}.png");
+            if r.figures.contains(&f) {
+                img(s, &f, &format!("{path} {what}"));
+            }
         }
     }
 }

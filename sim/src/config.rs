@@ -187,6 +187,9 @@ pub struct EnvConfig {
     pub settled_from_step: u32,
     /// The evaluation paths.
     pub paths: PathsConfig,
+    /// The winch's reel and the cable it pays out (the closed-loop evaluation's; it never acts
+    /// on the environment).
+    pub reel: crate::reel::ReelConfig,
 }
 
 impl Default for EnvConfig {
@@ -228,6 +231,7 @@ impl Default for EnvConfig {
             steady_from_step: 21,
             settled_from_step: 51,
             paths: PathsConfig::default(),
+            reel: crate::reel::ReelConfig::default(),
         }
     }
 }
@@ -467,6 +471,7 @@ impl EnvConfig {
         self.check_magnitudes()?;
         self.check_geometry()?;
         self.check_discretisation()?;
-        self.check_reward_and_paths()
+        self.check_reward_and_paths()?;
+        self.reel.validate(self)
     }
 }

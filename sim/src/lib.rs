@@ -10,6 +10,8 @@
 //! - [`runner::EpisodeRunner`] is the one episode loop: an [`runner::Agent`] acts, the runner
 //!   steps, observes and totals the episodes (actors, the evaluator, collection, rollouts).
 //! - [`controllers`] holds the scripted references (`random`, `greedy`, `mpc`).
+//! - [`reel`] is the winch's reel and the cable it pays out, simulated beside the environment
+//!   for the closed-loop winch evaluation.
 //! - [`metrics`] computes the tracking, steady, settled and hit-rate figures of section 9.
 //!
 //! Both `Env` and `VecEnv` run the same code: per-environment scalar state ([`env`]) and a cable
@@ -25,6 +27,7 @@ mod error;
 pub mod metrics;
 pub mod particle;
 pub mod paths;
+pub mod reel;
 pub mod reward;
 pub mod rollout;
 pub mod runner;
@@ -38,6 +41,7 @@ pub use config::{
 pub use env::{Env, Mode, Observation, Step};
 pub use error::SimError;
 pub use metrics::EpisodeMetrics;
+pub use reel::{ReelCable, ReelConfig, ReelState};
 pub use reward::Reward;
 pub use runner::{Acting, Agent, Episode, EpisodeRunner, Transition};
 pub use vec_env::{VecEnv, VecStep};

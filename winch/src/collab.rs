@@ -1,7 +1,8 @@
 //! The collaborative control system: the buoy acts with its policy while the winch model, fed
-//! the last τ steps of [u_t, l_t], predicts the cable lengths of the next step. Open loop: the
-//! prediction is scored per path against the lengths the simulation then produces, beside
-//! persistence (pay out what is out now) and linear extrapolation; it drives nothing yet.
+//! the last τ steps of [u_t, l_t], predicts the cable lengths of the next step. The prediction
+//! is scored against the lengths the simulation then produces, beside persistence and linear
+//! extrapolation (open loop), and its L_AB, plus a margin, commands the reel that pays out the
+//! surface cable, beside the other winch controllers of [`crate::closed_loop`] (closed loop).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -12,6 +13,7 @@ use buoy_plot::{self as plot, Series};
 use buoy_sim::{Acting, Agent, EnvConfig, EpisodeRunner, Mode, Transition, VecEnv};
 use serde::{Deserialize, Serialize};
 
+use crate::closed_loop::{Controller, ControllerScore, Known, Loop};
 use crate::{WinchError, WinchModel};
 
 /// Mean and largest absolute error of one predictor on one cable length.
@@ -49,6 +51,39 @@ pub struct CollabPath {
     pub linear: LengthErrors,
     /// Steps driven.
     pub steps: usize,
+    /// Episodes driven (1 on a path; the seeded episodes on env1/env2).
+    #[serde(default)]
+    pub episodes: usize,
+    /// The closed loop: each winch controller driving its own reel (`Controller::ALL` order).
+    #[serde(default)]
+    pub closed_loop: Vec<ControllerScore>,
+}
+
+impl CollabPath {
+    /// Merges more episodes of the same mode: means weighted by steps, maxima of maxima.
+    fn merge(&mut self, other: &Self) {
+        let (a, b) = (self.steps as f64, other.steps as f64);
+        let w = |x: f64, y: f64| (x * a + y * b) / (a + b).max(1.0);
+        let abs = |x: &mut AbsError, y: &AbsError| {
+            x.mean = w(x.mean, y.mean);
+            x.max = x.max.max(y.max);
+        };
+        for (x, y) in [
+            (&mut self.winch, &other.winch),
+            (&mut self.persistence, &other.persistence),
+            (&mut self.linear, &other.linear),
+        ] {
+            abs(&mut x.l_ab, &y.l_ab);
+            abs(&mut x.l_bc_h, &y.l_bc_h);
+            abs(&mut x.l_bc_v, &y.l_bc_v);
+        }
+        self.tracking_error = w(self.tracking_error, other.tracking_error);
+        for (x, y) in self.closed_loop.iter_mut().zip(&other.closed_loop) {
+            x.merge(y);
+        }
+        self.steps += other.steps;
+        self.episodes += other.episodes;
+    }
 }
 
 /// Per-step record of a drive (for the figures).
@@ -58,6 +93,8 @@ struct Trace {
     robot: Vec<(f64, f64)>,
     actual: Vec<[f64; L_DIM]>,
     predicted: Vec<[f64; L_DIM]>,
+    /// |A − B| after each step: the least cable that reaches the buoy.
+    span: Vec<f64>,
 }
 
 fn errors(pred: &[[f64; L_DIM]], actual: &[[f64; L_DIM]]) -> LengthErrors {
@@ -95,6 +132,12 @@ struct Collaborative<'a> {
     lin: Vec<[f64; L_DIM]>,
     trace: Trace,
     error_sum: f64,
+    /// The winch A (x, y).
+    a: [f64; 2],
+    /// The transformer's L_AB for the step being taken.
+    predicted_ab: f64,
+    /// One reel per winch controller.
+    loops: Vec<Loop>,
 }
 
 impl Agent for Collaborative<'_> {
@@ -103,6 +146,7 @@ impl Agent for Collaborative<'_> {
     fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), WinchError> {
         let next = self.winch.predict_next(&self.history)?;
         self.trace.predicted.push(next.map(f64::from));
+        self.predicted_ab = f64::from(next[0]);
         self.pers.push(self.l_now);
         let (now, prev) = (self.l_now, self.l_prev);
         self.lin
@@ -114,6 +158,18 @@ impl Agent for Collaborative<'_> {
     fn observe(&mut self, _env: usize, t: &Transition<'_>) -> Result<(), WinchError> {
         self.error_sum += t.step.error();
         let u = t.step.winch_input();
+        let b = [u[0], u[1]];
+        let span = (b[0] - self.a[0]).hypot(b[1] - self.a[1]);
+        let known = Known {
+            l_ab: self.l_now[0],
+            l_ab_prev: self.l_prev[0],
+            predicted: self.predicted_ab,
+            span_next: span,
+        };
+        for l in &mut self.loops {
+            l.step(b, &known);
+        }
+        self.trace.span.push(span);
         self.l_prev = self.l_now;
         self.l_now = t.step.l();
         self.trace.actual.push(self.l_now);
@@ -129,10 +185,12 @@ fn drive(
     winch: &mut WinchModel,
     env_cfg: &Arc<EnvConfig>,
     mode: Mode,
-) -> Result<(CollabPath, Trace), WinchError> {
-    let envs = VecEnv::with_seeds(env_cfg.clone(), &[(mode, 0)], 1)?;
+    seed: u64,
+) -> Result<(CollabPath, Trace, Vec<Loop>), WinchError> {
+    let envs = VecEnv::with_seeds(env_cfg.clone(), &[(mode, seed)], 1)?;
     let (u0, l0) = envs.state(0).unwrap_or_default();
     let l0 = l0.l();
+    let b0 = [u0[0], u0[1]];
     let mut agent = Collaborative {
         runner,
         winch,
@@ -143,6 +201,12 @@ fn drive(
         lin: Vec::new(),
         trace: Trace::default(),
         error_sum: 0.0,
+        a: [env_cfg.winch[0], env_cfg.winch[1]],
+        predicted_ab: l0[0],
+        loops: Controller::ALL
+            .iter()
+            .map(|&c| Loop::new(c, env_cfg, b0))
+            .collect(),
     };
     EpisodeRunner::new(envs).run(&mut agent, env_cfg.horizon)?;
     let trace = agent.trace;
@@ -154,11 +218,19 @@ fn drive(
         persistence: errors(&agent.pers, &trace.actual),
         linear: errors(&agent.lin, &trace.actual),
         steps,
+        episodes: 1,
+        closed_loop: agent.loops.iter().map(Loop::score).collect(),
     };
-    Ok((report, trace))
+    Ok((report, trace, agent.loops))
 }
 
-fn draw(trace: &Trace, name: &str, dir: &Path) -> Result<(), WinchError> {
+fn draw(
+    trace: &Trace,
+    loops: &[Loop],
+    env_cfg: &EnvConfig,
+    name: &str,
+    dir: &Path,
+) -> Result<(), WinchError> {
     let dt = 1.0;
     let over = |f: &dyn Fn(usize) -> f64, n: usize| -> Vec<(f64, f64)> {
         (0..n).map(|i| ((i + 1) as f64 * dt, f(i))).collect()
@@ -188,30 +260,83 @@ fn draw(trace: &Trace, name: &str, dir: &Path) -> Result<(), WinchError> {
             over(&|i| trace.predicted[i][j], n),
         ));
     }
-    Ok(plot::lines(
+    plot::lines(
         &dir.join(format!("{name}_lengths.png")),
         &format!("{name}: cable lengths, winch model vs simulation"),
         "step",
         "length",
         &series,
+    )?;
+    let mut tension: Vec<Series> = loops
+        .iter()
+        .zip(Controller::ALL)
+        .map(|(l, c)| Series::new(c.name(), over(&|i| l.tension[i], n)))
+        .collect();
+    let band = env_cfg.reel.max_tension;
+    tension.push(Series::dashed("safe band's edge", over(&|_| band, n)));
+    plot::lines(
+        &dir.join(format!("{name}_tension.png")),
+        &format!("{name}: winch tension per controller"),
+        "step",
+        "tension",
+        &tension,
+    )?;
+    let mut paid: Vec<Series> = loops
+        .iter()
+        .zip(Controller::ALL)
+        .map(|(l, c)| Series::new(c.name(), over(&|i| l.paid[i], n)))
+        .collect();
+    paid.push(Series::dashed(
+        "needed (span A-B)",
+        over(&|i| trace.span[i], n),
+    ));
+    Ok(plot::lines(
+        &dir.join(format!("{name}_payout.png")),
+        &format!("{name}: paid-out against needed cable length"),
+        "step",
+        "length",
+        &paid,
     )?)
 }
 
-/// Drives path1 and path2 with `runner` and `winch`, drawing `<path>_tracking.png` and
-/// `<path>_lengths.png` into `plots` when given.
+/// The seeded Env1/Env2 episodes of the closed loop: `episodes` per mode, episode k seeded
+/// `seed + k` (the learner's evaluation set when given its `[eval]`).
+#[derive(Clone, Copy, Debug)]
+pub struct Seeded {
+    /// Episodes per mode (0: the paths only).
+    pub episodes: usize,
+    /// Seed of the first.
+    pub seed: u64,
+}
+
+/// Drives path1 and path2 with `runner` and `winch`, drawing `<path>_tracking.png`,
+/// `<path>_lengths.png`, `<path>_tension.png` and `<path>_payout.png` into `plots` when
+/// given; then the seeded Env1 and Env2 episodes, each mode's merged into one entry.
 pub fn evaluate(
     runner: &PolicyRunner,
     winch: &mut WinchModel,
     env_cfg: &Arc<EnvConfig>,
     plots: Option<&Path>,
+    seeded: Seeded,
 ) -> Result<Vec<CollabPath>, WinchError> {
     let mut out = Vec::new();
     for mode in [Mode::Path1, Mode::Path2] {
-        let (report, trace) = drive(runner, winch, env_cfg, mode)?;
+        let (report, trace, loops) = drive(runner, winch, env_cfg, mode, 0)?;
         if let Some(dir) = plots {
-            draw(&trace, &report.path, dir)?;
+            draw(&trace, &loops, env_cfg, &report.path, dir)?;
         }
         out.push(report);
+    }
+    for mode in [Mode::Env1, Mode::Env2] {
+        let mut merged: Option<CollabPath> = None;
+        for k in 0..seeded.episodes as u64 {
+            let (report, _, _) = drive(runner, winch, env_cfg, mode, seeded.seed + k)?;
+            match merged.as_mut() {
+                None => merged = Some(report),
+                Some(m) => m.merge(&report),
+            }
+        }
+        out.extend(merged);
     }
     Ok(out)
 }
@@ -272,6 +397,30 @@ impl std::fmt::Display for CollabRun {
                     e.l_bc_v.max
                 )?;
             }
+            writeln!(
+                f,
+                "  closed loop ({} episode{}): {:<11} {:>8} {:>8} {:>8} {:>8} {:>8}",
+                p.episodes,
+                if p.episodes == 1 { "" } else { "s" },
+                "controller",
+                "peak T",
+                "mean T",
+                "above",
+                "slack",
+                "travel"
+            )?;
+            for c in &p.closed_loop {
+                writeln!(
+                    f,
+                    "  {:>28} {:>8.3} {:>8.3} {:>7.1}% {:>7.1}% {:>8.3}",
+                    c.controller,
+                    c.peak_tension,
+                    c.mean_tension,
+                    100.0 * c.above_band,
+                    100.0 * c.slack_beyond,
+                    c.reel_travel
+                )?;
+            }
         }
         write!(f, "figures           {}", self.plots.display())
     }
@@ -286,11 +435,12 @@ pub fn run(
     env_cfg: &Arc<EnvConfig>,
     winch_dir: &Path,
     plots: Option<PathBuf>,
+    seeded: Seeded,
 ) -> Result<CollabRun, WinchError> {
     let (mut winch, winch_model) = crate::load_model(winch_dir)?;
     let plots = plots.unwrap_or_else(|| winch_dir.join("plots"));
     std::fs::create_dir_all(&plots).map_err(crate::io(&plots))?;
-    let paths = evaluate(runner, &mut winch, env_cfg, Some(&plots))?;
+    let paths = evaluate(runner, &mut winch, env_cfg, Some(&plots), seeded)?;
     if let Ok(text) = std::fs::read_to_string(winch_dir.join("report.json"))
         && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
         && let Some(curve) = v

@@ -2,11 +2,13 @@
 //! greedy rollouts are recorded ([`collect`]), distilled into the lightweight winch
 //! transformer that predicts the next cable lengths ([`distill`], with the model in
 //! [`model`] and its training step and scores in [`train`]), and the two run together on
-//! the test paths ([`collab`]).
+//! the test paths ([`collab`]), where the winch controllers of [`closed_loop`] pay out the
+//! surface cable.
 //!
 //! Entry points: [`collect::collect`], [`distill::distill`], [`collab::evaluate`].
 
 pub mod bench;
+pub mod closed_loop;
 pub mod collab;
 pub mod collect;
 pub mod config;
