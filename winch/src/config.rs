@@ -28,6 +28,9 @@ pub struct DistillConfig {
     pub windows_per_epoch: Option<usize>,
     /// Seed of the split and the shuffles.
     pub seed: u64,
+    /// The network predicts the residual over linear extrapolation (its output is added to the
+    /// standardised l_t − l_{t−1}); false: the standardised Δl itself (the paper's setup).
+    pub residual: bool,
     /// Network sizes.
     pub model: WinchConfig,
 }
@@ -44,6 +47,7 @@ impl Default for DistillConfig {
             val_fraction: 0.1,
             windows_per_epoch: None,
             seed: 0,
+            residual: true,
             model: WinchConfig::default(),
         }
     }

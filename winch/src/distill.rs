@@ -129,7 +129,8 @@ pub fn distill(
         return Err(WinchError::NoTrainingData);
     }
     let (tokens, delta) = fit_standardizers(&data, &train_eps);
-    let m = WinchModel::fresh(&cfg.model, tokens, delta, cfg.tau, cfg.seed)?;
+    let mut m = WinchModel::fresh(&cfg.model, tokens, delta, cfg.tau, cfg.seed)?;
+    m.residual = cfg.residual;
     let mut trainer = WinchTrainer::new(m, cfg.lr, cfg.weight_decay)?;
     std::fs::create_dir_all(out).map_err(io(out))?;
     let mut log = ScalarLog::open(out, Arc::new(Gauges::default())).map_err(io(out))?;

@@ -22,6 +22,9 @@ pub struct WinchModel {
     pub delta: Standardizer,
     /// Window length.
     pub tau: usize,
+    /// Whether the network predicts the residual over linear extrapolation (its output is
+    /// added to the standardised l_t − l_{t−1}) rather than the standardised Δl itself.
+    pub residual: bool,
     pub(crate) ws: Workspace,
 }
 
@@ -47,6 +50,7 @@ impl WinchModel {
             tokens,
             delta,
             tau,
+            residual: false,
             ws: Workspace::default(),
         })
     }
@@ -73,6 +77,15 @@ impl WinchModel {
             ("tokens".to_string(), serde_json::to_string(&self.tokens)?),
             ("delta".to_string(), serde_json::to_string(&self.delta)?),
             ("tau".to_string(), self.tau.to_string()),
+            (
+                "predicts".to_string(),
+                if self.residual {
+                    "residual_over_linear"
+                } else {
+                    "delta"
+                }
+                .to_string(),
+            ),
         ]);
         Ok(encode_tensors(&tensors, meta)?)
     }
@@ -104,7 +117,14 @@ impl WinchModel {
         {
             return Err(bad(BadWeights::StatisticsSize));
         }
+        // Files written before the residual form predict Δl.
+        let residual = match meta.get("predicts").map(String::as_str) {
+            None | Some("delta") => false,
+            Some("residual_over_linear") => true,
+            Some(_) => return Err(bad(BadWeights::Missing("a known `predicts`".into()))),
+        };
         let mut m = Self::fresh(&cfg, tokens, delta, tau, 0)?;
+        m.residual = residual;
         let names: Vec<String> = m
             .net
             .named()
@@ -141,6 +161,21 @@ impl WinchModel {
         }
         let v = self.net.predict_last(&x, rows.len(), &mut self.ws)?;
         let mut dl = [v[0], v[1], v[2]];
+        if self.residual && rows.len() >= 2 {
+            let prev = &rows[rows.len() - 2];
+            let mut lin: [f32; L_DIM] =
+                std::array::from_fn(|j| last[TOKEN_DIM - L_DIM + j] - prev[TOKEN_DIM - L_DIM + j]);
+            self.delta.apply(&mut lin);
+            for j in 0..L_DIM {
+                dl[j] += lin[j];
+            }
+        } else if self.residual {
+            let mut zero = [0.0f32; L_DIM];
+            self.delta.apply(&mut zero);
+            for j in 0..L_DIM {
+                dl[j] += zero[j];
+            }
+        }
         self.delta.invert(&mut dl);
         Ok(std::array::from_fn(|i| last[TOKEN_DIM - L_DIM + i] + dl[i]))
     }

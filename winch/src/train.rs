@@ -28,7 +28,9 @@ pub struct Scores {
 }
 
 /// A batch of `b` windows of `t` steps: standardised tokens `x: [b, t, 15]`, `mask: [b, t]`
-/// (0 at left padding) and standardised Δl targets `y: [b, t, 3]`.
+/// (0 at left padding), standardised Δl targets `y: [b, t, 3]` and what the network's output
+/// is added to, `base: [b, t, 3]` (linear extrapolation's standardised Δl for a residual
+/// model, 0 otherwise).
 #[derive(Clone, Debug, Default)]
 pub struct Batch {
     /// Windows.
@@ -41,25 +43,28 @@ pub struct Batch {
     pub mask: Vec<f32>,
     /// Standardised next-length changes.
     pub y: Vec<f32>,
+    /// Added to the network's output to give the prediction.
+    pub base: Vec<f32>,
 }
 
-/// The masked MSE of `pred` against `b.y`, and its gradient into `dpred` when given.
-fn masked_mse(pred: &[f32], b: &Batch, dpred: Option<&mut Vec<f32>>) -> f64 {
+/// The masked MSE of the prediction `out + b.base` against `b.y`, and its gradient with
+/// respect to `out` into `dout` when given.
+fn masked_mse(out: &[f32], b: &Batch, dout: Option<&mut Vec<f32>>) -> f64 {
     let n = b.mask.iter().sum::<f32>().max(1.0) as f64 * L_DIM as f64;
+    let err = |i: usize| f64::from(out[i] + b.base[i] - b.y[i]);
     let mut sum = 0.0f64;
     for (k, &m) in b.mask.iter().enumerate() {
         if m != 0.0 {
             for j in 0..L_DIM {
-                let e = f64::from(pred[k * L_DIM + j] - b.y[k * L_DIM + j]);
-                sum += e * e;
+                sum += err(k * L_DIM + j).powi(2);
             }
         }
     }
-    if let Some(d) = dpred {
+    if let Some(d) = dout {
         d.clear();
-        d.extend(pred.iter().zip(&b.y).enumerate().map(|(i, (p, y))| {
+        d.extend((0..out.len()).map(|i| {
             if b.mask[i / L_DIM] != 0.0 {
-                (2.0 * f64::from(p - y) / n) as f32
+                (2.0 * err(i) / n) as f32
             } else {
                 0.0
             }
@@ -162,9 +167,16 @@ pub(crate) fn batch_into(
     out.mask.resize(b * t, 0.0);
     out.y.clear();
     out.y.resize(b * t * L_DIM, 0.0);
+    out.base.clear();
+    out.base.resize(b * t * L_DIM, 0.0);
     for (i, w) in windows.iter().enumerate() {
         for (k, r) in w.rows.iter().enumerate() {
             let Some(r) = *r else { continue };
+            if m.residual {
+                let prev = (k >= 1).then(|| w.rows[k - 1]).flatten();
+                let lin = linear_delta(data, r, prev, m);
+                out.base[(i * t + k) * L_DIM..(i * t + k + 1) * L_DIM].copy_from_slice(&lin);
+            }
             let mut tok = data.token(r);
             m.tokens.apply(&mut tok);
             out.x[(i * t + k) * TOKEN_DIM..(i * t + k + 1) * TOKEN_DIM].copy_from_slice(&tok);
@@ -175,6 +187,16 @@ pub(crate) fn batch_into(
             out.mask[i * t + k] = 1.0;
         }
     }
+}
+
+/// Linear extrapolation's standardised Δl at row `r`: l_r − l_prev (0, i.e. persistence, when
+/// the window holds no row before `r`).
+fn linear_delta(data: &Rollouts, r: usize, prev: Option<usize>, m: &WinchModel) -> [f32; L_DIM] {
+    let l0 = data.lengths(r);
+    let lp = prev.map_or(l0, |p| data.lengths(p));
+    let mut d: [f32; L_DIM] = std::array::from_fn(|j| l0[j] - lp[j]);
+    m.delta.apply(&mut d);
+    d
 }
 
 /// Mean masked loss of `m` on `windows` (in chunks of 256).
@@ -220,7 +242,8 @@ pub fn score(data: &Rollouts, windows: &Windows, m: &mut WinchModel) -> Result<S
                 None => l0,
             };
             let mut dl_true: [f32; L_DIM] = std::array::from_fn(|j| l1[j] - l0[j]);
-            let dl_pred: [f32; L_DIM] = std::array::from_fn(|j| last[i * L_DIM + j]);
+            let base = &b.base[(i * t + t - 1) * L_DIM..(i * t + t) * L_DIM];
+            let dl_pred: [f32; L_DIM] = std::array::from_fn(|j| last[i * L_DIM + j] + base[j]);
             let mut dl_lin: [f32; L_DIM] = std::array::from_fn(|j| l0[j] - prev[j]);
             let mut raw_pred = dl_pred;
             m.delta.invert(&mut raw_pred);
