@@ -276,7 +276,7 @@ fn draw(
     tension.push(Series::dashed("safe band's edge", over(&|_| band, n)));
     plot::lines(
         &dir.join(format!("{name}_tension.png")),
-        &format!("{name}: winch tension per controller"),
+        &format!("{name}: cable tension (largest segment) per controller"),
         "step",
         "tension",
         &tension,
