@@ -126,6 +126,9 @@ pub struct CableBlock<const L: usize> {
     substeps: u32,
     k_spring: f64,
     winch: [f64; 2],
+    /// C·h²/(1 + C·h): times the water's velocity, the drift a surface node's W gains per
+    /// substep in a current.
+    drift: f64,
 }
 
 fn straight(p0: f64, p1: f64, i: usize, n: usize) -> f64 {
@@ -159,11 +162,22 @@ impl<const L: usize> CableBlock<L> {
             substeps: cfg.substeps,
             k_spring: cfg.k_spring,
             winch: [cfg.winch[0], cfg.winch[1]],
+            drift: cfg.c_drag * h * h * inv,
         };
         for lane in 0..L {
             block.reset_lane(lane, &CableEnds::default());
         }
         block
+    }
+
+    /// Sets the surface water's velocity `w` for lane `lane`: the drag on the surface cable's
+    /// interior nodes then acts on their velocity relative to the water. O(n_ab).
+    pub fn set_water(&mut self, lane: usize, w: [f64; 2]) {
+        let lo = self.layout;
+        for i in 1..lo.n_ab - 1 {
+            self.c3[i * L + lane] = self.drift * w[0];
+            self.c3[(lo.n_x + i) * L + lane] = self.drift * w[1];
+        }
     }
 
     /// Lays lane `lane`'s cables straight between their end points, at rest (section 4).

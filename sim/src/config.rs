@@ -190,6 +190,8 @@ pub struct EnvConfig {
     /// The winch's reel and the cable it pays out (the closed-loop evaluation's; it never acts
     /// on the environment).
     pub reel: crate::reel::ReelConfig,
+    /// Current, depth variation, sensor noise and actuation delay (all off: still water).
+    pub disturbance: crate::disturbance::DisturbanceConfig,
 }
 
 impl Default for EnvConfig {
@@ -232,6 +234,7 @@ impl Default for EnvConfig {
             settled_from_step: 51,
             paths: PathsConfig::default(),
             reel: crate::reel::ReelConfig::default(),
+            disturbance: crate::disturbance::DisturbanceConfig::default(),
         }
     }
 }
@@ -472,6 +475,7 @@ impl EnvConfig {
         self.check_geometry()?;
         self.check_discretisation()?;
         self.check_reward_and_paths()?;
-        self.reel.validate(self)
+        self.reel.validate(self)?;
+        self.disturbance.validate()
     }
 }

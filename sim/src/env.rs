@@ -25,6 +25,7 @@ use serde::{Deserialize, Serialize};
 use crate::SimError;
 use crate::cable::{CableBlock, CableEnds, CableLengths};
 use crate::config::{EnvConfig, HeadingFeature, NUM_ACTIONS, OBS_DIM, WINCH_INPUT_DIM};
+use crate::disturbance::Disturbance;
 use crate::particle::{ACTION_DIRS, Particle, ParticleParams};
 use crate::paths::{PathKind, PathTrack};
 use crate::reward::Reward;
@@ -217,6 +218,10 @@ pub(crate) struct EnvCore {
     path: Option<Arc<PathTrack>>,
     buoy_k: ParticleParams,
     robot_k: ParticleParams,
+    /// The disturbances, when any is on.
+    dist: Option<Disturbance>,
+    /// The centre the depth law is scaled about (depth variation only).
+    depth_centre: f64,
 }
 
 impl EnvCore {
@@ -239,7 +244,37 @@ impl EnvCore {
             path,
             buoy_k: ParticleParams::buoy(cfg),
             robot_k: ParticleParams::robot(cfg),
+            dist: cfg
+                .disturbance
+                .any()
+                .then(|| Disturbance::new(cfg.disturbance, seed)),
+            depth_centre: match mode {
+                Mode::Path1 => cfg.paths.path1_depth.mean,
+                Mode::Path2 => cfg.paths.path2_depth.mean,
+                Mode::Env1 | Mode::Env2 => 0.5 * (cfg.depth_min + cfg.depth_max),
+            },
         }
+    }
+
+    /// The robot's depth as the cables and the winch see it: the depth law, varied when depth
+    /// variation is on.
+    pub(crate) fn depth_now(&self) -> f64 {
+        match &self.dist {
+            Some(d) => d.depth(self.depth, self.depth_centre),
+            None => self.depth,
+        }
+    }
+
+    /// The surface water's velocity (zero in still water).
+    pub(crate) fn water(&self) -> Option<[f64; 2]> {
+        self.dist
+            .as_ref()
+            .filter(|_| self.has_current())
+            .map(Disturbance::water)
+    }
+
+    fn has_current(&self) -> bool {
+        self.dist.as_ref().is_some_and(Disturbance::has_current)
     }
 
     pub(crate) fn mode(&self) -> Mode {
@@ -253,7 +288,7 @@ impl EnvCore {
     pub(crate) fn ends(&self) -> CableEnds {
         CableEnds {
             b: self.buoy.p,
-            c: [self.robot.p[0], self.robot.p[1], -self.depth],
+            c: [self.robot.p[0], self.robot.p[1], -self.depth_now()],
         }
     }
 
@@ -285,6 +320,9 @@ impl EnvCore {
         }
         self.t = 0;
         self.streak = 0;
+        if let Some(d) = &mut self.dist {
+            d.reset();
+        }
         self.ends()
     }
 
@@ -295,6 +333,9 @@ impl EnvCore {
         self.depth = depth;
         self.t = 0;
         self.streak = 0;
+        if let Some(d) = &mut self.dist {
+            d.reset();
+        }
         self.ends()
     }
 
@@ -318,8 +359,23 @@ impl EnvCore {
     /// The action must have passed `check_action`.
     pub(crate) fn advance(&mut self, cfg: &EnvConfig, action: u8) -> Option<f64> {
         let prev_heading = heading_angle(self.buoy.v, self.buoy.speed(), cfg.heading_eps);
-        self.buoy
-            .integrate(ACTION_DIRS[action as usize], &self.buoy_k);
+        match &mut self.dist {
+            None => self
+                .buoy
+                .integrate(ACTION_DIRS[action as usize], &self.buoy_k),
+            Some(d) => {
+                let applied = d.delay(action);
+                if d.has_current() {
+                    // The water of this step (the cables see the same).
+                    d.advance_current(cfg.dt_s);
+                    self.buoy
+                        .integrate_in(ACTION_DIRS[applied as usize], &self.buoy_k, d.water());
+                } else {
+                    self.buoy
+                        .integrate(ACTION_DIRS[applied as usize], &self.buoy_k);
+                }
+            }
+        }
         let t = self.t + 1;
         match self.mode {
             Mode::Env1 => {}
@@ -363,8 +419,12 @@ impl EnvCore {
         prev_heading: Option<f64>,
         lengths: CableLengths,
     ) -> Step {
-        let obs = observe(cfg, &self.buoy, &self.robot, prev_heading);
+        let mut obs = observe(cfg, &self.buoy, &self.robot, prev_heading);
         let reward = Reward::compute(cfg, &obs, &lengths, &mut self.streak);
+        // The reward has seen the true state; the controllers see the sensors.
+        if let Some(d) = &mut self.dist {
+            d.sense(&mut obs);
+        }
         Step {
             t: self.t,
             action,
@@ -374,7 +434,7 @@ impl EnvCore {
             truncated: self.t >= cfg.horizon,
             buoy: self.buoy,
             robot: self.robot,
-            depth: self.depth,
+            depth: self.depth_now(),
             lengths,
             streak: self.streak,
         }
@@ -438,6 +498,9 @@ impl Env {
         let from = self.core.ends();
         let prev_heading = self.core.advance(&self.cfg, action);
         let to = self.core.ends();
+        if let Some(w) = self.core.water() {
+            self.cables.set_water(0, w);
+        }
         self.cables.step(&[from], &[to]);
         self.lengths = self.cables.lengths()[0];
         Ok(self
@@ -452,7 +515,7 @@ impl Env {
 
     /// The current winch input u = [s, h_r].
     pub fn winch_input(&self) -> [f64; WINCH_INPUT_DIM] {
-        winch_input(&self.observation(), self.core.depth)
+        winch_input(&self.observation(), self.core.depth_now())
     }
 
     /// The current cable lengths.
@@ -477,7 +540,7 @@ impl Env {
 
     /// The robot depth h_r now.
     pub fn depth(&self) -> f64 {
-        self.core.depth
+        self.core.depth_now()
     }
 
     /// The surface cable's nodes (x, y), A first.

@@ -10,6 +10,8 @@
 //! - [`runner::EpisodeRunner`] is the one episode loop: an [`runner::Agent`] acts, the runner
 //!   steps, observes and totals the episodes (actors, the evaluator, collection, rollouts).
 //! - [`controllers`] holds the scripted references (`random`, `greedy`, `mpc`).
+//! - [`disturbance`] holds the current, depth variation, sensor noise and actuation delay the
+//!   paper leaves out (all off by default).
 //! - [`reel`] is the winch's reel and the cable it pays out, simulated beside the environment
 //!   for the closed-loop winch evaluation.
 //! - [`metrics`] computes the tracking, steady, settled and hit-rate figures of section 9.
@@ -22,6 +24,7 @@ pub mod bench;
 pub mod cable;
 pub mod config;
 pub mod controllers;
+pub mod disturbance;
 pub mod env;
 mod error;
 pub mod metrics;
@@ -38,6 +41,7 @@ pub use config::{
     BonusCondition, EnvConfig, HeadingFeature, IntegrationOrder, NUM_ACTIONS, OBS_DIM,
     WINCH_INPUT_DIM,
 };
+pub use disturbance::DisturbanceConfig;
 pub use env::{Env, Mode, Observation, Step};
 pub use error::SimError;
 pub use metrics::EpisodeMetrics;

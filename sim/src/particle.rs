@@ -80,6 +80,37 @@ impl Particle {
             self.p[0] += vx * k.dt;
             self.p[1] += vy * k.dt;
         }
+        self.walls(k);
+    }
+
+    /// [`Particle::integrate`] in water moving at `w`: the damping and the speed limit act on
+    /// the velocity relative to the water, so with no thrust the velocity relaxes to `w`.
+    #[inline]
+    pub fn integrate_in(&mut self, dir: [f64; 2], k: &ParticleParams, w: [f64; 2]) {
+        if k.order == IntegrationOrder::PositionFirst {
+            self.p[0] += self.v[0] * k.dt;
+            self.p[1] += self.v[1] * k.dt;
+        }
+        let push = (k.accel / k.mass) * k.dt;
+        let mut rx = (self.v[0] - w[0]) * k.keep + dir[0] * push;
+        let mut ry = (self.v[1] - w[1]) * k.keep + dir[1] * push;
+        let speed = (rx * rx + ry * ry).sqrt();
+        if speed > k.vmax {
+            let scale = k.vmax / speed;
+            rx *= scale;
+            ry *= scale;
+        }
+        self.v = [rx + w[0], ry + w[1]];
+        if k.order == IntegrationOrder::MpeOriginal {
+            self.p[0] += self.v[0] * k.dt;
+            self.p[1] += self.v[1] * k.dt;
+        }
+        self.walls(k);
+    }
+
+    /// The box: a particle past a wall is put back on it and loses its outward velocity.
+    #[inline]
+    fn walls(&mut self, k: &ParticleParams) {
         for c in 0..2 {
             if self.p[c] > k.half_box {
                 self.p[c] = k.half_box;

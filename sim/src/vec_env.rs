@@ -62,6 +62,9 @@ impl Block {
             from[lane] = core.ends();
             prev_heading[lane] = core.advance(cfg, a);
             to[lane] = core.ends();
+            if let Some(w) = core.water() {
+                self.cables.set_water(lane, w);
+            }
         }
         self.cables.step(&from, &to);
         let lengths = self.cables.lengths();
@@ -266,7 +269,7 @@ impl VecEnv {
         let core = block.cores.get(index % LANES)?;
         let obs = &self.acting.get(index)?.0;
         Some((
-            winch_input(obs, core.depth),
+            winch_input(obs, core.depth_now()),
             block.cables.lengths()[index % LANES],
         ))
     }

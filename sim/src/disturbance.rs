@@ -1,0 +1,318 @@
+//! `[env.disturbance]`: what the paper leaves out — a surface current, depth variation, sensor
+//! noise and actuation delay. All off by default (still water is the specification), and with
+//! all off no random number is drawn and no arithmetic changes, so trajectories stay
+//! bit-identical to the specification's (the golden tests).
+//!
+//! - **Current.** The water at the surface moves at `current_speed` towards `current_heading`
+//!   plus an Ornstein–Uhlenbeck part per axis (`current_sigma`, `current_tau`). The buoy's
+//!   damping and the surface cable's drag act on their velocity relative to the water, so a
+//!   buoy without thrust drifts to the water's velocity at the rate its damping sets. The
+//!   robot and the underwater cable are below the current.
+//! - **Depth variation.** Each episode draws an offset and a scale of the robot's depth law:
+//!   h' = c + offset + scale · (h − c), c the law's centre (the path's mean depth, or the middle
+//!   of `[depth_min, depth_max]`), at least `MIN_DEPTH`.
+//! - **Observation noise.** Gaussian with `obs_noise_std` on the positions and velocities the
+//!   controllers see (s indices 0–3 and 5–8); the distance s[4], the buoy's speed and heading,
+//!   the reward and every metric use the true state.
+//! - **Actuation delay.** The action chosen at step t is applied at step t + `action_delay_steps`
+//!   (the buoy holds still, action 0, until the first chosen action arrives).
+//!
+//! Draws come from a stream of their own (seeded from the environment's seed), so switching a
+//! disturbance on does not change the robot's random walk or the starts.
+
+use std::collections::VecDeque;
+
+use rand_core::{RngCore, SeedableRng};
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+
+use crate::SimError;
+use crate::env::Observation;
+
+/// The shallowest depth a varied depth law may reach.
+pub const MIN_DEPTH: f64 = 0.05;
+
+/// `[env.disturbance]`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DisturbanceConfig {
+    /// Mean surface current speed (world units per s).
+    pub current_speed: f64,
+    /// Direction the current flows towards (rad, 0 = east, π/2 = north).
+    pub current_heading: f64,
+    /// Stationary standard deviation of the current's varying part, per axis (units per s).
+    pub current_sigma: f64,
+    /// Correlation time of the varying part (s).
+    pub current_tau: f64,
+    /// Per-episode depth offset drawn uniformly from [lo, hi] (world units).
+    pub depth_offset_range: [f64; 2],
+    /// Per-episode depth-law scale drawn uniformly from [lo, hi] (1 = the law as specified).
+    pub depth_scale_range: [f64; 2],
+    /// Standard deviation of the Gaussian noise on observed positions and velocities.
+    pub obs_noise_std: f64,
+    /// Steps between choosing an action and applying it (0 = none).
+    pub action_delay_steps: u32,
+}
+
+impl Default for DisturbanceConfig {
+    fn default() -> Self {
+        Self {
+            current_speed: 0.0,
+            current_heading: 0.0,
+            current_sigma: 0.0,
+            current_tau: 10.0,
+            depth_offset_range: [0.0, 0.0],
+            depth_scale_range: [1.0, 1.0],
+            obs_noise_std: 0.0,
+            action_delay_steps: 0,
+        }
+    }
+}
+
+impl DisturbanceConfig {
+    /// Whether the water moves.
+    pub fn has_current(&self) -> bool {
+        self.current_speed != 0.0 || self.current_sigma > 0.0
+    }
+
+    /// Whether any disturbance is on.
+    pub fn any(&self) -> bool {
+        self.has_current()
+            || self.depth_offset_range != [0.0, 0.0]
+            || self.depth_scale_range != [1.0, 1.0]
+            || self.obs_noise_std > 0.0
+            || self.action_delay_steps > 0
+    }
+
+    /// Every field finite and in range, the first violation named.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let bad =
+            |field: &'static str, reason: String| Err(SimError::InvalidConfig { field, reason });
+        for (field, v) in [
+            ("disturbance.current_speed", self.current_speed),
+            ("disturbance.current_sigma", self.current_sigma),
+            ("disturbance.obs_noise_std", self.obs_noise_std),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(field, format!("must be a finite number >= 0, got {v}"));
+            }
+        }
+        if !self.current_heading.is_finite() {
+            return bad(
+                "disturbance.current_heading",
+                format!("must be finite, got {}", self.current_heading),
+            );
+        }
+        if !(self.current_tau.is_finite() && self.current_tau > 0.0) {
+            return bad(
+                "disturbance.current_tau",
+                format!("must be a finite number > 0, got {}", self.current_tau),
+            );
+        }
+        for (field, [lo, hi]) in [
+            ("disturbance.depth_offset_range", self.depth_offset_range),
+            ("disturbance.depth_scale_range", self.depth_scale_range),
+        ] {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return bad(
+                    field,
+                    format!("must be finite with lo <= hi, got [{lo}, {hi}]"),
+                );
+            }
+        }
+        if self.depth_scale_range[0] < 0.0 {
+            return bad(
+                "disturbance.depth_scale_range",
+                format!("must be >= 0, got {}", self.depth_scale_range[0]),
+            );
+        }
+        if self.action_delay_steps > 1000 {
+            return bad(
+                "disturbance.action_delay_steps",
+                format!("at most 1000, got {}", self.action_delay_steps),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// A standard normal draw (Box–Muller; one of the pair).
+fn normal(rng: &mut Pcg64) -> f64 {
+    let u = |rng: &mut Pcg64| ((rng.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
+    let (a, b) = (u(rng), u(rng));
+    (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+}
+
+/// One environment's disturbance state.
+#[derive(Clone, Debug)]
+pub(crate) struct Disturbance {
+    cfg: DisturbanceConfig,
+    rng: Pcg64,
+    /// The varying part of the current (units per s).
+    ou: [f64; 2],
+    depth_offset: f64,
+    depth_scale: f64,
+    queue: VecDeque<u8>,
+}
+
+impl Disturbance {
+    pub(crate) fn new(cfg: DisturbanceConfig, seed: u64) -> Self {
+        Self {
+            cfg,
+            rng: Pcg64::seed_from_u64(seed ^ 0xD157_0B5E_ED00_0017),
+            ou: [0.0; 2],
+            depth_offset: 0.0,
+            depth_scale: 1.0,
+            queue: VecDeque::new(),
+        }
+    }
+
+    fn uniform_in(&mut self, [lo, hi]: [f64; 2]) -> f64 {
+        if lo == hi {
+            return lo;
+        }
+        let u = ((self.rng.next_u64() >> 11) as f64) / (1u64 << 53) as f64;
+        lo + (hi - lo) * u
+    }
+
+    /// A new episode: the depth law's offset and scale, the current's varying part from its
+    /// stationary distribution, an empty actuation pipeline.
+    pub(crate) fn reset(&mut self) {
+        self.depth_offset = self.uniform_in(self.cfg.depth_offset_range);
+        self.depth_scale = self.uniform_in(self.cfg.depth_scale_range);
+        self.ou = if self.cfg.current_sigma > 0.0 {
+            [
+                self.cfg.current_sigma * normal(&mut self.rng),
+                self.cfg.current_sigma * normal(&mut self.rng),
+            ]
+        } else {
+            [0.0; 2]
+        };
+        self.queue.clear();
+        self.queue
+            .extend(std::iter::repeat_n(0, self.cfg.action_delay_steps as usize));
+    }
+
+    /// Whether the water moves.
+    pub(crate) fn has_current(&self) -> bool {
+        self.cfg.has_current()
+    }
+
+    /// The water's velocity now.
+    pub(crate) fn water(&self) -> [f64; 2] {
+        let (s, h) = (self.cfg.current_speed, self.cfg.current_heading);
+        [s * h.cos() + self.ou[0], s * h.sin() + self.ou[1]]
+    }
+
+    /// Advances the current's varying part by `dt` (exact OU transition).
+    pub(crate) fn advance_current(&mut self, dt: f64) {
+        if self.cfg.current_sigma > 0.0 {
+            let a = (-dt / self.cfg.current_tau).exp();
+            let s = self.cfg.current_sigma * (1.0 - a * a).sqrt();
+            for k in 0..2 {
+                self.ou[k] = a * self.ou[k] + s * normal(&mut self.rng);
+            }
+        }
+    }
+
+    /// The action applied now when `chosen` is chosen.
+    pub(crate) fn delay(&mut self, chosen: u8) -> u8 {
+        if self.cfg.action_delay_steps == 0 {
+            return chosen;
+        }
+        self.queue.push_back(chosen);
+        self.queue.pop_front().unwrap_or(0)
+    }
+
+    /// The depth law varied: `centre + offset + scale · (depth − centre)`.
+    pub(crate) fn depth(&self, depth: f64, centre: f64) -> f64 {
+        (centre + self.depth_offset + self.depth_scale * (depth - centre)).max(MIN_DEPTH)
+    }
+
+    /// Adds the sensor noise to `obs`'s positions and velocities.
+    pub(crate) fn sense(&mut self, obs: &mut Observation) {
+        if self.cfg.obs_noise_std > 0.0 {
+            for i in [0, 1, 2, 3, 5, 6, 7, 8] {
+                obs[i] += self.cfg.obs_noise_std * normal(&mut self.rng);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_varying_current_has_the_configured_spread_and_correlation_time() {
+        let cfg = DisturbanceConfig {
+            current_speed: 0.1,
+            current_heading: 0.0,
+            current_sigma: 0.05,
+            current_tau: 2.0,
+            ..DisturbanceConfig::default()
+        };
+        let mut d = Disturbance::new(cfg, 11);
+        d.reset();
+        let dt = 0.1;
+        let (mut xs, mut n) = (Vec::new(), 0);
+        while n < 200_000 {
+            d.advance_current(dt);
+            let w = d.water();
+            xs.push(w[0] - 0.1);
+            n += 1;
+        }
+        let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64;
+        let lag1 = xs
+            .windows(2)
+            .map(|w| (w[0] - mean) * (w[1] - mean))
+            .sum::<f64>()
+            / (xs.len() - 1) as f64
+            / var;
+        assert!(mean.abs() < 0.005, "mean {mean}");
+        assert!((var.sqrt() - 0.05).abs() < 0.0025, "std {}", var.sqrt());
+        assert!((lag1 - (-dt / 2.0f64).exp()).abs() < 0.01, "lag-1 {lag1}");
+    }
+
+    #[test]
+    fn bad_disturbances_are_refused_with_the_field_named() {
+        assert!(DisturbanceConfig::default().validate().is_ok());
+        assert!(!DisturbanceConfig::default().any());
+        for (cfg, field) in [
+            (
+                DisturbanceConfig {
+                    current_speed: -1.0,
+                    ..DisturbanceConfig::default()
+                },
+                "disturbance.current_speed",
+            ),
+            (
+                DisturbanceConfig {
+                    current_tau: 0.0,
+                    ..DisturbanceConfig::default()
+                },
+                "disturbance.current_tau",
+            ),
+            (
+                DisturbanceConfig {
+                    depth_scale_range: [1.5, 0.5],
+                    ..DisturbanceConfig::default()
+                },
+                "disturbance.depth_scale_range",
+            ),
+            (
+                DisturbanceConfig {
+                    obs_noise_std: f64::NAN,
+                    ..DisturbanceConfig::default()
+                },
+                "disturbance.obs_noise_std",
+            ),
+        ] {
+            match cfg.validate() {
+                Err(SimError::InvalidConfig { field: f, .. }) => assert_eq!(f, field),
+                other => panic!("{field}: {other:?}"),
+            }
+        }
+    }
+}
