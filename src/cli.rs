@@ -559,6 +559,12 @@ pub struct TrainArgs {
     /// TD error (α 0.6; importance weights with β from `learner.priority_beta` to 1).
     #[arg(long, value_enum)]
     pub sampler: Option<SamplerArg>,
+    /// Domain randomisation: every training episode draws its current, depth variation, sensor
+    /// noise and actuation delay from `[env.randomize]`'s ranges (documented defaults:
+    /// currents to 0.3 from any heading, depth ±0.1 and ±20 %, noise to 0.03, delay 0–2).
+    /// Evaluations stay in the config's own water.
+    #[arg(long)]
+    pub randomize: bool,
     /// TOML config file merged over the preset.
     #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
     pub config: Option<PathBuf>,

@@ -37,6 +37,9 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
     if let Some(sampler) = args.sampler {
         cfg.replay.sampler = sampler.config();
     }
+    if args.randomize {
+        cfg.env.randomize.enabled = true;
+    }
     cfg.learner.max_env_steps = Some(cfg.train.env_steps);
     cfg.validate()?;
     Ok((cfg, run_dir))

@@ -48,6 +48,12 @@ pub struct ModeScore {
     /// Mean episode Σ r_rope (Eq. 4).
     #[serde(default)]
     pub return_rope: f64,
+    /// Mean fraction of steps whose action differs from the previous step's.
+    #[serde(default)]
+    pub action_switch_rate: f64,
+    /// Mean ‖Δv‖ of the buoy per step.
+    #[serde(default)]
+    pub mean_speed_change: f64,
 }
 
 /// One episode's metrics and its Σ r_base, Σ r^B, Σ r_rope.
@@ -65,6 +71,8 @@ impl ModeScore {
             return_base: avg(&|m| m.1[0]),
             return_bonus: avg(&|m| m.1[1]),
             return_rope: avg(&|m| m.1[2]),
+            action_switch_rate: avg(&|m| m.0.action_switch_rate),
+            mean_speed_change: avg(&|m| m.0.mean_speed_change),
         }
     }
 }
@@ -100,18 +108,22 @@ impl EvalReport {
     /// The report as `buoy eval` prints it (`episodes` seeded episodes per mode).
     pub fn text(&self, episodes: usize) -> String {
         format!(
-            "path1             tracking error {:.4}  settled {:.4}\n\
-             path2             tracking error {:.4}  settled {:.4}\n\
-             env1 ({episodes} seeds)   settled error {:.4}  hit rate {:.3}\n\
-             env2 ({episodes} seeds)   settled error {:.4}  hit rate {:.3}",
+            "path1             tracking error {:.4}  settled {:.4}  action switches {:.1} %\n\
+             path2             tracking error {:.4}  settled {:.4}  action switches {:.1} %\n\
+             env1 ({episodes} seeds)   settled error {:.4}  hit rate {:.3}  action switches {:.1} %\n\
+             env2 ({episodes} seeds)   settled error {:.4}  hit rate {:.3}  action switches {:.1} %",
             self.path1_error,
             self.path1.settled_error,
+            100.0 * self.path1.action_switch_rate,
             self.path2_error,
             self.path2.settled_error,
+            100.0 * self.path2.action_switch_rate,
             self.env1_settled_error,
             self.env1.hit_rate,
+            100.0 * self.env1.action_switch_rate,
             self.env2_settled_error,
-            self.env2_hit_rate
+            self.env2_hit_rate,
+            100.0 * self.env2.action_switch_rate
         )
     }
 
@@ -184,6 +196,12 @@ pub fn evaluate<E: std::fmt::Display>(
     cfg: &EvalConfig,
     greedy: impl FnMut(&[f32], usize) -> Result<Vec<u32>, E>,
 ) -> Result<EvalReport, EvalError<E>> {
+    // Domain randomisation is for training: every evaluation runs on the same episodes.
+    let env_cfg = &if env_cfg.randomize.enabled {
+        Arc::new(env_cfg.without_randomization())
+    } else {
+        env_cfg.clone()
+    };
     let mut modes = vec![(Mode::Path1, 0u64), (Mode::Path2, 0)];
     for mode in [Mode::Env1, Mode::Env2] {
         modes.extend((0..cfg.episodes as u64).map(|k| (mode, cfg.seed + k)));
@@ -279,8 +297,26 @@ mod tests {
         let m5 = EpisodeMetrics::from_errors(&errs, &env_cfg);
         let want = (m5.settled_error + m6.settled_error) / 2.0;
         assert!((r.env2_settled_error - want).abs() < 1e-15);
-        // Idle buoy: nowhere near the target.
+        // Idle buoy: nowhere near the target, and it never switches.
         assert!(r.worst_path_error() > 0.1, "{r:?}");
+        assert_eq!(r.path1.action_switch_rate, 0.0);
+        assert_eq!(r.env2.mean_speed_change, 0.0);
+    }
+
+    #[test]
+    fn evaluations_run_without_domain_randomisation() {
+        let plain = Arc::new(EnvConfig::default());
+        let mut randomised = EnvConfig::default();
+        randomised.randomize.enabled = true;
+        randomised.randomize.current_speed = [0.3, 0.3];
+        let cfg = EvalConfig {
+            episodes: 2,
+            seed: 5,
+        };
+        let policy = |_: &[f32], rows: usize| Ok::<_, String>(vec![3; rows]);
+        let a = evaluate(&plain, &cfg, policy).expect("eval");
+        let b = evaluate(&Arc::new(randomised), &cfg, policy).expect("eval");
+        assert_eq!(a, b);
     }
 
     #[test]

@@ -171,6 +171,8 @@ pub struct EnvConfig {
     pub bonus_cap: Option<u32>,
     /// r_rope = −rope_coef · (L_AB + ‖R_BC‖).
     pub rope_coef: f64,
+    /// Reward charged for changing the action from the previous step's (0: off, the spec).
+    pub switch_penalty: f64,
     /// Multiplies the total reward handed to learning (1 in the faithful spec).
     pub reward_scale: f64,
     /// Appends the streak n / horizon to the policy observation (off in the faithful spec).
@@ -192,6 +194,8 @@ pub struct EnvConfig {
     pub reel: crate::reel::ReelConfig,
     /// Current, depth variation, sensor noise and actuation delay (all off: still water).
     pub disturbance: crate::disturbance::DisturbanceConfig,
+    /// Domain randomisation of the disturbances per episode (training only; off).
+    pub randomize: crate::disturbance::RandomizeConfig,
 }
 
 impl Default for EnvConfig {
@@ -225,6 +229,7 @@ impl Default for EnvConfig {
             bonus_condition: BonusCondition::Distance,
             bonus_cap: None,
             rope_coef: 0.01,
+            switch_penalty: 0.0,
             reward_scale: 1.0,
             obs_include_streak: false,
             heading: HeadingFeature::Angle,
@@ -235,6 +240,7 @@ impl Default for EnvConfig {
             paths: PathsConfig::default(),
             reel: crate::reel::ReelConfig::default(),
             disturbance: crate::disturbance::DisturbanceConfig::default(),
+            randomize: crate::disturbance::RandomizeConfig::default(),
         }
     }
 }
@@ -320,6 +326,7 @@ impl EnvConfig {
             ("k_spring", self.k_spring),
             ("c_drag", self.c_drag),
             ("mu", self.mu),
+            ("switch_penalty", self.switch_penalty),
             ("paths.path2_radius", self.paths.path2_radius),
         ];
         for (field, v) in non_negative {
@@ -476,6 +483,14 @@ impl EnvConfig {
         self.check_discretisation()?;
         self.check_reward_and_paths()?;
         self.reel.validate(self)?;
-        self.disturbance.validate()
+        self.disturbance.validate()?;
+        self.randomize.validate()
+    }
+
+    /// The config with domain randomisation off (what evaluations run on).
+    pub fn without_randomization(&self) -> Self {
+        let mut c = self.clone();
+        c.randomize.enabled = false;
+        c
     }
 }

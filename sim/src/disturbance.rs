@@ -136,6 +136,79 @@ impl DisturbanceConfig {
     }
 }
 
+/// `[env.randomize]`: domain randomisation for training. When `enabled`, every episode draws
+/// its disturbance uniformly from these ranges (over `[env.disturbance]`'s fixed values);
+/// `buoy train --randomize` turns it on. The evaluator always runs without it, so a randomised
+/// policy is scored on the same episodes as any other.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RandomizeConfig {
+    /// Draw each episode's disturbance from the ranges below.
+    pub enabled: bool,
+    /// Mean current speed (units per s).
+    pub current_speed: [f64; 2],
+    /// Current heading (rad).
+    pub current_heading: [f64; 2],
+    /// The current's varying part (units per s).
+    pub current_sigma: [f64; 2],
+    /// Depth-law offset (units).
+    pub depth_offset: [f64; 2],
+    /// Depth-law scale.
+    pub depth_scale: [f64; 2],
+    /// Sensor noise (units, units per s).
+    pub obs_noise_std: [f64; 2],
+    /// Actuation delay (steps, inclusive).
+    pub action_delay_steps: [u32; 2],
+}
+
+impl Default for RandomizeConfig {
+    /// The robustness experiment's grid, end to end: currents to 0.3 units/s from any
+    /// direction, depth laws ±0.1 and ±20 %, noise to 0.03, delays to 2 steps.
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            current_speed: [0.0, 0.3],
+            current_heading: [0.0, std::f64::consts::TAU],
+            current_sigma: [0.0, 0.05],
+            depth_offset: [-0.1, 0.1],
+            depth_scale: [0.8, 1.2],
+            obs_noise_std: [0.0, 0.03],
+            action_delay_steps: [0, 2],
+        }
+    }
+}
+
+impl RandomizeConfig {
+    /// Every range finite, ordered and of the sign its field needs.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let bad =
+            |field: &'static str, reason: String| Err(SimError::InvalidConfig { field, reason });
+        for (field, [lo, hi], min) in [
+            ("randomize.current_speed", self.current_speed, 0.0),
+            ("randomize.current_heading", self.current_heading, f64::MIN),
+            ("randomize.current_sigma", self.current_sigma, 0.0),
+            ("randomize.depth_offset", self.depth_offset, f64::MIN),
+            ("randomize.depth_scale", self.depth_scale, 0.0),
+            ("randomize.obs_noise_std", self.obs_noise_std, 0.0),
+        ] {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi && lo >= min) {
+                return bad(
+                    field,
+                    format!("must be finite with {min} <= lo <= hi, got [{lo}, {hi}]"),
+                );
+            }
+        }
+        let [lo, hi] = self.action_delay_steps;
+        if lo > hi || hi > 1000 {
+            return bad(
+                "randomize.action_delay_steps",
+                format!("must have lo <= hi <= 1000, got [{lo}, {hi}]"),
+            );
+        }
+        Ok(())
+    }
+}
+
 /// A standard normal draw (Box–Muller; one of the pair).
 fn normal(rng: &mut Pcg64) -> f64 {
     let u = |rng: &mut Pcg64| ((rng.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
@@ -147,6 +220,7 @@ fn normal(rng: &mut Pcg64) -> f64 {
 #[derive(Clone, Debug)]
 pub(crate) struct Disturbance {
     cfg: DisturbanceConfig,
+    randomize: Option<RandomizeConfig>,
     rng: Pcg64,
     /// The varying part of the current (units per s).
     ou: [f64; 2],
@@ -156,9 +230,14 @@ pub(crate) struct Disturbance {
 }
 
 impl Disturbance {
-    pub(crate) fn new(cfg: DisturbanceConfig, seed: u64) -> Self {
+    pub(crate) fn new(
+        cfg: DisturbanceConfig,
+        randomize: Option<RandomizeConfig>,
+        seed: u64,
+    ) -> Self {
         Self {
             cfg,
+            randomize,
             rng: Pcg64::seed_from_u64(seed ^ 0xD157_0B5E_ED00_0017),
             ou: [0.0; 2],
             depth_offset: 0.0,
@@ -178,6 +257,17 @@ impl Disturbance {
     /// A new episode: the depth law's offset and scale, the current's varying part from its
     /// stationary distribution, an empty actuation pipeline.
     pub(crate) fn reset(&mut self) {
+        if let Some(r) = self.randomize {
+            self.cfg.current_speed = self.uniform_in(r.current_speed);
+            self.cfg.current_heading = self.uniform_in(r.current_heading);
+            self.cfg.current_sigma = self.uniform_in(r.current_sigma);
+            self.cfg.depth_offset_range = [self.uniform_in(r.depth_offset); 2];
+            self.cfg.depth_scale_range = [self.uniform_in(r.depth_scale); 2];
+            self.cfg.obs_noise_std = self.uniform_in(r.obs_noise_std);
+            let [lo, hi] = r.action_delay_steps;
+            let span = u64::from(hi - lo) + 1;
+            self.cfg.action_delay_steps = lo + (self.rng.next_u64() % span) as u32;
+        }
         self.depth_offset = self.uniform_in(self.cfg.depth_offset_range);
         self.depth_scale = self.uniform_in(self.cfg.depth_scale_range);
         self.ou = if self.cfg.current_sigma > 0.0 {
@@ -193,9 +283,15 @@ impl Disturbance {
             .extend(std::iter::repeat_n(0, self.cfg.action_delay_steps as usize));
     }
 
-    /// Whether the water moves.
+    /// Whether the water moves this episode.
     pub(crate) fn has_current(&self) -> bool {
         self.cfg.has_current()
+    }
+
+    /// Whether the water may move in some episode (the cables then follow its velocity, zero
+    /// included, every step).
+    pub(crate) fn water_may_move(&self) -> bool {
+        self.cfg.has_current() || self.randomize.is_some()
     }
 
     /// The water's velocity now.
@@ -252,7 +348,7 @@ mod tests {
             current_tau: 2.0,
             ..DisturbanceConfig::default()
         };
-        let mut d = Disturbance::new(cfg, 11);
+        let mut d = Disturbance::new(cfg, None, 11);
         d.reset();
         let dt = 0.1;
         let (mut xs, mut n) = (Vec::new(), 0);

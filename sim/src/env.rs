@@ -220,6 +220,8 @@ pub(crate) struct EnvCore {
     robot_k: ParticleParams,
     /// The disturbances, when any is on.
     dist: Option<Disturbance>,
+    /// The action chosen at the previous step of this episode.
+    last_action: Option<u8>,
     /// The centre the depth law is scaled about (depth variation only).
     depth_centre: f64,
 }
@@ -244,10 +246,14 @@ impl EnvCore {
             path,
             buoy_k: ParticleParams::buoy(cfg),
             robot_k: ParticleParams::robot(cfg),
-            dist: cfg
-                .disturbance
-                .any()
-                .then(|| Disturbance::new(cfg.disturbance, seed)),
+            last_action: None,
+            dist: (cfg.disturbance.any() || cfg.randomize.enabled).then(|| {
+                Disturbance::new(
+                    cfg.disturbance,
+                    cfg.randomize.enabled.then_some(cfg.randomize),
+                    seed,
+                )
+            }),
             depth_centre: match mode {
                 Mode::Path1 => cfg.paths.path1_depth.mean,
                 Mode::Path2 => cfg.paths.path2_depth.mean,
@@ -269,12 +275,8 @@ impl EnvCore {
     pub(crate) fn water(&self) -> Option<[f64; 2]> {
         self.dist
             .as_ref()
-            .filter(|_| self.has_current())
+            .filter(|d| d.water_may_move())
             .map(Disturbance::water)
-    }
-
-    fn has_current(&self) -> bool {
-        self.dist.as_ref().is_some_and(Disturbance::has_current)
     }
 
     pub(crate) fn mode(&self) -> Mode {
@@ -320,6 +322,7 @@ impl EnvCore {
         }
         self.t = 0;
         self.streak = 0;
+        self.last_action = None;
         if let Some(d) = &mut self.dist {
             d.reset();
         }
@@ -333,6 +336,7 @@ impl EnvCore {
         self.depth = depth;
         self.t = 0;
         self.streak = 0;
+        self.last_action = None;
         if let Some(d) = &mut self.dist {
             d.reset();
         }
@@ -420,7 +424,11 @@ impl EnvCore {
         lengths: CableLengths,
     ) -> Step {
         let mut obs = observe(cfg, &self.buoy, &self.robot, prev_heading);
-        let reward = Reward::compute(cfg, &obs, &lengths, &mut self.streak);
+        let mut reward = Reward::compute(cfg, &obs, &lengths, &mut self.streak);
+        if self.last_action.is_some_and(|a| a != action) {
+            reward.charge_switch(cfg);
+        }
+        self.last_action = Some(action);
         // The reward has seen the true state; the controllers see the sensors.
         if let Some(d) = &mut self.dist {
             d.sense(&mut obs);

@@ -41,10 +41,10 @@ pub use config::{
     BonusCondition, EnvConfig, HeadingFeature, IntegrationOrder, NUM_ACTIONS, OBS_DIM,
     WINCH_INPUT_DIM,
 };
-pub use disturbance::DisturbanceConfig;
+pub use disturbance::{DisturbanceConfig, RandomizeConfig};
 pub use env::{Env, Mode, Observation, Step};
 pub use error::SimError;
-pub use metrics::EpisodeMetrics;
+pub use metrics::{EpisodeMetrics, Smoothness};
 pub use reel::{ReelCable, ReelConfig, ReelState};
 pub use reward::Reward;
 pub use runner::{Acting, Agent, Episode, EpisodeRunner, Transition};

@@ -17,6 +17,47 @@ pub struct EpisodeMetrics {
     pub hit_rate: f64,
     /// First step t with e_t ≤ hit_radius, if any.
     pub steps_to_first_hit: Option<u32>,
+    /// Fraction of steps (after the first) whose action differs from the previous step's
+    /// (0 when only the errors are known).
+    #[serde(default)]
+    pub action_switch_rate: f64,
+    /// Mean ‖v_t − v_{t−1}‖ of the buoy per step, world units per s (0 when only the errors
+    /// are known).
+    #[serde(default)]
+    pub mean_speed_change: f64,
+}
+
+/// How smoothly a controller drove: its action switches and the buoy's velocity changes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Smoothness {
+    /// Fraction of steps t ≥ 2 with a_t ≠ a_{t−1}.
+    pub action_switch_rate: f64,
+    /// Mean ‖v_t − v_{t−1}‖ over the steps, v_0 the velocity before the first.
+    pub mean_speed_change: f64,
+}
+
+impl Smoothness {
+    /// From the actions a_1, a_2, … and the buoy's velocity before the first step and after
+    /// each (`velocities` one longer than `actions`).
+    pub fn of(actions: &[u8], velocities: &[[f64; 2]]) -> Self {
+        let switches = actions.windows(2).filter(|w| w[0] != w[1]).count();
+        let changes: Vec<f64> = velocities
+            .windows(2)
+            .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+            .collect();
+        Self {
+            action_switch_rate: if actions.len() >= 2 {
+                switches as f64 / (actions.len() - 1) as f64
+            } else {
+                0.0
+            },
+            mean_speed_change: if changes.is_empty() {
+                0.0
+            } else {
+                mean(&changes)
+            },
+        }
+    }
 }
 
 use buoy_base::stats::mean;
@@ -40,6 +81,45 @@ impl EpisodeMetrics {
                 .iter()
                 .position(|&e| e <= cfg.hit_radius)
                 .map(|i| i as u32 + 1),
+            action_switch_rate: 0.0,
+            mean_speed_change: 0.0,
         }
+    }
+
+    /// The metrics with the smoothness figures `s`.
+    pub fn with_smoothness(self, s: Smoothness) -> Self {
+        Self {
+            action_switch_rate: s.action_switch_rate,
+            mean_speed_change: s.mean_speed_change,
+            ..self
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn smoothness_counts_switches_after_the_first_step_and_averages_velocity_changes() {
+        // 3 switches among 6 consecutive pairs; |Δv| 0.3, 0.4 (a 3-4-5 step), 0, 0.5.
+        let actions = [0, 1, 1, 3, 3, 3, 0];
+        let v = [
+            [0.0, 0.0],
+            [0.3, 0.0],
+            [0.3, 0.4],
+            [0.3, 0.4],
+            [0.0, 0.0],
+            [0.0, 0.0],
+            [0.0, 0.0],
+            [0.0, 0.0],
+        ];
+        let s = Smoothness::of(&actions, &v);
+        assert_eq!(s.action_switch_rate, 0.5);
+        assert!((s.mean_speed_change - (0.3 + 0.4 + 0.5) / 7.0).abs() < 1e-15);
+        assert_eq!(
+            Smoothness::of(&[2], &[[0.0; 2], [0.1, 0.0]]).action_switch_rate,
+            0.0
+        );
     }
 }

@@ -12,7 +12,11 @@ pub struct Reward {
     pub bonus: f64,
     /// r_rope = −rope_coef · (L_AB + ‖R_BC‖), Eq. (4).
     pub rope: f64,
-    /// r = reward_scale · (r_base + r^B + r_rope), Eq. (5); reward_scale is 1 in the spec.
+    /// r_switch = −switch_penalty when the action differs from the previous step's (0 in the
+    /// spec, and at an episode's first step).
+    pub switch: f64,
+    /// r = reward_scale · (r_base + r^B + r_rope + r_switch), Eq. (5) with the switching cost;
+    /// reward_scale is 1 in the spec.
     pub total: f64,
 }
 
@@ -43,7 +47,16 @@ impl Reward {
             base,
             bonus,
             rope,
+            switch: 0.0,
             total: cfg.reward_scale * (base + bonus + rope),
+        }
+    }
+
+    /// Charges the switching cost for an action that differs from the previous step's.
+    pub fn charge_switch(&mut self, cfg: &EnvConfig) {
+        if cfg.switch_penalty > 0.0 {
+            self.switch = -cfg.switch_penalty;
+            self.total += cfg.reward_scale * self.switch;
         }
     }
 }

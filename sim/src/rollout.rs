@@ -156,6 +156,10 @@ pub struct RolloutSummary {
     pub hit_rate: f64,
     /// The first step within the hit radius.
     pub steps_to_first_hit: Option<u32>,
+    /// Fraction of steps whose action differs from the previous step's.
+    pub action_switch_rate: f64,
+    /// Mean ‖Δv‖ of the buoy per step.
+    pub mean_speed_change: f64,
     #[serde(rename = "return")]
     /// Σ reward.
     pub return_total: f64,
@@ -196,6 +200,12 @@ impl std::fmt::Display for RolloutSummary {
             f,
             "  hit rate {:.1} %   first hit {first}",
             100.0 * self.hit_rate
+        )?;
+        writeln!(
+            f,
+            "  action switches {:.1} % of steps   mean |Δv| {:.4} per step",
+            100.0 * self.action_switch_rate,
+            self.mean_speed_change
         )?;
         writeln!(
             f,
@@ -303,6 +313,11 @@ pub fn rollout(
     let wall_ms = started.elapsed().as_secs_f64() * 1e3;
     let steps = r.steps;
     let errors: Vec<f64> = steps.iter().map(Step::error).collect();
+    let actions: Vec<u8> = steps.iter().map(|s| s.action).collect();
+    let velocities: Vec<[f64; 2]> = std::iter::once([0.0; 2])
+        .chain(steps.iter().map(|s| s.buoy.v))
+        .collect();
+    let smooth = crate::Smoothness::of(&actions, &velocities);
     let m = crate::EpisodeMetrics::from_errors(&errors, &cfg);
     let sum = |f: fn(&Step) -> f64| steps.iter().map(f).sum::<f64>();
     let mean =
@@ -318,6 +333,8 @@ pub fn rollout(
         settled_error: m.settled_error,
         hit_rate: m.hit_rate,
         steps_to_first_hit: m.steps_to_first_hit,
+        action_switch_rate: smooth.action_switch_rate,
+        mean_speed_change: smooth.mean_speed_change,
         return_total: sum(|s| s.reward.total),
         return_base: sum(|s| s.reward.base),
         return_bonus: sum(|s| s.reward.bonus),

@@ -10,7 +10,7 @@
 
 use crate::config::EnvConfig;
 use crate::env::{Observation, Step};
-use crate::metrics::EpisodeMetrics;
+use crate::metrics::{EpisodeMetrics, Smoothness};
 use crate::vec_env::VecEnv;
 use crate::{SimError, env::write_policy_obs};
 
@@ -54,6 +54,10 @@ pub struct Episode {
     pub parts: [f64; 3],
     /// The tracking error e_t of every step.
     pub errors: Vec<f64>,
+    /// The action of every step.
+    pub actions: Vec<u8>,
+    /// The buoy's velocity before the first step and after every step.
+    pub velocities: Vec<[f64; 2]>,
 }
 
 impl Episode {
@@ -63,11 +67,22 @@ impl Episode {
         self.parts[1] += s.reward.bonus;
         self.parts[2] += s.reward.rope;
         self.errors.push(s.error());
+        if self.velocities.is_empty() {
+            // Every start is at rest.
+            self.velocities.push([0.0; 2]);
+        }
+        self.actions.push(s.action);
+        self.velocities.push(s.buoy.v);
     }
 
-    /// Section 9's metrics of the episode.
+    /// Section 9's metrics of the episode, with its smoothness.
     pub fn metrics(&self, cfg: &EnvConfig) -> EpisodeMetrics {
-        EpisodeMetrics::from_errors(&self.errors, cfg)
+        EpisodeMetrics::from_errors(&self.errors, cfg).with_smoothness(self.smoothness())
+    }
+
+    /// How smoothly the episode was driven.
+    pub fn smoothness(&self) -> Smoothness {
+        Smoothness::of(&self.actions, &self.velocities)
     }
 }
 

@@ -200,6 +200,19 @@ fn a_vec_env_runs_the_same_disturbed_arithmetic_as_an_env() {
         obs_noise_std: 0.01,
         action_delay_steps: 1,
     });
+    let randomised = EnvConfig {
+        randomize: buoy_sim::RandomizeConfig {
+            enabled: true,
+            ..buoy_sim::RandomizeConfig::default()
+        },
+        ..EnvConfig::default()
+    };
+    for cfg in [cfg, randomised] {
+        same_in_vec_and_env(&cfg);
+    }
+}
+
+fn same_in_vec_and_env(cfg: &EnvConfig) {
     let seeds: Vec<(Mode, u64)> = (0..10).map(|k| (Mode::Env2, 100 + k)).collect();
     let mut v = VecEnv::with_seeds(cfg.clone(), &seeds, 2).expect("vec");
     let mut envs: Vec<Env> = seeds
@@ -217,4 +230,38 @@ fn a_vec_env_runs_the_same_disturbed_arithmetic_as_an_env() {
             }
         }
     }
+}
+
+#[test]
+fn randomised_episodes_draw_their_current_from_the_ranges() {
+    let cfg = EnvConfig {
+        randomize: buoy_sim::RandomizeConfig {
+            enabled: true,
+            current_speed: [0.1, 0.3],
+            current_heading: [0.0, 0.0],
+            current_sigma: [0.0, 0.0],
+            depth_offset: [0.0, 0.0],
+            depth_scale: [1.0, 1.0],
+            obs_noise_std: [0.0, 0.0],
+            action_delay_steps: [0, 0],
+        },
+        ..EnvConfig::default()
+    };
+    let mut env = Env::new(cfg, Mode::Env1, 5).expect("valid");
+    let mut speeds = Vec::new();
+    for _ in 0..12 {
+        env.reset();
+        at_rest(&mut env, [-0.9, 0.0]);
+        let mut s = env.step(0).expect("step");
+        for _ in 0..50 {
+            s = env.step(0).expect("step");
+        }
+        // Drifting east at the episode's current speed (0.75^51 of the gap left).
+        assert!(s.buoy.v[1].abs() < 1e-12);
+        speeds.push(s.buoy.v[0]);
+    }
+    assert!(speeds.iter().all(|v| (0.1..=0.3).contains(v)), "{speeds:?}");
+    let spread = speeds.iter().copied().fold(f64::MIN, f64::max)
+        - speeds.iter().copied().fold(f64::MAX, f64::min);
+    assert!(spread > 0.05, "episodes differ: {speeds:?}");
 }

@@ -110,3 +110,29 @@ fn bonus_cap_and_reward_scale_switches() {
         r[3].total
     );
 }
+
+#[test]
+fn the_switching_cost_is_charged_when_the_action_changes_and_never_at_an_episodes_start() {
+    let plain = EnvConfig::default();
+    let costly = EnvConfig {
+        switch_penalty: 0.5,
+        ..EnvConfig::default()
+    };
+    let mut a = buoy_sim::Env::new(costly, buoy_sim::Mode::Env2, 9).expect("env");
+    let mut b = buoy_sim::Env::new(plain, buoy_sim::Mode::Env2, 9).expect("env");
+    for (t, action) in [1u32, 1, 2, 2, 0, 3].into_iter().enumerate() {
+        let (ra, rb) = (
+            a.step(action).expect("a").reward,
+            b.step(action).expect("b").reward,
+        );
+        let switched = matches!(t, 2 | 4 | 5);
+        assert_eq!(ra.switch, if switched { -0.5 } else { 0.0 }, "step {t}");
+        assert_eq!(rb.switch, 0.0);
+        let want = if switched { rb.total - 0.5 } else { rb.total };
+        assert!((ra.total - want).abs() < 1e-12, "step {t}");
+        assert_eq!((ra.base, ra.bonus, ra.rope), (rb.base, rb.bonus, rb.rope));
+    }
+    // A new episode starts with no previous action.
+    a.reset();
+    assert_eq!(a.step(4).expect("a").reward.switch, 0.0);
+}

@@ -319,6 +319,12 @@ pub fn evaluate(
     plots: Option<&Path>,
     seeded: Seeded,
 ) -> Result<Vec<CollabPath>, WinchError> {
+    // Domain randomisation is for training: the collaborative run drives the same episodes.
+    let env_cfg = &if env_cfg.randomize.enabled {
+        Arc::new(env_cfg.without_randomization())
+    } else {
+        env_cfg.clone()
+    };
     let mut out = Vec::new();
     for mode in [Mode::Path1, Mode::Path2] {
         let (report, trace, loops) = drive(runner, winch, env_cfg, mode, 0)?;
