@@ -131,6 +131,10 @@ pub enum ExperimentCommand {
     /// components, path tracking of π₁ and π₂, and the winch (dataset, distillation,
     /// collaborative run); writes report.md, figures/ and data/ (rerun to continue).
     Paper(ExperimentArgs),
+    /// Beyond the paper: π₂ trained in still water and with domain randomisation, evaluated
+    /// beside MPC and greedy under currents, depth variation, sensor noise and actuation
+    /// delay; the switching-cost trade-off; writes report.md, figures/ and data/.
+    Robustness(ExperimentArgs),
 }
 
 /// How much compute an experiment spends.

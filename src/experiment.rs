@@ -1,13 +1,13 @@
-//! `buoy experiment paper`: flags to `buoy_experiment::PaperOptions`, results to stdout.
+//! `buoy experiment paper` and `buoy experiment robustness`: flags to
+//! `buoy_experiment::PaperOptions`, results to stdout.
 
 use anyhow::Context;
 use buoy_experiment::{Budget, PaperOptions};
 
 use buoy::cli::{BudgetArg, ExperimentArgs};
 
-/// Runs `buoy experiment paper`.
-pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
-    let opts = PaperOptions {
+fn options(args: &ExperimentArgs) -> anyhow::Result<PaperOptions> {
+    Ok(PaperOptions {
         budget: match args.budget {
             BudgetArg::Smoke => Budget::Smoke,
             BudgetArg::Quick => Budget::Quick,
@@ -19,8 +19,26 @@ pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
         out: args.out.clone(),
         config: args.config.clone(),
         exe: std::env::current_exe().context("cannot find the buoy binary")?,
-    };
-    let (results, out) = buoy_experiment::paper(&opts)?;
+    })
+}
+
+/// Runs `buoy experiment paper`.
+pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
+    let (results, out) = buoy_experiment::paper(&options(args)?)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&results)?);
+    } else {
+        for c in &results.claims {
+            println!("{:<13} {}", c.verdict.label(), c.claim);
+        }
+        println!("report: {}", out.join("report.md").display());
+    }
+    Ok(())
+}
+
+/// Runs `buoy experiment robustness`.
+pub fn robustness(args: &ExperimentArgs) -> anyhow::Result<()> {
+    let (results, out) = buoy_experiment::robustness(&options(args)?)?;
     if args.json {
         println!("{}", serde_json::to_string(&results)?);
     } else {

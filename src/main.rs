@@ -99,6 +99,9 @@ fn main() -> ExitCode {
         Command::Experiment {
             command: ExperimentCommand::Paper(args),
         } => experiment::paper(&args),
+        Command::Experiment {
+            command: ExperimentCommand::Robustness(args),
+        } => experiment::robustness(&args),
         Command::Cluster {
             command: ClusterCommand::Local(args),
         } => cluster::run_local(&args),

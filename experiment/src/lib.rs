@@ -8,7 +8,8 @@
 //! - [`stages`]: running child processes, several at a time, with progress;
 //! - [`pipeline`]: `experiment paper` itself ([`paper`]);
 //! - [`analysis`]: runs → tables, figures and data files ([`results`] holds them);
-//! - [`claims`] and [`report`]: the claims checked and the markdown report.
+//! - [`claims`] and [`report`]: the claims checked and the markdown report;
+//! - [`robustness`]: `experiment robustness`, the disturbances the paper leaves out.
 
 pub mod analysis;
 pub mod claims;
@@ -16,12 +17,14 @@ pub mod pipeline;
 pub mod plan;
 pub mod report;
 pub mod results;
+pub mod robustness;
 pub mod stages;
 
 use std::path::{Path, PathBuf};
 
 pub use pipeline::{PaperOptions, paper};
 pub use plan::Budget;
+pub use robustness::robustness;
 
 /// Everything an experiment can fail with.
 #[derive(Debug, thiserror::Error)]

@@ -33,11 +33,35 @@ fn train_done(dir: &Path) -> bool {
 }
 
 fn train_job(out: &Path, cfg_file: &Path, steps: u64, env: &str, mu: f64, seed: u64) -> Job {
-    let dir = run_dir(out, env, mu, seed);
-    let name = format!("train {env} μ={mu} seed {seed}");
     let log = out
         .join("logs")
         .join(format!("train-{env}-mu{mu}-s{seed}.log"));
+    train_job_at(
+        &run_dir(out, env, mu, seed),
+        format!("train {env} μ={mu} seed {seed}"),
+        log,
+        cfg_file,
+        steps,
+        env,
+        mu,
+        seed,
+    )
+}
+
+/// A `buoy train` stage writing run folder `dir` with `cfg_file`; a folder with a checkpoint
+/// resumes, anything else starts over.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn train_job_at(
+    dir: &Path,
+    name: String,
+    log: PathBuf,
+    cfg_file: &Path,
+    steps: u64,
+    env: &str,
+    mu: f64,
+    seed: u64,
+) -> Job {
+    let dir = dir.to_path_buf();
     let steps = steps.to_string();
     // A folder with a checkpoint continues from it; anything else starts over.
     let args = if dir.join("checkpoints").join("latest").is_file() {

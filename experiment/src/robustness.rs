@@ -1,0 +1,738 @@
+//! `experiment robustness`: what the paper leaves for future work. π₂ (Env2, μ = 5) is trained
+//! in still water and with domain randomisation (`[env.randomize]`), then both, the scripted MPC
+//! (which plans with the still-water model) and greedy are evaluated under one disturbance at a
+//! time — currents of several speeds from four headings, depth variation, sensor noise,
+//! actuation delay — on path1, path2 and seeded Env2 episodes; and π₂ is trained with three
+//! switching costs to measure tracking against action switching. Writes `report.md`,
+//! `figures/`, `data/robustness.csv`, `data/switching.csv` and `results.json`, with its claims
+//! marked held / not held.
+//!
+//! Training runs are child `buoy train` processes, reused (or resumed from their checkpoint)
+//! when the same command runs again; the evaluation grid is recomputed from the saved best
+//! policies, deterministically.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use buoy_config::Config;
+use buoy_learner::eval::{EvalConfig, EvalReport, evaluate};
+use buoy_learner::saved::SavedPolicy;
+use buoy_plot::{self as plot, Series};
+use buoy_sim::controllers::{Controller, GreedyController, MpcController};
+use buoy_sim::{DisturbanceConfig, EnvConfig, Observation};
+use serde::Serialize;
+
+use crate::pipeline::{PaperOptions, train_job_at};
+use crate::plan::{Budget, PI2, Plan};
+use crate::results::{Claim, Verdict};
+use crate::stages::{clock, run_jobs, stage_seconds};
+use crate::{ExperimentError, io, write};
+
+/// The current speeds of the grid (units per s; 0 is still water).
+pub const SPEEDS: [f64; 5] = [0.0, 0.05, 0.1, 0.2, 0.3];
+/// The current headings of the grid (rad: east, north, west, south).
+pub const HEADINGS: [f64; 4] = [
+    0.0,
+    std::f64::consts::FRAC_PI_2,
+    std::f64::consts::PI,
+    3.0 * std::f64::consts::FRAC_PI_2,
+];
+/// Sensor noise levels.
+pub const NOISE: [f64; 3] = [0.0, 0.01, 0.03];
+/// Actuation delays (steps).
+pub const DELAYS: [u32; 3] = [0, 1, 2];
+/// The switching costs of the trade-off (0 is the still-water run itself).
+pub const PENALTIES: [f64; 3] = [0.5, 2.0, 8.0];
+
+/// One disturbance setting of the grid.
+#[derive(Clone, Debug, Serialize)]
+pub struct Condition {
+    /// `still`, `current`, `depth`, `noise` or `delay`.
+    pub factor: &'static str,
+    /// The factor's level (speed, 0/1 for depth, σ, steps).
+    pub level: f64,
+    /// The current's heading (rad; 0 unless `factor` is `current`).
+    pub heading: f64,
+    /// The disturbance itself.
+    #[serde(skip)]
+    pub disturbance: DisturbanceConfig,
+}
+
+/// The grid: still water, then one factor at a time.
+pub fn conditions() -> Vec<Condition> {
+    let d = DisturbanceConfig::default();
+    let mut out = vec![Condition {
+        factor: "still",
+        level: 0.0,
+        heading: 0.0,
+        disturbance: d,
+    }];
+    for &speed in &SPEEDS[1..] {
+        for &heading in &HEADINGS {
+            out.push(Condition {
+                factor: "current",
+                level: speed,
+                heading,
+                disturbance: DisturbanceConfig {
+                    current_speed: speed,
+                    current_heading: heading,
+                    ..d
+                },
+            });
+        }
+    }
+    out.push(Condition {
+        factor: "depth",
+        level: 1.0,
+        heading: 0.0,
+        disturbance: DisturbanceConfig {
+            depth_offset_range: [-0.1, 0.1],
+            depth_scale_range: [0.8, 1.2],
+            ..d
+        },
+    });
+    for &s in &NOISE[1..] {
+        out.push(Condition {
+            factor: "noise",
+            level: s,
+            heading: 0.0,
+            disturbance: DisturbanceConfig {
+                obs_noise_std: s,
+                ..d
+            },
+        });
+    }
+    for &k in &DELAYS[1..] {
+        out.push(Condition {
+            factor: "delay",
+            level: f64::from(k),
+            heading: 0.0,
+            disturbance: DisturbanceConfig {
+                action_delay_steps: k,
+                ..d
+            },
+        });
+    }
+    out
+}
+
+/// One controller under one condition.
+#[derive(Clone, Debug, Serialize)]
+pub struct Score {
+    /// `still-water π₂`, `randomised π₂`, `mpc` or `greedy`.
+    pub controller: String,
+    /// The training seed (0 for the scripted controllers).
+    pub seed: u64,
+    /// The condition's factor.
+    pub factor: &'static str,
+    /// Its level.
+    pub level: f64,
+    /// Its heading.
+    pub heading: f64,
+    /// path1 tracking error.
+    pub path1: f64,
+    /// path2 tracking error.
+    pub path2: f64,
+    /// Mean tracking error of the seeded Env2 episodes.
+    pub env2: f64,
+    /// Mean of the three: the figure the claims and figures use.
+    pub error: f64,
+    /// Mean action-switch rate over the three.
+    pub switch_rate: f64,
+}
+
+/// One point of the switching trade-off.
+#[derive(Clone, Debug, Serialize)]
+pub struct SwitchPoint {
+    /// The controller (`π₂, cost c` or a scripted one).
+    pub controller: String,
+    /// Its switching cost (scripted: none).
+    pub penalty: Option<f64>,
+    /// Mean tracking error (path1, path2, Env2).
+    pub error: f64,
+    /// Mean action-switch rate.
+    pub switch_rate: f64,
+}
+
+/// Everything `experiment robustness` measured.
+#[derive(Clone, Debug, Serialize)]
+pub struct RobustnessResults {
+    /// Budget name.
+    pub budget: String,
+    /// Training seeds.
+    pub seeds: Vec<u64>,
+    /// Environment steps per training run.
+    pub steps: u64,
+    /// Seeded Env2 episodes per evaluation.
+    pub episodes: usize,
+    /// The grid.
+    pub conditions: Vec<Condition>,
+    /// Every controller × seed × condition.
+    pub scores: Vec<Score>,
+    /// The switching trade-off.
+    pub switching: Vec<SwitchPoint>,
+    /// The claims.
+    pub claims: Vec<Claim>,
+    /// Wall seconds per stage.
+    pub stage_seconds: BTreeMap<String, f64>,
+}
+
+/// The learned controllers' names.
+const STILL: &str = "still-water π₂";
+const RANDOMISED: &str = "randomised π₂";
+/// Every controller group, in report order.
+const GROUPS: [&str; 4] = [STILL, RANDOMISED, "mpc", "greedy"];
+
+fn summarise(controller: &str, seed: u64, c: &Condition, r: &EvalReport) -> Score {
+    let switch_rate =
+        (r.path1.action_switch_rate + r.path2.action_switch_rate + r.env2.action_switch_rate) / 3.0;
+    Score {
+        controller: controller.into(),
+        seed,
+        factor: c.factor,
+        level: c.level,
+        heading: c.heading,
+        path1: r.path1_error,
+        path2: r.path2_error,
+        env2: r.env2.tracking_error,
+        error: (r.path1_error + r.path2_error + r.env2.tracking_error) / 3.0,
+        switch_rate,
+    }
+}
+
+/// A scripted controller as the evaluator's batched policy.
+fn scripted(c: &mut dyn Controller) -> impl FnMut(&[f32], usize) -> Result<Vec<u32>, String> + '_ {
+    move |obs, rows| {
+        Ok(obs
+            .chunks(obs.len() / rows.max(1))
+            .map(|row| {
+                let o: Observation = std::array::from_fn(|i| f64::from(row[i]));
+                c.act(&o)
+            })
+            .collect())
+    }
+}
+
+fn eval_err(e: impl std::fmt::Display) -> ExperimentError {
+    ExperimentError::BadFile {
+        path: PathBuf::from("evaluation"),
+        problem: e.to_string(),
+    }
+}
+
+/// Mean of `f` over the scores of `group` under `factor` at `level` (every heading, every seed).
+fn mean_of(scores: &[Score], group: &str, factor: &str, level: f64) -> Option<f64> {
+    let v: Vec<f64> = scores
+        .iter()
+        .filter(|s| s.controller == group && s.factor == factor && s.level == level)
+        .map(|s| s.error)
+        .collect();
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+fn claims(scores: &[Score], switching: &[SwitchPoint]) -> Vec<Claim> {
+    let mut out = Vec::new();
+    let top = SPEEDS[SPEEDS.len() - 1];
+    let degradation =
+        |g: &str| Some(mean_of(scores, g, "current", top)? - mean_of(scores, g, "still", 0.0)?);
+    let (ds, dr) = (degradation(STILL), degradation(RANDOMISED));
+    out.push(Claim {
+        id: "randomised-degrades-less",
+        source: "this project",
+        claim: format!(
+            "Trained with domain randomisation, π₂ degrades less than when trained in still water at the largest current ({top} units/s, mean over four headings)."
+        ),
+        measured: format!(
+            "rise of the mean tracking error (path1, path2, Env2) from still water: still-water π₂ {}, randomised π₂ {}",
+            ds.map_or("—".into(), |v| format!("{v:+.4}")),
+            dr.map_or("—".into(), |v| format!("{v:+.4}"))
+        ),
+        verdict: Verdict::of(ds.zip(dr).map(|(s, r)| r < s)),
+    });
+    let mut parts = Vec::new();
+    let mut ok = Some(true);
+    for (factor, level) in [
+        ("still", 0.0),
+        ("current", top),
+        ("depth", 1.0),
+        ("noise", NOISE[NOISE.len() - 1]),
+        ("delay", f64::from(DELAYS[DELAYS.len() - 1])),
+    ] {
+        match (
+            mean_of(scores, RANDOMISED, factor, level),
+            mean_of(scores, "mpc", factor, level),
+        ) {
+            (Some(r), Some(m)) => {
+                parts.push(format!("{factor} {level}: {r:.4} vs MPC {m:.4}"));
+                ok = ok.map(|o| o && r <= m);
+            }
+            _ => ok = None,
+        }
+    }
+    out.push(Claim {
+        id: "learned-vs-mpc",
+        source: "this project",
+        claim: "Under each disturbance at its largest level, the randomised π₂ tracks at least as well as MPC planning with the still-water model.".into(),
+        measured: parts.join("; "),
+        verdict: Verdict::of(ok),
+    });
+    let learned: Vec<&SwitchPoint> = switching.iter().filter(|p| p.penalty.is_some()).collect();
+    let falls = (learned.len() >= 2).then(|| {
+        learned
+            .windows(2)
+            .all(|w| w[1].switch_rate <= w[0].switch_rate)
+    });
+    out.push(Claim {
+        id: "switch-cost-smooths",
+        source: "this project",
+        claim: "A larger switching cost makes π₂ switch actions less often.".into(),
+        measured: learned
+            .iter()
+            .map(|p| {
+                format!(
+                    "cost {}: switch rate {:.3}, error {:.4}",
+                    p.penalty.unwrap_or(0.0),
+                    p.switch_rate,
+                    p.error
+                )
+            })
+            .collect::<Vec<_>>()
+            .join("; "),
+        verdict: Verdict::of(falls),
+    });
+    out
+}
+
+/// Trains what is not trained yet, evaluates the grid, writes the report; returns the results
+/// and the folder.
+pub fn robustness(opts: &PaperOptions) -> Result<(RobustnessResults, PathBuf), ExperimentError> {
+    buoy_model::flush_denormals_to_zero();
+    let started = Instant::now();
+    let plan = Plan::new(opts)?;
+    let out = opts.out.clone().unwrap_or_else(|| {
+        PathBuf::from("runs").join(format!("experiment-robustness-{}", plan.budget))
+    });
+    std::fs::create_dir_all(&out).map_err(io(&out))?;
+    let base = Config::from_toml_over(Config::default(), &plan.config_toml, "the plan")?;
+    let variants: Vec<(String, Config)> = {
+        let mut v = vec![("still".to_string(), base.clone())];
+        let mut r = base.clone();
+        r.env.randomize.enabled = true;
+        v.push(("randomized".into(), r));
+        for p in PENALTIES {
+            let mut c = base.clone();
+            c.env.switch_penalty = p;
+            v.push((format!("switch-{p}"), c));
+        }
+        v
+    };
+    let mut jobs = Vec::new();
+    for (name, cfg) in &variants {
+        let cfg_file = out.join(format!("train-{name}.toml"));
+        write(&cfg_file, cfg.to_toml().as_bytes())?;
+        // The switching costs are measured on the first seed only.
+        let seeds = if name.starts_with("switch") {
+            &plan.seeds[..1]
+        } else {
+            &plan.seeds[..]
+        };
+        for &seed in seeds {
+            let dir = out.join("runs").join(format!("{name}-s{seed}"));
+            let log = out.join("logs").join(format!("train-{name}-s{seed}.log"));
+            jobs.push(train_job_at(
+                &dir,
+                format!("train π₂ {name} seed {seed}"),
+                log,
+                &cfg_file,
+                plan.steps,
+                PI2.0,
+                PI2.1,
+                seed,
+            ));
+        }
+    }
+    let stop = buoy_net::stop::Stop::on_os_signal();
+    let parallel = opts
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    eprintln!(
+        "experiment robustness ({} budget) in {}: {} training runs ({} env steps each, {parallel} at a time), then the evaluation grid",
+        plan.budget,
+        out.display(),
+        jobs.len(),
+        plan.steps
+    );
+    run_jobs(&opts.exe, &out, jobs, parallel, &stop, started)?;
+
+    eprintln!("evaluating the grid");
+    let t0 = Instant::now();
+    let smoke = opts.budget == Budget::Smoke;
+    let episodes = if smoke { 1 } else { 10 };
+    let eval_cfg = EvalConfig {
+        episodes,
+        seed: 2_000_000,
+    };
+    let grid = conditions();
+    let env_of = |c: &Condition| -> Arc<EnvConfig> {
+        let mut e = base.env.clone();
+        e.disturbance = c.disturbance;
+        Arc::new(e)
+    };
+    let mut scores = Vec::new();
+    for (group, name) in [(STILL, "still"), (RANDOMISED, "randomized")] {
+        for &seed in &plan.seeds {
+            let p = SavedPolicy::load(&out.join("runs").join(format!("{name}-s{seed}")))?;
+            for c in &grid {
+                let r = evaluate(&env_of(c), &eval_cfg, |obs, rows| {
+                    p.runner.greedy(obs, rows)
+                })
+                .map_err(eval_err)?;
+                scores.push(summarise(group, seed, c, &r));
+            }
+        }
+    }
+    // MPC's search is exhaustive; a short horizon keeps the smoke budget in seconds.
+    let horizon = if smoke {
+        2
+    } else {
+        MpcController::DEFAULT_HORIZON
+    };
+    for c in &grid {
+        let env = env_of(c);
+        let mut mpc = MpcController::new(&env, horizon);
+        let r = evaluate(&env, &eval_cfg, scripted(&mut mpc)).map_err(eval_err)?;
+        scores.push(summarise("mpc", 0, c, &r));
+        let mut greedy = GreedyController::new(&env);
+        let r = evaluate(&env, &eval_cfg, scripted(&mut greedy)).map_err(eval_err)?;
+        scores.push(summarise("greedy", 0, c, &r));
+    }
+    let still = &grid[0];
+    let mut switching = Vec::new();
+    let still_pts: Vec<&Score> = scores
+        .iter()
+        .filter(|s| s.controller == STILL && s.factor == "still" && s.seed == plan.seeds[0])
+        .collect();
+    if let Some(s) = still_pts.first() {
+        switching.push(SwitchPoint {
+            controller: "π₂, cost 0".into(),
+            penalty: Some(0.0),
+            error: s.error,
+            switch_rate: s.switch_rate,
+        });
+    }
+    for p in PENALTIES {
+        let dir = out
+            .join("runs")
+            .join(format!("switch-{p}-s{}", plan.seeds[0]));
+        let policy = SavedPolicy::load(&dir)?;
+        let r = evaluate(&env_of(still), &eval_cfg, |obs, rows| {
+            policy.runner.greedy(obs, rows)
+        })
+        .map_err(eval_err)?;
+        let s = summarise("switch", 0, still, &r);
+        switching.push(SwitchPoint {
+            controller: format!("π₂, cost {p}"),
+            penalty: Some(p),
+            error: s.error,
+            switch_rate: s.switch_rate,
+        });
+    }
+    for name in ["mpc", "greedy"] {
+        if let Some(s) = scores
+            .iter()
+            .find(|s| s.controller == name && s.factor == "still")
+        {
+            switching.push(SwitchPoint {
+                controller: name.into(),
+                penalty: None,
+                error: s.error,
+                switch_rate: s.switch_rate,
+            });
+        }
+    }
+    let mut stage_seconds = stage_seconds(&out);
+    stage_seconds.insert("evaluation grid".into(), t0.elapsed().as_secs_f64());
+    let mut results = RobustnessResults {
+        budget: plan.budget.clone(),
+        seeds: plan.seeds.clone(),
+        steps: plan.steps,
+        episodes,
+        claims: claims(&scores, &switching),
+        conditions: grid,
+        scores,
+        switching,
+        stage_seconds,
+    };
+    let figures = draw(&results, &out)?;
+    write_data(&results, &out)?;
+    results
+        .stage_seconds
+        .insert("total".into(), started.elapsed().as_secs_f64());
+    let text = report(&results, &figures, started.elapsed().as_secs_f64());
+    write(&out.join("report.md"), text.as_bytes())?;
+    write(
+        &out.join("results.json"),
+        &serde_json::to_vec_pretty(&results)?,
+    )?;
+    eprintln!(
+        "experiment finished in {}",
+        clock(started.elapsed().as_secs_f64())
+    );
+    Ok((results, out))
+}
+
+fn write_data(r: &RobustnessResults, out: &Path) -> Result<(), ExperimentError> {
+    let data = out.join("data");
+    std::fs::create_dir_all(&data).map_err(io(&data))?;
+    let mut csv =
+        String::from("controller,seed,factor,level,heading,path1,path2,env2,error,switch_rate\n");
+    for s in &r.scores {
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{},{}",
+            s.controller,
+            s.seed,
+            s.factor,
+            s.level,
+            s.heading,
+            s.path1,
+            s.path2,
+            s.env2,
+            s.error,
+            s.switch_rate
+        );
+    }
+    write(&data.join("robustness.csv"), csv.as_bytes())?;
+    let mut csv = String::from("controller,penalty,error,switch_rate\n");
+    for p in &r.switching {
+        let _ = writeln!(
+            csv,
+            "{},{},{},{}",
+            p.controller,
+            p.penalty.map_or(String::new(), |v| v.to_string()),
+            p.error,
+            p.switch_rate
+        );
+    }
+    write(&data.join("switching.csv"), csv.as_bytes())
+}
+
+/// The figures; returns their paths relative to `out`.
+fn draw(r: &RobustnessResults, out: &Path) -> Result<Vec<String>, ExperimentError> {
+    let dir = out.join("figures");
+    std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+    let mut names = Vec::new();
+    let level_mean = |g: &str, factor: &str, level: f64| {
+        if level == 0.0 {
+            mean_of(&r.scores, g, "still", 0.0)
+        } else {
+            mean_of(&r.scores, g, factor, level)
+        }
+    };
+    let mut lines = |file: &str, title: &str, x: &str, pts: &dyn Fn(&str) -> Vec<(f64, f64)>| {
+        let series: Vec<Series> = GROUPS.iter().map(|g| Series::new(*g, pts(g))).collect();
+        names.push(format!("figures/{file}"));
+        plot::lines(&dir.join(file), title, x, "mean tracking error", &series)
+    };
+    lines(
+        "current_speed.png",
+        "tracking error against current speed (mean over four headings)",
+        "current speed (units/s)",
+        &|g| {
+            SPEEDS
+                .iter()
+                .filter_map(|&s| Some((s, level_mean(g, "current", s)?)))
+                .collect()
+        },
+    )?;
+    lines(
+        "noise.png",
+        "tracking error against sensor noise",
+        "noise σ",
+        &|g| {
+            NOISE
+                .iter()
+                .filter_map(|&s| Some((s, level_mean(g, "noise", s)?)))
+                .collect()
+        },
+    )?;
+    lines(
+        "delay.png",
+        "tracking error against actuation delay",
+        "delay (steps)",
+        &|g| {
+            DELAYS
+                .iter()
+                .filter_map(|&k| Some((f64::from(k), level_mean(g, "delay", f64::from(k))?)))
+                .collect()
+        },
+    )?;
+    // Heading × speed: one line per heading (the report's table holds the same numbers).
+    for (g, file) in [
+        (STILL, "heading_still.png"),
+        (RANDOMISED, "heading_randomised.png"),
+    ] {
+        let series: Vec<Series> = HEADINGS
+            .iter()
+            .map(|&h| {
+                let pts = SPEEDS
+                    .iter()
+                    .filter_map(|&s| {
+                        let v: Vec<f64> = r
+                            .scores
+                            .iter()
+                            .filter(|x| {
+                                x.controller == g
+                                    && ((s == 0.0 && x.factor == "still")
+                                        || (x.factor == "current"
+                                            && x.level == s
+                                            && x.heading == h))
+                            })
+                            .map(|x| x.error)
+                            .collect();
+                        (!v.is_empty()).then(|| (s, v.iter().sum::<f64>() / v.len() as f64))
+                    })
+                    .collect();
+                Series::new(format!("heading {:.0}°", h.to_degrees()), pts)
+            })
+            .collect();
+        names.push(format!("figures/{file}"));
+        plot::lines(
+            &dir.join(file),
+            &format!("{g}: tracking error by current heading and speed"),
+            "current speed (units/s)",
+            "mean tracking error",
+            &series,
+        )?;
+    }
+    let pts: Vec<Series> = r
+        .switching
+        .iter()
+        .map(|p| Series::new(p.controller.clone(), vec![(p.switch_rate, p.error)]))
+        .collect();
+    names.push("figures/switching.png".into());
+    plot::lines(
+        &dir.join("switching.png"),
+        "tracking error against action-switch rate",
+        "action-switch rate",
+        "mean tracking error",
+        &pts,
+    )?;
+    Ok(names)
+}
+
+fn report(r: &RobustnessResults, figures: &[String], wall_s: f64) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# Robustness — `{}` budget\n\nWritten by `buoy experiment robustness --budget {}` on this machine in {}. \
+         π₂ (Env2, μ = 5, the default preset) trained for {} environment steps per run, seeds {:?}, in still water and with \
+         domain randomisation (`[env.randomize]`'s defaults); each evaluation is path1, path2 and {} seeded Env2 episodes, \
+         one disturbance at a time; the error is the mean of the three tracking errors. MPC plans with the still-water model.\n",
+        r.budget,
+        r.budget,
+        clock(wall_s),
+        r.steps,
+        r.seeds,
+        r.episodes
+    );
+    let _ = writeln!(
+        s,
+        "## Claims\n\n| claim | measured | verdict |\n| --- | --- | --- |"
+    );
+    for c in &r.claims {
+        let _ = writeln!(
+            s,
+            "| {} | {} | **{}** |",
+            c.claim,
+            c.measured,
+            c.verdict.label()
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\n## Each disturbance at each level\n\nMean tracking error (over headings for currents, over seeds for the learned policies):\n"
+    );
+    let _ = writeln!(
+        s,
+        "| factor | level | {} |\n| --- | --- | {} |",
+        GROUPS.join(" | "),
+        GROUPS.map(|_| "---").join(" | ")
+    );
+    let mut rows: Vec<(&str, f64)> = vec![("still", 0.0)];
+    rows.extend(SPEEDS[1..].iter().map(|&v| ("current", v)));
+    rows.push(("depth", 1.0));
+    rows.extend(NOISE[1..].iter().map(|&v| ("noise", v)));
+    rows.extend(DELAYS[1..].iter().map(|&v| ("delay", f64::from(v))));
+    for (factor, level) in rows {
+        let cells: Vec<String> = GROUPS
+            .iter()
+            .map(|g| {
+                mean_of(&r.scores, g, factor, level).map_or("—".into(), |v| format!("{v:.4}"))
+            })
+            .collect();
+        let _ = writeln!(s, "| {factor} | {level} | {} |", cells.join(" | "));
+    }
+    for g in [STILL, RANDOMISED] {
+        let _ = writeln!(
+            s,
+            "\n**{g}: heading × current speed** (mean tracking error)\n\n| heading | {} |\n| --- | {} |",
+            SPEEDS[1..]
+                .iter()
+                .map(|v| v.to_string())
+                .collect::<Vec<_>>()
+                .join(" | "),
+            vec!["---"; SPEEDS.len() - 1].join(" | ")
+        );
+        for &h in &HEADINGS {
+            let cells: Vec<String> = SPEEDS[1..]
+                .iter()
+                .map(|&sp| {
+                    let v: Vec<f64> = r
+                        .scores
+                        .iter()
+                        .filter(|x| {
+                            x.controller == g
+                                && x.factor == "current"
+                                && x.level == sp
+                                && x.heading == h
+                        })
+                        .map(|x| x.error)
+                        .collect();
+                    if v.is_empty() {
+                        "—".into()
+                    } else {
+                        format!("{:.4}", v.iter().sum::<f64>() / v.len() as f64)
+                    }
+                })
+                .collect();
+            let _ = writeln!(s, "| {:.0}° | {} |", h.to_degrees(), cells.join(" | "));
+        }
+    }
+    let _ = writeln!(
+        s,
+        "\n## Smoothness: switching cost against tracking\n\n| controller | switching cost | action-switch rate | mean tracking error |\n| --- | --- | --- | --- |"
+    );
+    for p in &r.switching {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.3} | {:.4} |",
+            p.controller,
+            p.penalty.map_or("—".into(), |v| v.to_string()),
+            p.switch_rate,
+            p.error
+        );
+    }
+    let _ = writeln!(s, "\n## Figures\n");
+    for f in figures {
+        let _ = writeln!(s, "![{f}]({f})\n");
+    }
+    let _ = writeln!(
+        s,
+        "## Files\n\n- `results.json`: the grid, every score, the trade-off and the claims\n- `data/robustness.csv`, `data/switching.csv`\n- `runs/`: the training runs; `train-*.toml`: their configs; `logs/`"
+    );
+    s
+}
