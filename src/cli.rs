@@ -169,9 +169,13 @@ pub struct ExperimentArgs {
     /// continues where it stopped when run again with the same flags.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// TOML config merged over the default preset for every training run.
+    /// TOML config merged over the preset for every training run.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// Starting configuration of every training run: `default` (the bonus capped at 10
+    /// steps, lr 1e-3) or `paper` (the paper's uncapped streak bonus, lr 1e-4).
+    #[arg(long, value_enum, default_value = "default")]
+    pub preset: PresetArg,
     /// Print the results (tables and claims) as one JSON object.
     #[arg(long)]
     pub json: bool,

@@ -18,6 +18,7 @@ fn options(args: &ExperimentArgs) -> anyhow::Result<PaperOptions> {
         jobs: args.jobs.map(usize::from),
         out: args.out.clone(),
         config: args.config.clone(),
+        preset: args.preset.preset(),
         exe: std::env::current_exe().context("cannot find the buoy binary")?,
     })
 }

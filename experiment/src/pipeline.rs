@@ -191,8 +191,11 @@ pub struct PaperOptions {
     pub jobs: Option<usize>,
     /// Output folder (default: `runs/experiment-paper-<budget>`).
     pub out: Option<PathBuf>,
-    /// TOML config merged over the default preset for every training run.
+    /// TOML config merged over the preset for every training run.
     pub config: Option<PathBuf>,
+    /// The preset the training config starts from (`default`: the bonus capped at 10 steps;
+    /// `paper`: the paper's uncapped reward and lr 1e-4).
+    pub preset: buoy_config::Preset,
     /// The `buoy` binary the stages run.
     pub exe: PathBuf,
 }

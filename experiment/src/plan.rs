@@ -61,12 +61,19 @@ pub struct Plan {
     pub windows_per_epoch: Option<usize>,
     /// The full config every training run uses.
     pub config_toml: String,
+    /// The preset the config starts from (`default` or `paper`).
+    #[serde(default = "default_preset")]
+    pub preset: String,
+}
+
+fn default_preset() -> String {
+    Preset::Default.name().into()
 }
 
 impl Plan {
     /// The plan for `budget` with `opts`' overrides.
     pub fn new(opts: &PaperOptions) -> Result<Self, ExperimentError> {
-        let mut cfg = Config::load_over(Preset::Default.config(), opts.config.as_deref())?;
+        let mut cfg = Config::load_over(opts.preset.config(), opts.config.as_deref())?;
         // Episode statistics often enough that every training curve has many points.
         cfg.actor.report_every_ms = cfg.actor.report_every_ms.min(250);
         let (steps, seeds, collect_episodes, distill_epochs, windows_per_epoch) = match opts.budget
@@ -105,6 +112,7 @@ impl Plan {
             distill_epochs,
             windows_per_epoch,
             config_toml: cfg.to_toml(),
+            preset: opts.preset.name().into(),
         })
     }
 
@@ -126,4 +134,41 @@ pub fn run_dir(out: &Path, env: &str, mu: f64, seed: u64) -> PathBuf {
 /// The folder the winch stages write.
 pub fn winch_dir(out: &Path) -> PathBuf {
     out.join("winch")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn opts(preset: Preset) -> PaperOptions {
+        PaperOptions {
+            budget: Budget::Quick,
+            seeds: None,
+            steps: None,
+            jobs: None,
+            out: None,
+            config: None,
+            preset,
+            exe: PathBuf::from("buoy"),
+        }
+    }
+
+    #[test]
+    fn the_paper_preset_trains_on_the_uncapped_reward_and_the_plan_says_so() {
+        let paper = Plan::new(&opts(Preset::Paper)).expect("plan");
+        let cfg = paper.config().expect("config");
+        assert_eq!(paper.preset, "paper");
+        assert_eq!(cfg.env.bonus_cap, None);
+        assert_eq!(cfg.sac.lr, 1e-4);
+        let default = Plan::new(&opts(Preset::Default)).expect("plan");
+        assert_eq!(default.preset, "default");
+        assert_eq!(default.config().expect("config").env.bonus_cap, Some(10));
+        // A different preset is a different experiment: the same --out refuses it.
+        assert_ne!(paper, default);
+        // Plans written before the preset was recorded read as the default one.
+        let mut v = serde_json::to_value(&default).expect("json");
+        v.as_object_mut().expect("object").remove("preset");
+        let old: Plan = serde_json::from_value(v).expect("old plan");
+        assert_eq!(old, default);
+    }
 }

@@ -68,9 +68,10 @@ fn setup(s: &mut String, r: &Results) {
         "| reward | r_base + r^B + r_rope (Eqs. 2–5); bonus streak {} |",
         match t.bonus_cap {
             Some(c) => format!(
-                "capped at μ·min(n, {c}) (the `default` preset; the paper's bonus is uncapped)"
+                "capped at μ·min(n, {c}) (the `{}` preset; the paper's bonus is uncapped)",
+                p.preset
             ),
-            None => "uncapped, as in the paper".into(),
+            None => format!("uncapped, as in the paper (the `{}` preset)", p.preset),
         }
     );
     let _ = writeln!(

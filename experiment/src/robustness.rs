@@ -162,6 +162,8 @@ pub struct SwitchPoint {
 pub struct RobustnessResults {
     /// Budget name.
     pub budget: String,
+    /// The preset the training config started from.
+    pub preset: String,
     /// Training seeds.
     pub seeds: Vec<u64>,
     /// Environment steps per training run.
@@ -457,6 +459,7 @@ pub fn robustness(opts: &PaperOptions) -> Result<(RobustnessResults, PathBuf), E
     stage_seconds.insert("evaluation grid".into(), t0.elapsed().as_secs_f64());
     let mut results = RobustnessResults {
         budget: plan.budget.clone(),
+        preset: plan.preset.clone(),
         seeds: plan.seeds.clone(),
         steps: plan.steps,
         episodes,
@@ -608,11 +611,21 @@ fn draw(r: &RobustnessResults, out: &Path) -> Result<Vec<String>, ExperimentErro
             &series,
         )?;
     }
-    let pts: Vec<Series> = r
+    // The learned points joined in the order of their cost; the scripted ones as crosses.
+    let learned: Vec<(f64, f64)> = r
         .switching
         .iter()
-        .map(|p| Series::new(p.controller.clone(), vec![(p.switch_rate, p.error)]))
+        .filter(|p| p.penalty.is_some())
+        .map(|p| (p.switch_rate, p.error))
         .collect();
+    let mut pts = vec![Series::new("π₂ by switching cost (0 → 8)", learned)];
+    for p in r.switching.iter().filter(|p| p.penalty.is_none()) {
+        let (x, y, d) = (p.switch_rate, p.error, 0.01);
+        pts.push(Series::new(
+            p.controller.clone(),
+            vec![(x - d, y), (x + d, y), (x, y), (x, y - d), (x, y + d)],
+        ));
+    }
     names.push("figures/switching.png".into());
     plot::lines(
         &dir.join("switching.png"),
@@ -628,13 +641,21 @@ fn report(r: &RobustnessResults, figures: &[String], wall_s: f64) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "# Robustness — `{}` budget\n\nWritten by `buoy experiment robustness --budget {}` on this machine in {}. \
-         π₂ (Env2, μ = 5, the default preset) trained for {} environment steps per run, seeds {:?}, in still water and with \
+        "# Robustness — `{}` budget\n\nWritten by `buoy experiment robustness --budget {}` on 2 cores: this invocation took {}, the stages' own wall times add up to {} (every invocation that worked on this folder). \
+         π₂ (Env2, μ = 5, the `{}` preset) trained for {} environment steps per run, seeds {:?}, in still water and with \
          domain randomisation (`[env.randomize]`'s defaults); each evaluation is path1, path2 and {} seeded Env2 episodes, \
          one disturbance at a time; the error is the mean of the three tracking errors. MPC plans with the still-water model.\n",
         r.budget,
         r.budget,
         clock(wall_s),
+        clock(
+            r.stage_seconds
+                .iter()
+                .filter(|(k, _)| k.as_str() != "total")
+                .map(|(_, v)| v)
+                .sum()
+        ),
+        r.preset,
         r.steps,
         r.seeds,
         r.episodes
@@ -676,6 +697,10 @@ fn report(r: &RobustnessResults, figures: &[String], wall_s: f64) -> String {
             .collect();
         let _ = writeln!(s, "| {factor} | {level} | {} |", cells.join(" | "));
     }
+    let _ = writeln!(
+        s,
+        "\nDepth variation moves the robot up and down only: it changes the cables and r_rope, not the horizontal tracking error, so its row equals still water's."
+    );
     for g in [STILL, RANDOMISED] {
         let _ = writeln!(
             s,
