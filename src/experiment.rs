@@ -23,13 +23,17 @@ fn options(args: &ExperimentArgs) -> anyhow::Result<PaperOptions> {
     })
 }
 
-/// Runs `buoy experiment paper`.
-pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
-    let (results, out) = buoy_experiment::paper(&options(args)?)?;
+/// Prints the results as one JSON object (`--json`), or each claim's verdict and the report.
+fn print(
+    args: &ExperimentArgs,
+    results: &impl serde::Serialize,
+    claims: &[buoy_experiment::results::Claim],
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
     if args.json {
-        println!("{}", serde_json::to_string(&results)?);
+        println!("{}", serde_json::to_string(results)?);
     } else {
-        for c in &results.claims {
+        for c in claims {
             println!("{:<13} {}", c.verdict.label(), c.claim);
         }
         println!("report: {}", out.join("report.md").display());
@@ -37,16 +41,14 @@ pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Runs `buoy experiment paper`.
+pub fn paper(args: &ExperimentArgs) -> anyhow::Result<()> {
+    let (results, out) = buoy_experiment::paper(&options(args)?)?;
+    print(args, &results, &results.claims, &out)
+}
+
 /// Runs `buoy experiment robustness`.
 pub fn robustness(args: &ExperimentArgs) -> anyhow::Result<()> {
     let (results, out) = buoy_experiment::robustness(&options(args)?)?;
-    if args.json {
-        println!("{}", serde_json::to_string(&results)?);
-    } else {
-        for c in &results.claims {
-            println!("{:<13} {}", c.verdict.label(), c.claim);
-        }
-        println!("report: {}", out.join("report.md").display());
-    }
-    Ok(())
+    print(args, &results, &results.claims, &out)
 }

@@ -5,32 +5,18 @@
 mod common;
 
 use std::path::Path;
-use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use common::{p, temp_dir, wait_exit};
+use common::{p, run_buoy, temp_dir};
 use serde_json::Value;
 
 /// Runs `buoy experiment paper --budget smoke --out out [extra…] --json`; (exit code, stdout,
 /// stderr).
 fn experiment(dir: &Path, out: &Path, extra: &[&str]) -> (Option<i32>, String, String) {
-    let (so, se) = (dir.join("stdout"), dir.join("stderr"));
-    let mut child = Command::new(env!("CARGO_BIN_EXE_buoy"))
-        .args(["experiment", "paper", "--budget", "smoke", "--out", p(out)])
-        .args(extra)
-        .arg("--json")
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(&so).expect("stdout file"))
-        .stderr(std::fs::File::create(&se).expect("stderr file"))
-        .spawn()
-        .expect("buoy runs");
-    let code = wait_exit(&mut child, Duration::from_secs(300));
-    if code.is_none() {
-        let _ = child.kill();
-    }
-    let read = |f: &Path| std::fs::read_to_string(f).unwrap_or_default();
-    (code, read(&so), read(&se))
+    let mut args = vec!["experiment", "paper", "--budget", "smoke", "--out", p(out)];
+    args.extend(extra);
+    args.push("--json");
+    run_buoy(dir, &args, Duration::from_secs(300))
 }
 
 const FIGURES: [&str; 17] = [

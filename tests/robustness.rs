@@ -5,36 +5,22 @@
 mod common;
 
 use std::path::Path;
-use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use common::{p, temp_dir, wait_exit};
+use common::{p, run_buoy, temp_dir};
 use serde_json::Value;
 
 fn robustness(dir: &Path, out: &Path) -> (Option<i32>, String, String) {
-    let (so, se) = (dir.join("stdout"), dir.join("stderr"));
-    let mut child = Command::new(env!("CARGO_BIN_EXE_buoy"))
-        .args([
-            "experiment",
-            "robustness",
-            "--budget",
-            "smoke",
-            "--out",
-            p(out),
-            "--json",
-        ])
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(&so).expect("stdout file"))
-        .stderr(std::fs::File::create(&se).expect("stderr file"))
-        .spawn()
-        .expect("buoy runs");
-    let code = wait_exit(&mut child, Duration::from_secs(300));
-    if code.is_none() {
-        let _ = child.kill();
-    }
-    let read = |f: &Path| std::fs::read_to_string(f).unwrap_or_default();
-    (code, read(&so), read(&se))
+    let args = [
+        "experiment",
+        "robustness",
+        "--budget",
+        "smoke",
+        "--out",
+        p(out),
+        "--json",
+    ];
+    run_buoy(dir, &args, Duration::from_secs(300))
 }
 
 #[test]

@@ -116,6 +116,26 @@ pub(crate) fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ExperimentError 
     }
 }
 
+/// Writes an experiment's `report.md` and `results.json` into `out`, all or nothing each, and
+/// says how long the invocation took.
+pub(crate) fn write_report(
+    out: &Path,
+    report: &str,
+    results: &impl serde::Serialize,
+    started: std::time::Instant,
+) -> Result<(), ExperimentError> {
+    write(&out.join("report.md"), report.as_bytes())?;
+    write(
+        &out.join("results.json"),
+        &serde_json::to_vec_pretty(results)?,
+    )?;
+    eprintln!(
+        "experiment finished in {}",
+        stages::clock(started.elapsed().as_secs_f64())
+    );
+    Ok(())
+}
+
 /// Writes `text` to `path`, all or nothing.
 pub(crate) fn write(path: &Path, text: &[u8]) -> Result<(), ExperimentError> {
     buoy_base::durable::write_file(path, text).map_err(|e| ExperimentError::Io {

@@ -18,8 +18,8 @@ use std::time::Instant;
 
 use crate::plan::{Budget, ENVS, PI2, Plan, run_dir, winch_dir};
 use crate::results::Results;
-use crate::stages::{Job, clock, os, run_jobs, stage_seconds};
-use crate::{ExperimentError, analysis, io, report, write};
+use crate::stages::{Job, os, run_jobs, stage_seconds};
+use crate::{ExperimentError, analysis, io, report, write, write_report};
 
 /// Whether a training run finished its budget (a run stopped by a signal did not).
 fn train_done(dir: &Path) -> bool {
@@ -269,14 +269,6 @@ pub fn paper(opts: &PaperOptions) -> Result<(Results, PathBuf), ExperimentError>
         .stage_seconds
         .insert("analysis and figures".into(), t0.elapsed().as_secs_f64());
     let text = report::markdown(&results, started.elapsed().as_secs_f64());
-    write(&out.join("report.md"), text.as_bytes())?;
-    write(
-        &out.join("results.json"),
-        &serde_json::to_vec_pretty(&results)?,
-    )?;
-    eprintln!(
-        "experiment finished in {}",
-        clock(started.elapsed().as_secs_f64())
-    );
+    write_report(&out, &text, &results, started)?;
     Ok((results, out))
 }

@@ -29,7 +29,7 @@ use crate::pipeline::{PaperOptions, train_job_at};
 use crate::plan::{Budget, PI2, Plan};
 use crate::results::{Claim, Verdict};
 use crate::stages::{clock, run_jobs, stage_seconds};
-use crate::{ExperimentError, io, write};
+use crate::{ExperimentError, io, write, write_report};
 
 /// The current speeds of the grid (units per s; 0 is still water).
 pub const SPEEDS: [f64; 5] = [0.0, 0.05, 0.1, 0.2, 0.3];
@@ -227,12 +227,25 @@ fn eval_err(e: impl std::fmt::Display) -> ExperimentError {
 
 /// Mean of `f` over the scores of `group` under `factor` at `level` (every heading, every seed).
 fn mean_of(scores: &[Score], group: &str, factor: &str, level: f64) -> Option<f64> {
-    let v: Vec<f64> = scores
-        .iter()
-        .filter(|s| s.controller == group && s.factor == factor && s.level == level)
-        .map(|s| s.error)
-        .collect();
+    mean_where(scores, |s| {
+        s.controller == group && s.factor == factor && s.level == level
+    })
+}
+
+/// Mean error of the scores `keep` keeps (none: `None`).
+fn mean_where(scores: &[Score], keep: impl Fn(&Score) -> bool) -> Option<f64> {
+    let v: Vec<f64> = scores.iter().filter(|s| keep(s)).map(|s| s.error).collect();
     (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// Mean error of `group` in a current of `speed` from `heading` (still water at speed 0).
+fn current_mean(scores: &[Score], group: &str, speed: f64, heading: f64) -> Option<f64> {
+    if speed == 0.0 {
+        return mean_of(scores, group, "still", 0.0);
+    }
+    mean_where(scores, |s| {
+        s.controller == group && s.factor == "current" && s.level == speed && s.heading == heading
+    })
 }
 
 fn claims(scores: &[Score], switching: &[SwitchPoint]) -> Vec<Claim> {
@@ -475,15 +488,7 @@ pub fn robustness(opts: &PaperOptions) -> Result<(RobustnessResults, PathBuf), E
         .stage_seconds
         .insert("total".into(), started.elapsed().as_secs_f64());
     let text = report(&results, &figures, started.elapsed().as_secs_f64());
-    write(&out.join("report.md"), text.as_bytes())?;
-    write(
-        &out.join("results.json"),
-        &serde_json::to_vec_pretty(&results)?,
-    )?;
-    eprintln!(
-        "experiment finished in {}",
-        clock(started.elapsed().as_secs_f64())
-    );
+    write_report(&out, &text, &results, started)?;
     Ok((results, out))
 }
 
@@ -583,21 +588,7 @@ fn draw(r: &RobustnessResults, out: &Path) -> Result<Vec<String>, ExperimentErro
             .map(|&h| {
                 let pts = SPEEDS
                     .iter()
-                    .filter_map(|&s| {
-                        let v: Vec<f64> = r
-                            .scores
-                            .iter()
-                            .filter(|x| {
-                                x.controller == g
-                                    && ((s == 0.0 && x.factor == "still")
-                                        || (x.factor == "current"
-                                            && x.level == s
-                                            && x.heading == h))
-                            })
-                            .map(|x| x.error)
-                            .collect();
-                        (!v.is_empty()).then(|| (s, v.iter().sum::<f64>() / v.len() as f64))
-                    })
+                    .filter_map(|&sp| Some((sp, current_mean(&r.scores, g, sp, h)?)))
                     .collect();
                 Series::new(format!("heading {:.0}°", h.to_degrees()), pts)
             })
@@ -716,22 +707,7 @@ fn report(r: &RobustnessResults, figures: &[String], wall_s: f64) -> String {
             let cells: Vec<String> = SPEEDS[1..]
                 .iter()
                 .map(|&sp| {
-                    let v: Vec<f64> = r
-                        .scores
-                        .iter()
-                        .filter(|x| {
-                            x.controller == g
-                                && x.factor == "current"
-                                && x.level == sp
-                                && x.heading == h
-                        })
-                        .map(|x| x.error)
-                        .collect();
-                    if v.is_empty() {
-                        "—".into()
-                    } else {
-                        format!("{:.4}", v.iter().sum::<f64>() / v.len() as f64)
-                    }
+                    current_mean(&r.scores, g, sp, h).map_or("—".into(), |v| format!("{v:.4}"))
                 })
                 .collect();
             let _ = writeln!(s, "| {:.0}° | {} |", h.to_degrees(), cells.join(" | "));

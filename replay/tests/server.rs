@@ -90,6 +90,20 @@ async fn start_on(
     }
 }
 
+/// Two default servers and a client sharded over them (shard 0 first).
+async fn two_shards() -> (Running, Running, ReplayClient) {
+    let (a, b) = (
+        start(ServerOptions::default()).await,
+        start(ServerOptions::default()).await,
+    );
+    let c = ReplayClient::new(&ClientOptions {
+        endpoints: vec![format!("http://{}", a.addr), format!("http://{}", b.addr)],
+        ..ClientOptions::default()
+    })
+    .expect("valid");
+    (a, b, c)
+}
+
 async fn start(opts: ServerOptions) -> Running {
     let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
     start_on(
@@ -502,15 +516,7 @@ async fn a_writer_waits_out_a_server_that_starts_late_and_loses_nothing() {
 #[tokio::test]
 async fn writers_split_by_actor_id_and_samples_come_from_both_shards() {
     tokio::time::timeout(LIMIT, async {
-        let (a, b) = (
-            start(ServerOptions::default()).await,
-            start(ServerOptions::default()).await,
-        );
-        let c = ReplayClient::new(&ClientOptions {
-            endpoints: vec![format!("http://{}", a.addr), format!("http://{}", b.addr)],
-            ..ClientOptions::default()
-        })
-        .expect("valid");
+        let (a, b, c) = two_shards().await;
         assert_eq!(
             (
                 c.shard_for_actor(0),
@@ -561,15 +567,7 @@ async fn writers_split_by_actor_id_and_samples_come_from_both_shards() {
 #[tokio::test]
 async fn a_sample_stream_draws_at_most_two_prefetches_ahead_and_finds_a_shard_that_fills_later() {
     tokio::time::timeout(LIMIT, async {
-        let (a, b) = (
-            start(ServerOptions::default()).await,
-            start(ServerOptions::default()).await,
-        );
-        let c = ReplayClient::new(&ClientOptions {
-            endpoints: vec![format!("http://{}", a.addr), format!("http://{}", b.addr)],
-            ..ClientOptions::default()
-        })
-        .expect("valid");
+        let (a, b, c) = two_shards().await;
         let mut w0 = c.writer(0, 4);
         w0.send(&rows(0, 300)).await.expect("sent");
         w0.flush().await.expect("acked");

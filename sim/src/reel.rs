@@ -169,6 +169,11 @@ fn dist(p: [f64; 2], q: [f64; 2]) -> f64 {
     (q[0] - p[0]).hypot(q[1] - p[1])
 }
 
+/// Tension of a segment from `p` to `q` of rest length `rest`: `k · stretch`, 0 when slack.
+fn pull(k: f64, rest: f64, p: [f64; 2], q: [f64; 2]) -> f64 {
+    k * (dist(p, q) - rest).max(0.0)
+}
+
 impl ReelCable {
     /// A cable of `env.n_ab` nodes from the winch to `b`, laid straight at rest with exactly
     /// the span paid out (neither taut nor slack).
@@ -274,12 +279,12 @@ impl ReelCable {
         }
         self.paid = p1;
         let rest = p1 / segs;
-        let tensions = self
+        self.tension = pull(k, rest, self.x[0], self.x[1]);
+        self.peak = self
             .x
             .windows(2)
-            .map(|w| k * (dist(w[0], w[1]) - rest).max(0.0));
-        self.peak = tensions.clone().fold(0.0, f64::max);
-        self.tension = tensions.take(1).sum();
+            .map(|w| pull(k, rest, w[0], w[1]))
+            .fold(0.0, f64::max);
         self.state()
     }
 

@@ -164,6 +164,26 @@ pub fn wait_exit(child: &mut Child, limit: Duration) -> Option<i32> {
     None
 }
 
+/// Runs `buoy args…` to the end (at most `limit`, then killed), its stdout and stderr in files
+/// under `dir`; (exit code, stdout, stderr).
+pub fn run_buoy(dir: &Path, args: &[&str], limit: Duration) -> (Option<i32>, String, String) {
+    let (so, se) = (dir.join("stdout"), dir.join("stderr"));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_buoy"))
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(&so).expect("stdout file"))
+        .stderr(std::fs::File::create(&se).expect("stderr file"))
+        .spawn()
+        .expect("buoy runs");
+    let code = wait_exit(&mut child, limit);
+    if code.is_none() {
+        let _ = child.kill();
+    }
+    let read = |f: &Path| std::fs::read_to_string(f).unwrap_or_default();
+    (code, read(&so), read(&se))
+}
+
 pub fn p(path: &Path) -> &str {
     path.to_str().expect("utf-8")
 }

@@ -169,11 +169,12 @@ impl Loop {
                 let s = self.cable.state();
                 let e = s.tension - self.cfg.tension_target;
                 // Anti-windup: the integral stops growing while the reel is at its speed limit.
-                let cmd = s.paid + self.cfg.tension_kp * e + self.cfg.tension_ki * self.integral;
+                let proportional = s.paid + self.cfg.tension_kp * e;
+                let cmd = proportional + self.cfg.tension_ki * self.integral;
                 if (self.cable.reachable(cmd) - cmd).abs() < 1e-12 {
                     self.integral += e * self.dt;
                 }
-                s.paid + self.cfg.tension_kp * e + self.cfg.tension_ki * self.integral
+                proportional + self.cfg.tension_ki * self.integral
             }
         }
     }
