@@ -167,6 +167,11 @@ async fn train_once(
         .expect("metrics served")
         .expect("scrape task");
     assert!(text.contains("# TYPE buoy_learner_alpha gauge"), "{text}");
+    assert!(
+        text.contains("# TYPE buoy_learner_progress_env_steps_total counter"),
+        "{text}"
+    );
+    assert!(text.contains("# HELP buoy_learner_loss_q1 "), "{text}");
     let summary = learner.await.expect("learner task").expect("learner run");
     let _ = actor_stop.send(true);
     let mut out = Vec::new();

@@ -1,8 +1,8 @@
 //! `buoy-config`: the system's one TOML config file, one section per component, every field
 //! defaulted ([`Config`]; the presets are [`Preset`]).
 //!
-//! Layers, later ones winning: the preset (`--preset`), the config file, `BUOY_*` environment
-//! variables bound to flags, and flags. The file is merged key by key over the preset, so a
+//! Layers, later ones winning: the preset (`--preset`), the config file (`--config`, or the
+//! `BUOY_CONFIG` environment variable), and flags. The file is merged key by key over the preset, so a
 //! file that sets only `[sac] lr` keeps the preset's other choices.
 
 use std::path::{Path, PathBuf};
@@ -114,7 +114,7 @@ impl TrainConfig {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
-    /// The environment (`shared/docs/environment.md`).
+    /// The environment (`docs/environment.md`).
     pub env: EnvConfig,
     /// The replay server.
     pub replay: ReplayServerConfig,
@@ -239,13 +239,16 @@ impl Config {
             origin: origin.to_string(),
             message,
         };
-        let top: toml::Value =
-            toml::from_str(text).map_err(|e: toml::de::Error| parse(e.message().to_string()))?;
+        // The text alone must already be a config (every field has a default): a syntax error,
+        // an unknown key or a wrong type is reported here with toml's line, column and
+        // snippet, which the merged value below no longer knows.
+        toml::from_str::<Self>(text).map_err(|e| parse(e.to_string()))?;
+        let top: toml::Value = toml::from_str(text).map_err(|e| parse(e.to_string()))?;
         let mut merged = toml::Value::try_from(&base).map_err(|e| parse(e.to_string()))?;
         merge(&mut merged, top);
         merged
             .try_into()
-            .map_err(|e: toml::de::Error| parse(e.message().to_string()))
+            .map_err(|e: toml::de::Error| parse(e.to_string()))
     }
 
     /// The config as TOML (what a run folder's `config.toml` holds).
@@ -277,5 +280,36 @@ impl Config {
         check("actor", self.actor.validate())?;
         check("train", self.train.validate())?;
         check("distill", self.distill.validate())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bad_key_or_value_is_reported_with_its_line_column_and_snippet() {
+        let text = "[env]\nmu = 5.0\nbonus_capp = 3\n";
+        let err = Config::from_toml_over(Config::default(), text, "a.toml")
+            .expect_err("unknown key")
+            .to_string();
+        assert!(err.starts_with("config a.toml: "), "{err}");
+        assert!(err.contains("line 3, column 1"), "{err}");
+        assert!(err.contains("bonus_capp = 3"), "{err}");
+        assert!(err.contains("unknown field `bonus_capp`"), "{err}");
+        let err = Config::from_toml_over(Config::default(), "[sac]\nlr = \"x\"\n", "b.toml")
+            .expect_err("wrong type")
+            .to_string();
+        assert!(err.contains("line 2, column 6"), "{err}");
+        assert!(err.contains("expected f64"), "{err}");
+    }
+
+    #[test]
+    fn a_file_merges_key_by_key_over_its_base() {
+        let mut base = Config::default();
+        base.sac.batch_size = 256;
+        let cfg = Config::from_toml_over(base, "[sac]\nlr = 0.002\n", "c.toml").expect("valid");
+        assert_eq!(cfg.sac.lr, 0.002);
+        assert_eq!(cfg.sac.batch_size, 256, "the base's other keys stay");
     }
 }

@@ -1,4 +1,5 @@
-# The cluster deployment: kubectl apply -k deploy/k8s (kustomize v4.1+ / kubectl 1.22+).
+# The cluster deployment: kubectl apply -k deploy/k8s (kustomize v4.1+ / kubectl 1.22+; CI renders
+# it with kubectl 1.37's kustomize v5.8 under the default load restrictions).
 # Before the first apply (deploy/README.md):
 #   1. push the image to the cluster's registry and name it under `images:` below;
 #   2. create the auth token file `auth-token` beside this file (it is never committed):
@@ -14,10 +15,9 @@ resources:
   - replay.yaml
   - learner.yaml
   - actors.yaml
-configMapGenerator:
-  - name: buoy-config
-    files:
-      - buoy.toml=../config/buoy.toml
+  # The ConfigMap buoy-config, generated from deploy/config/buoy.toml by that folder's own
+  # kustomization (the file every deployment reads).
+  - ../config
 secretGenerator:
   - name: buoy-auth
     files:

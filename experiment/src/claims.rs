@@ -144,7 +144,7 @@ fn tracking_claims(r: &Results, out: &mut Vec<Claim>) {
         source: "5.1.4",
         claim: "π₁ and π₂ both track path1 and path2 with a mean error below 0.05.".into(),
         measured: format!(
-            "best policy of every seed, mean ± sd: {} (held only if every seed is below)",
+            "selected (validation) policy of every seed, held-out mean ± sd: {} (held only if every seed is below)",
             all.join("; ")
         ),
         verdict: Verdict::of(below),

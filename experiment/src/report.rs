@@ -81,7 +81,7 @@ fn setup(s: &mut String, r: &Results) {
     );
     let _ = writeln!(
         s,
-        "| π₁ / π₂ | the best policy (path errors) of the {} μ = {} and {} μ = {} runs |",
+        "| π₁ / π₂ | of the {} μ = {} and {} μ = {} runs, the policy with the lowest validation error (the larger of the seeded Env1 and Env2 episodes' mean tracking errors); path1 and path2 are held out |",
         PI1.0.to_uppercase(),
         PI1.1,
         PI2.0.to_uppercase(),
@@ -176,7 +176,7 @@ fn sweep_section(s: &mut String, r: &Results) {
     }
     let _ = writeln!(
         s,
-        "\nPath errors are each run's best policy (by its evaluations). Per run: `data/sweep_runs.csv`; curves: `data/sweep_curves.csv`.\n"
+        "\nPath errors are each run's selected policy (lowest validation error on the seeded Env1/Env2 episodes; the paths are held out). Per run: `data/sweep_runs.csv`; curves: `data/sweep_curves.csv`.\n"
     );
 }
 
@@ -281,9 +281,9 @@ fn tracking_section(s: &mut String, r: &Results) {
     );
     let _ = writeln!(
         s,
-        "π₁ and π₂ are each run's best policy, which the learner picks by its evaluations on \
-         these same two paths, so their errors are optimistic. Each run's last policy, with no \
-         such selection:\n"
+        "π₁ and π₂ are each run's selected policy, chosen on the seeded Env1/Env2 episodes \
+         (validation), never on these paths, so these are held-out figures. Each run's last \
+         policy, for comparison:\n"
     );
     let _ = writeln!(s, "| policy | path1 | path2 |\n| --- | --- | --- |");
     for (name, (env, mu)) in [("π₁ (last)", PI1), ("π₂ (last)", PI2)] {

@@ -10,31 +10,233 @@ use std::sync::{Arc, Mutex};
 
 use crate::tfevents::EventWriter;
 
-/// The newest value of every scalar, for `/metrics`.
-#[derive(Debug, Default)]
+/// What a Prometheus series counts: a total that only grows, or a value that goes up and down.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MetricKind {
+    /// Monotonic; exported with the `_total` suffix.
+    Counter,
+    /// Any value.
+    Gauge,
+}
+
+/// One scalar the learner logs, as `/metrics` exports it.
+#[derive(Clone, Copy, Debug)]
+pub struct MetricDef {
+    /// The scalar's tag in `metrics.csv` and TensorBoard.
+    pub tag: &'static str,
+    /// Counter or gauge.
+    pub kind: MetricKind,
+    /// The `# HELP` line.
+    pub help: &'static str,
+}
+
+impl MetricDef {
+    /// `buoy_learner_` + the tag with `/` as `_`, and `_total` for a counter.
+    pub fn prometheus_name(&self) -> String {
+        let mut name = format!("buoy_learner_{}", self.tag.replace('/', "_"));
+        if self.kind == MetricKind::Counter {
+            name.push_str("_total");
+        }
+        name
+    }
+}
+
+const fn gauge(tag: &'static str, help: &'static str) -> MetricDef {
+    MetricDef {
+        tag,
+        kind: MetricKind::Gauge,
+        help,
+    }
+}
+
+const fn counter(tag: &'static str, help: &'static str) -> MetricDef {
+    MetricDef {
+        tag,
+        kind: MetricKind::Counter,
+        help,
+    }
+}
+
+/// Every scalar the learner exports on `/metrics`. A tag logged but not listed here goes to
+/// `metrics.csv` and TensorBoard only; the names are checked unique in the tests.
+pub const LEARNER_METRICS: &[MetricDef] = &[
+    gauge(
+        "loss/q1",
+        "First critic's loss (½·MSE on the taken action) at the last update.",
+    ),
+    gauge("loss/q2", "Second critic's loss at the last update."),
+    gauge("loss/policy", "Actor loss at the last update."),
+    gauge("loss/alpha", "Temperature loss at the last update."),
+    gauge("alpha", "Entropy temperature α."),
+    gauge("entropy", "Mean policy entropy over the last batch (nats)."),
+    gauge(
+        "perf/updates_per_s",
+        "Gradient updates per second since the last log.",
+    ),
+    gauge(
+        "perf/env_steps_per_s",
+        "Environment steps per second of all actors since the last log.",
+    ),
+    gauge(
+        "perf/batch_wait_fraction",
+        "Fraction of time the training thread waited for a batch.",
+    ),
+    counter(
+        "progress/env_steps",
+        "Environment steps the actors have reported.",
+    ),
+    gauge(
+        "progress/policy_version",
+        "Newest published policy version.",
+    ),
+    counter("progress/episodes", "Episodes the actors have reported."),
+    counter(
+        "replay/priority_updates",
+        "Items whose priority a replay shard set from a TD error.",
+    ),
+    counter(
+        "replay/priority_missing",
+        "Priority updates skipped: the shard no longer held the item.",
+    ),
+    counter(
+        "replay/priority_dropped",
+        "Priority updates dropped: queue full or call failed.",
+    ),
+    gauge(
+        "replay/beta",
+        "Importance-sampling exponent β of prioritized replay.",
+    ),
+    gauge(
+        "train/episode_return",
+        "Mean return of the actors' episodes since the last log.",
+    ),
+    gauge(
+        "train/return_base",
+        "Mean r_base part of the actors' episode returns.",
+    ),
+    gauge(
+        "train/return_bonus",
+        "Mean streak-bonus part of the actors' episode returns.",
+    ),
+    gauge(
+        "train/return_rope",
+        "Mean r_rope part of the actors' episode returns.",
+    ),
+    gauge(
+        "train/tracking_error",
+        "Mean tracking error of the actors' episodes.",
+    ),
+    gauge(
+        "train/settled_error",
+        "Mean settled error of the actors' episodes.",
+    ),
+    gauge(
+        "eval/path1_error",
+        "path1 tracking error of the last evaluation.",
+    ),
+    gauge(
+        "eval/path2_error",
+        "path2 tracking error of the last evaluation.",
+    ),
+    gauge(
+        "eval/env1_tracking_error",
+        "Mean tracking error of the seeded Env1 episodes.",
+    ),
+    gauge(
+        "eval/env2_tracking_error",
+        "Mean tracking error of the seeded Env2 episodes.",
+    ),
+    gauge(
+        "eval/env1_settled_error",
+        "Mean settled error of the seeded Env1 episodes.",
+    ),
+    gauge(
+        "eval/env2_settled_error",
+        "Mean settled error of the seeded Env2 episodes.",
+    ),
+    gauge(
+        "eval/env1_hit_rate",
+        "Hit rate of the seeded Env1 episodes.",
+    ),
+    gauge(
+        "eval/env2_hit_rate",
+        "Hit rate of the seeded Env2 episodes.",
+    ),
+    gauge(
+        "eval/env1_return_base",
+        "Mean r_base return of the seeded Env1 episodes.",
+    ),
+    gauge(
+        "eval/env2_return_base",
+        "Mean r_base return of the seeded Env2 episodes.",
+    ),
+    gauge(
+        "eval/env1_return_bonus",
+        "Mean bonus return of the seeded Env1 episodes.",
+    ),
+    gauge(
+        "eval/env2_return_bonus",
+        "Mean bonus return of the seeded Env2 episodes.",
+    ),
+    gauge(
+        "eval/env1_return_rope",
+        "Mean r_rope return of the seeded Env1 episodes.",
+    ),
+    gauge(
+        "eval/env2_return_rope",
+        "Mean r_rope return of the seeded Env2 episodes.",
+    ),
+];
+
+/// The newest value of every exported scalar, for `/metrics`.
+#[derive(Debug)]
 pub struct Gauges {
-    values: Mutex<BTreeMap<String, f64>>,
+    defs: &'static [MetricDef],
+    values: Mutex<BTreeMap<&'static str, f64>>,
+}
+
+impl Default for Gauges {
+    fn default() -> Self {
+        Self::new(LEARNER_METRICS)
+    }
 }
 
 impl Gauges {
-    /// Sets `tag` to `value`.
-    pub fn set(&self, tag: &str, value: f64) {
-        if let Ok(mut v) = self.values.lock() {
-            v.insert(tag.to_string(), value);
+    /// Exports the scalars of `defs`.
+    pub fn new(defs: &'static [MetricDef]) -> Self {
+        Self {
+            defs,
+            values: Mutex::new(BTreeMap::new()),
         }
     }
 
-    /// Prometheus text exposition: `buoy_learner_<tag with / as _>` gauges.
+    /// Sets `tag` to `value` (ignored when `tag` is not exported). O(defs).
+    pub fn set(&self, tag: &str, value: f64) {
+        let Some(def) = self.defs.iter().find(|d| d.tag == tag) else {
+            return;
+        };
+        if let Ok(mut v) = self.values.lock() {
+            v.insert(def.tag, value);
+        }
+    }
+
+    /// Prometheus text exposition (format 0.0.4): `# HELP`, `# TYPE` and the value of every
+    /// exported scalar set so far, in the catalogue's order.
     pub fn render(&self) -> String {
         let mut out = String::new();
         if let Ok(v) = self.values.lock() {
-            for (tag, value) in v.iter() {
-                let name: String = tag
-                    .chars()
-                    .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-                    .collect();
+            for def in self.defs {
+                let Some(value) = v.get(def.tag) else {
+                    continue;
+                };
+                let name = def.prometheus_name();
+                let kind = match def.kind {
+                    MetricKind::Counter => "counter",
+                    MetricKind::Gauge => "gauge",
+                };
                 out.push_str(&format!(
-                    "# TYPE buoy_learner_{name} gauge\nbuoy_learner_{name} {value}\n"
+                    "# HELP {name} {}\n# TYPE {name} {kind}\n{name} {value}\n",
+                    def.help
                 ));
             }
         }
@@ -176,5 +378,43 @@ impl MetricsCsv {
             return s1;
         }
         s0 + (s1 - s0) * (u - u0) as f64 / (u1 - u0) as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exported_names_are_valid_and_unique() {
+        let mut names = std::collections::HashSet::new();
+        for def in LEARNER_METRICS {
+            let name = def.prometheus_name();
+            assert!(
+                name.chars()
+                    .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_'),
+                "{name}"
+            );
+            assert!(names.insert(name.clone()), "two tags export as {name}");
+            assert!(!def.help.is_empty() && !def.help.contains('\n'), "{name}");
+        }
+    }
+
+    #[test]
+    fn render_writes_help_type_and_counters_with_total() {
+        let g = Gauges::default();
+        g.set("progress/env_steps", 1234.0);
+        g.set("alpha", 0.5);
+        g.set("not/exported", 9.0);
+        let text = g.render();
+        assert_eq!(
+            text,
+            "# HELP buoy_learner_alpha Entropy temperature α.\n\
+             # TYPE buoy_learner_alpha gauge\n\
+             buoy_learner_alpha 0.5\n\
+             # HELP buoy_learner_progress_env_steps_total Environment steps the actors have reported.\n\
+             # TYPE buoy_learner_progress_env_steps_total counter\n\
+             buoy_learner_progress_env_steps_total 1234\n"
+        );
     }
 }

@@ -281,7 +281,8 @@ pub struct LearnerSummary {
     pub target_reached: Option<TargetReached>,
     /// The last evaluation.
     pub final_eval: Option<EvalReport>,
-    /// The best evaluation (lowest worse-path error); its policy is `checkpoints/best`.
+    /// The best evaluation (lowest validation error: the larger of the seeded Env1 and Env2
+    /// episodes' mean tracking errors); its policy is `checkpoints/best`.
     pub best_eval: Option<EvalReport>,
     /// Update count at the best evaluation.
     pub best_updates: Option<u64>,

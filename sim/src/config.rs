@@ -1,6 +1,6 @@
 //! `EnvConfig`: every constant of the environment specification, TOML-loadable, validated.
 //!
-//! `EnvConfig::default()` is the specification (`shared/docs/environment.md`) exactly; the
+//! `EnvConfig::default()` is the specification (`docs/environment.md`) exactly; the
 //! switches that depart from it (`bonus_cap`, `reward_scale`, `obs_include_streak`, the heading
 //! rate, PettingZoo's integration order) are off by default.
 
@@ -255,8 +255,7 @@ pub const NUM_ACTIONS: usize = 5;
 impl EnvConfig {
     /// Parses a TOML document (unknown keys are errors) and validates it.
     pub fn from_toml_str(text: &str) -> Result<Self, SimError> {
-        let cfg: Self =
-            toml::from_str(text).map_err(|e| SimError::ConfigParse(e.message().to_string()))?;
+        let cfg: Self = toml::from_str(text).map_err(|e| SimError::ConfigParse(e.to_string()))?;
         cfg.validate()?;
         Ok(cfg)
     }

@@ -1,4 +1,4 @@
-//! `buoy-sim`: the buoy–winch environment of `shared/docs/environment.md`.
+//! `buoy-sim`: the buoy–winch environment of `docs/environment.md`.
 //!
 //! An MPE-style particle world: a winch A fixed on the shore, a buoy B on the surface driven by
 //! the agent's five discrete actions, an underwater robot C (fixed in Env1, a sticky random walk

@@ -1,5 +1,5 @@
 //! The simulator against golden trajectories of the independent NumPy reference
-//! (`shared/bench/python/gen_golden.py`): path1 and path2 under three action sequences, every
+//! (`bench/python/gen_golden.py`): path1 and path2 under three action sequences, every
 //! observation, cable length, depth and reward component after every step, to 1e-12.
 
 use buoy_sim::controllers::{Controller, MpcController};

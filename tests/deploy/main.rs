@@ -1,8 +1,9 @@
 //! The deployment files against the command line: every `buoy` command line in the compose file and
-//! the Kubernetes manifests is accepted by this CLI, the files they reference exist, Prometheus
-//! scrapes the metrics ports the processes open, and every Kubernetes Pod template meets the
-//! Pod Security "restricted" profile. (The schemas themselves are checked in CI with
-//! check-jsonschema and kubernetes-validate; `deploy/compose-test.sh` runs the compose file.)
+//! in the Kubernetes manifests as kustomize renders them is accepted by this CLI, the files they
+//! reference exist, Prometheus scrapes the metrics ports the processes open, and every rendered
+//! Pod template meets the Pod Security "restricted" profile. (The schemas themselves are checked
+//! in CI with check-jsonschema and kubernetes-validate; `deploy/compose-test.sh` runs the
+//! compose file on a real engine.)
 
 mod compose;
 mod kubernetes;
@@ -12,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use clap::Parser;
 use serde::Deserialize;
-use serde_yaml::Value;
+use serde_norway::Value;
 
 use buoy::cli::Cli;
 
@@ -22,7 +23,12 @@ fn deploy() -> PathBuf {
 
 fn yaml_docs(path: &Path) -> Vec<Value> {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_yaml::Deserializer::from_str(&text)
+    parse_docs(&text)
+}
+
+/// Every document of a multi-document YAML stream, merge keys applied.
+fn parse_docs(text: &str) -> Vec<Value> {
+    serde_norway::Deserializer::from_str(text)
         .map(|d| {
             let mut v = Value::deserialize(d).expect("yaml");
             v.apply_merge().expect("merge keys");

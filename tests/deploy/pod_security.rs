@@ -3,7 +3,7 @@
 //! spec, plus the two rules this deployment adds: a read-only root filesystem and
 //! `imagePullPolicy: IfNotPresent`.
 
-use serde_yaml::Value;
+use serde_norway::Value;
 
 /// Volume types the restricted profile allows.
 const ALLOWED_VOLUMES: &[&str] = &[
@@ -128,7 +128,7 @@ mod tests {
     use super::*;
 
     fn pod(yaml: &str) -> Value {
-        serde_yaml::from_str(yaml).expect("yaml")
+        serde_norway::from_str(yaml).expect("yaml")
     }
 
     const GOOD: &str = r#"

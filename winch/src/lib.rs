@@ -5,7 +5,7 @@
 //! the test paths ([`collab`]), where the winch controllers of [`closed_loop`] pay out the
 //! surface cable.
 //!
-//! Entry points: [`collect::collect`], [`distill::distill`], [`collab::evaluate`].
+//! Entry points: [`collect::collect`], [`distill::distill`], [`collab::run`].
 
 pub mod bench;
 pub mod closed_loop;
