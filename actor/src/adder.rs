@@ -1,7 +1,7 @@
-//! The adder: the stepping thread's transitions batched into `Transitions` of `insert_rows`
-//! rows, handed to the insert task through a bounded queue (a full queue stops the stepping
-//! instead of dropping data), and streamed to the actor's replay shard with every batch kept
-//! until acknowledged.
+//! The adder: the stepping thread's transitions turned into n-step rows ([`NStepAdder`], as
+//! Acme's `NStepTransitionAdder`), batched into `Transitions` of `insert_rows` rows, handed to
+//! the insert task through a bounded queue (a full queue stops the stepping instead of dropping
+//! data), and streamed to the actor's replay shard with every batch kept until acknowledged.
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -12,6 +12,103 @@ use buoy_replay_client::ReplayClient;
 use tokio::sync::mpsc;
 
 use crate::{ActorError, Shared};
+
+/// The returns an adder writes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Returns {
+    /// Rewards per row (1: one-step transitions, the paper's).
+    pub n: u32,
+    /// The discount γ of the sum Σ_{j<n} γ^j r_{t+j} (the learner's `sac.gamma`).
+    pub gamma: f64,
+}
+
+impl Default for Returns {
+    fn default() -> Self {
+        Self { n: 1, gamma: 0.99 }
+    }
+}
+
+/// One step waiting for the rest of its n-step window.
+#[derive(Clone, Debug)]
+struct Pending {
+    obs: Vec<f32>,
+    action: u32,
+    reward: f64,
+}
+
+/// Turns each environment's steps into n-step rows: the row of step t is (s_t, a_t,
+/// Σ_{j<n} γ^j r_{t+j}, s_{t+n}), written once step t + n − 1 is seen. When an episode ends
+/// first (at t + k − 1, k < n) the remaining rows are written with the k rewards they have and
+/// the episode's final observation, and bootstrap with γ^k (the row's step count tells the
+/// learner k); a terminated ending is carried on every such row. With n = 1 the rows are the
+/// transitions themselves, with no step counts. Cost per step: O(n + obs_dim).
+#[derive(Clone, Debug)]
+pub struct NStepAdder {
+    returns: Returns,
+    /// Per environment, oldest first.
+    pending: Vec<std::collections::VecDeque<Pending>>,
+}
+
+impl NStepAdder {
+    /// An adder for `envs` environments.
+    pub fn new(returns: Returns, envs: usize) -> Self {
+        Self {
+            returns,
+            pending: vec![std::collections::VecDeque::new(); envs],
+        }
+    }
+
+    /// Environment `env` moved from `obs` by `action`, received `reward` and arrived at
+    /// `next_obs` (the final observation when the episode `terminated` or was `truncated`);
+    /// every row this completes is appended to `out`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn add(
+        &mut self,
+        env: usize,
+        obs: &[f32],
+        action: u32,
+        reward: f64,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+        out: &mut Transitions,
+    ) {
+        if self.returns.n == 1 {
+            out.push(obs, action, reward as f32, next_obs, terminated, truncated);
+            return;
+        }
+        let gamma = self.returns.gamma;
+        let q = &mut self.pending[env];
+        q.push_back(Pending {
+            obs: obs.to_vec(),
+            action,
+            reward,
+        });
+        let emit = |q: &std::collections::VecDeque<Pending>, out: &mut Transitions| {
+            // The oldest pending step's return over everything after it, newest last.
+            let ret = q.iter().rev().fold(0.0, |acc, p| p.reward + gamma * acc);
+            let first = &q[0];
+            out.push_steps(
+                &first.obs,
+                first.action,
+                ret as f32,
+                next_obs,
+                terminated,
+                truncated,
+                q.len() as u32,
+            );
+        };
+        if terminated || truncated {
+            while !q.is_empty() {
+                emit(q, out);
+                q.pop_front();
+            }
+        } else if q.len() == self.returns.n as usize {
+            emit(q, out);
+            q.pop_front();
+        }
+    }
+}
 
 /// Queues `batch` for the insert task, waiting while the queue is full (the replay's rate
 /// limiter holding actors to the learner's pace) unless the actor is stopping. False when the
@@ -104,4 +201,93 @@ pub(crate) async fn insert_loop(
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Steps of one environment: observation x = t, reward r_t = t + 1 (so r = 1, 2, 3, …).
+    fn feed(
+        adder: &mut NStepAdder,
+        env: usize,
+        steps: u32,
+        end: Option<bool>,
+        out: &mut Transitions,
+    ) {
+        for t in 0..steps {
+            let last = t + 1 == steps;
+            let (terminated, truncated) = match end {
+                Some(term) if last => (term, !term),
+                _ => (false, false),
+            };
+            adder.add(
+                env,
+                &[t as f32],
+                t % 5,
+                f64::from(t + 1),
+                &[(t + 1) as f32],
+                terminated,
+                truncated,
+                out,
+            );
+        }
+    }
+
+    #[test]
+    fn three_step_rows_sum_discounted_rewards_and_shorten_at_an_episode_end() {
+        // γ = 0.5, n = 3, an episode of 5 steps truncated at its end:
+        // row 0: r 1 + 0.5·2 + 0.25·3 = 2.75, next x 3, 3 steps;
+        // row 1: 2 + 1.5 + 1 = 4.5, next 4; row 2: 3 + 2 + 1.25 = 6.25, next 5 (the final
+        // observation); then the episode ends inside the window: row 3: 4 + 0.5·5 = 6.5 over
+        // 2 steps, row 4: 5 over 1 step, both to the final observation.
+        let mut adder = NStepAdder::new(Returns { n: 3, gamma: 0.5 }, 1);
+        let mut out = Transitions::with_obs_dim(1);
+        feed(&mut adder, 0, 2, None, &mut out);
+        assert_eq!(out.rows(), 0, "no window is complete yet");
+        let mut out = Transitions::with_obs_dim(1);
+        let mut adder = NStepAdder::new(Returns { n: 3, gamma: 0.5 }, 1);
+        feed(&mut adder, 0, 5, Some(false), &mut out);
+        assert_eq!(out.obs, [0.0, 1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(out.action, [0, 1, 2, 3, 4]);
+        assert_eq!(out.reward, [2.75, 4.5, 6.25, 6.5, 5.0]);
+        assert_eq!(out.next_obs, [3.0, 4.0, 5.0, 5.0, 5.0]);
+        assert_eq!(out.steps, [3, 3, 3, 2, 1]);
+        assert_eq!(out.terminated, [false; 5]);
+        assert_eq!(out.truncated, [false, false, true, true, true]);
+    }
+
+    #[test]
+    fn a_terminal_step_ends_every_pending_row_without_bootstrap() {
+        let mut adder = NStepAdder::new(Returns { n: 4, gamma: 0.5 }, 1);
+        let mut out = Transitions::with_obs_dim(1);
+        feed(&mut adder, 0, 2, Some(true), &mut out);
+        // row 0: 1 + 0.5·2 over 2 steps; row 1: 2 over 1; both terminal.
+        assert_eq!(out.reward, [2.0, 2.0]);
+        assert_eq!(out.steps, [2, 1]);
+        assert_eq!(out.terminated, [true, true]);
+    }
+
+    #[test]
+    fn environments_keep_their_own_windows() {
+        let mut adder = NStepAdder::new(Returns { n: 2, gamma: 1.0 }, 2);
+        let mut out = Transitions::with_obs_dim(1);
+        adder.add(0, &[0.0], 0, 1.0, &[1.0], false, false, &mut out);
+        adder.add(1, &[10.0], 1, 100.0, &[11.0], false, false, &mut out);
+        adder.add(0, &[1.0], 0, 2.0, &[2.0], false, false, &mut out);
+        adder.add(1, &[11.0], 1, 200.0, &[12.0], false, false, &mut out);
+        assert_eq!(out.obs, [0.0, 10.0]);
+        assert_eq!(out.reward, [3.0, 300.0]);
+        assert_eq!(out.next_obs, [2.0, 12.0]);
+    }
+
+    #[test]
+    fn one_step_rows_are_the_transitions_themselves() {
+        let mut adder = NStepAdder::new(Returns::default(), 1);
+        let mut out = Transitions::with_obs_dim(1);
+        feed(&mut adder, 0, 3, Some(false), &mut out);
+        assert_eq!(out.reward, [1.0, 2.0, 3.0]);
+        assert_eq!(out.next_obs, [1.0, 2.0, 3.0]);
+        assert!(out.steps.is_empty(), "no step counts on the wire");
+    }
 }

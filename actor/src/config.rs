@@ -37,6 +37,10 @@ pub struct ActorConfig {
     pub greedy: bool,
     /// Stop after this many environment steps (all copies together).
     pub max_env_steps: Option<u64>,
+    /// The returns the adder writes: n-step, with the learner's discount. Not a key of
+    /// `[actor]`: it comes from `[sac]` (`n_step`, `gamma`), so actor and learner agree.
+    #[serde(skip)]
+    pub returns: crate::adder::Returns,
 }
 
 impl Default for ActorConfig {
@@ -56,6 +60,7 @@ impl Default for ActorConfig {
             report_every_ms: 1000,
             greedy: false,
             max_env_steps: None,
+            returns: crate::adder::Returns::default(),
         }
     }
 }
@@ -126,6 +131,13 @@ impl ActorConfig {
         }
         if self.replay.is_empty() {
             return bad("actor.replay needs at least one endpoint");
+        }
+        if !(1..=buoy_proto::MAX_RETURN_STEPS).contains(&self.returns.n) {
+            return Err(ActorError::Config(format!(
+                "sac.n_step must be in 1..={}, got {}",
+                buoy_proto::MAX_RETURN_STEPS,
+                self.returns.n
+            )));
         }
         Ok(())
     }

@@ -34,6 +34,7 @@ use buoy_replay_client::{ClientOptions, ReplayClient};
 use buoy_sim::EnvConfig;
 use tokio::sync::{mpsc, watch};
 
+pub use adder::{NStepAdder, Returns};
 pub use config::{ActorConfig, ActorError, ActorSummary};
 
 /// Shared between the actor's thread and tasks.

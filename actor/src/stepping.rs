@@ -13,7 +13,7 @@ use buoy_sim::{Acting, Agent, EnvConfig, Episode, EpisodeRunner, NUM_ACTIONS, Tr
 use rand_core::SeedableRng;
 use tokio::sync::{mpsc, watch};
 
-use crate::adder::hand_over;
+use crate::adder::{NStepAdder, hand_over};
 use crate::follower::Follower;
 use crate::{ActorConfig, ActorError, MAX_UNREPORTED_EPISODES, Shared};
 
@@ -22,6 +22,7 @@ struct ActorAgent {
     follower: Follower,
     greedy: bool,
     rng: rand_pcg::Pcg64,
+    adder: NStepAdder,
     batch: Transitions,
     /// The policy version the current step acts with (recorded in the episode statistics).
     version: u64,
@@ -55,14 +56,16 @@ impl Agent for ActorAgent {
         Ok(())
     }
 
-    fn observe(&mut self, _env: usize, t: &Transition<'_>) -> Result<(), ActorError> {
-        self.batch.push(
+    fn observe(&mut self, env: usize, t: &Transition<'_>) -> Result<(), ActorError> {
+        self.adder.add(
+            env,
             t.obs,
             t.action,
-            t.step.reward.total as f32,
+            t.step.reward.total,
             t.next_obs,
             t.step.terminated,
             t.step.truncated,
+            &mut self.batch,
         );
         Ok(())
     }
@@ -122,6 +125,7 @@ pub(crate) fn step_loop(
         rng: rand_pcg::Pcg64::seed_from_u64(
             cfg.seed ^ cfg.actor_id.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xAC70,
         ),
+        adder: NStepAdder::new(cfg.returns, cfg.envs),
         batch: new_batch(),
         version: 0,
         env_cfg: env_cfg.clone(),

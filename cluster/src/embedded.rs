@@ -222,7 +222,7 @@ pub async fn train(
     let actor_stop = Stop::new();
     let mut actors = Vec::new();
     for k in 0..cfg.train.actors {
-        let mut a = cfg.actor.clone();
+        let mut a = cfg.actor_settings();
         a.actor_id = k as u64;
         a.envs = cfg.train.envs_per_actor;
         a.seed = cfg.train.seed;

@@ -239,7 +239,7 @@ pub fn actor(
         tls_ca,
         ..ChannelOptions::default()
     };
-    let (a, env) = (cfg.actor.clone(), Arc::new(cfg.env.clone()));
+    let (a, env) = (cfg.actor_settings(), Arc::new(cfg.env.clone()));
     runtime("buoy-actor", 2)?.block_on(async move {
         let stop = os_signal();
         ready(json!({ "actor_id": a.actor_id, "replay": a.replay, "learner": a.learner }));

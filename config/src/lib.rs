@@ -190,6 +190,18 @@ fn merge(base: &mut toml::Value, top: toml::Value) {
 }
 
 impl Config {
+    /// `[actor]` with the returns its adder writes taken from `[sac]` (`n_step`, `gamma`),
+    /// so that every actor writes what the learner bootstraps.
+    pub fn actor_settings(&self) -> ActorConfig {
+        ActorConfig {
+            returns: buoy_actor::Returns {
+                n: self.sac.n_step,
+                gamma: self.sac.gamma,
+            },
+            ..self.actor.clone()
+        }
+    }
+
     /// Loads `path` (or the defaults without one) and validates it.
     pub fn load(path: Option<&Path>) -> Result<Self, ConfigError> {
         Self::load_over(Self::default(), path)

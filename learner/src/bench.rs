@@ -6,7 +6,7 @@
 use std::time::Instant;
 
 use buoy_base::stats::median;
-use candle_core::{DType, Tensor};
+use candle_core::Tensor;
 use serde::Serialize;
 
 use crate::{SacAgent, SacBatch, SacConfig};
@@ -61,7 +61,7 @@ pub fn run(
         obs,
         actions: Tensor::from_vec((0..b as u32).map(|i| i % 5).collect::<Vec<_>>(), b, &dev)?,
         rewards: Tensor::randn(0f32, 1.0, b, &dev)?,
-        terminated: Tensor::zeros(b, DType::F32, &dev)?,
+        discount: Tensor::full(0.99f32, b, &dev)?,
         weights: None,
     };
     for _ in 0..20 {

@@ -32,15 +32,27 @@ pub fn soft_value(
     (next_probs * inner)?.sum(D::Minus1)
 }
 
-/// y = r + γ · (1 − terminated) · V(s′), `[B]`; `terminated` is 0/1 as f32.
-pub fn critic_target(
-    rewards: &Tensor,
-    terminated: &Tensor,
-    next_value: &Tensor,
-    gamma: f64,
-) -> Result<Tensor> {
-    let not_done = terminated.affine(-1.0, 1.0)?;
-    rewards + ((not_done * next_value)? * gamma)?
+/// y = r + d · V(s′), `[B]`: `d` is each row's bootstrap discount, γ^k for a k-step row and 0
+/// where it terminated ([`bootstrap_discounts`]).
+pub fn critic_target(rewards: &Tensor, discount: &Tensor, next_value: &Tensor) -> Result<Tensor> {
+    rewards + (discount * next_value)?
+}
+
+/// Each row's bootstrap discount γ^k · (1 − terminated), k its step count (`steps` empty: 1).
+/// A truncated row bootstraps: truncation is not termination.
+pub fn bootstrap_discounts(gamma: f64, terminated: &[bool], steps: &[u32]) -> Vec<f32> {
+    terminated
+        .iter()
+        .enumerate()
+        .map(|(i, &done)| {
+            if done {
+                0.0
+            } else {
+                let k = steps.get(i).copied().unwrap_or(1);
+                gamma.powi(k as i32) as f32
+            }
+        })
+        .collect()
 }
 
 /// Q(s, a) of the taken actions, `[B]`, from `q: [B, A]` and `actions: [B]` (u32).
@@ -132,11 +144,29 @@ mod tests {
 
     #[test]
     fn critic_target_bootstraps_unless_terminated() {
-        // y = r + 0.9·(1 − d)·V: [1 + 0.9·2, −1 + 0]
-        let y = critic_target(&v(&[1.0, -1.0]), &v(&[0.0, 1.0]), &v(&[2.0, 5.0]), 0.9).expect("y");
+        // One-step rows, γ = 0.9: d = [0.9, 0] (the second terminated); y = r + d·V:
+        // [1 + 0.9·2, −1 + 0]
+        let d = bootstrap_discounts(0.9, &[false, true], &[]);
+        assert_eq!(d, [0.9f32, 0.0]);
+        let y = critic_target(&v(&[1.0, -1.0]), &v(&d), &v(&[2.0, 5.0])).expect("y");
         let y = y.to_vec1::<f32>().expect("vec");
         close(y[0], 2.8);
         close(y[1], -1.0);
+    }
+
+    #[test]
+    fn n_step_rows_bootstrap_with_gamma_to_their_step_count() {
+        // γ = 0.9; rows of 3, 1 and 2 steps (the last cut by the episode's end), one terminal:
+        // d = [0.729, 0.9, 0.81, 0]; V = 10 → y = r + d·10.
+        let d = bootstrap_discounts(0.9, &[false, false, false, true], &[3, 1, 2, 2]);
+        for (got, want) in d.iter().zip([0.729, 0.9, 0.81, 0.0]) {
+            close(*got, want);
+        }
+        let y = critic_target(&v(&[1.0, 2.0, 3.0, 4.0]), &v(&d), &v(&[10.0; 4])).expect("y");
+        let y = y.to_vec1::<f32>().expect("vec");
+        for (got, want) in y.iter().zip([8.29, 11.0, 11.1, 4.0]) {
+            close(*got, want);
+        }
     }
 
     #[test]

@@ -792,15 +792,7 @@ impl Trainer {
                 learner: self.obs_dim,
             });
         }
-        let batch = SacBatch::from_host(
-            b.obs_dim,
-            &b.obs,
-            &b.action,
-            &b.reward,
-            &b.next_obs,
-            &b.terminated,
-            dev,
-        )?;
+        let batch = SacBatch::from_transitions(b, self.agent.config().gamma, dev)?;
         let stats = if sampled.prioritized {
             self.prioritized = true;
             let beta = beta_at(self.cfg.priority_beta, self.progress());

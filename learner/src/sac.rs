@@ -19,6 +19,9 @@ use crate::losses;
 pub struct SacConfig {
     /// Discount γ (paper: 0.99).
     pub gamma: f64,
+    /// Rewards per transition: n-step returns Σ_{j<n} γ^j r_{t+j} bootstrapped with γ^n
+    /// (fewer steps where an episode ends first), written by the actors' adders (paper: 1).
+    pub n_step: u32,
     /// Adam learning rate of actor, critics and temperature (paper: 1e-4).
     pub lr: f64,
     /// Adam ε.
@@ -58,6 +61,16 @@ impl SacConfig {
             return bad(
                 "sac.gamma",
                 format!("must be in (0, 1), got {}", self.gamma),
+            );
+        }
+        if !(1..=buoy_proto::MAX_RETURN_STEPS).contains(&self.n_step) {
+            return bad(
+                "sac.n_step",
+                format!(
+                    "must be in 1..={}, got {}",
+                    buoy_proto::MAX_RETURN_STEPS,
+                    self.n_step
+                ),
             );
         }
         if !(self.lr > 0.0 && self.lr.is_finite()) {
@@ -112,6 +125,7 @@ impl Default for SacConfig {
     fn default() -> Self {
         Self {
             gamma: 0.99,
+            n_step: 1,
             lr: 1e-4,
             adam_eps: 1e-8,
             batch_size: 64,
@@ -129,7 +143,7 @@ impl Default for SacConfig {
 }
 
 /// A batch for one update. `obs`/`next_obs`: `[B, obs_dim]` f32; `actions`: `[B]` u32;
-/// `rewards`, `terminated` (0/1): `[B]` f32.
+/// `rewards`, `discount`: `[B]` f32.
 #[derive(Clone, Debug)]
 pub struct SacBatch {
     /// Observations.
@@ -138,34 +152,31 @@ pub struct SacBatch {
     pub actions: Tensor,
     /// Rewards.
     pub rewards: Tensor,
-    /// Next observations (final observations on truncation).
+    /// Next observations (final observations on truncation; k steps on for a k-step row).
     pub next_obs: Tensor,
-    /// 1 where the episode terminated (never for this task; truncation bootstraps).
-    pub terminated: Tensor,
+    /// The factor on V(s′) in the critic target: γ^k for a k-step row, 0 where the episode
+    /// terminated (never for this task; truncation bootstraps).
+    pub discount: Tensor,
     /// Prioritized replay's importance weights, `[B]` (none: all 1).
     pub weights: Option<Tensor>,
 }
 
 impl SacBatch {
-    /// A batch from host columns: `obs`/`next_obs` row-major `[rows, obs_dim]`; terminated
-    /// rows become 1.0.
-    pub fn from_host(
-        obs_dim: usize,
-        obs: &[f32],
-        actions: &[u32],
-        rewards: &[f32],
-        next_obs: &[f32],
-        terminated: &[bool],
+    /// A batch of sampled transitions: each row bootstraps with γ^k, k its step count
+    /// ([`losses::bootstrap_discounts`]).
+    pub fn from_transitions(
+        t: &buoy_proto::Transitions,
+        gamma: f64,
         device: &Device,
     ) -> candle_core::Result<Self> {
-        let rows = actions.len();
-        let term: Vec<f32> = terminated.iter().map(|&t| f32::from(u8::from(t))).collect();
+        let rows = t.rows();
+        let discount = losses::bootstrap_discounts(gamma, &t.terminated, &t.steps);
         Ok(Self {
-            obs: Tensor::from_slice(obs, (rows, obs_dim), device)?,
-            actions: Tensor::from_slice(actions, rows, device)?,
-            rewards: Tensor::from_slice(rewards, rows, device)?,
-            next_obs: Tensor::from_slice(next_obs, (rows, obs_dim), device)?,
-            terminated: Tensor::from_vec(term, rows, device)?,
+            obs: Tensor::from_slice(&t.obs, (rows, t.obs_dim), device)?,
+            actions: Tensor::from_slice(&t.action, rows, device)?,
+            rewards: Tensor::from_slice(&t.reward, rows, device)?,
+            next_obs: Tensor::from_slice(&t.next_obs, (rows, t.obs_dim), device)?,
+            discount: Tensor::from_vec(discount, rows, device)?,
             weights: None,
         })
     }
@@ -393,7 +404,7 @@ impl SacAgent {
                     losses::policy_distribution(&policy.logits(&b.next_obs).map_err(m)?)?;
                 let (tq1, tq2) = targets.forward(&b.next_obs).map_err(m)?;
                 let next_v = losses::soft_value(&next_p, &next_lp, &tq1, &tq2, alpha)?;
-                Ok(losses::critic_target(&b.rewards, &b.terminated, &next_v, cfg.gamma)?.detach())
+                Ok(losses::critic_target(&b.rewards, &b.discount, &next_v)?.detach())
             },
         );
         let ((q1, q2), y) = (q?, y?);

@@ -24,7 +24,7 @@ fn bandit_batch() -> SacBatch {
         obs,
         actions: Tensor::from_vec(actions, n, &dev).expect("actions"),
         rewards: Tensor::from_vec(rewards, n, &dev).expect("rewards"),
-        terminated: Tensor::ones(n, candle_core::DType::F32, &dev).expect("ones"),
+        discount: Tensor::zeros(n, candle_core::DType::F32, &dev).expect("zeros"),
         weights: None,
     }
 }

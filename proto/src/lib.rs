@@ -10,7 +10,7 @@
 pub mod auth;
 mod transitions;
 
-pub use transitions::{BatchLimits, ProtoError, Transitions};
+pub use transitions::{BatchLimits, MAX_RETURN_STEPS, ProtoError, Transitions};
 
 /// Generated protocol code (package `buoy.v1`).
 #[allow(missing_docs, unused_qualifications, clippy::all)]

@@ -58,10 +58,21 @@ pub enum ProtoError {
     /// A batch with `obs_dim` 0.
     #[error("obs_dim must be at least 1")]
     ZeroObsDim,
+    /// A row's step count outside 1..=MAX_RETURN_STEPS.
+    #[error("steps {steps} at row {row} is outside 1..={max}", max = MAX_RETURN_STEPS)]
+    StepsOutOfRange {
+        /// The count.
+        steps: u32,
+        /// Its row.
+        row: usize,
+    },
     /// A required message field is absent.
     #[error("missing field `{0}`")]
     Missing(&'static str),
 }
+
+/// The most rewards one row may sum (an n-step return's n).
+pub const MAX_RETURN_STEPS: u32 = 64;
 
 impl From<ProtoError> for tonic::Status {
     fn from(e: ProtoError) -> Self {
@@ -102,6 +113,9 @@ pub struct Transitions {
     pub policy_version: u64,
     /// Producing actor.
     pub actor_id: u64,
+    /// Rewards summed into each row's reward (its next observation is that many steps on);
+    /// empty: every row is one step.
+    pub steps: Vec<u32>,
 }
 
 fn f32_from_le(bytes: &[u8]) -> Vec<f32> {
@@ -133,6 +147,31 @@ impl Transitions {
         self.action.len()
     }
 
+    /// Row `row`'s step count (1 without a `steps` column).
+    pub fn steps_of(&self, row: usize) -> u32 {
+        self.steps.get(row).copied().unwrap_or(1)
+    }
+
+    /// Appends one n-step row: `reward` sums `steps` rewards and `next_obs` is that many
+    /// steps on. The first such row gives earlier rows a step count of 1.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_steps(
+        &mut self,
+        obs: &[f32],
+        action: u32,
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+        steps: u32,
+    ) {
+        self.push(obs, action, reward, next_obs, terminated, truncated);
+        self.steps.resize(self.rows(), 1);
+        if let Some(last) = self.steps.last_mut() {
+            *last = steps;
+        }
+    }
+
     /// Appends one row. `obs` and `next_obs` must have `obs_dim` values (checked by
     /// [`Transitions::validate`], not here).
     pub fn push(
@@ -150,6 +189,9 @@ impl Transitions {
         self.reward.push(reward);
         self.terminated.push(terminated);
         self.truncated.push(truncated);
+        if !self.steps.is_empty() {
+            self.steps.push(1);
+        }
     }
 
     /// Checks the whole batch against `limits`: shape, finiteness, action range, size.
@@ -178,6 +220,13 @@ impl Transitions {
             ("terminated", self.terminated.len()),
             ("truncated", self.truncated.len()),
         ];
+        if !self.steps.is_empty() && self.steps.len() != rows {
+            return Err(ProtoError::Ragged {
+                column: "steps",
+                expected: rows,
+                got: self.steps.len(),
+            });
+        }
         for (column, got) in columns {
             if got != rows {
                 return Err(ProtoError::Ragged {
@@ -205,6 +254,16 @@ impl Transitions {
         if let Some(row) = self.reward.iter().position(|v| !v.is_finite()) {
             return Err(ProtoError::NonFinite {
                 column: "reward",
+                row,
+            });
+        }
+        if let Some(row) = self
+            .steps
+            .iter()
+            .position(|&k| k == 0 || k > MAX_RETURN_STEPS)
+        {
+            return Err(ProtoError::StepsOutOfRange {
+                steps: self.steps[row],
                 row,
             });
         }
@@ -245,6 +304,7 @@ impl TryFrom<wire::TransitionBatch> for Transitions {
             truncated: b.truncated,
             policy_version: b.policy_version,
             actor_id: b.actor_id,
+            steps: b.steps,
         })
     }
 }
@@ -261,6 +321,7 @@ impl From<&Transitions> for wire::TransitionBatch {
             truncated: t.truncated.clone(),
             policy_version: t.policy_version,
             actor_id: t.actor_id,
+            steps: t.steps.clone(),
         }
     }
 }
@@ -305,6 +366,19 @@ mod tests {
         );
         let back = Transitions::try_from(w).expect("decodes");
         assert_eq!(back, t);
+        assert!(back.validate(&LIMITS).is_ok());
+    }
+
+    #[test]
+    fn n_step_rows_carry_their_step_counts_and_one_step_rows_none() {
+        let mut t = batch(1);
+        assert!(t.steps.is_empty(), "one-step batches have no steps column");
+        t.push_steps(&[0.0; 3], 1, 2.0, &[1.0; 3], false, true, 2);
+        t.push(&[0.0; 3], 2, 1.0, &[1.0; 3], false, false);
+        assert_eq!(t.steps, [1, 2, 1]);
+        assert_eq!((t.steps_of(0), t.steps_of(1)), (1, 2));
+        let back = Transitions::try_from(wire::TransitionBatch::from(&t)).expect("decodes");
+        assert_eq!(back.steps, [1, 2, 1]);
         assert!(back.validate(&LIMITS).is_ok());
     }
 
@@ -376,6 +450,28 @@ mod tests {
             }
         );
         assert_eq!(check(batch(0)), ProtoError::Empty);
+        let mut t = batch(2);
+        t.steps = vec![3];
+        assert_eq!(
+            check(t),
+            ProtoError::Ragged {
+                column: "steps",
+                expected: 2,
+                got: 1
+            }
+        );
+        let mut t = batch(2);
+        t.steps = vec![3, 0];
+        assert_eq!(check(t), ProtoError::StepsOutOfRange { steps: 0, row: 1 });
+        let mut t = batch(2);
+        t.steps = vec![MAX_RETURN_STEPS + 1, 1];
+        assert_eq!(
+            check(t),
+            ProtoError::StepsOutOfRange {
+                steps: MAX_RETURN_STEPS + 1,
+                row: 0
+            }
+        );
         let mut w = wire::TransitionBatch::from(&batch(1));
         w.obs.truncate(5);
         assert!(matches!(

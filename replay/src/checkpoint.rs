@@ -10,7 +10,7 @@
 //! | 8 × 7 | capacity, size, next_key, inserted, sampled, removed, rejected |
 //! | 8 | largest priority seen (f64) |
 //! | 1 | 1 when per-item priorities follow |
-//! | per item, oldest first | obs, next_obs (f32 × obs_dim each), action u32, reward f32, flags u8, policy version u64, [sum-tree leaf f64] |
+//! | per item, oldest first | obs, next_obs (f32 × obs_dim each), action u32, reward f32, flags u8 (terminated, truncated, n-step count − 1), policy version u64, [sum-tree leaf f64] |
 //! | 4 | CRC-32 of everything above |
 //!
 //! Writing goes to `<file>.tmp`, is synced, then renamed over the target, so a crash leaves

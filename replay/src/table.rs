@@ -3,7 +3,8 @@
 //! Storage is columnar and fixed-size: slot `key % capacity` holds the item with that key, so
 //! the live keys are always the contiguous range `next_key − size .. next_key` and a key lookup
 //! is O(1). Bytes per item: 8·obs_dim (obs and next_obs, f32) + 4 (action) + 4 (reward) + 1
-//! (flags) + 8 (policy version), plus 16 for the prioritized sampler's sum tree.
+//! (flags: terminated, truncated, n-step count) + 8 (policy version), plus 16 for the
+//! prioritized sampler's sum tree.
 
 use buoy_proto::{BatchLimits, Transitions};
 use rand_core::SeedableRng;
@@ -179,6 +180,13 @@ pub struct TableInfo {
     pub rate_limiter: RateLimiterState,
 }
 
+/// One item's flags byte (see [`ReplayTable`]'s `flags`); `steps` is 1..=MAX_RETURN_STEPS
+/// (validated before).
+fn flags(terminated: bool, truncated: bool, steps: u32) -> u8 {
+    let n = (steps.clamp(1, buoy_proto::MAX_RETURN_STEPS) - 1) as u8;
+    u8::from(terminated) | (u8::from(truncated) << 1) | (n << 2)
+}
+
 /// The table.
 #[derive(Clone, Debug)]
 pub struct ReplayTable {
@@ -187,7 +195,9 @@ pub struct ReplayTable {
     pub(crate) next_obs: Vec<f32>,
     pub(crate) action: Vec<u32>,
     pub(crate) reward: Vec<f32>,
-    /// Bit 0: terminated, bit 1: truncated.
+    /// Bit 0: terminated, bit 1: truncated, bits 2–7: the row's step count − 1 (an n-step
+    /// return's n, at most `MAX_RETURN_STEPS` = 64; 0 for one-step rows, so checkpoints of
+    /// one-step tables are unchanged).
     pub(crate) flags: Vec<u8>,
     pub(crate) policy_version: Vec<u64>,
     pub(crate) size: u64,
@@ -313,7 +323,7 @@ impl ReplayTable {
                 .copy_from_slice(&t.next_obs[row * d..(row + 1) * d]);
             self.action[slot] = t.action[row];
             self.reward[slot] = t.reward[row];
-            self.flags[slot] = u8::from(t.terminated[row]) | (u8::from(t.truncated[row]) << 1);
+            self.flags[slot] = flags(t.terminated[row], t.truncated[row], t.steps_of(row));
             self.policy_version[slot] = t.policy_version;
             if let Some(tree) = &mut self.priorities {
                 tree.set(slot, leaf);
@@ -377,8 +387,15 @@ impl ReplayTable {
                 .extend_from_slice(&self.next_obs[slot * d..(slot + 1) * d]);
             out.action.push(self.action[slot]);
             out.reward.push(self.reward[slot]);
-            out.terminated.push(self.flags[slot] & 1 != 0);
-            out.truncated.push(self.flags[slot] & 2 != 0);
+            let f = self.flags[slot];
+            out.terminated.push(f & 1 != 0);
+            out.truncated.push(f & 2 != 0);
+            let steps = u32::from(f >> 2) + 1;
+            if steps != 1 || !out.steps.is_empty() {
+                // The first multi-step row gives the rows before it their count of 1.
+                out.steps.resize(out.action.len() - 1, 1);
+                out.steps.push(steps);
+            }
             out.policy_version = out.policy_version.max(self.policy_version[slot]);
             keys.push(key);
             probability.push(p);

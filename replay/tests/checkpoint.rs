@@ -162,3 +162,20 @@ fn truncated_flipped_and_mismatched_files_are_refused() {
         Err(ReplayError::Io { .. })
     ));
 }
+
+#[test]
+fn n_step_counts_survive_a_checkpoint() {
+    let mut t = ReplayTable::new(cfg(50, SamplerConfig::Uniform)).expect("valid");
+    let mut b = batch(0, 20);
+    b.steps = (0..20).map(|i| 1 + i % 64).collect();
+    t.insert(&b).expect("valid");
+    let path = temp("steps.ckpt");
+    t.write_checkpoint(&path).expect("written");
+    let mut r = ReplayTable::restore(cfg(50, SamplerConfig::Uniform), &path).expect("restores");
+    let s = r.sample(200).expect("samples");
+    for (row, &key) in s.keys.iter().enumerate() {
+        assert_eq!(s.transitions.steps[row], 1 + key as u32 % 64, "key {key}");
+        assert_eq!(s.transitions.terminated[row], key % 7 == 0);
+        assert_eq!(s.transitions.truncated[row], key % 9 == 0);
+    }
+}

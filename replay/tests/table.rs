@@ -299,3 +299,24 @@ fn sampling_waits_on_the_limiter_until_min_size() {
     assert!(t.can_sample());
     assert!(matches!(t.sample(0), Err(ReplayError::CannotSample(_))));
 }
+
+#[test]
+fn n_step_counts_are_stored_and_sampled_with_their_rows() {
+    let mut t = table(64, SamplerConfig::Uniform);
+    let mut b = rows(0, 8, 1);
+    b.steps = (0..8).map(|i| 1 + i % 4).collect();
+    t.insert(&b).expect("valid");
+    let s = t.sample(64).expect("samples");
+    assert_rows_match_keys(&s);
+    assert_eq!(s.transitions.steps.len(), 64);
+    for (r, &key) in s.keys.iter().enumerate() {
+        assert_eq!(s.transitions.steps[r], 1 + key as u32 % 4, "key {key}");
+    }
+    // A table of one-step rows samples no step counts at all.
+    let mut t = table(64, SamplerConfig::Uniform);
+    t.insert(&rows(0, 8, 1)).expect("valid");
+    assert!(t.sample(16).expect("samples").transitions.steps.is_empty());
+    let mut bad = rows(0, 2, 1);
+    bad.steps = vec![2, 65];
+    assert!(t.insert(&bad).is_err(), "more than 64 steps is refused");
+}

@@ -1,8 +1,9 @@
 //! `EnvConfig`: every constant of the environment specification, TOML-loadable, validated.
 //!
 //! `EnvConfig::default()` is the specification (`docs/environment.md`) exactly; the
-//! switches that depart from it (`bonus_cap`, `reward_scale`, `obs_include_streak`, the heading
-//! rate, PettingZoo's integration order) are off by default.
+//! switches that depart from it (`bonus_cap`, `reward_scale`, `base_distance = "l2"`,
+//! `base_weight`, `obs_include_streak`, the policy input's history, the heading rate,
+//! PettingZoo's integration order) are off by default.
 
 use serde::{Deserialize, Serialize};
 
@@ -16,6 +17,16 @@ pub enum BonusCondition {
     Distance,
     /// Eq. (3) literally: buoy speed `‖v_b‖ <= hit_radius`.
     Speed,
+}
+
+/// Which distance r_base charges.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BaseDistance {
+    /// Eq. (2): the L1 distance |x_b − x_r| + |y_b − y_r| (the default).
+    L1,
+    /// The Euclidean distance D_br, the quantity the tracking error averages.
+    L2,
 }
 
 /// What the last observation value `ag_b` carries.
@@ -167,6 +178,10 @@ pub struct EnvConfig {
     pub mu: f64,
     /// What gates the bonus.
     pub bonus_condition: BonusCondition,
+    /// The distance r_base charges (L1 in the spec).
+    pub base_distance: BaseDistance,
+    /// Multiplies r_base (1 in the spec): how much closer matters beside the bonus.
+    pub base_weight: f64,
     /// When set, the bonus is μ·min(n, cap) instead of μ·n (off in the faithful spec).
     pub bonus_cap: Option<u32>,
     /// r_rope = −rope_coef · (L_AB + ‖R_BC‖).
@@ -196,6 +211,8 @@ pub struct EnvConfig {
     pub disturbance: crate::disturbance::DisturbanceConfig,
     /// Domain randomisation of the disturbances per episode (training only; off).
     pub randomize: crate::disturbance::RandomizeConfig,
+    /// The recent past in the policy input (none: the specification's input).
+    pub policy_input: crate::policy_input::PolicyInputConfig,
 }
 
 impl Default for EnvConfig {
@@ -227,6 +244,8 @@ impl Default for EnvConfig {
             hit_radius: 0.05,
             mu: 1.0,
             bonus_condition: BonusCondition::Distance,
+            base_distance: BaseDistance::L1,
+            base_weight: 1.0,
             bonus_cap: None,
             rope_coef: 0.01,
             switch_penalty: 0.0,
@@ -241,6 +260,7 @@ impl Default for EnvConfig {
             reel: crate::reel::ReelConfig::default(),
             disturbance: crate::disturbance::DisturbanceConfig::default(),
             randomize: crate::disturbance::RandomizeConfig::default(),
+            policy_input: crate::policy_input::PolicyInputConfig::default(),
         }
     }
 }
@@ -276,9 +296,17 @@ impl EnvConfig {
         toml::to_string_pretty(self).unwrap_or_default()
     }
 
-    /// Length of the policy observation handed to learning: 11, or 12 with the streak.
+    /// Length of the observation part of a policy input: 11, or 12 with the streak.
+    pub fn observation_dim(&self) -> usize {
+        crate::policy_input::observation_dim(self)
+    }
+
+    /// Length of the policy input handed to learning: the observation part, then
+    /// `[env.policy_input]`'s past (5 per previous action, `observation_dim` per previous
+    /// observation).
     pub fn policy_obs_dim(&self) -> usize {
-        OBS_DIM + usize::from(self.obs_include_streak)
+        let obs = self.observation_dim();
+        obs + self.policy_input.extra_dim(obs)
     }
 
     /// Cable substep h (s).
@@ -326,6 +354,7 @@ impl EnvConfig {
             ("c_drag", self.c_drag),
             ("mu", self.mu),
             ("switch_penalty", self.switch_penalty),
+            ("base_weight", self.base_weight),
             ("paths.path2_radius", self.paths.path2_radius),
         ];
         for (field, v) in non_negative {
@@ -470,6 +499,21 @@ impl EnvConfig {
         ] {
             if step == 0 {
                 return bad(field, "steps are numbered from 1".into());
+            }
+        }
+        let max = crate::policy_input::PolicyInputConfig::MAX;
+        for (field, n) in [
+            (
+                "policy_input.previous_actions",
+                self.policy_input.previous_actions,
+            ),
+            (
+                "policy_input.previous_observations",
+                self.policy_input.previous_observations,
+            ),
+        ] {
+            if n > max {
+                return bad(field, format!("must be at most {max}, got {n}"));
             }
         }
         Ok(())

@@ -141,9 +141,10 @@ pub fn winch_input(obs: &Observation, depth: f64) -> [f64; WINCH_INPUT_DIM] {
     std::array::from_fn(|i| if i < OBS_DIM { obs[i] } else { depth })
 }
 
-/// Writes the policy observation (f32, `cfg.policy_obs_dim()` values) for learning: s, then
-/// n / T when `obs_include_streak` is on.
-pub fn write_policy_obs(cfg: &EnvConfig, obs: &Observation, streak: u32, out: &mut [f32]) {
+/// Writes the observation part of a policy input (f32, `cfg.observation_dim()` values): s,
+/// then n / T when `obs_include_streak` is on. The rest of the input is
+/// [`PolicyInputs`](crate::PolicyInputs)'.
+pub fn write_observation(cfg: &EnvConfig, obs: &Observation, streak: u32, out: &mut [f32]) {
     for (o, &v) in out.iter_mut().zip(obs) {
         *o = v as f32;
     }

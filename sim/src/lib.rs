@@ -30,6 +30,7 @@ mod error;
 pub mod metrics;
 pub mod particle;
 pub mod paths;
+pub mod policy_input;
 pub mod reel;
 pub mod reward;
 pub mod rollout;
@@ -38,13 +39,14 @@ pub mod vec_env;
 
 pub use cable::CableLengths;
 pub use config::{
-    BonusCondition, EnvConfig, HeadingFeature, IntegrationOrder, NUM_ACTIONS, OBS_DIM,
-    WINCH_INPUT_DIM,
+    BaseDistance, BonusCondition, EnvConfig, HeadingFeature, IntegrationOrder, NUM_ACTIONS,
+    OBS_DIM, WINCH_INPUT_DIM,
 };
 pub use disturbance::{DisturbanceConfig, RandomizeConfig};
 pub use env::{Env, Mode, Observation, Step};
 pub use error::SimError;
 pub use metrics::{EpisodeMetrics, Smoothness};
+pub use policy_input::{PolicyInputConfig, PolicyInputs};
 pub use reel::{ReelCable, ReelConfig, ReelState};
 pub use reward::Reward;
 pub use runner::{Acting, Agent, Episode, EpisodeRunner, Transition};

@@ -1,12 +1,13 @@
 //! The reward of section 8, computed from the post-step state.
 
 use crate::cable::CableLengths;
-use crate::config::{BonusCondition, EnvConfig, OBS_DIM};
+use crate::config::{BaseDistance, BonusCondition, EnvConfig, OBS_DIM};
 
 /// The reward components of one step (Eq. 2–5).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Reward {
-    /// r_base = −(|x_b − x_r| + |y_b − y_r|), Eq. (2).
+    /// r_base = −(|x_b − x_r| + |y_b − y_r|), Eq. (2); with the switches
+    /// −base_weight·distance, the distance L1 or L2.
     pub base: f64,
     /// r^B = μ·n inside a streak of n in-tolerance steps (μ·min(n, cap) with a cap), Eq. (3).
     pub bonus: f64,
@@ -29,7 +30,12 @@ impl Reward {
         lengths: &CableLengths,
         streak: &mut u32,
     ) -> Self {
-        let base = -((obs[0] - obs[2]).abs() + (obs[1] - obs[3]).abs());
+        let distance = match cfg.base_distance {
+            BaseDistance::L1 => (obs[0] - obs[2]).abs() + (obs[1] - obs[3]).abs(),
+            BaseDistance::L2 => obs[4],
+        };
+        // ×1 is exact: the spec's rewards stay bit-identical.
+        let base = -cfg.base_weight * distance;
         let gate = match cfg.bonus_condition {
             BonusCondition::Distance => obs[4],
             BonusCondition::Speed => obs[9],

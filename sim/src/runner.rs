@@ -8,11 +8,12 @@
 //! An actor is an agent that sends its transitions to the replay (its adder); the evaluator is
 //! an agent with no adder.
 
+use crate::SimError;
 use crate::config::EnvConfig;
 use crate::env::{Observation, Step};
 use crate::metrics::{EpisodeMetrics, Smoothness};
+use crate::policy_input::PolicyInputs;
 use crate::vec_env::VecEnv;
-use crate::{SimError, env::write_policy_obs};
 
 /// What the agent sees before a step: every environment's policy input and raw state.
 #[derive(Clone, Copy, Debug)]
@@ -111,6 +112,7 @@ pub trait Agent {
 #[derive(Debug)]
 pub struct EpisodeRunner {
     envs: VecEnv,
+    inputs: PolicyInputs,
     obs: Vec<f32>,
     next: Vec<f32>,
     actions: Vec<u32>,
@@ -121,9 +123,11 @@ impl EpisodeRunner {
     /// A runner of `envs` (already reset).
     pub fn new(envs: VecEnv) -> Self {
         let n = envs.len();
-        let dim = envs.config().policy_obs_dim();
+        let inputs = PolicyInputs::new(envs.config(), n);
+        let dim = inputs.dim();
         Self {
             envs,
+            inputs,
             obs: vec![0.0; n * dim],
             next: vec![0.0; dim],
             actions: Vec::with_capacity(n),
@@ -141,14 +145,22 @@ impl EpisodeRunner {
         self.episodes.get(env)
     }
 
-    /// One step of every environment: the agent acts on the acting observations, the
-    /// environments step, the agent observes each transition and each episode that ended.
-    /// Returns the number of episodes that ended. Cost: one [`VecEnv::step`] plus one
-    /// policy-input row per environment.
+    /// One step of every environment: the agent acts on the acting observations (each with
+    /// its recent past when `[env.policy_input]` asks for one), the environments step, the
+    /// agent observes each transition and each episode that ended. Returns the number of
+    /// episodes that ended. Cost: one [`VecEnv::step`] plus two policy-input rows per
+    /// environment.
     pub fn step<A: Agent>(&mut self, agent: &mut A) -> Result<usize, A::Error> {
         let cfg = self.envs.config().clone();
-        let dim = cfg.policy_obs_dim();
-        self.envs.write_policy_obs(&mut self.obs)?;
+        let dim = self.inputs.dim();
+        for (i, (row, (obs, streak))) in self
+            .obs
+            .chunks_exact_mut(dim)
+            .zip(self.envs.acting())
+            .enumerate()
+        {
+            self.inputs.write(&cfg, i, obs, *streak, row);
+        }
         self.actions.clear();
         agent.act(
             &Acting {
@@ -169,7 +181,10 @@ impl EpisodeRunner {
         let mut ended = 0;
         for (i, vs) in steps.iter().enumerate() {
             let st = &vs.step;
-            write_policy_obs(&cfg, &st.obs, st.streak, &mut self.next);
+            let acted_on = &self.obs[i * dim..(i + 1) * dim];
+            self.inputs.advance(i, acted_on, self.actions[i]);
+            self.inputs
+                .write(&cfg, i, &st.obs, st.streak, &mut self.next);
             self.episodes[i].push(st);
             agent.observe(
                 i,
@@ -181,6 +196,7 @@ impl EpisodeRunner {
                 },
             )?;
             if st.truncated || st.terminated {
+                self.inputs.reset(i);
                 ended += 1;
                 let ep = std::mem::take(&mut self.episodes[i]);
                 agent.episode_end(i, &ep)?;
@@ -254,6 +270,90 @@ mod tests {
             let (_, ep) = rec.ended.iter().find(|e| e.0 == i).expect("ended");
             assert_eq!(ep.ret, ret);
             assert_eq!(ep.errors.len(), cfg.horizon as usize);
+        }
+    }
+
+    /// Records every acting input and every transition's inputs.
+    #[derive(Default)]
+    struct InputRecorder {
+        t: u32,
+        acting: Vec<Vec<f32>>,
+        seen: Vec<(usize, Vec<f32>, u32, Vec<f32>)>,
+    }
+
+    impl Agent for InputRecorder {
+        type Error = SimError;
+        fn act(&mut self, a: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), SimError> {
+            self.t += 1;
+            self.acting.push(a.obs.to_vec());
+            actions.extend((0..a.envs()).map(|i| (self.t * 7 + i as u32 * 3) % 5));
+            Ok(())
+        }
+        fn observe(&mut self, env: usize, t: &Transition<'_>) -> Result<(), SimError> {
+            self.seen
+                .push((env, t.obs.to_vec(), t.action, t.next_obs.to_vec()));
+            Ok(())
+        }
+    }
+
+    /// The input of `docs/environment.md` section 7 written out by hand: s_τ, the last `m`
+    /// actions newest first (zero before the first), the last `k` observations newest first
+    /// (s_0 before the start).
+    fn expected_input(s: &[Observation], a: &[u32], tau: usize, m: usize, k: usize) -> Vec<f32> {
+        let mut row: Vec<f32> = s[tau].iter().map(|&v| v as f32).collect();
+        for j in 1..=m {
+            let mut hot = [0f32; 5];
+            if tau >= j {
+                hot[a[tau - j] as usize] = 1.0;
+            }
+            row.extend(hot);
+        }
+        for j in 1..=k {
+            row.extend(s[tau.saturating_sub(j)].iter().map(|&v| v as f32));
+        }
+        row
+    }
+
+    #[test]
+    fn the_recent_past_steps_through_a_vec_env_exactly_as_written_out_from_single_envs() {
+        let (m, k) = (2, 3);
+        let cfg = std::sync::Arc::new(EnvConfig {
+            policy_input: crate::PolicyInputConfig {
+                previous_actions: m as u32,
+                previous_observations: k as u32,
+            },
+            ..EnvConfig::default()
+        });
+        let dim = cfg.policy_obs_dim();
+        assert_eq!(dim, 11 + 5 * m + 11 * k);
+        let specs = [(Mode::Env2, 3), (Mode::Path1, 0), (Mode::Env1, 8)];
+        let mut runner =
+            EpisodeRunner::new(VecEnv::with_seeds(cfg.clone(), &specs, 1).expect("envs"));
+        let mut rec = InputRecorder::default();
+        // One whole episode and a few steps of the next: the past starts again at the reset.
+        runner.run(&mut rec, cfg.horizon + 4).expect("run");
+        for (i, &(mode, seed)) in specs.iter().enumerate() {
+            let mine: Vec<_> = rec.seen.iter().filter(|s| s.0 == i).collect();
+            let actions: Vec<u32> = mine.iter().map(|s| s.2).collect();
+            let mut env = Env::new(cfg.clone(), mode, seed).expect("env");
+            let mut states = vec![env.observation()];
+            for &a in &actions[..cfg.horizon as usize] {
+                states.push(env.step(a).expect("step").obs);
+            }
+            for (tau, seen) in mine.iter().enumerate().take(cfg.horizon as usize) {
+                let want = expected_input(&states, &actions, tau, m, k);
+                assert_eq!(seen.1, want, "{mode:?} acting input at {tau}");
+                assert_eq!(rec.acting[tau][i * dim..(i + 1) * dim], want[..]);
+                let next = expected_input(&states, &actions, tau + 1, m, k);
+                assert_eq!(seen.3, next, "{mode:?} next input at {tau}");
+            }
+            // After the truncation the new episode's inputs carry no past.
+            let t0 = cfg.horizon as usize;
+            let fresh = &mine[t0].1;
+            assert!(fresh[11..11 + 5 * m].iter().all(|&v| v == 0.0), "{mode:?}");
+            for j in 0..k {
+                assert_eq!(fresh[11 + 5 * m + 11 * j..][..11], fresh[..11], "{mode:?}");
+            }
         }
     }
 

@@ -19,7 +19,7 @@ use crate::SimError;
 use crate::cable::CableLengths;
 use crate::cable::{CableBlock, CableEnds};
 use crate::config::{EnvConfig, NUM_ACTIONS, WINCH_INPUT_DIM};
-use crate::env::{EnvCore, Mode, Observation, Step, path_for, winch_input, write_policy_obs};
+use crate::env::{EnvCore, Mode, Observation, Step, path_for, winch_input, write_observation};
 
 /// Environments per cable block (two AVX2 registers of f64 per row).
 pub const LANES: usize = 8;
@@ -279,10 +279,11 @@ impl VecEnv {
         self.acting.get(index).map(|(o, _)| o)
     }
 
-    /// Writes every environment's next policy observation, row-major `[len, policy_obs_dim]`
-    /// f32, into `out` (which must hold exactly that many values).
-    pub fn write_policy_obs(&self, out: &mut [f32]) -> Result<(), SimError> {
-        let dim = self.cfg.policy_obs_dim();
+    /// Writes every environment's next observation as policy inputs see it, row-major
+    /// `[len, observation_dim]` f32, into `out` (which must hold exactly that many values).
+    /// (The recent past that `[env.policy_input]` adds is the episode runner's.)
+    pub fn write_observations(&self, out: &mut [f32]) -> Result<(), SimError> {
+        let dim = self.cfg.observation_dim();
         if out.len() != self.len() * dim {
             return Err(SimError::WrongBatch {
                 expected: self.len() * dim,
@@ -290,7 +291,7 @@ impl VecEnv {
             });
         }
         for (row, (obs, streak)) in out.chunks_mut(dim).zip(&self.acting) {
-            write_policy_obs(&self.cfg, obs, *streak, row);
+            write_observation(&self.cfg, obs, *streak, row);
         }
         Ok(())
     }

@@ -145,9 +145,9 @@ fn vec_env_auto_resets_with_the_final_observation_kept_for_learning() {
         "the next step is the new episode's first"
     );
     let mut buf = vec![0f32; 3 * 11];
-    venv.write_policy_obs(&mut buf).expect("right size");
+    venv.write_observations(&mut buf).expect("right size");
     assert_eq!(buf[0], next[0].step.obs[0] as f32);
-    assert!(venv.write_policy_obs(&mut [0f32; 5]).is_err());
+    assert!(venv.write_observations(&mut [0f32; 5]).is_err());
 }
 
 #[test]
@@ -178,7 +178,7 @@ fn streak_in_observation_switch_extends_the_policy_observation() {
     assert_eq!(cfg.policy_obs_dim(), 12);
     let mut venv = VecEnv::new(cfg, Mode::Path1, 1, 0, 1).expect("valid");
     let mut buf = [0f32; 12];
-    venv.write_policy_obs(&mut buf).expect("size");
+    venv.write_observations(&mut buf).expect("size");
     assert_eq!(buf[11], 0.0);
     let mut mpc = ControllerKind::Mpc.build(&EnvConfig::default(), 0);
     let mut streak = 0;
@@ -189,7 +189,7 @@ fn streak_in_observation_switch_extends_the_policy_observation() {
         if s.step.truncated {
             break;
         }
-        venv.write_policy_obs(&mut buf).expect("size");
+        venv.write_observations(&mut buf).expect("size");
         assert_eq!(buf[11], (f64::from(streak) / 100.0) as f32);
     }
     assert!(streak > 0, "MPC ends path1 inside the tolerance");

@@ -1,0 +1,205 @@
+//! What a policy sees: the step's observation (Eq. 1, with the streak when that switch is on),
+//! then, with `[env.policy_input]`, the last actions one-hot and the last observations, so that
+//! a policy can tell a current, a delay or its own inertia from what its recent actions did.
+//!
+//! With both counts 0 (the specification) the input is the observation alone.
+//! [`PolicyInputs`] keeps each environment's recent past; the episode runner feeds it, so the
+//! actor, the evaluator, collection and every experiment build the same inputs.
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{EnvConfig, NUM_ACTIONS, OBS_DIM};
+use crate::env::{Observation, write_observation};
+
+/// `[env.policy_input]`: how much of the recent past the policy input carries.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PolicyInputConfig {
+    /// The last m actions, one-hot (5 values each, newest first; all zero before the episode's
+    /// first action). 0: none (the specification).
+    pub previous_actions: u32,
+    /// The last k observations (each as the current one is written, newest first; the
+    /// episode's first observation repeated before it began). 0: none (the specification).
+    pub previous_observations: u32,
+}
+
+impl PolicyInputConfig {
+    /// The largest count accepted for either field.
+    pub const MAX: u32 = 16;
+
+    /// Values the past adds to an input whose observation part has `observation_dim` values.
+    pub fn extra_dim(&self, observation_dim: usize) -> usize {
+        self.previous_actions as usize * NUM_ACTIONS
+            + self.previous_observations as usize * observation_dim
+    }
+
+    /// True when the input is the observation alone.
+    pub fn is_observation_only(&self) -> bool {
+        self.previous_actions == 0 && self.previous_observations == 0
+    }
+}
+
+/// One environment's recent past.
+#[derive(Clone, Debug, Default)]
+struct Past {
+    /// Newest first.
+    actions: VecDeque<u32>,
+    /// Newest first; each `observation_dim` values.
+    observations: VecDeque<Vec<f32>>,
+}
+
+/// Every environment's recent past, and the policy inputs built from it. Cost per input row:
+/// O(policy_obs_dim) writes.
+#[derive(Clone, Debug)]
+pub struct PolicyInputs {
+    cfg: PolicyInputConfig,
+    obs_dim: usize,
+    dim: usize,
+    past: Vec<Past>,
+}
+
+impl PolicyInputs {
+    /// The past of `envs` environments, each at an episode's start.
+    pub fn new(env: &EnvConfig, envs: usize) -> Self {
+        Self {
+            cfg: env.policy_input,
+            obs_dim: env.observation_dim(),
+            dim: env.policy_obs_dim(),
+            past: vec![Past::default(); envs],
+        }
+    }
+
+    /// Values per input row (`EnvConfig::policy_obs_dim`).
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Writes environment `env`'s input for observation `obs` with bonus streak `streak` into
+    /// `out` (`dim()` values): the observation part, then its past.
+    pub fn write(
+        &self,
+        cfg: &EnvConfig,
+        env: usize,
+        obs: &Observation,
+        streak: u32,
+        out: &mut [f32],
+    ) {
+        let (now, rest) = out.split_at_mut(self.obs_dim);
+        write_observation(cfg, obs, streak, now);
+        if self.cfg.is_observation_only() {
+            return;
+        }
+        let past = &self.past[env];
+        let (actions, observations) =
+            rest.split_at_mut(self.cfg.previous_actions as usize * NUM_ACTIONS);
+        actions.fill(0.0);
+        for (slot, &a) in actions.chunks_exact_mut(NUM_ACTIONS).zip(&past.actions) {
+            slot[a as usize] = 1.0;
+        }
+        for (j, slot) in observations.chunks_exact_mut(self.obs_dim).enumerate() {
+            // Before the episode began: its first observation (the oldest kept, or this one).
+            let src = past
+                .observations
+                .get(j)
+                .or(past.observations.back())
+                .map_or(&*now, Vec::as_slice);
+            slot.copy_from_slice(src);
+        }
+    }
+
+    /// Environment `env` took `action` on the input `acted_on` (a row `write` produced):
+    /// both become its most recent past. O(policy_obs_dim).
+    pub fn advance(&mut self, env: usize, acted_on: &[f32], action: u32) {
+        let past = &mut self.past[env];
+        if self.cfg.previous_actions > 0 {
+            if past.actions.len() == self.cfg.previous_actions as usize {
+                past.actions.pop_back();
+            }
+            past.actions.push_front(action.min(NUM_ACTIONS as u32 - 1));
+        }
+        if self.cfg.previous_observations > 0 {
+            let mut row = if past.observations.len() == self.cfg.previous_observations as usize {
+                past.observations.pop_back().unwrap_or_default()
+            } else {
+                Vec::with_capacity(self.obs_dim)
+            };
+            row.clear();
+            row.extend_from_slice(&acted_on[..self.obs_dim]);
+            past.observations.push_front(row);
+        }
+    }
+
+    /// Environment `env` starts a new episode: no past.
+    pub fn reset(&mut self, env: usize) {
+        let past = &mut self.past[env];
+        past.actions.clear();
+        past.observations.clear();
+    }
+}
+
+/// The observation part's length for `cfg` (11, or 12 with the streak).
+pub(crate) fn observation_dim(cfg: &EnvConfig) -> usize {
+    OBS_DIM + usize::from(cfg.obs_include_streak)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn obs(x: f64) -> Observation {
+        let mut o = [0.0; OBS_DIM];
+        o[0] = x;
+        o
+    }
+
+    #[test]
+    fn the_past_is_newest_first_with_the_first_observation_before_the_start() {
+        let cfg = EnvConfig {
+            policy_input: PolicyInputConfig {
+                previous_actions: 2,
+                previous_observations: 2,
+            },
+            ..EnvConfig::default()
+        };
+        assert_eq!(cfg.policy_obs_dim(), 11 + 2 * 5 + 2 * 11);
+        let mut p = PolicyInputs::new(&cfg, 1);
+        let mut row = vec![0f32; p.dim()];
+        let first = |row: &[f32], k: usize| row[11 + 10 + 11 * k];
+        // t = 0: no actions yet, every past observation is the current one.
+        p.write(&cfg, 0, &obs(1.0), 0, &mut row);
+        assert_eq!(&row[11..21], &[0.0; 10]);
+        assert_eq!((first(&row, 0), first(&row, 1)), (1.0, 1.0));
+        p.advance(0, &row.clone(), 3);
+        // t = 1: action 3 newest; the past is s_0, then s_0 again (before the start).
+        p.write(&cfg, 0, &obs(2.0), 0, &mut row);
+        assert_eq!(row[0], 2.0);
+        assert_eq!(&row[11..21], &[0., 0., 0., 1., 0., 0., 0., 0., 0., 0.]);
+        assert_eq!((first(&row, 0), first(&row, 1)), (1.0, 1.0));
+        p.advance(0, &row.clone(), 1);
+        // t = 2: actions 1, 3; observations s_1, s_0.
+        p.write(&cfg, 0, &obs(3.0), 0, &mut row);
+        assert_eq!(&row[11..21], &[0., 1., 0., 0., 0., 0., 0., 0., 1., 0.]);
+        assert_eq!((first(&row, 0), first(&row, 1)), (2.0, 1.0));
+        p.advance(0, &row.clone(), 4);
+        // t = 3: the oldest fell out.
+        p.write(&cfg, 0, &obs(4.0), 0, &mut row);
+        assert_eq!(&row[11..21], &[0., 0., 0., 0., 1., 0., 1., 0., 0., 0.]);
+        assert_eq!((first(&row, 0), first(&row, 1)), (3.0, 2.0));
+        p.reset(0);
+        p.write(&cfg, 0, &obs(9.0), 0, &mut row);
+        assert_eq!(&row[11..21], &[0.0; 10]);
+        assert_eq!((first(&row, 0), first(&row, 1)), (9.0, 9.0));
+    }
+
+    #[test]
+    fn with_no_past_the_input_is_the_observation() {
+        let cfg = EnvConfig::default();
+        let p = PolicyInputs::new(&cfg, 1);
+        assert_eq!(p.dim(), OBS_DIM);
+        let mut row = vec![0f32; OBS_DIM];
+        p.write(&cfg, 0, &obs(0.25), 0, &mut row);
+        assert_eq!(row[0], 0.25);
+    }
+}
