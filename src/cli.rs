@@ -688,6 +688,10 @@ pub struct EvalArgs {
     /// Folder for the collaborative run's figures (default: `plots/` in the winch folder).
     #[arg(long, value_name = "DIR", requires = "winch")]
     pub plots: Option<PathBuf>,
+    /// A TOML file whose `[env]` table is merged over the policy's own environment (e.g. an
+    /// `[env.disturbance]` current, noise or delay); the policy's inputs cannot change.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,

@@ -11,7 +11,14 @@ use crate::{set, usage};
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     // Inference as the learner's evaluator runs it.
     buoy_model::flush_denormals_to_zero();
-    let p = SavedPolicy::load(&args.checkpoint).map_err(|e| usage(e.to_string()))?;
+    let mut p = SavedPolicy::load(&args.checkpoint).map_err(|e| usage(e.to_string()))?;
+    if let Some(file) = &args.config {
+        let text = std::fs::read_to_string(file)
+            .map_err(|e| usage(format!("cannot read config {}: {e}", file.display())))?;
+        let env = buoy_config::Config::env_over(&p.env, &text, &file.display().to_string())
+            .map_err(|e| usage(e.to_string()))?;
+        p.env = std::sync::Arc::new(env);
+    }
     let mut eval = p.eval.clone();
     set(&mut eval.episodes, args.episodes);
     let r = evaluate(&p.env, &eval, |obs, rows| p.runner.greedy(obs, rows))?;
@@ -33,6 +40,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         v["checkpoint"] = p.files.dir.display().to_string().into();
         v["policy_version"] = p.runner.version().into();
         v["episodes"] = eval.episodes.into();
+        v["disturbance"] = serde_json::to_value(&p.env.disturbance)?;
         if let Some(c) = &collab {
             v["collaborative"] = serde_json::to_value(c)?;
         }
@@ -41,6 +49,9 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     }
     let (dir, version) = (p.files.dir.display(), p.runner.version());
     println!("policy            {dir} (version {version})");
+    if p.env.disturbance != buoy_sim::DisturbanceConfig::default() {
+        println!("disturbance       {:?}", p.env.disturbance);
+    }
     println!("{}", r.text(eval.episodes));
     if let Some(c) = &collab {
         println!("{c}");

@@ -139,6 +139,30 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
     assert_eq!(first["validation_error"].as_f64(), Some(lowest), "{first}");
     assert_eq!(validation(&eval), lowest, "{eval}");
 
+    // The same policy under a current: the JSON names it, and the figures change.
+    let current = dir.join("current.toml");
+    std::fs::write(
+        &current,
+        "[env.disturbance]\ncurrent_speed = 0.3\ncurrent_heading = 1.5707963\n",
+    )
+    .expect("write");
+    let under = stdout_json(&buoy(&[
+        "eval",
+        "--checkpoint",
+        s(&run),
+        "--config",
+        s(&current),
+        "--json",
+    ]));
+    assert_eq!(under["disturbance"]["current_speed"], 0.3, "{under}");
+    assert_eq!(eval["disturbance"]["current_speed"], 0.0, "{eval}");
+    assert_ne!(under["path1_error"], eval["path1_error"], "{under}");
+    // What the policy sees cannot change.
+    std::fs::write(&current, "[env]\nobs_include_streak = true\n").expect("write");
+    let out = buoy(&["eval", "--checkpoint", s(&run), "--config", s(&current)]);
+    assert_eq!(out.status.code(), Some(64), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot change"));
+
     // The policy's rollouts become a dataset; replaying its actions reproduces every row.
     let data = dir.join("data");
     let c = stdout_json(&buoy(&[

@@ -263,6 +263,41 @@ impl Config {
             .map_err(|e: toml::de::Error| parse(e.to_string()))
     }
 
+    /// `env` with the `[env]` table of `text` (from `origin`) merged over it key by key and
+    /// validated: how a saved policy is evaluated under other conditions (a current, noise,
+    /// delay). Any other section, or a change to what the policy's inputs are (their past,
+    /// the streak, the heading feature), is refused.
+    pub fn env_over(env: &EnvConfig, text: &str, origin: &str) -> Result<EnvConfig, ConfigError> {
+        let invalid = |problem: String| ConfigError::Invalid {
+            section: "env",
+            problem,
+        };
+        let top: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            origin: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        if let Some(other) = top.keys().find(|k| *k != "env") {
+            return Err(ConfigError::Parse {
+                origin: origin.to_string(),
+                message: format!("[{other}]: only [env] applies when evaluating a saved policy"),
+            });
+        }
+        let base = Config {
+            env: env.clone(),
+            ..Config::default()
+        };
+        let merged = Self::from_toml_over(base, text, origin)?.env;
+        merged.validate().map_err(|e| invalid(e.to_string()))?;
+        if !merged.same_policy_input(env) {
+            return Err(invalid(
+                "policy_input, obs_include_streak, heading and heading_eps are the policy's own \
+                 and cannot change"
+                    .into(),
+            ));
+        }
+        Ok(merged)
+    }
+
     /// The config as TOML (what a run folder's `config.toml` holds).
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).unwrap_or_default()
@@ -314,6 +349,26 @@ mod tests {
             .to_string();
         assert!(err.contains("line 2, column 6"), "{err}");
         assert!(err.contains("expected f64"), "{err}");
+    }
+
+    #[test]
+    fn a_saved_policys_environment_takes_other_conditions_but_keeps_its_inputs() {
+        let env = EnvConfig {
+            mu: 5.0,
+            ..EnvConfig::default()
+        };
+        let text = "[env.disturbance]\ncurrent_speed = 0.3\n";
+        let merged = Config::env_over(&env, text, "d.toml").expect("valid");
+        assert_eq!(merged.disturbance.current_speed, 0.3);
+        assert_eq!(merged.mu, 5.0, "the policy's own settings stay");
+        let err = Config::env_over(&env, "[sac]\nlr = 0.1\n", "s.toml").expect_err("other section");
+        assert!(err.to_string().contains("only [env]"), "{err}");
+        let err = Config::env_over(&env, "[env]\nobs_include_streak = true\n", "o.toml")
+            .expect_err("inputs change");
+        assert!(err.to_string().contains("cannot change"), "{err}");
+        let err = Config::env_over(&env, "[env.disturbance]\ncurrent_speed = -1.0\n", "n.toml")
+            .expect_err("bad value");
+        assert!(err.to_string().contains("current_speed"), "{err}");
     }
 
     #[test]

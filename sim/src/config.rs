@@ -296,6 +296,14 @@ impl EnvConfig {
         toml::to_string_pretty(self).unwrap_or_default()
     }
 
+    /// Whether `other` builds policy inputs as this config does (same length and meaning).
+    pub fn same_policy_input(&self, other: &Self) -> bool {
+        self.policy_input == other.policy_input
+            && self.obs_include_streak == other.obs_include_streak
+            && self.heading == other.heading
+            && self.heading_eps == other.heading_eps
+    }
+
     /// Length of the observation part of a policy input: 11, or 12 with the streak.
     pub fn observation_dim(&self) -> usize {
         crate::policy_input::observation_dim(self)
