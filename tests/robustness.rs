@@ -34,8 +34,17 @@ fn the_smoke_budget_scores_every_controller_under_every_disturbance_and_reruns_f
     let conditions = v["conditions"].as_array().expect("conditions");
     assert_eq!(conditions.len(), 22);
     let scores = v["scores"].as_array().expect("scores");
-    // Two learned policies (one seed each at smoke) and the two scripted controllers.
-    assert_eq!(scores.len(), 4 * 22, "{}", scores.len());
+    // Two learned policies (one seed each at smoke) and the three scripted controllers (MPC
+    // planning in still water, MPC told the current, greedy).
+    assert_eq!(scores.len(), 5 * 22, "{}", scores.len());
+    // In still water, MPC told the current (none) is the still-water MPC.
+    let still = |c: &str| {
+        scores
+            .iter()
+            .find(|s| s["controller"] == c && s["factor"] == "still")
+            .map(|s| s["error"].clone())
+    };
+    assert_eq!(still("mpc"), still("mpc told the current"));
     for s in scores {
         for k in ["path1", "path2", "env2", "error", "switch_rate"] {
             let x = s[k].as_f64().unwrap_or(f64::NAN);
@@ -85,7 +94,7 @@ fn the_smoke_budget_scores_every_controller_under_every_disturbance_and_reruns_f
             .expect("csv")
             .lines()
             .count(),
-        1 + 4 * 22
+        1 + 5 * 22
     );
     // Again: the runs are reused, the grid is scored the same.
     let (code, stdout2, stderr) = robustness(&dir, &out);

@@ -185,8 +185,10 @@ pub struct RobustnessResults {
 /// The learned controllers' names.
 const STILL: &str = "still-water π₂";
 const RANDOMISED: &str = "randomised π₂";
+/// MPC planning with the current it is told (the bound on what adapting to it can buy).
+const MPC_TOLD: &str = "mpc told the current";
 /// Every controller group, in report order.
-const GROUPS: [&str; 4] = [STILL, RANDOMISED, "mpc", "greedy"];
+const GROUPS: [&str; 5] = [STILL, RANDOMISED, "mpc", MPC_TOLD, "greedy"];
 
 fn summarise(controller: &str, seed: u64, c: &Condition, r: &EvalReport) -> Score {
     let switch_rate =
@@ -420,6 +422,9 @@ pub fn robustness(opts: &PaperOptions) -> Result<(RobustnessResults, PathBuf), E
         let mut mpc = MpcController::new(&env, horizon);
         let r = evaluate(&env, &eval_cfg, scripted(&mut mpc)).map_err(eval_err)?;
         scores.push(summarise("mpc", 0, c, &r));
+        let mut told = MpcController::with_current(&env, horizon, c.disturbance.mean_current());
+        let r = evaluate(&env, &eval_cfg, scripted(&mut told)).map_err(eval_err)?;
+        scores.push(summarise(MPC_TOLD, 0, c, &r));
         let mut greedy = GreedyController::new(&env);
         let r = evaluate(&env, &eval_cfg, scripted(&mut greedy)).map_err(eval_err)?;
         scores.push(summarise("greedy", 0, c, &r));

@@ -159,6 +159,8 @@ pub struct MpcController {
     buoy: ParticleParams,
     horizon: usize,
     dt_s: f64,
+    /// The water velocity its model integrates the buoy in (units/s; zero: still water).
+    water: [f64; 2],
 }
 
 struct Search {
@@ -173,12 +175,23 @@ impl MpcController {
     /// The spec's reference horizon (≈ 0.017 / 0.015 path tracking error).
     pub const DEFAULT_HORIZON: usize = 8;
 
-    /// An MPC with the given horizon (clamped to 1..=12).
+    /// An MPC with the given horizon (clamped to 1..=12), planning in still water.
     pub fn new(cfg: &EnvConfig, horizon: usize) -> Self {
         Self {
             buoy: ParticleParams::buoy(cfg),
             horizon: horizon.clamp(1, 12),
             dt_s: cfg.dt_s,
+            water: [0.0; 2],
+        }
+    }
+
+    /// An MPC told the surface current: its model moves the buoy in water at `water`
+    /// (units/s), as the environment does. With the true current of a world, the bound on
+    /// what a controller that infers the current could reach.
+    pub fn with_current(cfg: &EnvConfig, horizon: usize, water: [f64; 2]) -> Self {
+        Self {
+            water,
+            ..Self::new(cfg, horizon)
         }
     }
 
@@ -188,7 +201,11 @@ impl MpcController {
         let ty = s.target[1] + kdt * s.target_v[1];
         for (a, dir) in ACTION_DIRS.iter().enumerate() {
             let mut b = state;
-            b.integrate(*dir, &self.buoy);
+            if self.water == [0.0; 2] {
+                b.integrate(*dir, &self.buoy);
+            } else {
+                b.integrate_in(*dir, &self.buoy, self.water);
+            }
             let (dx, dy) = (b.p[0] - tx, b.p[1] - ty);
             let dist = (dx * dx + dy * dy).sqrt();
             let c = cost + dist;
@@ -218,7 +235,11 @@ impl Controller for MpcController {
         let mut s = Search {
             target: [obs[2], obs[3]],
             target_v: rv,
-            closing_per_step: (self.buoy.vmax + (rv[0] * rv[0] + rv[1] * rv[1]).sqrt()) * self.dt_s,
+            // Over the ground the buoy moves at most v_max relative to the water plus the water.
+            closing_per_step: (self.buoy.vmax
+                + self.water[0].hypot(self.water[1])
+                + (rv[0] * rv[0] + rv[1] * rv[1]).sqrt())
+                * self.dt_s,
             best_cost: f64::INFINITY,
             best_first: 0,
         };

@@ -75,6 +75,13 @@ impl DisturbanceConfig {
         self.current_speed != 0.0 || self.current_sigma > 0.0
     }
 
+    /// The current's mean velocity over the ground (x east, y north; units/s), without its
+    /// Ornstein–Uhlenbeck part.
+    pub fn mean_current(&self) -> [f64; 2] {
+        let (s, h) = (self.current_speed, self.current_heading);
+        [s * h.cos(), s * h.sin()]
+    }
+
     /// Whether any disturbance is on.
     pub fn any(&self) -> bool {
         self.has_current()
@@ -296,8 +303,8 @@ impl Disturbance {
 
     /// The water's velocity now.
     pub(crate) fn water(&self) -> [f64; 2] {
-        let (s, h) = (self.cfg.current_speed, self.cfg.current_heading);
-        [s * h.cos() + self.ou[0], s * h.sin() + self.ou[1]]
+        let [x, y] = self.cfg.mean_current();
+        [x + self.ou[0], y + self.ou[1]]
     }
 
     /// Advances the current's varying part by `dt` (exact OU transition).

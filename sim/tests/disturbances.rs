@@ -265,3 +265,48 @@ fn randomised_episodes_draw_their_current_from_the_ranges() {
         - speeds.iter().copied().fold(f64::MAX, f64::min);
     assert!(spread > 0.05, "episodes differ: {speeds:?}");
 }
+
+/// Mean tracking error of `c` on `mode` under `cfg`.
+fn tracking(cfg: &EnvConfig, mode: Mode, c: &mut dyn buoy_sim::controllers::Controller) -> f64 {
+    let mut env = Env::new(cfg.clone(), mode, 0).expect("valid");
+    let mut obs = env.observation();
+    let mut sum = 0.0;
+    for _ in 0..cfg.horizon {
+        let s = env.step(c.act(&obs)).expect("valid");
+        sum += s.error();
+        obs = s.obs;
+    }
+    sum / f64::from(cfg.horizon)
+}
+
+#[test]
+fn an_mpc_told_the_current_tracks_better_than_one_planning_in_still_water() {
+    use buoy_sim::controllers::MpcController;
+    let cfg = with(DisturbanceConfig {
+        current_speed: 0.2,
+        current_heading: 0.0,
+        ..DisturbanceConfig::default()
+    });
+    assert_eq!(cfg.disturbance.mean_current(), [0.2, 0.0]);
+    for mode in [Mode::Path1, Mode::Path2] {
+        let still = tracking(&cfg, mode, &mut MpcController::new(&cfg, 6));
+        let told = tracking(
+            &cfg,
+            mode,
+            &mut MpcController::with_current(&cfg, 6, cfg.disturbance.mean_current()),
+        );
+        assert!(
+            told < 0.97 * still,
+            "{mode:?}: told {told} vs still-water {still}"
+        );
+    }
+    // Told that the water is still, it is the still-water MPC.
+    let calm = EnvConfig::default();
+    let a = tracking(&calm, Mode::Path1, &mut MpcController::new(&calm, 6));
+    let b = tracking(
+        &calm,
+        Mode::Path1,
+        &mut MpcController::with_current(&calm, 6, [0.0, 0.0]),
+    );
+    assert_eq!(a, b);
+}
