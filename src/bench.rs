@@ -67,16 +67,24 @@ fn print(json: bool, as_json: String, as_text: String) {
 
 fn learner(a: &BenchLearnerArgs) -> anyhow::Result<()> {
     check_seconds(a.seconds)?;
+    let engine = match a.engine.as_str() {
+        "autograd" => buoy_learner::UpdateEngine::Autograd,
+        _ => buoy_learner::UpdateEngine::Fused,
+    };
     let out = buoy_learner::bench::run(
         a.batch as usize,
         a.obs_dim as usize,
         usize::from(a.threads),
+        engine,
         a.reps,
         a.seconds,
     )?;
     let text = format!(
-        "discrete SAC, batch {}, obs {}, hidden {:?}, update threads {} (candle {}):\n  \
-         {:.1} updates/s (median of {})\n  greedy policy inference, batch 1: {:.1} µs",
+        "discrete SAC ({} update), batch {}, obs {}, hidden {:?}, update threads {} (candle {}):\n  \
+         {:.1} updates/s (median of {})\n  \
+         bound: {:.1} MFLOP per update at {:.1} GFLOP/s gemm per thread = {:.1} updates/s; \
+         reached {:.0} %\n  greedy policy inference, batch 1: {:.1} µs",
+        out.engine,
         out.batch,
         out.obs_dim,
         out.hidden,
@@ -84,6 +92,10 @@ fn learner(a: &BenchLearnerArgs) -> anyhow::Result<()> {
         out.candle_threads,
         out.updates_per_s,
         out.update_reps.len(),
+        out.flops_per_update / 1e6,
+        out.gemm_gflops,
+        out.bound_updates_per_s,
+        100.0 * out.fraction_of_bound,
         out.inference_batch1_us
     );
     print(a.json, serde_json::to_string(&out)?, text);

@@ -482,6 +482,10 @@ pub struct BenchLearnerArgs {
     /// side. candle's matrix products stay on one thread unless RAYON_NUM_THREADS says more.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=2))]
     pub threads: u16,
+    /// The update's engine (`sac.engine`): `fused` (written-out passes, in place) or
+    /// `autograd` (candle's tensor ops and autograd).
+    #[arg(long, default_value = "fused", value_parser = ["fused", "autograd"])]
+    pub engine: String,
     /// Seconds per timed repetition.
     #[arg(long, default_value_t = 2.0)]
     pub seconds: f64,

@@ -68,7 +68,12 @@ impl Adam {
         self.step
     }
 
-    /// Backpropagates `loss` and takes one step. Variables without a gradient are left alone.
+    /// The variables' names, in the order [`Adam::apply`] takes their gradients.
+    pub fn names(&self) -> impl Iterator<Item = &str> {
+        self.vars.iter().map(|(n, _)| n.as_str())
+    }
+
+    /// Backpropagates `loss` and takes one step on every variable it reaches.
     pub fn backward_step(&mut self, loss: &Tensor) -> Result<()> {
         let grads = loss.backward()?;
         let mut flat: Vec<Option<Vec<f32>>> = Vec::with_capacity(self.vars.len());
@@ -78,9 +83,25 @@ impl Adam {
                 None => None,
             });
         }
+        let views: Vec<Option<&[f32]>> = flat.iter().map(Option::as_deref).collect();
+        self.apply(&views)
+    }
+
+    /// One step with the gradients `grads` (one per variable in [`Adam::names`] order; `None`
+    /// leaves that variable and its moments as they are), clipped together to
+    /// `max_grad_norm` when set. Each variable is rewritten in place in one fused pass over
+    /// weight, gradient and moments. O(parameters).
+    pub fn apply(&mut self, grads: &[Option<&[f32]>]) -> Result<()> {
+        if grads.len() != self.vars.len() {
+            return Err(candle_core::Error::Msg(format!(
+                "adam: {} gradients for {} variables",
+                grads.len(),
+                self.vars.len()
+            )));
+        }
         let mut scale = 1.0f64;
         if let Some(max) = self.params.max_grad_norm {
-            let sq: f64 = flat
+            let sq: f64 = grads
                 .iter()
                 .flatten()
                 .flat_map(|g| g.iter())
@@ -98,18 +119,25 @@ impl Adam {
         let step_size = (p.lr / bc1) as f32;
         let bc2_sqrt = bc2.sqrt() as f32;
         let (b1, b2, eps, scale) = (p.beta1 as f32, p.beta2 as f32, p.eps as f32, scale as f32);
-        for (i, g) in flat.into_iter().enumerate() {
+        for (i, g) in grads.iter().enumerate() {
             let Some(g) = g else { continue };
-            let var = &self.vars[i].1;
-            let mut w = var.flatten_all()?.to_vec1::<f32>()?;
             let (m, v) = (&mut self.m[i], &mut self.v[i]);
-            for (((w, &g), m), v) in w.iter_mut().zip(&g).zip(m.iter_mut()).zip(v.iter_mut()) {
-                let g = g * scale;
-                *m = b1 * *m + (1.0 - b1) * g;
-                *v = b2 * *v + (1.0 - b2) * g * g;
-                *w -= step_size * *m / (v.sqrt() / bc2_sqrt + eps);
+            if g.len() != m.len() {
+                return Err(candle_core::Error::Msg(format!(
+                    "adam: gradient of {} has {} values, the variable {}",
+                    self.vars[i].0,
+                    g.len(),
+                    m.len()
+                )));
             }
-            var.set(&Tensor::from_vec(w, var.shape(), var.device())?)?;
+            crate::kernels::rewrite(self.vars[i].1.as_tensor(), |w| {
+                for (((w, &g), m), v) in w.iter_mut().zip(*g).zip(m.iter_mut()).zip(v.iter_mut()) {
+                    let g = g * scale;
+                    *m = b1 * *m + (1.0 - b1) * g;
+                    *v = b2 * *v + (1.0 - b2) * g * g;
+                    *w -= step_size * *m / (v.sqrt() / bc2_sqrt + eps);
+                }
+            })?;
         }
         Ok(())
     }

@@ -9,7 +9,7 @@ use buoy_base::stats::median;
 use candle_core::Tensor;
 use serde::Serialize;
 
-use crate::{SacAgent, SacBatch, SacConfig};
+use crate::{SacAgent, SacBatch, SacConfig, UpdateEngine};
 
 /// What the benchmark measured.
 #[derive(Debug, Serialize)]
@@ -32,6 +32,80 @@ pub struct LearnerBench {
     pub update_reps: Vec<f64>,
     /// Greedy inference of one observation, µs.
     pub inference_batch1_us: f64,
+    /// `fused` or `autograd` (`sac.engine`).
+    pub engine: &'static str,
+    /// Floating-point operations of the matrix products in one update (the fused update's:
+    /// six network forward passes, three backward passes).
+    pub flops_per_update: f64,
+    /// This machine's single-thread gemm rate on exactly those products, GFLOP/s.
+    pub gemm_gflops: f64,
+    /// The update rate if the products ran at that rate and nothing else took time, on
+    /// `threads` cores: threads × gemm rate / FLOPs per update.
+    pub bound_updates_per_s: f64,
+    /// `updates_per_s / bound_updates_per_s`.
+    pub fraction_of_bound: f64,
+}
+
+/// One matrix product of the update, `(m, n, k)`: an `[m, k]` by `[k, n]` product.
+type Product = (usize, usize, usize);
+
+/// The matrix products of one fused update with `batch` rows and layer widths `widths`
+/// (input first): per forward pass one (batch, out, in) product per layer; per backward pass
+/// the weight gradients (out, in, batch) and the input gradients (batch, in, out) of every
+/// layer but the first.
+pub fn update_products(batch: usize, widths: &[usize]) -> Vec<Product> {
+    let layers: Vec<(usize, usize)> = widths.windows(2).map(|w| (w[0], w[1])).collect();
+    let mut out = Vec::new();
+    for _ in 0..6 {
+        out.extend(layers.iter().map(|&(k, n)| (batch, n, k)));
+    }
+    for _ in 0..3 {
+        for (i, &(k, n)) in layers.iter().enumerate() {
+            out.push((n, k, batch));
+            if i > 0 {
+                out.push((batch, k, n));
+            }
+        }
+    }
+    out
+}
+
+/// 2·m·n·k summed.
+pub fn flops(products: &[Product]) -> f64 {
+    products
+        .iter()
+        .map(|&(m, n, k)| 2.0 * (m * n * k) as f64)
+        .sum()
+}
+
+/// GFLOP/s of `products` run back to back on this thread for about `seconds` (after a
+/// warm-up), with the fused update's operand layouts.
+pub fn gemm_rate(products: &[Product], seconds: f64) -> f64 {
+    let size = |&(m, n, k): &Product| (m * n, m * k, k * n);
+    let mut bufs: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = products
+        .iter()
+        .map(|p| {
+            let (d, a, b) = size(p);
+            let fill = |n: usize| (0..n).map(|i| ((i % 97) as f32) * 0.01).collect();
+            (vec![0.0; d], fill(a), fill(b))
+        })
+        .collect();
+    let pass = |bufs: &mut Vec<(Vec<f32>, Vec<f32>, Vec<f32>)>| {
+        for (&(m, n, k), (d, a, b)) in products.iter().zip(bufs.iter_mut()) {
+            buoy_model::linalg::matmul((m, n, k), d, n, false, a, (k, 1), b, (1, k));
+        }
+    };
+    for _ in 0..10 {
+        pass(&mut bufs);
+    }
+    let start = Instant::now();
+    let mut passes = 0u64;
+    while start.elapsed().as_secs_f64() < seconds {
+        pass(&mut bufs);
+        passes += 1;
+    }
+    std::hint::black_box(&bufs);
+    flops(products) * passes as f64 / start.elapsed().as_secs_f64() / 1e9
 }
 
 /// Times `reps` repetitions of `seconds` of updates at `batch` × `obs_dim` on `threads`
@@ -40,6 +114,7 @@ pub fn run(
     batch: usize,
     obs_dim: usize,
     threads: usize,
+    engine: UpdateEngine,
     reps: u16,
     seconds: f64,
 ) -> Result<LearnerBench, buoy_model::ModelError> {
@@ -48,6 +123,7 @@ pub fn run(
     let cfg = SacConfig {
         batch_size: b,
         threads,
+        engine,
         ..SacConfig::default()
     };
     cfg.validate()
@@ -84,6 +160,15 @@ pub fn run(
         std::hint::black_box(agent.policy().greedy(&one)?);
     }
     let inference_batch1_us = start.elapsed().as_secs_f64() * 1e6 / f64::from(n_inf);
+    let widths: Vec<usize> = std::iter::once(d)
+        .chain(hidden.iter().copied())
+        .chain(std::iter::once(5))
+        .collect();
+    let products = update_products(b, &widths);
+    let flops_per_update = flops(&products);
+    let gemm_gflops = gemm_rate(&products, seconds.min(1.0));
+    let bound_updates_per_s = threads as f64 * gemm_gflops * 1e9 / flops_per_update;
+    let updates_per_s = median(&rates);
     let out = LearnerBench {
         bench: "learner",
         batch: b,
@@ -91,9 +176,17 @@ pub fn run(
         hidden,
         threads,
         candle_threads: candle_core::utils::get_num_threads(),
-        updates_per_s: median(&rates),
+        updates_per_s,
         update_reps: rates,
         inference_batch1_us,
+        engine: match engine {
+            UpdateEngine::Fused => "fused",
+            UpdateEngine::Autograd => "autograd",
+        },
+        flops_per_update,
+        gemm_gflops,
+        bound_updates_per_s,
+        fraction_of_bound: updates_per_s / bound_updates_per_s,
     };
     Ok(out)
 }

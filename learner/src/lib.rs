@@ -14,6 +14,8 @@ pub mod adam;
 pub mod bench;
 pub mod checkpoint;
 pub mod eval;
+pub mod fused;
+pub mod kernels;
 pub mod losses;
 pub mod metrics;
 pub mod policy_service;
@@ -44,4 +46,4 @@ impl InvalidConfig {
         }
     }
 }
-pub use sac::{AgentState, SacAgent, SacBatch, SacConfig, UpdateStats};
+pub use sac::{AgentState, SacAgent, SacBatch, SacConfig, UpdateEngine, UpdateStats};

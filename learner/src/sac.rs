@@ -51,6 +51,22 @@ pub struct SacConfig {
     /// (the critics' forward pass beside the target's; then the critics' step beside the
     /// actor's and the temperature's), which gives the same result. More are not used.
     pub threads: usize,
+    /// How an update is computed: `fused` (the default: [`crate::fused`], forward and
+    /// backward passes written out over the parameters, reused buffers, in-place steps) or
+    /// `autograd` (candle's tensor ops and autograd; the reference the fused update is
+    /// tested against, and the path for devices other than the CPU).
+    pub engine: UpdateEngine,
+}
+
+/// How an update is computed (see [`SacConfig::engine`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum UpdateEngine {
+    /// Hand-written passes over the parameters in place.
+    #[default]
+    Fused,
+    /// candle's tensor ops and autograd.
+    Autograd,
 }
 
 impl SacConfig {
@@ -138,6 +154,7 @@ impl Default for SacConfig {
             scale_inputs: false,
             avg_q_actor: false,
             threads: 2,
+            engine: UpdateEngine::Fused,
         }
     }
 }
@@ -227,6 +244,8 @@ pub struct SacAgent {
     updates: u64,
     /// The second thread of an update (`threads` 2).
     pool: Option<rayon::ThreadPool>,
+    /// The fused update's networks and buffers (`engine = "fused"`).
+    fused: Option<Box<crate::fused::FusedUpdate>>,
 }
 
 impl std::fmt::Debug for SacAgent {
@@ -303,6 +322,16 @@ impl SacAgent {
         } else {
             None
         };
+        let fused = match cfg.engine {
+            UpdateEngine::Fused => Some(Box::new(crate::fused::FusedUpdate::new(
+                &actor_vars,
+                &critic_vars,
+                &target_vars,
+                &actor_opt,
+                &critic_opt,
+            )?)),
+            UpdateEngine::Autograd => None,
+        };
         let agent = Self {
             cfg,
             device,
@@ -319,6 +348,7 @@ impl SacAgent {
             target_entropy,
             updates: 0,
             pool,
+            fused,
         };
         polyak(&agent.critic_vars, &agent.target_vars, 1.0)?;
         Ok(agent)
@@ -379,6 +409,26 @@ impl SacAgent {
     /// step earlier than re-evaluating them, which saves two of the eight forward passes.
     pub fn update_with_td(&mut self, b: &SacBatch) -> candle_core::Result<(UpdateStats, Vec<f32>)> {
         let alpha = self.alpha()?;
+        if let Some(fused) = self.fused.as_mut() {
+            let host = crate::fused::HostBatch::of(b)?;
+            let out = fused.run(
+                crate::fused::Step {
+                    cfg: &self.cfg,
+                    critic_vars: &self.critic_vars,
+                    target_vars: &self.target_vars,
+                    critic_opt: &mut self.critic_opt,
+                    actor_opt: &mut self.actor_opt,
+                    alpha_opt: &mut self.alpha_opt,
+                    log_alpha: &self.log_alpha,
+                    alpha: alpha as f32,
+                    target_entropy: self.target_entropy as f32,
+                    pool: self.pool.as_ref(),
+                },
+                &host,
+            )?;
+            self.updates += 1;
+            return Ok(out);
+        }
         let Self {
             cfg,
             critic_vars,
@@ -396,7 +446,7 @@ impl SacAgent {
         } = self;
         let cfg = &*cfg;
 
-        let (q, y) = join(
+        let (q, y) = crate::fused::join(
             pool.as_ref(),
             || critics.forward(&b.obs).map_err(m),
             || -> candle_core::Result<Tensor> {
@@ -414,7 +464,7 @@ impl SacAgent {
             q1.minimum(&q2)?.detach()
         };
 
-        let (critic, actor) = join(
+        let (critic, actor) = crate::fused::join(
             pool.as_ref(),
             || -> candle_core::Result<_> {
                 let w = b.weights.as_ref();
@@ -455,20 +505,6 @@ impl SacAgent {
             entropy,
         };
         Ok((stats, td))
-    }
-}
-
-/// `a` and `b`, side by side on `pool`'s two threads, or one after the other without it.
-fn join<A, B, RA, RB>(pool: Option<&rayon::ThreadPool>, a: A, b: B) -> (RA, RB)
-where
-    A: FnOnce() -> RA + Send,
-    B: FnOnce() -> RB + Send,
-    RA: Send,
-    RB: Send,
-{
-    match pool {
-        Some(pool) => pool.join(a, b),
-        None => (a(), b()),
     }
 }
 
@@ -606,8 +642,13 @@ impl SacAgent {
     }
 }
 
-/// target ← τ·critic + (1 − τ)·target, variable by variable (same names in both maps).
-fn polyak(critic_vars: &VarMap, target_vars: &VarMap, tau: f64) -> candle_core::Result<()> {
+/// target ← τ·critic + (1 − τ)·target, variable by variable (same names in both maps), each
+/// target rewritten in place.
+pub(crate) fn polyak(
+    critic_vars: &VarMap,
+    target_vars: &VarMap,
+    tau: f64,
+) -> candle_core::Result<()> {
     let critics = critic_vars
         .data()
         .lock()
@@ -625,12 +666,14 @@ fn polyak(critic_vars: &VarMap, target_vars: &VarMap, tau: f64) -> candle_core::
             target.set(critic.as_tensor())?;
             continue;
         }
-        let c = critic.flatten_all()?.to_vec1::<f32>()?;
-        let mut t = target.flatten_all()?.to_vec1::<f32>()?;
-        for (t, c) in t.iter_mut().zip(&c) {
-            *t += tau * (c - *t);
-        }
-        target.set(&Tensor::from_vec(t, target.shape(), target.device())?)?;
+        // The critic's values read where they lie, the target's rewritten where they lie.
+        crate::kernels::with_values(critic.as_tensor(), |c| {
+            crate::kernels::rewrite(target.as_tensor(), |t| {
+                for (t, c) in t.iter_mut().zip(c) {
+                    *t += tau * (c - *t);
+                }
+            })
+        })??;
     }
     Ok(())
 }

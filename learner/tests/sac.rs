@@ -249,3 +249,110 @@ fn importance_weights_reach_the_critic_loss() {
     assert_ne!(critics(&ones), before);
     assert_eq!(critics(&ones), critics(&plain));
 }
+
+/// A batch with everything the update reads varying: 11-value observations, every action,
+/// rewards of the task's magnitude, one-step and n-step discounts, a terminal row, and
+/// importance weights.
+fn varied_batch(rows: usize, seed: u32) -> SacBatch {
+    let dev = Device::Cpu;
+    let wave = |i: usize, f: f32| ((i as f32 + seed as f32 * 13.0) * f).sin();
+    let obs: Vec<f32> = (0..rows * 11).map(|i| wave(i, 0.37)).collect();
+    let next: Vec<f32> = (0..rows * 11).map(|i| wave(i, 0.53)).collect();
+    let actions: Vec<u32> = (0..rows as u32).map(|i| (i * 3 + seed) % 5).collect();
+    let rewards: Vec<f32> = (0..rows).map(|i| 20.0 * wave(i, 0.91) + 10.0).collect();
+    let discount: Vec<f32> = (0..rows)
+        .map(|i| match i % 7 {
+            0 => 0.0,
+            1 | 2 => 0.99f32.powi(3),
+            _ => 0.99,
+        })
+        .collect();
+    let weights: Vec<f32> = (0..rows).map(|i| 0.5 + 0.5 * wave(i, 0.29).abs()).collect();
+    SacBatch {
+        obs: Tensor::from_vec(obs, (rows, 11), &dev).expect("obs"),
+        next_obs: Tensor::from_vec(next, (rows, 11), &dev).expect("next"),
+        actions: Tensor::from_vec(actions, rows, &dev).expect("actions"),
+        rewards: Tensor::from_vec(rewards, rows, &dev).expect("rewards"),
+        discount: Tensor::from_vec(discount, rows, &dev).expect("discount"),
+        weights: None,
+    }
+    .with_weights(&weights)
+    .expect("weights")
+}
+
+/// Every variable of `vars`, sorted by name.
+fn params(vars: &candle_nn::VarMap) -> Vec<(String, Vec<f32>)> {
+    let mut v: Vec<_> = vars
+        .data()
+        .lock()
+        .expect("lock")
+        .iter()
+        .map(|(n, var)| (n.clone(), flat(var.as_tensor())))
+        .collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+fn assert_close(what: &str, a: &[f32], b: &[f32], tol: f32) {
+    assert_eq!(a.len(), b.len(), "{what}");
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        assert!(
+            (x - y).abs() <= tol * (1.0 + x.abs().max(y.abs())),
+            "{what}[{i}]: {x} vs {y}"
+        );
+    }
+}
+
+#[test]
+fn the_fused_update_is_candle_autograds_update() {
+    use buoy_learner::UpdateEngine;
+    for (threads, avg_q_actor, clip) in [(1, false, None), (2, true, Some(5.0)), (2, false, None)] {
+        let cfg = |engine| SacConfig {
+            lr: 1e-3,
+            adam_eps: 1e-4,
+            target_entropy_ratio: 0.5,
+            hidden: vec![64, 48],
+            threads,
+            avg_q_actor,
+            max_grad_norm: clip,
+            engine,
+            ..SacConfig::default()
+        };
+        let mut fused = SacAgent::new(cfg(UpdateEngine::Fused), 11, 5).expect("agent");
+        let state = fused.state(1).expect("state");
+        let mut reference =
+            SacAgent::restore(cfg(UpdateEngine::Autograd), 11, 5, &state).expect("restore");
+        for step in 0..6 {
+            let b = varied_batch(64, step);
+            let (sf, tdf) = fused.update_with_td(&b).expect("fused update");
+            let (sr, tdr) = reference.update_with_td(&b).expect("autograd update");
+            let what = format!("threads {threads}, avg {avg_q_actor}, step {step}");
+            let stats = |s: &buoy_learner::UpdateStats| {
+                [
+                    s.q1_loss,
+                    s.q2_loss,
+                    s.policy_loss,
+                    s.alpha_loss,
+                    s.alpha,
+                    s.entropy,
+                ]
+            };
+            assert_close(&format!("{what}: stats"), &stats(&sf), &stats(&sr), 2e-4);
+            assert_close(&format!("{what}: td"), &tdf, &tdr, 2e-4);
+        }
+        for (mine, theirs) in [
+            (fused.actor_vars(), reference.actor_vars()),
+            (fused.critic_vars(), reference.critic_vars()),
+        ] {
+            for ((name, a), (_, b)) in params(mine).iter().zip(params(theirs).iter()) {
+                assert_close(&format!("threads {threads}: {name}"), a, b, 1e-4);
+            }
+        }
+        assert_close(
+            "alpha",
+            &[fused.alpha().expect("alpha") as f32],
+            &[reference.alpha().expect("alpha") as f32],
+            1e-5,
+        );
+    }
+}

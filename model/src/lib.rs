@@ -12,6 +12,7 @@
 //! through `VarBuilder::pp`, so files are readable from Python's `safetensors` as they are.
 
 mod denormals;
+pub mod linalg;
 mod mlp;
 pub mod runner;
 pub mod weights;

@@ -1,0 +1,618 @@
+//! The fused SAC update on the CPU: the same update as the candle-autograd one in
+//! [`crate::sac`] (same losses, same order, same optimiser), with the networks' forward and
+//! backward passes written out over the parameters where candle stores them.
+//!
+//! Every activation, gradient and target lives in buffers reused from update to update; the
+//! matrix products go to `gemm` with strides (no transposed copies); softmax, log-probabilities,
+//! entropy, the soft value, the critic target and every loss gradient are one pass per row;
+//! the backward pass computes only the weight gradients it needs (none for the input); Adam and
+//! the Polyak average rewrite each parameter in place ([`crate::kernels`]). What remains is
+//! matrix products. Parameters stay candle `Var`s in their `VarMap`s, so publication,
+//! checkpoints and evaluation see them as before.
+
+use buoy_model::linalg::matmul;
+use candle_core::{Result, Var};
+use candle_nn::VarMap;
+
+use crate::adam::Adam;
+use crate::kernels::with_values;
+
+fn missing(name: &str) -> candle_core::Error {
+    candle_core::Error::Msg(format!("fused update: no variable {name}"))
+}
+
+/// One linear layer's parameters: weight `[outputs, inputs]`, bias `[outputs]`.
+struct Layer {
+    w: Var,
+    b: Var,
+    inputs: usize,
+    outputs: usize,
+}
+
+/// An MLP (`buoy_model::Mlp`: input scale, linear layers, ReLU between them) read from a
+/// `VarMap` under `prefix`.
+pub(crate) struct Net {
+    prefix: String,
+    scale: Var,
+    layers: Vec<Layer>,
+}
+
+/// A network's activations for one batch: the scaled input and each layer's output (after the
+/// ReLU for hidden layers; the last is the network's output).
+#[derive(Default)]
+pub(crate) struct Acts {
+    rows: usize,
+    input: Vec<f32>,
+    outs: Vec<Vec<f32>>,
+}
+
+impl Acts {
+    /// The network's output, `[rows, outputs]`.
+    pub(crate) fn output(&self) -> &[f32] {
+        self.outs.last().map_or(&[], Vec::as_slice)
+    }
+}
+
+/// A network's weight and bias gradients, layer by layer, and the backward pass's scratch.
+#[derive(Default)]
+pub(crate) struct Grads {
+    w: Vec<Vec<f32>>,
+    b: Vec<Vec<f32>>,
+    delta: Vec<f32>,
+    back: Vec<f32>,
+}
+
+impl Net {
+    /// The network under `prefix` (`policy`, `q1`, …) in `vars`.
+    pub(crate) fn from_vars(vars: &VarMap, prefix: &str) -> Result<Self> {
+        let data = vars
+            .data()
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("variable map lock poisoned".into()))?;
+        let get = |name: String| data.get(&name).cloned().ok_or_else(|| missing(&name));
+        let scale = get(format!("{prefix}.{}", buoy_model::INPUT_SCALE))?;
+        let mut layers = Vec::new();
+        while let Some(w) = data.get(&format!("{prefix}.layers.{}.weight", layers.len())) {
+            let b = get(format!("{prefix}.layers.{}.bias", layers.len()))?;
+            let (outputs, inputs) = w.dims2()?;
+            layers.push(Layer {
+                w: w.clone(),
+                b,
+                inputs,
+                outputs,
+            });
+        }
+        if layers.is_empty() {
+            return Err(missing(&format!("{prefix}.layers.0.weight")));
+        }
+        Ok(Self {
+            prefix: prefix.to_string(),
+            scale,
+            layers,
+        })
+    }
+
+    /// Output width.
+    pub(crate) fn outputs(&self) -> usize {
+        self.layers.last().map_or(0, |l| l.outputs)
+    }
+
+    /// Forward pass of `rows` inputs `x` (`[rows, inputs]`) into `acts`. O(rows · weights).
+    pub(crate) fn forward(&self, x: &[f32], rows: usize, acts: &mut Acts) -> Result<()> {
+        let d = self.layers[0].inputs;
+        acts.rows = rows;
+        acts.input.clear();
+        with_values(self.scale.as_tensor(), |scale| {
+            for row in x.chunks_exact(d).take(rows) {
+                acts.input.extend(row.iter().zip(scale).map(|(v, s)| v * s));
+            }
+        })?;
+        acts.outs.resize_with(self.layers.len(), Vec::new);
+        let last = self.layers.len() - 1;
+        for (i, layer) in self.layers.iter().enumerate() {
+            let (done, rest) = acts.outs.split_at_mut(i);
+            let input = if i == 0 { &acts.input } else { &done[i - 1] };
+            let out = &mut rest[0];
+            let (k, n) = (layer.inputs, layer.outputs);
+            out.clear();
+            with_values(layer.b.as_tensor(), |b| {
+                for _ in 0..rows {
+                    out.extend_from_slice(b);
+                }
+            })?;
+            // out[rows×n] += input[rows×k] · Wᵀ (W is [n, k] row-major).
+            with_values(layer.w.as_tensor(), |w| {
+                matmul((rows, n, k), out, n, true, input, (k, 1), w, (1, k));
+            })?;
+            if i < last {
+                out.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+        }
+        Ok(())
+    }
+
+    /// Backward pass from `d_out` (∂loss/∂output, `[rows, outputs]`) through the activations
+    /// of the last [`Net::forward`]: every layer's weight and bias gradient into `grads`.
+    /// O(rows · weights).
+    pub(crate) fn backward(&self, acts: &Acts, d_out: &[f32], grads: &mut Grads) -> Result<()> {
+        let rows = acts.rows;
+        let layers = self.layers.len();
+        grads.w.resize_with(layers, Vec::new);
+        grads.b.resize_with(layers, Vec::new);
+        grads.delta.clear();
+        grads.delta.extend_from_slice(d_out);
+        for (i, layer) in self.layers.iter().enumerate().rev() {
+            let (k, n) = (layer.inputs, layer.outputs);
+            let input = if i == 0 {
+                &acts.input
+            } else {
+                &acts.outs[i - 1]
+            };
+            let dw = &mut grads.w[i];
+            dw.resize(n * k, 0.0);
+            // dW[n×k] = deltaᵀ[n×rows] · input[rows×k].
+            matmul(
+                (n, k, rows),
+                dw,
+                k,
+                false,
+                &grads.delta,
+                (1, n),
+                input,
+                (k, 1),
+            );
+            let db = &mut grads.b[i];
+            db.clear();
+            db.resize(n, 0.0);
+            for row in grads.delta.chunks_exact(n) {
+                db.iter_mut().zip(row).for_each(|(s, d)| *s += d);
+            }
+            if i == 0 {
+                break;
+            }
+            // ∂/∂input[rows×k] = delta[rows×n] · W[n×k], through the ReLU that made `input`.
+            grads.back.resize(rows * k, 0.0);
+            with_values(layer.w.as_tensor(), |w| {
+                matmul(
+                    (rows, k, n),
+                    &mut grads.back,
+                    k,
+                    false,
+                    &grads.delta,
+                    (n, 1),
+                    w,
+                    (k, 1),
+                );
+            })?;
+            for (g, &a) in grads.back.iter_mut().zip(input.iter()) {
+                if a <= 0.0 {
+                    *g = 0.0;
+                }
+            }
+            std::mem::swap(&mut grads.delta, &mut grads.back);
+        }
+        Ok(())
+    }
+}
+
+/// Where each of an optimiser's variables finds its gradient: (network, layer, is bias).
+pub(crate) struct GradOrder(Vec<Option<(usize, usize, bool)>>);
+
+impl GradOrder {
+    /// The order of `adam`'s variables over `nets` (a variable of none of them gets none).
+    pub(crate) fn new(adam: &Adam, nets: &[&Net]) -> Self {
+        let find = |name: &str| {
+            nets.iter().enumerate().find_map(|(k, net)| {
+                let rest = name.strip_prefix(&net.prefix)?.strip_prefix(".layers.")?;
+                let (layer, kind) = rest.split_once('.')?;
+                let layer: usize = layer.parse().ok()?;
+                (layer < net.layers.len()).then_some((k, layer, kind == "bias"))
+            })
+        };
+        Self(adam.names().map(find).collect())
+    }
+
+    /// The gradients in the optimiser's order.
+    pub(crate) fn views<'a>(&self, grads: &[&'a Grads]) -> Vec<Option<&'a [f32]>> {
+        self.0
+            .iter()
+            .map(|slot| {
+                slot.map(|(k, layer, bias)| {
+                    let g = grads[k];
+                    if bias {
+                        g.b[layer].as_slice()
+                    } else {
+                        g.w[layer].as_slice()
+                    }
+                })
+            })
+            .collect()
+    }
+}
+
+/// `log π` of each row of `logits` (`[rows, A]`) into `log_probs` and `π` into `probs`: a
+/// stable log-softmax (the row's largest logit subtracted first).
+pub(crate) fn log_softmax(
+    logits: &[f32],
+    actions: usize,
+    probs: &mut Vec<f32>,
+    log_probs: &mut Vec<f32>,
+) {
+    probs.clear();
+    log_probs.clear();
+    for row in logits.chunks_exact(actions) {
+        let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let sum: f32 = row.iter().map(|z| (z - max).exp()).sum();
+        let log_sum = sum.ln();
+        for &z in row {
+            let lp = z - max - log_sum;
+            log_probs.push(lp);
+            probs.push(lp.exp());
+        }
+    }
+}
+
+/// A batch's columns on the host.
+pub(crate) struct HostBatch {
+    pub(crate) rows: usize,
+    pub(crate) obs: Vec<f32>,
+    pub(crate) next_obs: Vec<f32>,
+    pub(crate) actions: Vec<u32>,
+    pub(crate) rewards: Vec<f32>,
+    pub(crate) discount: Vec<f32>,
+    /// Importance weights (all 1 without).
+    pub(crate) weights: Vec<f32>,
+}
+
+impl HostBatch {
+    /// The columns of `b`.
+    pub(crate) fn of(b: &crate::SacBatch) -> Result<Self> {
+        let flat = |t: &candle_core::Tensor| t.flatten_all()?.to_vec1::<f32>();
+        let actions = b.actions.to_vec1::<u32>()?;
+        let rows = actions.len();
+        Ok(Self {
+            rows,
+            obs: flat(&b.obs)?,
+            next_obs: flat(&b.next_obs)?,
+            rewards: flat(&b.rewards)?,
+            discount: flat(&b.discount)?,
+            weights: match &b.weights {
+                Some(w) => flat(w)?,
+                None => vec![1.0; rows],
+            },
+            actions,
+        })
+    }
+}
+
+/// The target side of phase 1: the policy and the target critics at s′, and y.
+#[derive(Default)]
+struct TargetSide {
+    policy: Acts,
+    targets: [Acts; 2],
+    probs: Vec<f32>,
+    log_probs: Vec<f32>,
+    y: Vec<f32>,
+}
+
+/// The critics' side: their activations at s, gradients and output gradients.
+#[derive(Default)]
+struct CriticSide {
+    acts: [Acts; 2],
+    grads: [Grads; 2],
+    d_out: [Vec<f32>; 2],
+}
+
+/// The actor's side: the policy at s, its gradients, and the critics' values it maximises.
+#[derive(Default)]
+struct ActorSide {
+    acts: Acts,
+    grads: Grads,
+    probs: Vec<f32>,
+    log_probs: Vec<f32>,
+    d_logits: Vec<f32>,
+    q: Vec<f32>,
+}
+
+/// The fused update's networks, optimiser orders and reused buffers.
+pub(crate) struct FusedUpdate {
+    policy: Net,
+    critics: [Net; 2],
+    targets: [Net; 2],
+    critic_order: GradOrder,
+    actor_order: GradOrder,
+    target_side: TargetSide,
+    critic_side: CriticSide,
+    actor_side: ActorSide,
+}
+
+/// What one fused update changes and reads besides its own buffers.
+pub(crate) struct Step<'a> {
+    pub(crate) cfg: &'a crate::SacConfig,
+    pub(crate) critic_vars: &'a VarMap,
+    pub(crate) target_vars: &'a VarMap,
+    pub(crate) critic_opt: &'a mut Adam,
+    pub(crate) actor_opt: &'a mut Adam,
+    pub(crate) alpha_opt: &'a mut Adam,
+    pub(crate) log_alpha: &'a Var,
+    pub(crate) alpha: f32,
+    pub(crate) target_entropy: f32,
+    pub(crate) pool: Option<&'a rayon::ThreadPool>,
+}
+
+impl FusedUpdate {
+    /// The networks of an agent's maps, in the optimisers' orders.
+    pub(crate) fn new(
+        actor_vars: &VarMap,
+        critic_vars: &VarMap,
+        target_vars: &VarMap,
+        actor_opt: &Adam,
+        critic_opt: &Adam,
+    ) -> Result<Self> {
+        let policy = Net::from_vars(actor_vars, "policy")?;
+        let critics = [
+            Net::from_vars(critic_vars, "q1")?,
+            Net::from_vars(critic_vars, "q2")?,
+        ];
+        let targets = [
+            Net::from_vars(target_vars, "q1")?,
+            Net::from_vars(target_vars, "q2")?,
+        ];
+        Ok(Self {
+            critic_order: GradOrder::new(critic_opt, &[&critics[0], &critics[1]]),
+            actor_order: GradOrder::new(actor_opt, &[&policy]),
+            policy,
+            critics,
+            targets,
+            target_side: TargetSide::default(),
+            critic_side: CriticSide::default(),
+            actor_side: ActorSide::default(),
+        })
+    }
+
+    /// One update (the two phases of [`crate::SacAgent::update_with_td`], side by side on
+    /// `pool` when given); returns its statistics and each row's TD error.
+    pub(crate) fn run(
+        &mut self,
+        s: Step<'_>,
+        b: &HostBatch,
+    ) -> Result<(crate::UpdateStats, Vec<f32>)> {
+        let Self {
+            policy,
+            critics,
+            targets,
+            critic_order,
+            actor_order,
+            target_side,
+            critic_side,
+            actor_side,
+        } = self;
+        let (rows, actions) = (b.rows, policy.outputs());
+        let alpha = s.alpha;
+
+        // Phase 1: the critics at s | the target y from the policy and the target critics at s′.
+        let (q, y) = join(
+            s.pool,
+            || -> Result<()> {
+                for (net, acts) in critics.iter().zip(critic_side.acts.iter_mut()) {
+                    net.forward(&b.obs, rows, acts)?;
+                }
+                Ok(())
+            },
+            || -> Result<()> {
+                let t = &mut *target_side;
+                policy.forward(&b.next_obs, rows, &mut t.policy)?;
+                for (net, acts) in targets.iter().zip(t.targets.iter_mut()) {
+                    net.forward(&b.next_obs, rows, acts)?;
+                }
+                log_softmax(t.policy.output(), actions, &mut t.probs, &mut t.log_probs);
+                let (t1, t2) = (t.targets[0].output(), t.targets[1].output());
+                t.y.clear();
+                for r in 0..rows {
+                    let at = r * actions..(r + 1) * actions;
+                    // V(s′) = Σ π (min(Q̄₁, Q̄₂) − α log π), exact over the actions.
+                    let v: f32 = at
+                        .clone()
+                        .map(|i| t.probs[i] * (t1[i].min(t2[i]) - alpha * t.log_probs[i]))
+                        .sum();
+                    t.y.push(b.rewards[r] + b.discount[r] * v);
+                }
+                Ok(())
+            },
+        );
+        q?;
+        y?;
+        let y = &target_side.y;
+        // The actor maximises the critics' values before their step, held constant.
+        actor_side.q.clear();
+        let (q1, q2) = (critic_side.acts[0].output(), critic_side.acts[1].output());
+        if s.cfg.avg_q_actor {
+            actor_side
+                .q
+                .extend(q1.iter().zip(q2).map(|(a, b)| 0.5 * (a + b)));
+        } else {
+            actor_side
+                .q
+                .extend(q1.iter().zip(q2).map(|(a, b)| a.min(*b)));
+        }
+
+        // Phase 2: the critics' loss and step, then the targets' Polyak step | the actor's
+        // loss and step, then the temperature's.
+        let Step {
+            cfg,
+            critic_vars,
+            target_vars,
+            critic_opt,
+            actor_opt,
+            alpha_opt,
+            log_alpha,
+            target_entropy,
+            pool,
+            ..
+        } = s;
+        let (critic, actor) = join(
+            pool,
+            || -> Result<(f32, f32, Vec<f32>)> {
+                let c = &mut *critic_side;
+                let mut losses = [0f32; 2];
+                let mut td = vec![0f32; rows];
+                for ((loss, acts), d) in losses.iter_mut().zip(&c.acts).zip(&mut c.d_out) {
+                    let q = acts.output();
+                    d.clear();
+                    d.resize(rows * actions, 0.0);
+                    for r in 0..rows {
+                        let i = r * actions + b.actions[r] as usize;
+                        let e = q[i] - y[r];
+                        *loss += b.weights[r] * e * e;
+                        // ∂(½ · mean w e²)/∂Q(s, a) = w e / B, on the taken action only.
+                        d[i] = b.weights[r] * e / rows as f32;
+                        td[r] = td[r].max(e.abs());
+                    }
+                    *loss *= 0.5 / rows as f32;
+                }
+                for ((net, acts), (d, g)) in critics
+                    .iter()
+                    .zip(&c.acts)
+                    .zip(c.d_out.iter().zip(&mut c.grads))
+                {
+                    net.backward(acts, d, g)?;
+                }
+                critic_opt.apply(&critic_order.views(&[&c.grads[0], &c.grads[1]]))?;
+                crate::sac::polyak(critic_vars, target_vars, cfg.tau)?;
+                Ok((losses[0], losses[1], td))
+            },
+            || -> Result<(f32, f32, f32)> {
+                let a = &mut *actor_side;
+                policy.forward(&b.obs, rows, &mut a.acts)?;
+                log_softmax(a.acts.output(), actions, &mut a.probs, &mut a.log_probs);
+                a.d_logits.clear();
+                let (mut loss, mut entropy) = (0f32, 0f32);
+                for r in 0..rows {
+                    let at = r * actions..(r + 1) * actions;
+                    // Row loss ḡ = Σ π g with g = α log π − Q; ∂ḡ/∂z_j = π_j (g_j − ḡ) (the
+                    // log π term's own derivative sums to zero).
+                    let g = |i: usize| alpha * a.log_probs[i] - a.q[i];
+                    let mean_g: f32 = at.clone().map(|i| a.probs[i] * g(i)).sum();
+                    loss += mean_g;
+                    entropy -= at.clone().map(|i| a.probs[i] * a.log_probs[i]).sum::<f32>();
+                    for i in at {
+                        a.d_logits.push(a.probs[i] * (g(i) - mean_g) / rows as f32);
+                    }
+                }
+                let (loss, entropy) = (loss / rows as f32, entropy / rows as f32);
+                policy.backward(&a.acts, &a.d_logits, &mut a.grads)?;
+                actor_opt.apply(&actor_order.views(&[&a.grads]))?;
+                // mean Σ π (−α (log π + H̄)) = −α (H̄ − H); its gradient in log α is itself.
+                let alpha_loss = -alpha * (target_entropy - entropy);
+                if cfg.autotune_alpha {
+                    alpha_opt.apply(&[Some(&[alpha_loss])])?;
+                }
+                Ok((loss, alpha_loss, entropy))
+            },
+        );
+        let ((q1_loss, q2_loss, td), (policy_loss, alpha_loss, entropy)) = (critic?, actor?);
+        let alpha_now = log_alpha.as_tensor().exp()?.to_scalar::<f32>()?;
+        Ok((
+            crate::UpdateStats {
+                q1_loss,
+                q2_loss,
+                policy_loss,
+                alpha_loss,
+                alpha: alpha_now,
+                entropy,
+            },
+            td,
+        ))
+    }
+}
+
+/// `a` and `b`, side by side on `pool`'s two threads, or one after the other without it.
+pub(crate) fn join<A, B, RA, RB>(pool: Option<&rayon::ThreadPool>, a: A, b: B) -> (RA, RB)
+where
+    A: FnOnce() -> RA + Send,
+    B: FnOnce() -> RB + Send,
+    RA: Send,
+    RB: Send,
+{
+    match pool {
+        Some(pool) => pool.join(a, b),
+        None => (a(), b()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use buoy_model::{MlpConfig, PolicyNet};
+    use candle_core::{DType, Device, Tensor};
+    use candle_nn::VarBuilder;
+
+    fn close(a: &[f32], b: &[f32], tol: f32) {
+        assert_eq!(a.len(), b.len());
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!((x - y).abs() <= tol * (1.0 + y.abs()), "{i}: {x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn forward_and_backward_match_candle_autograd() {
+        let vars = VarMap::new();
+        let cfg = MlpConfig {
+            input: 7,
+            hidden: vec![16, 12],
+            output: 5,
+        };
+        let policy = PolicyNet::new(
+            &cfg,
+            VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu),
+        )
+        .expect("net");
+        buoy_model::set_input_scale(&vars, &[1.0, 2.0, 0.5, 1.0, 1.0, 3.0, 1.0]).expect("scale");
+        let rows = 9;
+        let x: Vec<f32> = (0..rows * 7).map(|i| ((i as f32) * 0.37).sin()).collect();
+        // A loss with a gradient on every output: Σ c ⊙ out, c fixed.
+        let c: Vec<f32> = (0..rows * 5).map(|i| ((i as f32) * 0.71).cos()).collect();
+        let xt = Tensor::from_slice(&x, (rows, 7), &Device::Cpu).expect("x");
+        let ct = Tensor::from_slice(&c, (rows, 5), &Device::Cpu).expect("c");
+        let out = policy.logits(&xt).expect("forward");
+        let loss = (&out * &ct).expect("mul").sum_all().expect("sum");
+        let grads = loss.backward().expect("backward");
+
+        let net = Net::from_vars(&vars, "policy").expect("fused net");
+        assert_eq!(net.outputs(), 5);
+        let mut acts = Acts::default();
+        net.forward(&x, rows, &mut acts).expect("fused forward");
+        close(
+            acts.output(),
+            &out.flatten_all().and_then(|t| t.to_vec1()).expect("out"),
+            1e-5,
+        );
+        let mut g = Grads::default();
+        net.backward(&acts, &c, &mut g).expect("fused backward");
+        let data = vars.data().lock().expect("vars");
+        for layer in 0..3 {
+            for (kind, mine) in [("weight", &g.w[layer]), ("bias", &g.b[layer])] {
+                let var = &data[&format!("policy.layers.{layer}.{kind}")];
+                let want = grads
+                    .get(var.as_tensor())
+                    .expect("candle gradient")
+                    .flatten_all()
+                    .and_then(|t| t.to_vec1::<f32>())
+                    .expect("values");
+                close(mine, &want, 1e-4);
+            }
+        }
+    }
+
+    #[test]
+    fn log_softmax_is_stable_and_normalised() {
+        let (mut p, mut lp) = (Vec::new(), Vec::new());
+        log_softmax(&[1000.0, 1000.0, 0.0, -5.0, 2.0, 1.0], 3, &mut p, &mut lp);
+        assert!((p[0] - 0.5).abs() < 1e-6 && (p[1] - 0.5).abs() < 1e-6 && p[2] == 0.0);
+        let s: f32 = p[3..].iter().sum();
+        assert!((s - 1.0).abs() < 1e-6);
+        // Row [−5, 2, 1]: log π(2) = −ln(e⁻⁷ + 1 + e⁻¹).
+        let want = -(f32::exp(-7.0) + 1.0 + f32::exp(-1.0)).ln();
+        assert!((lp[4] - want).abs() < 1e-6, "{} vs {want}", lp[4]);
+    }
+}
