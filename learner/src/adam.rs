@@ -68,6 +68,16 @@ impl Adam {
         self.step
     }
 
+    /// The learning rate of the next step.
+    pub fn lr(&self) -> f64 {
+        self.params.lr
+    }
+
+    /// Sets the learning rate of the next steps (a schedule's).
+    pub fn set_lr(&mut self, lr: f64) {
+        self.params.lr = lr;
+    }
+
     /// The variables' names, in the order [`Adam::apply`] takes their gradients.
     pub fn names(&self) -> impl Iterator<Item = &str> {
         self.vars.iter().map(|(n, _)| n.as_str())

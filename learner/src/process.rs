@@ -596,7 +596,7 @@ impl Trainer {
     fn evaluate(&mut self, wall_s: f64) -> Result<EvalReport, LearnerError> {
         let dev = self.agent.device().clone();
         let dim = self.obs_dim;
-        let policy = self.agent.policy().clone();
+        let policy = self.agent.evaluation_policy().clone();
         let report = evaluate(&self.env, &self.cfg.eval, |obs, rows| {
             let x = Tensor::from_slice(obs, (rows, dim), &dev)?;
             policy.greedy(&x)
@@ -658,7 +658,9 @@ impl Trainer {
         if self.state.best_score.is_none_or(|b| score < b) {
             self.state.best_score = Some(score);
             self.publish()?;
-            let bytes = self.agent.policy_safetensors(self.state.policy_version)?;
+            let bytes = self
+                .agent
+                .evaluation_safetensors(self.state.policy_version)?;
             let eval = serde_json::to_vec_pretty(&json).unwrap_or_default();
             checkpoint::write_folder(
                 &self.run_dir.join("checkpoints").join("best"),
@@ -793,6 +795,7 @@ impl Trainer {
             });
         }
         let batch = SacBatch::from_transitions(b, self.agent.config().gamma, dev)?;
+        self.agent.schedule(self.progress());
         let stats = if sampled.prioritized {
             self.prioritized = true;
             let beta = beta_at(self.cfg.priority_beta, self.progress());

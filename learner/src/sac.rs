@@ -24,6 +24,14 @@ pub struct SacConfig {
     pub n_step: u32,
     /// Adam learning rate of actor, critics and temperature (paper: 1e-4).
     pub lr: f64,
+    /// When set, the learning rate falls linearly from `lr` to this over the run's budget
+    /// (none: constant, the paper's).
+    pub lr_end: Option<f64>,
+    /// When set, the policy that is evaluated, kept as the best and exported is an
+    /// exponential moving average of the trained policy's weights with this factor per update
+    /// (Polyak averaging, as the target critics are); actors still act with the trained
+    /// policy. None: the trained policy itself (the paper's).
+    pub policy_average: Option<f64>,
     /// Adam ε.
     pub adam_eps: f64,
     /// Transitions per update (paper: 64).
@@ -92,6 +100,19 @@ impl SacConfig {
         if !(self.lr > 0.0 && self.lr.is_finite()) {
             return bad("sac.lr", format!("must be positive, got {}", self.lr));
         }
+        if let Some(end) = self.lr_end
+            && !(end > 0.0 && end.is_finite())
+        {
+            return bad("sac.lr_end", format!("must be positive, got {end}"));
+        }
+        if let Some(tau) = self.policy_average
+            && !(tau > 0.0 && tau <= 1.0)
+        {
+            return bad(
+                "sac.policy_average",
+                format!("must be in (0, 1], got {tau}"),
+            );
+        }
         if !(self.adam_eps > 0.0 && self.adam_eps.is_finite()) {
             return bad(
                 "sac.adam_eps",
@@ -143,6 +164,8 @@ impl Default for SacConfig {
             gamma: 0.99,
             n_step: 1,
             lr: 1e-4,
+            lr_end: None,
+            policy_average: None,
             adam_eps: 1e-8,
             batch_size: 64,
             target_entropy_ratio: 0.3,
@@ -246,6 +269,8 @@ pub struct SacAgent {
     pool: Option<rayon::ThreadPool>,
     /// The fused update's networks and buffers (`engine = "fused"`).
     fused: Option<Box<crate::fused::FusedUpdate>>,
+    /// The averaged policy (`policy_average`): its weights, under the policy's names.
+    average: Option<(VarMap, PolicyNet)>,
 }
 
 impl std::fmt::Debug for SacAgent {
@@ -332,6 +357,16 @@ impl SacAgent {
             )?)),
             UpdateEngine::Autograd => None,
         };
+        let average = match cfg.policy_average {
+            Some(_) => {
+                let vars = VarMap::new();
+                let net = PolicyNet::new(&net, VarBuilder::from_varmap(&vars, DType::F32, &device))
+                    .map_err(to_candle)?;
+                polyak(&actor_vars, &vars, 1.0)?;
+                Some((vars, net))
+            }
+            None => None,
+        };
         let agent = Self {
             cfg,
             device,
@@ -349,6 +384,7 @@ impl SacAgent {
             updates: 0,
             pool,
             fused,
+            average,
         };
         polyak(&agent.critic_vars, &agent.target_vars, 1.0)?;
         Ok(agent)
@@ -391,6 +427,40 @@ impl SacAgent {
         ))
     }
 
+    /// The policy that is evaluated, kept as the best and exported: the averaged one with
+    /// `policy_average`, else the trained one.
+    pub fn evaluation_policy(&self) -> &PolicyNet {
+        self.average.as_ref().map_or(&self.policy, |(_, net)| net)
+    }
+
+    /// [`Self::evaluation_policy`]'s weights as safetensors bytes tagged with `version`.
+    pub fn evaluation_safetensors(&self, version: u64) -> Result<Vec<u8>, buoy_model::ModelError> {
+        let vars = self.average.as_ref().map_or(&self.actor_vars, |(v, _)| v);
+        buoy_model::weights::to_safetensors(vars, "policy.", version)
+    }
+
+    /// Sets the learning rate for how far the run is (`progress` 0 to 1): `lr` falling
+    /// linearly to `lr_end` when that is set, else `lr`.
+    pub fn schedule(&mut self, progress: f64) {
+        let Some(end) = self.cfg.lr_end else { return };
+        let lr = self.cfg.lr + (end - self.cfg.lr) * progress.clamp(0.0, 1.0);
+        for opt in [
+            &mut self.actor_opt,
+            &mut self.critic_opt,
+            &mut self.alpha_opt,
+        ] {
+            opt.set_lr(lr);
+        }
+    }
+
+    /// The averaged policy's step after an update.
+    fn average_policy(&self) -> candle_core::Result<()> {
+        match (&self.average, self.cfg.policy_average) {
+            (Some((vars, _)), Some(tau)) => polyak(&self.actor_vars, vars, tau),
+            _ => Ok(()),
+        }
+    }
+
     /// One update of critics, actor, temperature and targets.
     pub fn update(&mut self, b: &SacBatch) -> candle_core::Result<UpdateStats> {
         self.update_with_td(b).map(|(stats, _)| stats)
@@ -427,6 +497,7 @@ impl SacAgent {
                 &host,
             )?;
             self.updates += 1;
+            self.average_policy()?;
             return Ok(out);
         }
         let Self {
@@ -496,6 +567,7 @@ impl SacAgent {
         );
         let ((q1_loss, q2_loss, td), (policy_loss, alpha_loss, entropy)) = (critic?, actor?);
         self.updates += 1;
+        self.average_policy()?;
         let stats = UpdateStats {
             q1_loss,
             q2_loss,
@@ -560,6 +632,15 @@ impl SacAgent {
                 ));
             }
         }
+        if let Some((vars, _)) = &self.average {
+            let data = vars
+                .data()
+                .lock()
+                .map_err(|_| buoy_model::ModelError::Weights("poisoned".into()))?;
+            for (name, var) in data.iter() {
+                tensors.push((format!("average/{name}"), var.as_tensor().clone()));
+            }
+        }
         Ok(AgentState {
             policy: self.policy_safetensors(version)?,
             critics: buoy_model::weights::to_safetensors(&self.critic_vars, "", version)?,
@@ -616,6 +697,22 @@ impl SacAgent {
                 .flatten_all()?
                 .to_vec1::<f32>()?)
         };
+        // The averaged policy continues from where it was; a checkpoint without one (saved
+        // before `policy_average` was set) starts it at the restored policy.
+        if let Some((vars, _)) = &agent.average {
+            polyak(&agent.actor_vars, vars, 1.0)?;
+            let data = vars.data().lock().map_err(|_| bad("poisoned".into()))?;
+            for (name, var) in data.iter() {
+                if let Some(t) = tensors.get(&format!("average/{name}")) {
+                    if t.shape() != var.shape() {
+                        return Err(bad(format!(
+                            "optimiser state: average/{name} has the wrong shape"
+                        )));
+                    }
+                    var.set(t)?;
+                }
+            }
+        }
         for (group, opt) in OPT_GROUPS.iter().zip([
             &mut agent.actor_opt,
             &mut agent.critic_opt,
@@ -702,6 +799,99 @@ mod tests {
         t.flatten_all()
             .and_then(|t| t.to_vec1::<f32>())
             .expect("values")
+    }
+
+    fn batch(rows: usize) -> SacBatch {
+        let dev = Device::Cpu;
+        let obs: Vec<f32> = (0..rows * 3).map(|i| (i as f32 * 0.41).sin()).collect();
+        SacBatch {
+            obs: Tensor::from_vec(obs.clone(), (rows, 3), &dev).expect("obs"),
+            next_obs: Tensor::from_vec(obs, (rows, 3), &dev).expect("next"),
+            actions: Tensor::from_vec((0..rows as u32).map(|i| i % 5).collect(), rows, &dev)
+                .expect("actions"),
+            rewards: Tensor::from_vec(vec![1.0f32; rows], rows, &dev).expect("rewards"),
+            discount: Tensor::from_vec(vec![0.9f32; rows], rows, &dev).expect("discount"),
+            weights: None,
+        }
+    }
+
+    fn values(vars: &VarMap) -> Vec<(String, Vec<f32>)> {
+        let mut v: Vec<_> = vars
+            .data()
+            .lock()
+            .expect("lock")
+            .iter()
+            .map(|(n, var)| (n.clone(), flat(var.as_tensor())))
+            .collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    }
+
+    #[test]
+    fn the_learning_rate_falls_linearly_to_its_end() {
+        let cfg = SacConfig {
+            lr: 1e-3,
+            lr_end: Some(1e-4),
+            hidden: vec![8],
+            ..SacConfig::default()
+        };
+        let mut agent = SacAgent::new(cfg, 3, 5).expect("agent");
+        agent.schedule(0.5);
+        for opt in [&agent.actor_opt, &agent.critic_opt, &agent.alpha_opt] {
+            assert!((opt.lr() - 5.5e-4).abs() < 1e-12, "{}", opt.lr());
+        }
+        agent.schedule(2.0);
+        assert!((agent.actor_opt.lr() - 1e-4).abs() < 1e-12);
+        let mut constant = SacAgent::new(
+            SacConfig {
+                lr: 1e-3,
+                hidden: vec![8],
+                ..SacConfig::default()
+            },
+            3,
+            5,
+        )
+        .expect("agent");
+        constant.schedule(0.5);
+        assert_eq!(constant.actor_opt.lr(), 1e-3);
+    }
+
+    #[test]
+    fn the_averaged_policy_follows_the_trained_one_and_survives_a_checkpoint() {
+        let cfg = SacConfig {
+            hidden: vec![8],
+            policy_average: Some(0.25),
+            ..SacConfig::default()
+        };
+        let mut agent = SacAgent::new(cfg.clone(), 3, 5).expect("agent");
+        let avg = |a: &SacAgent| values(&a.average.as_ref().expect("averaged").0);
+        assert_eq!(
+            avg(&agent),
+            values(&agent.actor_vars),
+            "starts as the policy"
+        );
+        let before = avg(&agent);
+        agent.update(&batch(8)).expect("update");
+        let after = values(&agent.actor_vars);
+        // average ← 0.25·policy + 0.75·average, weight by weight.
+        for (((name, a), (_, old)), (_, new)) in avg(&agent).iter().zip(&before).zip(&after) {
+            for ((x, o), n) in a.iter().zip(old).zip(new) {
+                assert!((x - (o + 0.25 * (n - o))).abs() < 1e-6, "{name}");
+            }
+        }
+        assert_ne!(avg(&agent), after, "the average lags the trained policy");
+        let bytes = agent.evaluation_safetensors(3).expect("bytes");
+        let w = buoy_model::weights::from_safetensors(&bytes, &Device::Cpu).expect("decode");
+        let (_, w0) = &avg(&agent)[0];
+        let name = &avg(&agent)[0].0;
+        assert_eq!(
+            &flat(&w.tensors[name]),
+            w0,
+            "the averaged weights are exported"
+        );
+        let state = agent.state(3).expect("state");
+        let restored = SacAgent::restore(cfg, 3, 5, &state).expect("restore");
+        assert_eq!(avg(&restored), avg(&agent));
     }
 
     #[test]
