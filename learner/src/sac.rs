@@ -881,7 +881,7 @@ mod tests {
         }
         assert_ne!(avg(&agent), after, "the average lags the trained policy");
         let bytes = agent.evaluation_safetensors(3).expect("bytes");
-        let w = buoy_model::weights::from_safetensors(&bytes, &Device::Cpu).expect("decode");
+        let w = from_safetensors(&bytes, &Device::Cpu).expect("decode");
         let (_, w0) = &avg(&agent)[0];
         let name = &avg(&agent)[0].0;
         assert_eq!(
