@@ -149,7 +149,7 @@ fn the_smoke_budget_writes_every_figure_table_and_claim_and_a_rerun_redoes_only_
     let collab = v["winch"]["collab"].as_array().expect("collab");
     assert_eq!(collab.len(), 4);
     for c in collab {
-        assert_eq!(c["closed_loop"].as_array().map(Vec::len), Some(5), "{c}");
+        assert_eq!(c["closed_loop"].as_array().map(Vec::len), Some(7), "{c}");
     }
     let closed = v["claims"]
         .as_array()

@@ -169,8 +169,8 @@ fn tracking_claims(r: &Results, out: &mut Vec<Claim>) {
 /// Claims 7–9: the winch model's error, ours against persistence, the collaborative run.
 fn winch_claims(r: &Results, out: &mut Vec<Claim>) {
     let d = &r.winch.distill;
-    let mut raws = vec![("validation".to_string(), d.val)];
-    raws.extend(d.heldout.iter().map(|(k, v)| (k.clone(), *v)));
+    let mut raws = vec![("validation".to_string(), d.val.clone())];
+    raws.extend(d.heldout.iter().map(|(k, v)| (k.clone(), v.clone())));
     let raw_text = raws
         .iter()
         .map(|(k, s)| {
@@ -237,29 +237,42 @@ fn winch_claims(r: &Results, out: &mut Vec<Claim>) {
     out.push(closed_loop_claim(&r.winch.collab));
 }
 
-/// The closed loop: with the transformer, the cable is inside the safe band at least as often
-/// as with the tension controller, and the reel travels less (every path and seeded mode).
+/// The closed loop: the predictive winch controller, planning over the transformer's
+/// predictions, keeps the cable inside the safe band on more steps than the strongest reactive
+/// controller (persistence, linear, the tuned PI, feed-forward + PI: the best of them on each
+/// path or seeded mode), with reel travel no more than that one's + 10 %.
 fn closed_loop_claim(collab: &[buoy_winch::collab::CollabPath]) -> Claim {
-    let pick = |p: &buoy_winch::collab::CollabPath, name: &str| {
-        p.closed_loop.iter().find(|c| c.controller == name).cloned()
-    };
+    use buoy_winch::closed_loop::{Controller, ControllerScore};
+    let inside = |c: &ControllerScore| 1.0 - c.above_band - c.slack_beyond;
     let mut text = Vec::new();
     let mut ok = Some(true);
     for p in collab {
-        match (pick(p, "transformer"), pick(p, "tension")) {
-            (Some(t), Some(pi)) => {
-                let inside = |c: &buoy_winch::closed_loop::ControllerScore| {
-                    1.0 - c.above_band - c.slack_beyond
-                };
+        let pick = |name: &str| p.closed_loop.iter().find(|c| c.controller == name);
+        let strongest = Controller::REACTIVE
+            .iter()
+            .filter_map(|c| pick(c.name()))
+            .max_by(|a, b| {
+                inside(a)
+                    .total_cmp(&inside(b))
+                    .then(b.reel_travel.total_cmp(&a.reel_travel))
+            });
+        match (
+            pick(Controller::Predictive.name()),
+            strongest,
+            pick(Controller::Oracle.name()),
+        ) {
+            (Some(t), Some(r), Some(o)) => {
                 text.push(format!(
-                    "{}: inside the band {:.1}% vs {:.1}%, reel travel {:.2} vs {:.2}",
+                    "{}: predictive {:.1}% inside, travel {:.2}; strongest reactive ({}) {:.1}%, {:.2}; oracle {:.1}%",
                     p.path,
-                    100.0 * inside(&t),
-                    100.0 * inside(&pi),
+                    100.0 * inside(t),
                     t.reel_travel,
-                    pi.reel_travel
+                    r.controller,
+                    100.0 * inside(r),
+                    r.reel_travel,
+                    100.0 * inside(o)
                 ));
-                let held = inside(&t) >= inside(&pi) && t.reel_travel < pi.reel_travel;
+                let held = inside(t) > inside(r) && t.reel_travel <= 1.1 * r.reel_travel;
                 ok = ok.map(|o| o && held);
             }
             _ => ok = None,
@@ -271,7 +284,7 @@ fn closed_loop_claim(collab: &[buoy_winch::collab::CollabPath]) -> Claim {
     Claim {
         id: "winch-closed-loop",
         source: "this project",
-        claim: "With the transformer commanding the reel (its L_AB prediction plus the margin), the cable is inside the safe band (not above the tension limit, not slack beyond the allowance) at least as often as with the tension controller, while the reel travels less.".into(),
+        claim: "Planning the reel's line speed over the winch transformer's predictions keeps the cable inside the safe band (not above the tension limit, not slack beyond the allowance) on more steps than the strongest reactive controller (persistence, linear, the tuned PI, feed-forward + PI), with reel travel no more than its + 10 %.".into(),
         measured: text.join("; "),
         verdict: Verdict::of(ok),
     }

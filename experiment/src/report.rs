@@ -324,13 +324,13 @@ fn winch_section(s: &mut String, r: &Results) {
          | --- | --- | --- | --- | --- | --- | --- | --- |"
     );
     let mut splits = vec![
-        ("train".to_string(), d.train),
-        ("validation".to_string(), d.val),
+        ("train".to_string(), d.train.clone()),
+        ("validation".to_string(), d.val.clone()),
     ];
     splits.extend(
         d.heldout
             .iter()
-            .map(|(k, v)| (format!("{k} (held out)"), *v)),
+            .map(|(k, v)| (format!("{k} (held out)"), v.clone())),
     );
     for (k, v) in &splits {
         let _ = writeln!(
@@ -344,6 +344,34 @@ fn winch_section(s: &mut String, r: &Results) {
             v.persistence_dl_mse,
             v.linear_dl_mse
         );
+    }
+    if splits.iter().any(|(_, v)| v.ahead.len() > 1) {
+        let _ = writeln!(
+            s,
+            "\n**Steps ahead** — standardised MSE of the change l_(t+k) − l_t, transformer / linear \
+             extrapolation / persistence:\n"
+        );
+        let h = splits.iter().map(|(_, v)| v.ahead.len()).max().unwrap_or(0);
+        let head: Vec<String> = (1..=h).map(|k| format!("k = {k}")).collect();
+        let _ = writeln!(
+            s,
+            "| split | {} |\n| --- |{}",
+            head.join(" | "),
+            " --- |".repeat(h)
+        );
+        for (k, v) in &splits {
+            let cells: Vec<String> = v
+                .ahead
+                .iter()
+                .map(|a| {
+                    format!(
+                        "{:.3} / {:.3} / {:.3}",
+                        a.dl_mse, a.linear_dl_mse, a.persistence_dl_mse
+                    )
+                })
+                .collect();
+            let _ = writeln!(s, "| {k} | {} |", cells.join(" | "));
+        }
     }
     let _ = writeln!(
         s,
@@ -376,9 +404,13 @@ fn winch_section(s: &mut String, r: &Results) {
     }
     let _ = writeln!(
         s,
-        "\n**Closed loop** — each winch controller commands the reel's paid-out length for the \
-         next step (`docs/reel.md`); cable tension is the largest segment's, the band's edge \
-         and the slack allowance are `[env.reel]`'s; reel travel is per episode:\n"
+        "\n**Closed loop** — each winch controller commands the reel's line speed through its \
+         drive (a first-order lag within speed and torque limits, `docs/reel.md`): the reactive \
+         ones (persistence, linear, the PI on tension and feed-forward + PI, both with gains \
+         tuned on training episodes), the transformer's next step, the predictive controller \
+         planning over the transformer's horizon, and the oracle planning over the true spans; \
+         cable tension is the largest segment's, the band's edge and the slack allowance are \
+         `[env.reel]`'s; reel travel is per episode:\n"
     );
     let _ = writeln!(
         s,

@@ -47,7 +47,7 @@ pub use env::{Env, Mode, Observation, Step};
 pub use error::SimError;
 pub use metrics::{EpisodeMetrics, Smoothness};
 pub use policy_input::{PolicyInputConfig, PolicyInputs};
-pub use reel::{ReelCable, ReelConfig, ReelState};
+pub use reel::{Drive, ReelCable, ReelConfig, ReelState};
 pub use reward::Reward;
 pub use runner::{Acting, Agent, Episode, EpisodeRunner, Transition};
 pub use vec_env::{VecEnv, VecStep};

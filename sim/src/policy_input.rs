@@ -1,6 +1,7 @@
 //! What a policy sees: the step's observation (Eq. 1, with the streak when that switch is on),
-//! then, with `[env.policy_input]`, the last actions one-hot and the last observations, so that
-//! a policy can tell a current, a delay or its own inertia from what its recent actions did.
+//! then, with `[env.policy_input]`, the robot relative to the buoy, the last actions one-hot and
+//! the last observations, so that a policy can act on the offset it must close and tell a
+//! current, a delay or its own inertia from what its recent actions did.
 //!
 //! With both counts 0 (the specification) the input is the observation alone.
 //! [`PolicyInputs`] keeps each environment's recent past; the episode runner feeds it, so the
@@ -23,7 +24,17 @@ pub struct PolicyInputConfig {
     /// The last k observations (each as the current one is written, newest first; the
     /// episode's first observation repeated before it began). 0: none (the specification).
     pub previous_observations: u32,
+    /// Four values after the observation: the robot's position relative to the buoy, ×10
+    /// (so the tolerance 0.05 reads 0.5), and its velocity relative to the buoy's over the
+    /// buoy's top speed — what a tracking controller acts on, which the observation holds only
+    /// as differences of its values. False: none (the specification).
+    pub relative: bool,
 }
+
+/// How much the relative position is magnified in the policy input.
+pub const RELATIVE_POSITION_SCALE: f64 = 10.0;
+/// Values `relative` adds.
+pub const RELATIVE_DIM: usize = 4;
 
 impl PolicyInputConfig {
     /// The largest count accepted for either field.
@@ -31,13 +42,14 @@ impl PolicyInputConfig {
 
     /// Values the past adds to an input whose observation part has `observation_dim` values.
     pub fn extra_dim(&self, observation_dim: usize) -> usize {
-        self.previous_actions as usize * NUM_ACTIONS
+        usize::from(self.relative) * RELATIVE_DIM
+            + self.previous_actions as usize * NUM_ACTIONS
             + self.previous_observations as usize * observation_dim
     }
 
     /// True when the input is the observation alone.
     pub fn is_observation_only(&self) -> bool {
-        self.previous_actions == 0 && self.previous_observations == 0
+        !self.relative && self.previous_actions == 0 && self.previous_observations == 0
     }
 }
 
@@ -91,6 +103,17 @@ impl PolicyInputs {
         if self.cfg.is_observation_only() {
             return;
         }
+        let rest = if self.cfg.relative {
+            let (rel, rest) = rest.split_at_mut(RELATIVE_DIM);
+            let vmax = cfg.buoy_vmax;
+            rel[0] = ((obs[2] - obs[0]) * RELATIVE_POSITION_SCALE) as f32;
+            rel[1] = ((obs[3] - obs[1]) * RELATIVE_POSITION_SCALE) as f32;
+            rel[2] = ((obs[7] - obs[5]) / vmax) as f32;
+            rel[3] = ((obs[8] - obs[6]) / vmax) as f32;
+            rest
+        } else {
+            rest
+        };
         let past = &self.past[env];
         let (actions, observations) =
             rest.split_at_mut(self.cfg.previous_actions as usize * NUM_ACTIONS);
@@ -160,6 +183,7 @@ mod tests {
             policy_input: PolicyInputConfig {
                 previous_actions: 2,
                 previous_observations: 2,
+                relative: false,
             },
             ..EnvConfig::default()
         };
@@ -191,6 +215,31 @@ mod tests {
         p.write(&cfg, 0, &obs(9.0), 0, &mut row);
         assert_eq!(&row[11..21], &[0.0; 10]);
         assert_eq!((first(&row, 0), first(&row, 1)), (9.0, 9.0));
+    }
+
+    #[test]
+    fn the_relative_features_are_the_robot_seen_from_the_buoy() {
+        let cfg = EnvConfig {
+            policy_input: PolicyInputConfig {
+                relative: true,
+                previous_actions: 1,
+                ..PolicyInputConfig::default()
+            },
+            ..EnvConfig::default()
+        };
+        assert_eq!(cfg.policy_obs_dim(), 11 + 4 + 5);
+        let p = PolicyInputs::new(&cfg, 1);
+        // Buoy at (0.1, 0.2) moving (0.5, 0); robot at (0.13, 0.16) moving (0, 0.1).
+        let mut o = [0.0; OBS_DIM];
+        (o[0], o[1], o[2], o[3]) = (0.1, 0.2, 0.13, 0.16);
+        (o[5], o[6], o[7], o[8]) = (0.5, 0.0, 0.0, 0.1);
+        let mut row = vec![0f32; p.dim()];
+        p.write(&cfg, 0, &o, 0, &mut row);
+        let want = [0.3f32, -0.4, -1.0, 0.2];
+        for (got, want) in row[11..15].iter().zip(want) {
+            assert!((got - want).abs() < 1e-6, "{:?}", &row[11..15]);
+        }
+        assert_eq!(&row[15..20], &[0.0; 5], "then the (empty) past");
     }
 
     #[test]

@@ -1,7 +1,10 @@
 //! The winch's reel and the cable it pays out (`[env.reel]`): the surface cable A → B as a
 //! chain of `n_ab` nodes whose segments have rest length `L_paid / (n_ab − 1)` and pull only
-//! when stretched past it (taut), never when shorter (slack). The winch sets `L_paid` each
-//! step within a reel-speed limit; the winch tension is the first segment's.
+//! when stretched past it (taut), never when shorter (slack). The winch commands the reel's
+//! line speed; its drive ([`Drive`]) follows with a first-order lag within the motor's
+//! speed and torque (acceleration) limits. The winch tension is the first segment's. The
+//! cable's drag acts on its velocity relative to the water (`[env.disturbance]`'s mean
+//! current).
 //!
 //! The reel is simulated beside the environment, driven by the buoy's positions, and never
 //! acts on the buoy (the specification's cables do not either), so the environment's
@@ -9,8 +12,9 @@
 //! are what they are: `docs/reel.md`.
 //!
 //! Integration is the specification's (section 6): per node, per substep h = dt / substeps,
-//! `v ← (v + h·f/m)/(1 + C·h); x ← x + h·v` with the forces of the current
-//! positions (Jacobi), B's position and `L_paid` interpolated linearly across the substeps.
+//! `v ← (v + h·f/m + C·h·w)/(1 + C·h); x ← x + h·v` (w the water's velocity) with the forces
+//! of the current positions (Jacobi), B's position interpolated linearly across the substeps
+//! and `L_paid` advanced by the drive each substep.
 //! Cost per environment step: `substeps × (n_ab − 1)` segments, one square root each.
 
 use serde::{Deserialize, Serialize};
@@ -30,8 +34,15 @@ pub struct ReelConfig {
     /// Linear drag on the cable's nodes (s⁻¹, per unit mass), integrated implicitly as the
     /// specification's.
     pub drag: f64,
-    /// Largest reel speed |dL_paid/dt| (world units per s).
+    /// Largest reel speed |dL_paid/dt| (world units per s): the motor's speed limit.
     pub reel_speed: f64,
+    /// Time constant of the drive (s): the line speed follows the commanded speed as a
+    /// first-order lag, v̇ = (v_cmd − v)/τ (the speed loop of the motor's drive with the drum's
+    /// inertia). 0: the speed changes at once.
+    pub drive_tau_s: f64,
+    /// Largest change of line speed (world units per s²): the motor's torque limit over the
+    /// drum's inertia.
+    pub max_accel: f64,
     /// Upper edge of the safe tension band (the lower edge is 0: a slack cable pulls nothing).
     pub max_tension: f64,
     /// Paid-out length beyond the straight span that still counts as safe (world units);
@@ -55,6 +66,8 @@ impl Default for ReelConfig {
             cable_mass: 1.0,
             drag: 4.0,
             reel_speed: 1.0,
+            drive_tau_s: 0.3,
+            max_accel: 1.0,
             max_tension: 2.5,
             slack_allowance: 0.1,
             margin: 0.02,
@@ -75,6 +88,7 @@ impl ReelConfig {
             ("reel.stiffness", self.stiffness),
             ("reel.cable_mass", self.cable_mass),
             ("reel.reel_speed", self.reel_speed),
+            ("reel.max_accel", self.max_accel),
             ("reel.max_tension", self.max_tension),
         ] {
             if !(v.is_finite() && v > 0.0) {
@@ -83,6 +97,7 @@ impl ReelConfig {
         }
         for (field, v) in [
             ("reel.drag", self.drag),
+            ("reel.drive_tau_s", self.drive_tau_s),
             ("reel.slack_allowance", self.slack_allowance),
             ("reel.margin", self.margin),
             ("reel.tension_target", self.tension_target),
@@ -120,11 +135,57 @@ impl ReelConfig {
     }
 }
 
+/// The reel's drive: line speed in response to a commanded speed, within the motor's speed
+/// and torque limits. Per substep h, with v* the command clamped to ±`reel_speed`: the lag's
+/// exact step towards v*, Δv = (v* − v)·(1 − e^(−h/τ)), clamped to ±`max_accel`·h; then the
+/// paid-out length moves by v·h (never below 0). With τ = 0 and no acceleration limit the
+/// speed is the command's at once.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Drive {
+    vmax: f64,
+    accel_step: f64,
+    lag: f64,
+    h: f64,
+}
+
+impl Drive {
+    /// The drive of `cfg` at substep `h` (s).
+    pub fn new(cfg: &ReelConfig, h: f64) -> Self {
+        Self {
+            vmax: cfg.reel_speed,
+            accel_step: cfg.max_accel * h,
+            lag: if cfg.drive_tau_s > 0.0 {
+                1.0 - (-h / cfg.drive_tau_s).exp()
+            } else {
+                1.0
+            },
+            h,
+        }
+    }
+
+    /// One substep from line speed `v` and paid-out length `paid` under command `command`
+    /// (units/s); returns the new (speed, paid).
+    pub fn substep(&self, v: f64, paid: f64, command: f64) -> (f64, f64) {
+        let target = command.clamp(-self.vmax, self.vmax);
+        let dv = ((target - v) * self.lag).clamp(-self.accel_step, self.accel_step);
+        let mut v = (v + dv).clamp(-self.vmax, self.vmax);
+        let mut paid = paid + v * self.h;
+        if paid < 0.0 {
+            paid = 0.0;
+            v = 0.0;
+        }
+        (v, paid)
+    }
+}
+
 /// The reel and its cable after a step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ReelState {
     /// L_paid: cable paid out (world units).
     pub paid: f64,
+    /// The reel's line speed dL_paid/dt (world units per s).
+    #[serde(default)]
+    pub speed: f64,
     /// Straight-line distance A → B (the least cable that reaches the buoy).
     pub span: f64,
     /// Winch tension: the first segment's, `stiffness × max(0, length − rest)` (what the
@@ -155,6 +216,8 @@ pub struct ReelCable {
     /// Scratch: forces of the current positions.
     f: Vec<[f64; 2]>,
     paid: f64,
+    /// Line speed (units/s).
+    speed: f64,
     tension: f64,
     peak: f64,
     substeps: u32,
@@ -163,6 +226,9 @@ pub struct ReelCable {
     /// 1 / node mass.
     inv_mass: f64,
     dt: f64,
+    drive: Drive,
+    /// The water's velocity (units/s): the cable's drag acts on its velocity relative to it.
+    water: [f64; 2],
 }
 
 fn dist(p: [f64; 2], q: [f64; 2]) -> f64 {
@@ -187,6 +253,7 @@ impl ReelCable {
             v: vec![[0.0; 2]; n],
             f: vec![[0.0; 2]; n],
             paid: 0.0,
+            speed: 0.0,
             tension: 0.0,
             peak: 0.0,
             substeps: env.substeps,
@@ -194,6 +261,8 @@ impl ReelCable {
             c_drag: cfg.drag,
             inv_mass: 1.0 / cfg.node_mass(env),
             dt: env.dt_s,
+            drive: Drive::new(&cfg, env.substep_s()),
+            water: env.disturbance.mean_current(),
         };
         c.reset(b);
         c
@@ -211,44 +280,57 @@ impl ReelCable {
             *v = [0.0; 2];
         }
         self.paid = dist(self.a, b);
+        self.speed = 0.0;
         self.tension = 0.0;
         self.peak = 0.0;
+    }
+
+    /// The drive (to plan with).
+    pub fn drive(&self) -> &Drive {
+        &self.drive
     }
 
     /// The state now.
     pub fn state(&self) -> ReelState {
         ReelState {
             paid: self.paid,
+            speed: self.speed,
             span: dist(self.a, self.x[self.x.len() - 1]),
             tension: self.tension,
             peak: self.peak,
         }
     }
 
-    /// The paid-out length the reel reaches this step when commanded `target`: `target`
-    /// clamped to `reel_speed × dt` of the current length (and to ≥ 0).
-    pub fn reachable(&self, target: f64) -> f64 {
-        let step = self.cfg.reel_speed * self.dt;
-        let t = if target.is_finite() {
-            target
+    /// One environment step commanding the paid-out length `target` for the end of the step
+    /// (a position reference): the speed command that would reach it within the step,
+    /// (target − L_paid)/dt, through the drive. A NaN target commands speed 0.
+    pub fn step(&mut self, b: [f64; 2], target: f64) -> ReelState {
+        let command = if target.is_finite() {
+            (target - self.paid) / self.dt
         } else {
-            self.paid
+            0.0
         };
-        t.clamp(self.paid - step, self.paid + step).max(0.0)
+        self.step_speed(b, command)
     }
 
-    /// One environment step: the reel moves towards `command` (within its speed limit) while
-    /// B moves from where it is to `b`. Returns the state after the step.
-    pub fn step(&mut self, b: [f64; 2], command: f64) -> ReelState {
+    /// One environment step: the drive follows the speed `command` (units/s) while B moves
+    /// from where it is to `b`. Returns the state after the step.
+    pub fn step_speed(&mut self, b: [f64; 2], command: f64) -> ReelState {
         let n = self.x.len();
-        let (b0, p0) = (self.x[n - 1], self.paid);
-        let p1 = self.reachable(command);
+        let b0 = self.x[n - 1];
+        let command = if command.is_finite() { command } else { 0.0 };
         let (k, h, im) = (self.cfg.stiffness, self.h, self.inv_mass);
         let inv = 1.0 / (1.0 + self.c_drag * h);
+        // Implicit drag against the water: m·v̇ = f − C·m·(v − w).
+        let pull_w = [
+            self.c_drag * h * self.water[0],
+            self.c_drag * h * self.water[1],
+        ];
         let segs = (n - 1) as f64;
         for s in 1..=self.substeps {
             let frac = f64::from(s) / f64::from(self.substeps);
-            let rest = ((1.0 - frac) * p0 + frac * p1) / segs;
+            (self.speed, self.paid) = self.drive.substep(self.speed, self.paid, command);
+            let rest = self.paid / segs;
             self.f.fill([0.0; 2]);
             for i in 0..n - 1 {
                 let d = [
@@ -265,8 +347,8 @@ impl ReelCable {
                 }
             }
             for i in 1..n - 1 {
-                for j in 0..2 {
-                    self.v[i][j] = (self.v[i][j] + h * im * self.f[i][j]) * inv;
+                for (j, w) in pull_w.iter().enumerate() {
+                    self.v[i][j] = (self.v[i][j] + h * im * self.f[i][j] + w) * inv;
                     self.x[i][j] += h * self.v[i][j];
                 }
             }
@@ -277,8 +359,7 @@ impl ReelCable {
             ];
             self.x[0] = self.a;
         }
-        self.paid = p1;
-        let rest = p1 / segs;
+        let rest = self.paid / segs;
         self.tension = pull(k, rest, self.x[0], self.x[1]);
         self.peak = self
             .x
@@ -302,12 +383,19 @@ mod tests {
         EnvConfig::default()
     }
 
+    /// A reel whose drive reaches any commanded length within a step.
+    fn fast() -> ReelConfig {
+        ReelConfig {
+            reel_speed: 100.0,
+            drive_tau_s: 0.0,
+            max_accel: 1e9,
+            ..ReelConfig::default()
+        }
+    }
+
     /// B held still at `b`, the reel commanded to `paid` (reachable at once: a fast reel).
     fn settle(b: [f64; 2], paid: f64, steps: usize) -> ReelCable {
-        let cfg = ReelConfig {
-            reel_speed: 100.0,
-            ..ReelConfig::default()
-        };
+        let cfg = fast();
         let mut c = ReelCable::new(&env(), cfg, b);
         for _ in 0..steps {
             c.step(b, paid);
@@ -350,7 +438,12 @@ mod tests {
 
     #[test]
     fn the_reel_moves_at_most_its_speed_limit_per_step() {
-        let cfg = ReelConfig::default();
+        // An instant drive (no lag, no torque limit): the speed limit alone.
+        let cfg = ReelConfig {
+            drive_tau_s: 0.0,
+            max_accel: 1e9,
+            ..ReelConfig::default()
+        };
         let mut c = ReelCable::new(&env(), cfg, [0.0, 0.0]);
         let step = cfg.reel_speed * env().dt_s;
         let mut last = c.state().paid;
@@ -373,6 +466,90 @@ mod tests {
         let s = c.step([0.0, 0.0], last + 0.01);
         assert!((s.paid - last - 0.01).abs() < 1e-12);
         assert_eq!(c.step([0.0, 0.0], f64::NAN).paid, s.paid);
+    }
+
+    #[test]
+    fn a_step_in_the_commanded_speed_gives_the_first_order_lag_s_response() {
+        // Below the torque limit the line speed is v(t) = v*·(1 − e^(−t/τ)), exactly at every
+        // substep, and the paid-out length its sum.
+        let cfg = ReelConfig {
+            drive_tau_s: 0.3,
+            max_accel: 1e9,
+            ..ReelConfig::default()
+        };
+        let e = env();
+        let mut c = ReelCable::new(&e, cfg, [0.0, 0.0]);
+        let (paid0, target) = (c.state().paid, 0.4);
+        let h = e.substep_s();
+        let mut want_paid = paid0;
+        for step in 1..=12 {
+            let s = c.step_speed([0.0, 0.0], target);
+            let t = f64::from(step) * e.dt_s;
+            let want = target * (1.0 - (-t / 0.3).exp());
+            assert!(
+                (s.speed - want).abs() < 1e-12,
+                "t {t}: {} vs {want}",
+                s.speed
+            );
+            for k in 1..=e.substeps {
+                let tk = (f64::from(step - 1) * e.dt_s) + f64::from(k) * h;
+                want_paid += h * target * (1.0 - (-tk / 0.3).exp());
+            }
+            assert!((s.paid - want_paid).abs() < 1e-12, "t {t}");
+        }
+    }
+
+    #[test]
+    fn the_torque_and_speed_limits_hold() {
+        // A fast drive asked for 5 units/s: the speed rises by at most max_accel per second and
+        // never passes reel_speed; asked to stop, it decelerates at the same limit.
+        let cfg = ReelConfig {
+            drive_tau_s: 0.01,
+            max_accel: 1.0,
+            ..ReelConfig::default()
+        };
+        let e = env();
+        let mut c = ReelCable::new(&e, cfg, [0.0, 0.0]);
+        let mut last = 0.0;
+        for step in 1..=15 {
+            let s = c.step_speed([0.0, 0.0], 5.0);
+            let t = f64::from(step) * e.dt_s;
+            assert!(
+                s.speed <= (cfg.max_accel * t).min(cfg.reel_speed) + 1e-12,
+                "t {t}"
+            );
+            assert!(s.speed - last <= cfg.max_accel * e.dt_s + 1e-12);
+            last = s.speed;
+        }
+        assert!(
+            (last - cfg.reel_speed).abs() < 1e-12,
+            "at its speed limit: {last}"
+        );
+        let s = c.step_speed([0.0, 0.0], 0.0);
+        assert!((last - s.speed - cfg.max_accel * e.dt_s).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_cross_current_carries_the_reels_cable_downstream() {
+        // Water moving east at 0.2: a cable held at its span bows east, deepest mid-span;
+        // still water leaves it on the line A–B.
+        let bow = |w: f64| {
+            let mut e = env();
+            e.disturbance.current_speed = w;
+            let b = [0.0, 0.0];
+            let mut c = ReelCable::new(&e, fast(), b);
+            let paid = c.state().paid + 0.05;
+            for _ in 0..300 {
+                c.step(b, paid);
+            }
+            c.nodes().iter().map(|p| p[0]).collect::<Vec<f64>>()
+        };
+        let still = bow(0.0);
+        assert!(still.iter().all(|x| x.abs() < 1e-9), "{still:?}");
+        let moving = bow(0.2);
+        let mid = moving.len() / 2;
+        assert!(moving[mid] > 0.01, "{moving:?}");
+        assert!(moving[mid] > moving[1] && moving[mid] > moving[moving.len() - 2]);
     }
 
     #[test]

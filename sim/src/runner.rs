@@ -301,6 +301,13 @@ mod tests {
     /// (s_0 before the start).
     fn expected_input(s: &[Observation], a: &[u32], tau: usize, m: usize, k: usize) -> Vec<f32> {
         let mut row: Vec<f32> = s[tau].iter().map(|&v| v as f32).collect();
+        let o = &s[tau];
+        row.extend([
+            ((o[2] - o[0]) * 10.0) as f32,
+            ((o[3] - o[1]) * 10.0) as f32,
+            ((o[7] - o[5]) / 0.5) as f32,
+            ((o[8] - o[6]) / 0.5) as f32,
+        ]);
         for j in 1..=m {
             let mut hot = [0f32; 5];
             if tau >= j {
@@ -321,11 +328,12 @@ mod tests {
             policy_input: crate::PolicyInputConfig {
                 previous_actions: m as u32,
                 previous_observations: k as u32,
+                relative: true,
             },
             ..EnvConfig::default()
         });
         let dim = cfg.policy_obs_dim();
-        assert_eq!(dim, 11 + 5 * m + 11 * k);
+        assert_eq!(dim, 11 + 4 + 5 * m + 11 * k);
         let specs = [(Mode::Env2, 3), (Mode::Path1, 0), (Mode::Env1, 8)];
         let mut runner =
             EpisodeRunner::new(VecEnv::with_seeds(cfg.clone(), &specs, 1).expect("envs"));
@@ -350,9 +358,9 @@ mod tests {
             // After the truncation the new episode's inputs carry no past.
             let t0 = cfg.horizon as usize;
             let fresh = &mine[t0].1;
-            assert!(fresh[11..11 + 5 * m].iter().all(|&v| v == 0.0), "{mode:?}");
+            assert!(fresh[15..15 + 5 * m].iter().all(|&v| v == 0.0), "{mode:?}");
             for j in 0..k {
-                assert_eq!(fresh[11 + 5 * m + 11 * j..][..11], fresh[..11], "{mode:?}");
+                assert_eq!(fresh[15 + 5 * m + 11 * j..][..11], fresh[..11], "{mode:?}");
             }
         }
     }

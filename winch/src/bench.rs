@@ -68,6 +68,7 @@ pub fn run(batch: usize, reps: u16, seconds: f64) -> Result<TransformerBench, Wi
         mask: vec![1.0; b * t],
         y: wave(b * t * L_DIM, 0.11),
         base: vec![0.0; b * t * L_DIM],
+        target_mask: vec![1.0; b * t],
     };
     let history: Vec<[f32; TOKEN_DIM]> = (0..t)
         .map(|i| std::array::from_fn(|j| ((i * TOKEN_DIM + j) as f32 * 0.37).sin()))

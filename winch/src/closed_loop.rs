@@ -7,33 +7,52 @@
 //! lengths and tension up to t (and, for `transformer`, the model's prediction of t + 1), except
 //! `oracle`, which knows where the buoy will be at t + 1.
 
-use buoy_sim::{EnvConfig, ReelCable, ReelConfig};
+use buoy_sim::{Drive, EnvConfig, ReelCable, ReelConfig};
 use serde::{Deserialize, Serialize};
 
 /// A winch controller.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Controller {
-    /// L_paid = L_AB(t) + margin: pay out what the cable needs now.
+    /// Reactive: commands the paid-out length L_AB(t) + margin for the next step (the need
+    /// now).
     Persistence,
-    /// L_paid = 2·L_AB(t) − L_AB(t − 1) + margin.
+    /// Reactive: L_AB(t) + (L_AB(t) − L_AB(t − 1)) + margin.
     Linear,
-    /// L_paid = the winch transformer's L_AB(t + 1) + margin.
+    /// The winch transformer's next-step L_AB(t + 1) + margin, commanded for the next step as
+    /// the reactive ones are.
     Transformer,
-    /// A PI controller on the measured tension (the industrial baseline): pays out while the
-    /// tension is above its set point, reels in while below.
+    /// A PI controller on the measured tension (the industrial baseline, gains tuned on
+    /// training episodes): commands line speed kp·e + ki·∫e, e = tension − set point.
     Tension,
-    /// L_paid = |A − B(t + 1)| + margin: knows the next buoy position.
+    /// Feed-forward + PI: the line speed the need grew at over the last step,
+    /// (L_AB(t) − L_AB(t − 1))/dt, plus the PI on the tension (its own tuned gains).
+    FeedForward,
+    /// Predictive: plans the line speed over the horizon against the winch transformer's
+    /// predicted L_AB(t + 1 … t + H) + margin, through the reel drive's model ([`plan`]).
+    Predictive,
+    /// The same planner told the true spans |A − B(t + 1 … t + H)| + margin: the bound.
     Oracle,
 }
 
 impl Controller {
     /// Every controller, in report order.
-    pub const ALL: [Self; 5] = [
+    pub const ALL: [Self; 7] = [
         Self::Persistence,
         Self::Linear,
         Self::Transformer,
         Self::Tension,
+        Self::FeedForward,
+        Self::Predictive,
         Self::Oracle,
+    ];
+
+    /// The reactive ones (no prediction, no knowledge of the future): what a predictive
+    /// controller must beat.
+    pub const REACTIVE: [Self; 4] = [
+        Self::Persistence,
+        Self::Linear,
+        Self::Tension,
+        Self::FeedForward,
     ];
 
     /// The name in reports and JSON.
@@ -43,22 +62,99 @@ impl Controller {
             Self::Linear => "linear",
             Self::Transformer => "transformer",
             Self::Tension => "tension",
+            Self::FeedForward => "feedforward",
+            Self::Predictive => "predictive",
             Self::Oracle => "oracle",
         }
     }
 }
 
-/// What the controllers may know when they command step t + 1.
+/// A PI controller's gains: line speed (units/s) per unit tension above the set point, and
+/// per unit tension-second of its integral.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Gains {
+    /// Proportional gain.
+    pub kp: f64,
+    /// Integral gain.
+    pub ki: f64,
+}
+
+/// The tension controllers' gains (see [`tune`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TensionGains {
+    /// [`Controller::Tension`]'s.
+    pub tension: Gains,
+    /// [`Controller::FeedForward`]'s PI.
+    pub feedforward: Gains,
+}
+
+impl TensionGains {
+    /// The untuned gains of `[env.reel]` for both.
+    pub fn of(cfg: &ReelConfig) -> Self {
+        let g = Gains {
+            kp: cfg.tension_kp,
+            ki: cfg.tension_ki,
+        };
+        Self {
+            tension: g,
+            feedforward: g,
+        }
+    }
+}
+
+/// What the controllers may know when they command the step t → t + 1.
 #[derive(Clone, Copy, Debug)]
-pub struct Known {
+pub struct Known<'a> {
     /// L_AB(t).
     pub l_ab: f64,
     /// L_AB(t − 1) (L_AB(0) at the first step).
     pub l_ab_prev: f64,
-    /// The winch transformer's prediction of L_AB(t + 1).
-    pub predicted: f64,
-    /// |A − B(t + 1)| (the oracle's only).
-    pub span_next: f64,
+    /// The winch transformer's predictions of L_AB(t + 1 … t + H).
+    pub predicted: &'a [f64],
+    /// |A − B(t + 1 … t + H)| (the oracle's only).
+    pub spans_ahead: &'a [f64],
+}
+
+/// The line-speed command (units/s) that best keeps the paid-out length at or above
+/// `needs[k]` (the length wanted after k + 1 steps) without paying out past it, holding one
+/// command over the horizon through `drive` from line speed `speed` and length `paid`
+/// (move blocking: a small MPC). Cost of a command: Σ_k w·short_k² + long_k², short_k and
+/// long_k how far the length falls below or rises above `needs[k]`, with w = 4 (a short
+/// cable is stretched and pulls; a long one only lies slack). A grid of 41 commands over
+/// ±`vmax`, then a golden-section search around the best. O(41 · H · substeps).
+pub fn plan(drive: &Drive, substeps: u32, speed: f64, paid: f64, needs: &[f64], vmax: f64) -> f64 {
+    const SHORT_WEIGHT: f64 = 4.0;
+    let cost = |command: f64| {
+        let (mut v, mut l, mut c) = (speed, paid, 0.0);
+        for &need in needs {
+            for _ in 0..substeps {
+                (v, l) = drive.substep(v, l, command);
+            }
+            let e = l - need;
+            c += if e < 0.0 { SHORT_WEIGHT * e * e } else { e * e };
+        }
+        c
+    };
+    if needs.is_empty() {
+        return 0.0;
+    }
+    let grid = 40;
+    let at = |i: usize| -vmax + 2.0 * vmax * i as f64 / grid as f64;
+    let best = (0..=grid)
+        .min_by(|&a, &b| cost(at(a)).total_cmp(&cost(at(b))))
+        .unwrap_or(grid / 2);
+    let step = 2.0 * vmax / grid as f64;
+    let (mut lo, mut hi) = (at(best) - step, at(best) + step);
+    let phi = (5f64.sqrt() - 1.0) / 2.0;
+    for _ in 0..24 {
+        let (a, b) = (hi - phi * (hi - lo), lo + phi * (hi - lo));
+        if cost(a) <= cost(b) {
+            hi = b;
+        } else {
+            lo = a;
+        }
+    }
+    (0.5 * (lo + hi)).clamp(-vmax, vmax)
 }
 
 /// One controller's figures over one or more episodes.
@@ -121,6 +217,8 @@ pub struct Loop {
     controller: Controller,
     cfg: ReelConfig,
     dt: f64,
+    substeps: u32,
+    gains: Gains,
     cable: ReelCable,
     integral: f64,
     tension_sum: f64,
@@ -137,12 +235,17 @@ pub struct Loop {
 }
 
 impl Loop {
-    /// `controller` on a fresh reel, the buoy at `b`.
-    pub fn new(controller: Controller, env: &EnvConfig, b: [f64; 2]) -> Self {
+    /// `controller` on a fresh reel, the buoy at `b`; `gains` for the tension controllers.
+    pub fn new(controller: Controller, env: &EnvConfig, b: [f64; 2], gains: TensionGains) -> Self {
         Self {
             controller,
             cfg: env.reel,
             dt: env.dt_s,
+            substeps: env.substeps,
+            gains: match controller {
+                Controller::FeedForward => gains.feedforward,
+                _ => gains.tension,
+            },
             cable: ReelCable::new(env, env.reel, b),
             integral: 0.0,
             tension_sum: 0.0,
@@ -157,33 +260,52 @@ impl Loop {
         }
     }
 
-    /// The command for the next step.
-    fn command(&mut self, k: &Known) -> f64 {
+    /// The PI term on the measured tension; the integral stops growing while the command is
+    /// pinned at the speed limit (anti-windup).
+    fn pi(&mut self, feed_forward: f64) -> f64 {
+        let e = self.cable.state().tension - self.cfg.tension_target;
+        let v = feed_forward + self.gains.kp * e + self.gains.ki * self.integral;
+        if v.abs() < self.cfg.reel_speed || v.signum() != e.signum() {
+            self.integral += e * self.dt;
+        }
+        feed_forward + self.gains.kp * e + self.gains.ki * self.integral
+    }
+
+    /// The line-speed command for the next step.
+    fn command(&mut self, k: &Known<'_>) -> f64 {
         let m = self.cfg.margin;
+        let s = self.cable.state();
+        // A length reference for the end of the step, reached through the drive.
+        let toward = |target: f64| (target - s.paid) / self.dt;
         match self.controller {
-            Controller::Persistence => k.l_ab + m,
-            Controller::Linear => 2.0 * k.l_ab - k.l_ab_prev + m,
-            Controller::Transformer => k.predicted + m,
-            Controller::Oracle => k.span_next + m,
-            Controller::Tension => {
-                let s = self.cable.state();
-                let e = s.tension - self.cfg.tension_target;
-                // Anti-windup: the integral stops growing while the reel is at its speed limit.
-                let proportional = s.paid + self.cfg.tension_kp * e;
-                let cmd = proportional + self.cfg.tension_ki * self.integral;
-                if (self.cable.reachable(cmd) - cmd).abs() < 1e-12 {
-                    self.integral += e * self.dt;
-                }
-                proportional + self.cfg.tension_ki * self.integral
+            Controller::Persistence => toward(k.l_ab + m),
+            Controller::Linear => toward(2.0 * k.l_ab - k.l_ab_prev + m),
+            Controller::Transformer => toward(k.predicted.first().copied().unwrap_or(k.l_ab) + m),
+            Controller::Tension => self.pi(0.0),
+            Controller::FeedForward => self.pi((k.l_ab - k.l_ab_prev) / self.dt),
+            Controller::Predictive | Controller::Oracle => {
+                let ahead = match self.controller {
+                    Controller::Oracle => k.spans_ahead,
+                    _ => k.predicted,
+                };
+                let needs: Vec<f64> = ahead.iter().map(|x| x + m).collect();
+                plan(
+                    self.cable.drive(),
+                    self.substeps,
+                    s.speed,
+                    s.paid,
+                    &needs,
+                    self.cfg.reel_speed,
+                )
             }
         }
     }
 
     /// Commands and advances the reel while the buoy moves to `b`.
-    pub fn step(&mut self, b: [f64; 2], known: &Known) {
+    pub fn step(&mut self, b: [f64; 2], known: &Known<'_>) {
         let before = self.cable.state().paid;
         let cmd = self.command(known);
-        let s = self.cable.step(b, cmd);
+        let s = self.cable.step_speed(b, cmd);
         self.travel += (s.paid - before).abs();
         self.tension_sum += s.peak;
         self.peak = self.peak.max(s.peak);
@@ -212,65 +334,195 @@ impl Loop {
     }
 }
 
+/// A recorded course: where the buoy went and what the environment's surface cable and the
+/// winch model said at every step. The buoy's course does not depend on the winch, so every
+/// controller is run over it afterwards, each on its own reel from the same start.
+#[derive(Clone, Debug, Default)]
+pub struct Course {
+    /// B(t) (x, y), t = 0 … T.
+    pub buoy: Vec<[f64; 2]>,
+    /// L_AB(t), t = 0 … T: the environment's surface cable.
+    pub l_ab: Vec<f64>,
+    /// At t = 0 … T − 1: the winch model's L_AB(t + 1 … t + H).
+    pub predicted: Vec<Vec<f64>>,
+}
+
+impl Course {
+    /// |A − B(t)|, t = 0 … T: the least cable that reaches the buoy.
+    pub fn spans(&self, env: &EnvConfig) -> Vec<f64> {
+        let a = [env.winch[0], env.winch[1]];
+        self.buoy
+            .iter()
+            .map(|b| (b[0] - a[0]).hypot(b[1] - a[1]))
+            .collect()
+    }
+
+    /// `controller` over the course: the oracle sees the true spans as far ahead as the model
+    /// predicts (fewer near the end).
+    pub fn run(&self, env: &EnvConfig, controller: Controller, gains: TensionGains) -> Loop {
+        let spans = self.spans(env);
+        let mut l = Loop::new(controller, env, self.buoy[0], gains);
+        let steps = self.buoy.len().saturating_sub(1);
+        for t in 0..steps {
+            let predicted = self.predicted.get(t).map_or(&[][..], Vec::as_slice);
+            let h = predicted.len().max(1);
+            let known = Known {
+                l_ab: self.l_ab[t],
+                l_ab_prev: self.l_ab[t.saturating_sub(1)],
+                predicted,
+                spans_ahead: &spans[t + 1..(t + 1 + h).min(spans.len())],
+            };
+            l.step(self.buoy[t + 1], &known);
+        }
+        l
+    }
+}
+
+/// How bad a controller's figures are for tuning: the fraction of steps outside the band
+/// (above it or slack beyond the allowance), with reel travel as a small tie-breaker.
+fn tuning_cost(s: &ControllerScore) -> f64 {
+    s.above_band + s.slack_beyond + 1e-3 * s.reel_travel
+}
+
+/// The tension controllers' gains tuned on `courses` (training episodes, never the ones
+/// reported): every (kp, ki) of a grid — kp 0.05 … 4 units/s per unit tension, ki 0 … 4 — for
+/// [`Controller::Tension`] and [`Controller::FeedForward`] each, keeping the pair whose mean
+/// [`tuning_cost`] over the courses is lowest. 90 closed-loop runs per course and controller.
+pub fn tune(env: &EnvConfig, courses: &[Course]) -> TensionGains {
+    const KP: [f64; 10] = [0.05, 0.1, 0.2, 0.3, 0.5, 0.8, 1.2, 2.0, 3.0, 4.0];
+    const KI: [f64; 9] = [0.0, 0.05, 0.1, 0.2, 0.4, 0.8, 1.5, 2.5, 4.0];
+    let untuned = TensionGains::of(&env.reel);
+    let best = |c: Controller| {
+        let mut best = (f64::INFINITY, untuned.tension);
+        for kp in KP {
+            for ki in KI {
+                let g = Gains { kp, ki };
+                let gains = TensionGains {
+                    tension: g,
+                    feedforward: g,
+                };
+                let cost: f64 = courses
+                    .iter()
+                    .map(|course| tuning_cost(&course.run(env, c, gains).score()))
+                    .sum::<f64>()
+                    / courses.len().max(1) as f64;
+                if cost < best.0 {
+                    best = (cost, g);
+                }
+            }
+        }
+        best.1
+    };
+    TensionGains {
+        tension: best(Controller::Tension),
+        feedforward: best(Controller::FeedForward),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// The buoy runs straight away from the winch at 0.3 units/s for 2 s, then stops.
-    fn run(controller: Controller, margin: f64) -> Loop {
-        let mut env = EnvConfig::default();
-        env.reel.margin = margin;
-        let a = [env.winch[0], env.winch[1]];
+    /// The buoy runs straight away from the winch at 0.3 units/s for 2 s, then stops; the
+    /// environment's cable is taken as straight (L_AB = span) and the model as perfect (its
+    /// predictions the true spans ahead).
+    fn course(env: &EnvConfig, horizon: usize) -> Course {
         let b = |t: usize| [0.0, -0.5 + 0.03 * t.min(20) as f64];
-        let span = |t: usize| (b(t)[1] - a[1]).abs();
-        let mut l = Loop::new(controller, &env, b(0));
-        for t in 0..60 {
-            let known = Known {
-                l_ab: span(t),
-                l_ab_prev: span(t.saturating_sub(1)),
-                predicted: span(t + 1),
-                span_next: span(t + 1),
-            };
-            l.step(b(t + 1), &known);
+        let buoy: Vec<[f64; 2]> = (0..=60).map(b).collect();
+        let c = Course {
+            buoy,
+            ..Course::default()
+        };
+        let spans = c.spans(env);
+        Course {
+            l_ab: spans.clone(),
+            predicted: (0..60)
+                .map(|t| spans[t + 1..(t + 1 + horizon).min(spans.len())].to_vec())
+                .collect(),
+            ..c
         }
-        l
+    }
+
+    fn score(env: &EnvConfig, c: Controller) -> ControllerScore {
+        course(env, 5)
+            .run(env, c, TensionGains::of(&env.reel))
+            .score()
     }
 
     #[test]
-    fn knowing_the_next_span_keeps_the_cable_in_the_band_and_lagging_a_step_pulls_harder() {
-        let oracle = run(Controller::Oracle, 0.0).score();
-        let persistence = run(Controller::Persistence, 0.0).score();
-        let linear = run(Controller::Linear, 0.0).score();
+    fn with_a_lagging_drive_a_reactive_winch_is_late_and_the_one_that_plans_ahead_is_not() {
+        let env = EnvConfig::default();
+        let oracle = score(&env, Controller::Oracle);
+        let persistence = score(&env, Controller::Persistence);
+        let predictive = score(&env, Controller::Predictive);
         assert_eq!(oracle.above_band, 0.0, "{oracle:?}");
         assert_eq!(oracle.slack_beyond, 0.0, "{oracle:?}");
-        // Persistence pays out a step late, 0.03 short of the need while the buoy runs: the
-        // cable pulls harder on top of the drag of moving it through the water.
+        // Persistence asks for the need of now; the drive takes its time to get there, so
+        // the buoy stretches the cable while it runs (the load cell at the winch feels it
+        // most), and it overshoots when the buoy stops.
         assert!(
-            persistence.mean_tension > 1.05 * oracle.mean_tension
-                && persistence.peak_tension > oracle.peak_tension,
+            persistence.peak_winch_tension > 1.4 * oracle.peak_winch_tension
+                && persistence.mean_tension > 1.1 * oracle.mean_tension,
             "{persistence:?} vs {oracle:?}"
         );
-        // Both pay out exactly the buoy's run; linear extrapolation overshoots when it stops.
-        for s in [&oracle, &persistence] {
-            assert!((s.reel_travel - 0.6).abs() < 1e-9, "{s:?}");
-        }
-        assert!(linear.reel_travel > 0.6 + 0.02, "{linear:?}");
+        assert!(persistence.reel_travel > oracle.reel_travel + 0.1);
+        // A perfect model's predictions are the oracle's knowledge.
+        assert_eq!(predictive.peak_tension, oracle.peak_tension);
+        // The oracle pays out the buoy's run (0.6) and stops.
+        assert!((oracle.reel_travel - 0.6).abs() < 0.05, "{oracle:?}");
     }
 
     #[test]
     fn the_tension_controller_pays_out_under_load_and_settles_at_its_set_point() {
         let env = EnvConfig::default();
-        let l = run(Controller::Tension, 0.02);
+        let gains = TensionGains {
+            tension: Gains { kp: 0.2, ki: 0.1 },
+            feedforward: Gains { kp: 0.2, ki: 0.1 },
+        };
+        let l = course(&env, 1).run(&env, Controller::Tension, gains);
         let s = l.score();
         assert!(s.reel_travel > 0.55, "it paid out as the buoy left: {s:?}");
-        // Once the buoy has stopped the cable comes to rest at about the set point, inside
-        // the band (the winch measures the first segment; at rest every segment pulls alike).
+        // Once the buoy has stopped the cable comes to rest at about the set point.
         let last = *l.tension.last().expect("stepped");
         assert!(
             (last - env.reel.tension_target).abs() < 0.2 && last < env.reel.max_tension,
             "{:?}",
             &l.tension[40..]
         );
+    }
+
+    #[test]
+    fn the_planner_commands_the_speed_a_steady_need_grows_at() {
+        let env = EnvConfig::default();
+        let drive = Drive::new(&env.reel, env.substep_s());
+        // Already moving at 0.3 units/s, the need growing 0.03 a step: hold 0.3.
+        let needs: Vec<f64> = (1..=5).map(|k| 1.0 + 0.03 * f64::from(k)).collect();
+        let v = plan(&drive, env.substeps, 0.3, 1.0, &needs, env.reel.reel_speed);
+        assert!((v - 0.3).abs() < 0.05, "{v}");
+        // At rest with the need already met and not moving: stay.
+        let v = plan(
+            &drive,
+            env.substeps,
+            0.0,
+            1.0,
+            &[1.0; 5],
+            env.reel.reel_speed,
+        );
+        assert!(v.abs() < 0.02, "{v}");
+    }
+
+    #[test]
+    fn tuned_gains_do_at_least_as_well_as_the_untuned_ones_on_their_courses() {
+        let env = EnvConfig::default();
+        let courses = [course(&env, 1)];
+        let tuned = tune(&env, &courses);
+        for c in [Controller::Tension, Controller::FeedForward] {
+            let cost = |g| tuning_cost(&courses[0].run(&env, c, g).score());
+            assert!(
+                cost(tuned) <= cost(TensionGains::of(&env.reel)),
+                "{c:?}: {tuned:?}"
+            );
+        }
     }
 
     #[test]

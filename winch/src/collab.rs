@@ -1,8 +1,11 @@
 //! The collaborative control system: the buoy acts with its policy while the winch model, fed
-//! the last τ steps of [u_t, l_t], predicts the cable lengths of the next step. The prediction
-//! is scored against the lengths the simulation then produces, beside persistence and linear
-//! extrapolation (open loop), and its L_AB, plus a margin, commands the reel that pays out the
-//! surface cable, beside the other winch controllers of [`crate::closed_loop`] (closed loop).
+//! the last τ steps of [u_t, l_t], predicts the cable lengths of the next H steps. The
+//! next-step prediction is scored against the lengths the simulation then produces, beside
+//! persistence and linear extrapolation (open loop); the predicted L_AB over the horizon feeds
+//! the predictive winch controller, which plans the reel's line speed through the drive's
+//! model, beside the reactive controllers, the next-step transformer and the oracle of
+//! [`crate::closed_loop`] (closed loop), the tension controllers' gains tuned on training
+//! episodes first.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -13,7 +16,7 @@ use buoy_plot::{self as plot, Series};
 use buoy_sim::{Acting, Agent, EnvConfig, EpisodeRunner, Mode, Transition, VecEnv};
 use serde::{Deserialize, Serialize};
 
-use crate::closed_loop::{Controller, ControllerScore, Known, Loop};
+use crate::closed_loop::{Controller, ControllerScore, Course, Loop, TensionGains};
 use crate::{WinchError, WinchModel};
 
 /// Mean and largest absolute error of one predictor on one cable length.
@@ -134,19 +137,19 @@ struct Collaborative<'a> {
     error_sum: f64,
     /// The winch A (x, y).
     a: [f64; 2],
-    /// The transformer's L_AB for the step being taken.
-    predicted_ab: f64,
-    /// One reel per winch controller.
-    loops: Vec<Loop>,
+    /// The course the closed loop is run over afterwards.
+    course: Course,
 }
 
 impl Agent for Collaborative<'_> {
     type Error = WinchError;
 
     fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), WinchError> {
-        let next = self.winch.predict_next(&self.history)?;
-        self.trace.predicted.push(next.map(f64::from));
-        self.predicted_ab = f64::from(next[0]);
+        let ahead = self.winch.predict_ahead(&self.history)?;
+        self.trace.predicted.push(ahead[0].map(f64::from));
+        self.course
+            .predicted
+            .push(ahead.iter().map(|l| f64::from(l[0])).collect());
         self.pers.push(self.l_now);
         let (now, prev) = (self.l_now, self.l_prev);
         self.lin
@@ -160,18 +163,11 @@ impl Agent for Collaborative<'_> {
         let u = t.step.winch_input();
         let b = [u[0], u[1]];
         let span = (b[0] - self.a[0]).hypot(b[1] - self.a[1]);
-        let known = Known {
-            l_ab: self.l_now[0],
-            l_ab_prev: self.l_prev[0],
-            predicted: self.predicted_ab,
-            span_next: span,
-        };
-        for l in &mut self.loops {
-            l.step(b, &known);
-        }
         self.trace.span.push(span);
         self.l_prev = self.l_now;
         self.l_now = t.step.l();
+        self.course.buoy.push(b);
+        self.course.l_ab.push(self.l_now[0]);
         self.trace.actual.push(self.l_now);
         self.trace.buoy.push((u[0], u[1]));
         self.trace.robot.push((u[2], u[3]));
@@ -180,13 +176,15 @@ impl Agent for Collaborative<'_> {
     }
 }
 
+/// One episode driven by the policy with the winch model predicting: the open-loop report
+/// (no closed loop yet), the per-step trace, and the course the winch controllers then run.
 fn drive(
     runner: &PolicyRunner,
     winch: &mut WinchModel,
     env_cfg: &Arc<EnvConfig>,
     mode: Mode,
     seed: u64,
-) -> Result<(CollabPath, Trace, Vec<Loop>), WinchError> {
+) -> Result<(CollabPath, Trace, Course), WinchError> {
     let envs = VecEnv::with_seeds(env_cfg.clone(), &[(mode, seed)], 1)?;
     let (u0, l0) = envs.state(0).unwrap_or_default();
     let l0 = l0.l();
@@ -202,11 +200,11 @@ fn drive(
         trace: Trace::default(),
         error_sum: 0.0,
         a: [env_cfg.winch[0], env_cfg.winch[1]],
-        predicted_ab: l0[0],
-        loops: Controller::ALL
-            .iter()
-            .map(|&c| Loop::new(c, env_cfg, b0))
-            .collect(),
+        course: Course {
+            buoy: vec![b0],
+            l_ab: vec![l0[0]],
+            predicted: Vec::new(),
+        },
     };
     EpisodeRunner::new(envs).run(&mut agent, env_cfg.horizon)?;
     let trace = agent.trace;
@@ -219,9 +217,17 @@ fn drive(
         linear: errors(&agent.lin, &trace.actual),
         steps,
         episodes: 1,
-        closed_loop: agent.loops.iter().map(Loop::score).collect(),
+        closed_loop: Vec::new(),
     };
-    Ok((report, trace, agent.loops))
+    Ok((report, trace, agent.course))
+}
+
+/// Every controller over `course`, each on its own reel.
+fn closed_loops(env_cfg: &EnvConfig, course: &Course, gains: TensionGains) -> Vec<Loop> {
+    Controller::ALL
+        .iter()
+        .map(|&c| course.run(env_cfg, c, gains))
+        .collect()
 }
 
 fn draw(
@@ -309,25 +315,42 @@ pub struct Seeded {
     pub seed: u64,
 }
 
-/// Drives path1 and path2 with `runner` and `winch`, drawing `<path>_tracking.png`,
-/// `<path>_lengths.png`, `<path>_tension.png` and `<path>_payout.png` into `plots` when
-/// given; then the seeded Env1 and Env2 episodes, each mode's merged into one entry.
+/// Where the tuning episodes' seeds start, past the reported ones (`Seeded::seed + k`).
+pub const TUNING_SEED_OFFSET: u64 = 700_000;
+/// Env1 and Env2 episodes each that the tension controllers are tuned on.
+pub const TUNING_EPISODES: u64 = 5;
+
+/// Tunes the tension controllers' gains on training episodes (seeded Env1/Env2 episodes past
+/// the reported ones, [`TUNING_SEED_OFFSET`]), then drives path1 and path2 with `runner` and
+/// `winch`, drawing `<path>_tracking.png`, `<path>_lengths.png`, `<path>_tension.png` and
+/// `<path>_payout.png` into `plots` when given; then the seeded Env1 and Env2 episodes, each
+/// mode's merged into one entry. Returns the reports and the tuned gains.
 pub fn evaluate(
     runner: &PolicyRunner,
     winch: &mut WinchModel,
     env_cfg: &Arc<EnvConfig>,
     plots: Option<&Path>,
     seeded: Seeded,
-) -> Result<Vec<CollabPath>, WinchError> {
+) -> Result<(Vec<CollabPath>, TensionGains), WinchError> {
     // Domain randomisation is for training: the collaborative run drives the same episodes.
     let env_cfg = &if env_cfg.randomize.enabled {
         Arc::new(env_cfg.without_randomization())
     } else {
         env_cfg.clone()
     };
+    let mut courses = Vec::new();
+    for mode in [Mode::Env1, Mode::Env2] {
+        for k in 0..TUNING_EPISODES {
+            let seed = seeded.seed + TUNING_SEED_OFFSET + k;
+            courses.push(drive(runner, winch, env_cfg, mode, seed)?.2);
+        }
+    }
+    let gains = crate::closed_loop::tune(env_cfg, &courses);
     let mut out = Vec::new();
     for mode in [Mode::Path1, Mode::Path2] {
-        let (report, trace, loops) = drive(runner, winch, env_cfg, mode, 0)?;
+        let (mut report, trace, course) = drive(runner, winch, env_cfg, mode, 0)?;
+        let loops = closed_loops(env_cfg, &course, gains);
+        report.closed_loop = loops.iter().map(Loop::score).collect();
         if let Some(dir) = plots {
             draw(&trace, &loops, env_cfg, &report.path, dir)?;
         }
@@ -336,7 +359,11 @@ pub fn evaluate(
     for mode in [Mode::Env1, Mode::Env2] {
         let mut merged: Option<CollabPath> = None;
         for k in 0..seeded.episodes as u64 {
-            let (report, _, _) = drive(runner, winch, env_cfg, mode, seeded.seed + k)?;
+            let (mut report, _, course) = drive(runner, winch, env_cfg, mode, seeded.seed + k)?;
+            report.closed_loop = closed_loops(env_cfg, &course, gains)
+                .iter()
+                .map(Loop::score)
+                .collect();
             match merged.as_mut() {
                 None => merged = Some(report),
                 Some(m) => m.merge(&report),
@@ -344,7 +371,7 @@ pub fn evaluate(
         }
         out.extend(merged);
     }
-    Ok(out)
+    Ok((out, gains))
 }
 
 /// Draws the distillation's training and validation loss per epoch (the paper's Fig. 14).
@@ -374,13 +401,31 @@ pub struct CollabRun {
     pub winch_model: PathBuf,
     /// Where the figures are.
     pub plots: PathBuf,
+    /// Steps the winch model predicts.
+    pub horizon: usize,
+    /// The tension controllers' gains, tuned on training episodes.
+    pub gains: TensionGains,
     /// Per path.
     pub paths: Vec<CollabPath>,
 }
 
 impl std::fmt::Display for CollabRun {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        writeln!(f, "winch model       {}", self.winch_model.display())?;
+        writeln!(
+            f,
+            "winch model       {} ({} step{} ahead)",
+            self.winch_model.display(),
+            self.horizon,
+            if self.horizon == 1 { "" } else { "s" }
+        )?;
+        writeln!(
+            f,
+            "tuned gains       tension kp {} ki {}; feed-forward + PI kp {} ki {} (on training episodes)",
+            self.gains.tension.kp,
+            self.gains.tension.ki,
+            self.gains.feedforward.kp,
+            self.gains.feedforward.ki
+        )?;
         for p in &self.paths {
             writeln!(
                 f,
@@ -446,7 +491,7 @@ pub fn run(
     let (mut winch, winch_model) = crate::load_model(winch_dir)?;
     let plots = plots.unwrap_or_else(|| winch_dir.join("plots"));
     std::fs::create_dir_all(&plots).map_err(crate::io(&plots))?;
-    let paths = evaluate(runner, &mut winch, env_cfg, Some(&plots), seeded)?;
+    let (paths, gains) = evaluate(runner, &mut winch, env_cfg, Some(&plots), seeded)?;
     if let Ok(text) = std::fs::read_to_string(winch_dir.join("report.json"))
         && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
         && let Some(curve) = v
@@ -458,6 +503,8 @@ pub fn run(
     Ok(CollabRun {
         winch_model,
         plots,
+        horizon: winch.horizon,
+        gains,
         paths,
     })
 }

@@ -29,8 +29,13 @@ pub struct DistillConfig {
     /// Seed of the split and the shuffles.
     pub seed: u64,
     /// The network predicts the residual over linear extrapolation (its output is added to the
-    /// standardised l_t − l_{t−1}); false: the standardised Δl itself (the paper's setup).
+    /// standardised k·(l_t − l_{t−1})); false: the standardised change itself (the paper's
+    /// setup).
     pub residual: bool,
+    /// Steps ahead the model predicts, l_{t+1} … l_{t+horizon} (1: the paper's next step):
+    /// long enough to cover the reel drive's response, so that a predictive winch controller
+    /// can plan over it (`docs/reel.md`).
+    pub horizon: usize,
     /// Network sizes.
     pub model: WinchConfig,
 }
@@ -48,12 +53,24 @@ impl Default for DistillConfig {
             windows_per_epoch: None,
             seed: 0,
             residual: true,
+            horizon: 5,
             model: WinchConfig::default(),
         }
     }
 }
 
+/// The most steps ahead a winch model predicts.
+pub const MAX_HORIZON: usize = 20;
+
 impl DistillConfig {
+    /// The network's sizes: `model` with `horizon` blocks of the three lengths as its output.
+    pub fn network(&self) -> WinchConfig {
+        WinchConfig {
+            output: L_DIM * self.horizon,
+            ..self.model.clone()
+        }
+    }
+
     /// Checks the values.
     pub fn validate(&self) -> Result<(), WinchError> {
         let bad = |key, problem: String| Err(WinchError::InvalidConfig { key, problem });
@@ -78,10 +95,19 @@ impl DistillConfig {
         if !(0.0..1.0).contains(&self.val_fraction) {
             return bad("distill.val_fraction", "must be in [0, 1)".into());
         }
+        if !(1..=MAX_HORIZON).contains(&self.horizon) {
+            return bad(
+                "distill.horizon",
+                format!("must be in 1..={MAX_HORIZON}, got {}", self.horizon),
+            );
+        }
         if self.model.input != TOKEN_DIM || self.model.output != L_DIM {
             return bad(
                 "distill.model",
-                format!("must take {TOKEN_DIM} inputs and give {L_DIM} outputs"),
+                format!(
+                    "must take {TOKEN_DIM} inputs and give {L_DIM} outputs per step ahead \
+                     (the network gives {L_DIM} × horizon)"
+                ),
             );
         }
         Ok(self.model.validate()?)

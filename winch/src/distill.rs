@@ -72,8 +72,31 @@ impl std::fmt::Display for DistillReport {
         row("validation", &self.val)?;
         let mut names: Vec<_> = self.heldout.keys().collect();
         names.sort();
-        for n in names {
-            row(n, &self.heldout[n])?;
+        for n in &names {
+            row(n, &self.heldout[*n])?;
+        }
+        // Steps ahead: the standardised change of l_{t+k} − l_t, model / linear / persistence.
+        for (name, sc) in [("validation", &self.val)]
+            .into_iter()
+            .chain(names.iter().map(|n| (n.as_str(), &self.heldout[*n])))
+        {
+            if sc.ahead.len() > 1 {
+                let cells: Vec<String> = sc
+                    .ahead
+                    .iter()
+                    .map(|a| {
+                        format!(
+                            "k={} {:.3}/{:.3}/{:.3}",
+                            a.k, a.dl_mse, a.linear_dl_mse, a.persistence_dl_mse
+                        )
+                    })
+                    .collect();
+                writeln!(
+                    f,
+                    "{name:<10} ahead (model/linear/persistence): {}",
+                    cells.join("  ")
+                )?;
+            }
         }
         write!(
             f,
@@ -86,9 +109,14 @@ impl std::fmt::Display for DistillReport {
     }
 }
 
-/// The standardisation of the tokens and of the length changes, fitted on the training
-/// episodes' rows only (a change is taken within an episode, never across two).
-fn fit_standardizers(data: &Rollouts, train_eps: &[usize]) -> (Standardizer, Standardizer) {
+/// The standardisation of the tokens and of the length changes l_{t+k} − l_t for every step
+/// ahead k = 1 … `horizon` (three statistics each), fitted on the training episodes' rows only
+/// (a change is taken within an episode, never across two).
+fn fit_standardizers(
+    data: &Rollouts,
+    train_eps: &[usize],
+    horizon: usize,
+) -> (Standardizer, Standardizer) {
     let eps = data.episodes();
     let train_rows: Vec<usize> = train_eps
         .iter()
@@ -96,15 +124,23 @@ fn fit_standardizers(data: &Rollouts, train_eps: &[usize]) -> (Standardizer, Sta
         .collect();
     let toks: Vec<[f32; TOKEN_DIM]> = train_rows.iter().map(|&r| data.token(r)).collect();
     let tokens = Standardizer::fit(TOKEN_DIM, toks.iter().map(|t| &t[..]));
-    let deltas: Vec<[f32; L_DIM]> = train_rows
-        .iter()
-        .filter(|&&r| r + 1 < data.rows() && data.episode[r + 1] == data.episode[r])
-        .map(|&r| {
-            let (a, b) = (data.lengths(r), data.lengths(r + 1));
-            std::array::from_fn(|j| b[j] - a[j])
-        })
-        .collect();
-    let delta = Standardizer::fit(L_DIM, deltas.iter().map(|d| &d[..]));
+    let mut delta = Standardizer {
+        mean: Vec::with_capacity(L_DIM * horizon),
+        std: Vec::with_capacity(L_DIM * horizon),
+    };
+    for k in 1..=horizon {
+        let deltas: Vec<[f32; L_DIM]> = train_rows
+            .iter()
+            .filter(|&&r| r + k < data.rows() && data.episode[r + k] == data.episode[r])
+            .map(|&r| {
+                let (a, b) = (data.lengths(r), data.lengths(r + k));
+                std::array::from_fn(|j| b[j] - a[j])
+            })
+            .collect();
+        let s = Standardizer::fit(L_DIM, deltas.iter().map(|d| &d[..]));
+        delta.mean.extend(s.mean);
+        delta.std.extend(s.std);
+    }
     (tokens, delta)
 }
 
@@ -128,8 +164,8 @@ pub fn distill(
     if train_w.windows.is_empty() {
         return Err(WinchError::NoTrainingData);
     }
-    let (tokens, delta) = fit_standardizers(&data, &train_eps);
-    let mut m = WinchModel::fresh(&cfg.model, tokens, delta, cfg.tau, cfg.seed)?;
+    let (tokens, delta) = fit_standardizers(&data, &train_eps, cfg.horizon);
+    let mut m = WinchModel::fresh(&cfg.network(), tokens, delta, cfg.tau, cfg.seed)?;
     m.residual = cfg.residual;
     let mut trainer = WinchTrainer::new(m, cfg.lr, cfg.weight_decay)?;
     std::fs::create_dir_all(out).map_err(io(out))?;
@@ -336,7 +372,7 @@ mod tests {
         let first = report.curve[0].1;
         let last = report.curve.last().map_or(f64::NAN, |c| c.1);
         assert!(last < first * 0.5, "training loss {first} -> {last}");
-        let held = report.heldout["path1"];
+        let held = &report.heldout["path1"];
         assert!(held.dl_mse < 0.5 * held.persistence_dl_mse, "{held:?}");
         assert!(held.raw_mse < held.persistence_raw_mse, "{held:?}");
         // The saved model reloads and predicts what the report scored.

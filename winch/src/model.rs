@@ -1,6 +1,6 @@
 //! The distilled winch model: the transformer with the standardisation of its inputs and
-//! outputs, saved and loaded as one safetensors file (`buoy-winch-v1`), and its one decision,
-//! the next cable lengths after a history of [u_t, l_t] rows.
+//! outputs, saved and loaded as one safetensors file (`buoy-winch-v1`), and its decision: the
+//! next `horizon` steps' cable lengths after a history of [u_t, l_t] rows.
 
 use std::collections::HashMap;
 
@@ -23,8 +23,12 @@ pub struct WinchModel {
     /// Window length.
     pub tau: usize,
     /// Whether the network predicts the residual over linear extrapolation (its output is
-    /// added to the standardised l_t − l_{t−1}) rather than the standardised Δl itself.
+    /// added to the standardised k·(l_t − l_{t−1})) rather than the standardised change itself.
     pub residual: bool,
+    /// Steps ahead it predicts: l_{t+1} … l_{t+horizon} (1: the paper's next step). The
+    /// network's output is `horizon` blocks of the three lengths' changes l_{t+k} − l_t, each
+    /// standardised with its own statistics (`delta` holds 3 per step ahead).
+    pub horizon: usize,
     pub(crate) ws: Workspace,
 }
 
@@ -45,14 +49,33 @@ impl WinchModel {
         tau: usize,
         seed: u64,
     ) -> Result<Self, WinchError> {
+        let horizon = (cfg.output / L_DIM).max(1);
         Ok(Self {
             net: WinchNet::new(cfg, seed)?,
             tokens,
             delta,
             tau,
             residual: false,
+            horizon,
             ws: Workspace::default(),
         })
+    }
+
+    /// Standardises the change `v` = l_{t+k} − l_t (k = 1 … horizon) with step k's
+    /// statistics.
+    pub fn standardise_change(&self, k: usize, v: &mut [f32; L_DIM]) {
+        let at = (k - 1) * L_DIM;
+        for (j, x) in v.iter_mut().enumerate() {
+            *x = ((f64::from(*x) - self.delta.mean[at + j]) / self.delta.std[at + j]) as f32;
+        }
+    }
+
+    /// The inverse of [`WinchModel::standardise_change`].
+    pub fn unstandardise_change(&self, k: usize, v: &mut [f32; L_DIM]) {
+        let at = (k - 1) * L_DIM;
+        for (j, x) in v.iter_mut().enumerate() {
+            *x = (f64::from(*x) * self.delta.std[at + j] + self.delta.mean[at + j]) as f32;
+        }
     }
 
     /// Trainable values.
@@ -110,10 +133,12 @@ impl WinchModel {
                 max: cfg.max_len,
             }));
         }
-        if tokens.mean.len() != TOKEN_DIM
+        // Files written before the horizon predict one step.
+        if !cfg.output.is_multiple_of(L_DIM)
+            || tokens.mean.len() != TOKEN_DIM
             || tokens.std.len() != TOKEN_DIM
-            || delta.mean.len() != L_DIM
-            || delta.std.len() != L_DIM
+            || delta.mean.len() != cfg.output
+            || delta.std.len() != cfg.output
         {
             return Err(bad(BadWeights::StatisticsSize));
         }
@@ -150,6 +175,15 @@ impl WinchModel {
         &mut self,
         history: &[[f32; TOKEN_DIM]],
     ) -> Result<[f32; L_DIM], WinchError> {
+        Ok(self.predict_ahead(history)?[0])
+    }
+
+    /// Predicted l_{t+1} … l_{t+horizon} after the last row of `history` (rows of
+    /// [u_t, l_t], oldest first; the last `tau` are used).
+    pub fn predict_ahead(
+        &mut self,
+        history: &[[f32; TOKEN_DIM]],
+    ) -> Result<Vec<[f32; L_DIM]>, WinchError> {
         let last = history.last().ok_or(WinchError::EmptyHistory)?;
         let from = history.len().saturating_sub(self.tau);
         let rows = &history[from..];
@@ -159,24 +193,31 @@ impl WinchModel {
             self.tokens.apply(&mut v);
             x.extend_from_slice(&v);
         }
-        let v = self.net.predict_last(&x, rows.len(), &mut self.ws)?;
-        let mut dl = [v[0], v[1], v[2]];
-        if self.residual && rows.len() >= 2 {
-            let prev = &rows[rows.len() - 2];
-            let mut lin: [f32; L_DIM] =
-                std::array::from_fn(|j| last[TOKEN_DIM - L_DIM + j] - prev[TOKEN_DIM - L_DIM + j]);
-            self.delta.apply(&mut lin);
-            for j in 0..L_DIM {
-                dl[j] += lin[j];
+        let out = self
+            .net
+            .predict_last(&x, rows.len(), &mut self.ws)?
+            .to_vec();
+        let l_now: [f32; L_DIM] = std::array::from_fn(|j| last[TOKEN_DIM - L_DIM + j]);
+        // The step's change l_t − l_{t−1} (none at the first row: extrapolation is
+        // persistence).
+        let step: [f32; L_DIM] = match rows.len() {
+            n if n >= 2 => std::array::from_fn(|j| l_now[j] - rows[n - 2][TOKEN_DIM - L_DIM + j]),
+            _ => [0.0; L_DIM],
+        };
+        let mut ahead = Vec::with_capacity(self.horizon);
+        for k in 1..=self.horizon {
+            let block = &out[(k - 1) * L_DIM..k * L_DIM];
+            let mut dl: [f32; L_DIM] = std::array::from_fn(|j| block[j]);
+            if self.residual {
+                let mut lin: [f32; L_DIM] = std::array::from_fn(|j| k as f32 * step[j]);
+                self.standardise_change(k, &mut lin);
+                for j in 0..L_DIM {
+                    dl[j] += lin[j];
+                }
             }
-        } else if self.residual {
-            let mut zero = [0.0f32; L_DIM];
-            self.delta.apply(&mut zero);
-            for j in 0..L_DIM {
-                dl[j] += zero[j];
-            }
+            self.unstandardise_change(k, &mut dl);
+            ahead.push(std::array::from_fn(|j| l_now[j] + dl[j]));
         }
-        self.delta.invert(&mut dl);
-        Ok(std::array::from_fn(|i| last[TOKEN_DIM - L_DIM + i] + dl[i]))
+        Ok(ahead)
     }
 }

@@ -9,7 +9,7 @@ use crate::WinchError;
 use crate::model::WinchModel;
 
 /// Scores on one set of transitions (every transition once, with its full window).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Scores {
     /// Transitions scored.
     pub transitions: usize,
@@ -25,12 +25,35 @@ pub struct Scores {
     pub linear_raw_mse: f64,
     /// Linear extrapolation: standardised-Δl MSE.
     pub linear_dl_mse: f64,
+    /// The same per step ahead, k = 1 … horizon (the first is the fields above).
+    #[serde(default)]
+    pub ahead: Vec<AheadScore>,
 }
 
-/// A batch of `b` windows of `t` steps: standardised tokens `x: [b, t, 15]`, `mask: [b, t]`
-/// (0 at left padding), standardised Δl targets `y: [b, t, 3]` and what the network's output
-/// is added to, `base: [b, t, 3]` (linear extrapolation's standardised Δl for a residual
-/// model, 0 otherwise).
+/// Standardised-change MSE of the prediction of l_{t+k} − l_t, beside persistence
+/// (l̂_{t+k} = l_t) and linear extrapolation (l̂_{t+k} = l_t + k·(l_t − l_{t−1})).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct AheadScore {
+    /// Steps ahead.
+    pub k: usize,
+    /// Transitions with a step k ahead in their episode.
+    pub transitions: usize,
+    /// The model.
+    pub dl_mse: f64,
+    /// Persistence.
+    pub persistence_dl_mse: f64,
+    /// Linear extrapolation.
+    pub linear_dl_mse: f64,
+    /// The model's raw MSE of l̂_{t+k}, world units.
+    pub raw_mse: f64,
+}
+
+/// A batch of `b` windows of `t` steps for a model of horizon H: standardised tokens
+/// `x: [b, t, 15]`, `mask: [b, t]` (0 at left padding), standardised change targets
+/// `y: [b, t, H, 3]` (l_{t+k} − l_t), `target_mask: [b, t, H]` (0 where step t + k lies past
+/// the episode's end) and what the network's output is added to, `base: [b, t, H, 3]`
+/// (linear extrapolation's standardised k·(l_t − l_{t−1}) for a residual model, 0
+/// otherwise).
 #[derive(Clone, Debug, Default)]
 pub struct Batch {
     /// Windows.
@@ -45,15 +68,17 @@ pub struct Batch {
     pub y: Vec<f32>,
     /// Added to the network's output to give the prediction.
     pub base: Vec<f32>,
+    /// 1 where a target exists.
+    pub target_mask: Vec<f32>,
 }
 
-/// The masked MSE of the prediction `out + b.base` against `b.y`, and its gradient with
-/// respect to `out` into `dout` when given.
+/// The masked MSE of the prediction `out + b.base` against `b.y` over the targets that exist,
+/// and its gradient with respect to `out` into `dout` when given.
 fn masked_mse(out: &[f32], b: &Batch, dout: Option<&mut Vec<f32>>) -> f64 {
-    let n = b.mask.iter().sum::<f32>().max(1.0) as f64 * L_DIM as f64;
+    let n = b.target_mask.iter().sum::<f32>().max(1.0) as f64 * L_DIM as f64;
     let err = |i: usize| f64::from(out[i] + b.base[i] - b.y[i]);
     let mut sum = 0.0f64;
-    for (k, &m) in b.mask.iter().enumerate() {
+    for (k, &m) in b.target_mask.iter().enumerate() {
         if m != 0.0 {
             for j in 0..L_DIM {
                 sum += err(k * L_DIM + j).powi(2);
@@ -63,7 +88,7 @@ fn masked_mse(out: &[f32], b: &Batch, dout: Option<&mut Vec<f32>>) -> f64 {
     if let Some(d) = dout {
         d.clear();
         d.extend((0..out.len()).map(|i| {
-            if b.mask[i / L_DIM] != 0.0 {
+            if b.target_mask[i / L_DIM] != 0.0 {
                 (2.0 * err(i) / n) as f32
             } else {
                 0.0
@@ -151,6 +176,11 @@ impl WinchTrainer {
     }
 }
 
+/// l at row `r + k` when that row is in `r`'s episode.
+fn ahead(data: &Rollouts, r: usize, k: usize) -> Option<[f32; L_DIM]> {
+    (r + k < data.rows() && data.episode[r + k] == data.episode[r]).then(|| data.lengths(r + k))
+}
+
 /// Fills `out` with the windows `windows` of `data`, standardised by `m`'s statistics.
 pub(crate) fn batch_into(
     data: &Rollouts,
@@ -158,7 +188,7 @@ pub(crate) fn batch_into(
     m: &WinchModel,
     out: &mut Batch,
 ) {
-    let (b, t) = (windows.len(), m.tau);
+    let (b, t, h) = (windows.len(), m.tau, m.horizon);
     out.b = b;
     out.t = t;
     out.x.clear();
@@ -166,37 +196,37 @@ pub(crate) fn batch_into(
     out.mask.clear();
     out.mask.resize(b * t, 0.0);
     out.y.clear();
-    out.y.resize(b * t * L_DIM, 0.0);
+    out.y.resize(b * t * h * L_DIM, 0.0);
     out.base.clear();
-    out.base.resize(b * t * L_DIM, 0.0);
+    out.base.resize(b * t * h * L_DIM, 0.0);
+    out.target_mask.clear();
+    out.target_mask.resize(b * t * h, 0.0);
     for (i, w) in windows.iter().enumerate() {
-        for (k, r) in w.rows.iter().enumerate() {
+        for (p, r) in w.rows.iter().enumerate() {
             let Some(r) = *r else { continue };
-            if m.residual {
-                let prev = (k >= 1).then(|| w.rows[k - 1]).flatten();
-                let lin = linear_delta(data, r, prev, m);
-                out.base[(i * t + k) * L_DIM..(i * t + k + 1) * L_DIM].copy_from_slice(&lin);
-            }
             let mut tok = data.token(r);
             m.tokens.apply(&mut tok);
-            out.x[(i * t + k) * TOKEN_DIM..(i * t + k + 1) * TOKEN_DIM].copy_from_slice(&tok);
-            let (l0, l1) = (data.lengths(r), data.lengths(r + 1));
-            let mut d: [f32; L_DIM] = std::array::from_fn(|j| l1[j] - l0[j]);
-            m.delta.apply(&mut d);
-            out.y[(i * t + k) * L_DIM..(i * t + k + 1) * L_DIM].copy_from_slice(&d);
-            out.mask[i * t + k] = 1.0;
+            out.x[(i * t + p) * TOKEN_DIM..(i * t + p + 1) * TOKEN_DIM].copy_from_slice(&tok);
+            out.mask[i * t + p] = 1.0;
+            let l0 = data.lengths(r);
+            // The step's change (0, i.e. persistence, when the window holds no row before r).
+            let prev = (p >= 1).then(|| w.rows[p - 1]).flatten();
+            let lp = prev.map_or(l0, |q| data.lengths(q));
+            for k in 1..=h {
+                let Some(lk) = ahead(data, r, k) else { break };
+                let at = ((i * t + p) * h + k - 1) * L_DIM;
+                let mut d: [f32; L_DIM] = std::array::from_fn(|j| lk[j] - l0[j]);
+                m.standardise_change(k, &mut d);
+                out.y[at..at + L_DIM].copy_from_slice(&d);
+                if m.residual {
+                    let mut lin: [f32; L_DIM] = std::array::from_fn(|j| k as f32 * (l0[j] - lp[j]));
+                    m.standardise_change(k, &mut lin);
+                    out.base[at..at + L_DIM].copy_from_slice(&lin);
+                }
+                out.target_mask[(i * t + p) * h + k - 1] = 1.0;
+            }
         }
     }
-}
-
-/// Linear extrapolation's standardised Δl at row `r`: l_r − l_prev (0, i.e. persistence, when
-/// the window holds no row before `r`).
-fn linear_delta(data: &Rollouts, r: usize, prev: Option<usize>, m: &WinchModel) -> [f32; L_DIM] {
-    let l0 = data.lengths(r);
-    let lp = prev.map_or(l0, |p| data.lengths(p));
-    let mut d: [f32; L_DIM] = std::array::from_fn(|j| l0[j] - lp[j]);
-    m.delta.apply(&mut d);
-    d
 }
 
 /// Mean masked loss of `m` on `windows` (in chunks of 256).
@@ -216,61 +246,74 @@ pub(crate) fn mean_loss(
     Ok(if n == 0 { f64::NAN } else { sum / n as f64 })
 }
 
-/// Scores `windows` of `data` (the last position of each window is its transition).
+/// Scores `windows` of `data` (the last position of each window is its transition), per step
+/// ahead; the k = 1 figures also fill the top-level fields.
 pub fn score(data: &Rollouts, windows: &Windows, m: &mut WinchModel) -> Result<Scores, WinchError> {
-    let mut s = Scores::default();
-    let mut acc = [0.0f64; 6];
+    let h = m.horizon;
+    // Per step ahead: Σ raw², Σ model², Σ persistence², Σ linear², and the raw ones of the
+    // baselines for k = 1; counts.
+    let mut acc = vec![[0.0f64; 6]; h];
+    let mut counts = vec![0usize; h];
     let mut b = Batch::default();
     let t = m.tau;
     for chunk in windows.windows.chunks(256) {
         batch_into(data, chunk, m, &mut b);
         m.net.forward(&b.x, &b.mask, b.b, b.t, &mut m.ws)?;
         let out = m.ws.output();
-        let last: Vec<f32> = (0..chunk.len())
-            .flat_map(|i| {
-                out[(i * t + t - 1) * L_DIM..(i * t + t) * L_DIM]
-                    .iter()
-                    .copied()
-            })
-            .collect();
         for (i, w) in chunk.iter().enumerate() {
             let Some(r) = w.rows[t - 1] else { continue };
-            let (l0, l1) = (data.lengths(r), data.lengths(r + 1));
+            let l0 = data.lengths(r);
             // The row before (none at an episode's first row: extrapolation is persistence).
             let prev = match (t >= 2).then(|| w.rows[t - 2]).flatten() {
-                Some(p) => data.lengths(p),
+                Some(q) => data.lengths(q),
                 None => l0,
             };
-            let mut dl_true: [f32; L_DIM] = std::array::from_fn(|j| l1[j] - l0[j]);
-            let base = &b.base[(i * t + t - 1) * L_DIM..(i * t + t) * L_DIM];
-            let dl_pred: [f32; L_DIM] = std::array::from_fn(|j| last[i * L_DIM + j] + base[j]);
-            let mut dl_lin: [f32; L_DIM] = std::array::from_fn(|j| l0[j] - prev[j]);
-            let mut raw_pred = dl_pred;
-            m.delta.invert(&mut raw_pred);
-            m.delta.apply(&mut dl_true);
-            let mut dl_zero = [0.0f32; L_DIM];
-            m.delta.apply(&mut dl_zero);
-            let raw_lin = dl_lin;
-            m.delta.apply(&mut dl_lin);
-            for j in 0..L_DIM {
-                let truth = f64::from(l1[j]);
-                let sq = |v: f64| v * v;
-                acc[0] += sq(f64::from(l0[j] + raw_pred[j]) - truth);
-                acc[1] += sq(f64::from(dl_pred[j] - dl_true[j]));
-                acc[2] += sq(f64::from(l0[j]) - truth);
-                acc[3] += sq(f64::from(dl_zero[j] - dl_true[j]));
-                acc[4] += sq(f64::from(l0[j] + raw_lin[j]) - truth);
-                acc[5] += sq(f64::from(dl_lin[j] - dl_true[j]));
+            for k in 1..=h {
+                let Some(lk) = ahead(data, r, k) else { break };
+                let at = ((i * t + t - 1) * h + k - 1) * L_DIM;
+                let mut dl_true: [f32; L_DIM] = std::array::from_fn(|j| lk[j] - l0[j]);
+                let dl_pred: [f32; L_DIM] = std::array::from_fn(|j| out[at + j] + b.base[at + j]);
+                let mut raw_pred = dl_pred;
+                m.unstandardise_change(k, &mut raw_pred);
+                let raw_lin: [f32; L_DIM] = std::array::from_fn(|j| k as f32 * (l0[j] - prev[j]));
+                let mut dl_lin = raw_lin;
+                m.standardise_change(k, &mut dl_true);
+                m.standardise_change(k, &mut dl_lin);
+                let mut dl_zero = [0.0f32; L_DIM];
+                m.standardise_change(k, &mut dl_zero);
+                let a = &mut acc[k - 1];
+                for j in 0..L_DIM {
+                    let truth = f64::from(lk[j]);
+                    let sq = |v: f64| v * v;
+                    a[0] += sq(f64::from(l0[j] + raw_pred[j]) - truth);
+                    a[1] += sq(f64::from(dl_pred[j] - dl_true[j]));
+                    a[2] += sq(f64::from(l0[j]) - truth);
+                    a[3] += sq(f64::from(dl_zero[j] - dl_true[j]));
+                    a[4] += sq(f64::from(l0[j] + raw_lin[j]) - truth);
+                    a[5] += sq(f64::from(dl_lin[j] - dl_true[j]));
+                }
+                counts[k - 1] += 1;
             }
-            s.transitions += 1;
         }
     }
-    let n = (s.transitions * L_DIM).max(1) as f64;
-    s.raw_mse = acc[0] / n;
-    s.dl_mse = acc[1] / n;
-    s.persistence_raw_mse = acc[2] / n;
-    s.persistence_dl_mse = acc[3] / n;
-    s.linear_raw_mse = acc[4] / n;
-    s.linear_dl_mse = acc[5] / n;
-    Ok(s)
+    let mean = |k: usize, i: usize| acc[k][i] / (counts[k] * L_DIM).max(1) as f64;
+    Ok(Scores {
+        transitions: counts[0],
+        raw_mse: mean(0, 0),
+        dl_mse: mean(0, 1),
+        persistence_raw_mse: mean(0, 2),
+        persistence_dl_mse: mean(0, 3),
+        linear_raw_mse: mean(0, 4),
+        linear_dl_mse: mean(0, 5),
+        ahead: (0..h)
+            .map(|k| AheadScore {
+                k: k + 1,
+                transitions: counts[k],
+                dl_mse: mean(k, 1),
+                persistence_dl_mse: mean(k, 3),
+                linear_dl_mse: mean(k, 5),
+                raw_mse: mean(k, 0),
+            })
+            .collect(),
+    })
 }

@@ -75,3 +75,49 @@ fn a_direct_model_that_outputs_nothing_predicts_the_mean_change() {
     let back = WinchModel::from_bytes(&m.to_bytes().expect("save")).expect("load");
     assert!(!back.residual);
 }
+
+#[test]
+fn a_silent_residual_model_of_horizon_three_extrapolates_each_step_ahead_linearly() {
+    let cfg = WinchConfig {
+        output: 3 * L_DIM,
+        ..WinchConfig::default()
+    };
+    let tokens = Standardizer {
+        mean: vec![0.0; TOKEN_DIM],
+        std: vec![1.0; TOKEN_DIM],
+    };
+    // Step k's change has its own statistics (its spread grows with k).
+    let delta = Standardizer {
+        mean: (0..3 * L_DIM).map(|i| 0.001 * i as f64).collect(),
+        std: (0..3 * L_DIM)
+            .map(|i| 0.01 * (1 + i / L_DIM) as f64)
+            .collect(),
+    };
+    let mut m = WinchModel::fresh(&cfg, tokens, delta, 50, 3).expect("model");
+    m.residual = true;
+    assert_eq!(m.horizon, 3);
+    let (w, o) = (cfg.width, cfg.output);
+    m.net
+        .set("head.weight", &[o, w], &vec![0.0; o * w])
+        .expect("w");
+    m.net.set("head.bias", &[o], &vec![0.0; o]).expect("b");
+    let h = history(10);
+    let ahead = m.predict_ahead(&h).expect("predict");
+    assert_eq!(ahead.len(), 3);
+    let last = &h[9][TOKEN_DIM - L_DIM..];
+    for (k, l) in ahead.iter().enumerate() {
+        for j in 0..L_DIM {
+            let lin = last[j] + (k + 1) as f32 * 0.01 * (j + 1) as f32;
+            assert!(
+                (l[j] - lin).abs() < 1e-5,
+                "k {} j {j}: {} vs {lin}",
+                k + 1,
+                l[j]
+            );
+        }
+    }
+    assert_eq!(m.predict_next(&h).expect("next"), ahead[0]);
+    let mut back = WinchModel::from_bytes(&m.to_bytes().expect("save")).expect("load");
+    assert_eq!(back.horizon, 3);
+    assert_eq!(back.predict_ahead(&h).expect("predict"), ahead);
+}
