@@ -73,7 +73,7 @@ fn the_smoke_budget_scores_every_controller_under_every_disturbance_and_reruns_f
         "cost 0, three costs, mpc, greedy"
     );
     let claims = v["claims"].as_array().expect("claims");
-    assert_eq!(claims.len(), 3);
+    assert_eq!(claims.len(), 4);
     for c in claims {
         assert_ne!(c["verdict"], "not_measured", "{c}");
     }

@@ -256,7 +256,12 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
     // The tension controllers' gains were tuned (on training episodes) and are reported with
     // the model's horizon.
     let collab = &ev["collaborative"];
-    assert!(collab["gains"]["tension"]["kp"].as_f64().is_some_and(|k| k > 0.0), "{collab}");
+    assert!(
+        collab["gains"]["tension"]["kp"]
+            .as_f64()
+            .is_some_and(|k| k > 0.0),
+        "{collab}"
+    );
     assert_eq!(collab["horizon"], 5, "{collab}");
     for (p, name) in paths.iter().zip(["path1", "path2"]) {
         assert_eq!(p["path"], name);

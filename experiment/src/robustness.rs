@@ -46,6 +46,9 @@ pub const NOISE: [f64; 3] = [0.0, 0.01, 0.03];
 pub const DELAYS: [u32; 3] = [0, 1, 2];
 /// The switching costs of the trade-off (0 is the still-water run itself).
 pub const PENALTIES: [f64; 3] = [0.5, 2.0, 8.0];
+/// The randomised policy's budget, in the budget's steps per run: it learns a harder task
+/// (every episode a different world) and must catch up with still water.
+pub const RANDOMISED_STEPS: u64 = 3;
 
 /// One disturbance setting of the grid.
 #[derive(Clone, Debug, Serialize)]
@@ -151,10 +154,45 @@ pub struct SwitchPoint {
     pub controller: String,
     /// Its switching cost (scripted: none).
     pub penalty: Option<f64>,
-    /// Mean tracking error (path1, path2, Env2).
+    /// Mean tracking error (path1, path2, Env2), mean over the seeds.
     pub error: f64,
-    /// Mean action-switch rate.
+    /// Mean action-switch rate, mean over the seeds.
     pub switch_rate: f64,
+    /// Standard deviation of `error` over the seeds (0 for one).
+    #[serde(default)]
+    pub error_sd: f64,
+    /// Standard deviation of `switch_rate` over the seeds.
+    #[serde(default)]
+    pub switch_rate_sd: f64,
+    /// Seeds (learned policies; 1 for a scripted controller).
+    #[serde(default)]
+    pub seeds: usize,
+}
+
+impl SwitchPoint {
+    /// A learned policy's point from its seeds' `(error, switch rate)`.
+    fn of(controller: String, penalty: f64, runs: &[(f64, f64)]) -> Self {
+        let e: Vec<f64> = runs.iter().map(|r| r.0).collect();
+        let w: Vec<f64> = runs.iter().map(|r| r.1).collect();
+        Self {
+            controller,
+            penalty: Some(penalty),
+            error: buoy_base::stats::mean(&e),
+            switch_rate: buoy_base::stats::mean(&w),
+            error_sd: sd(&e),
+            switch_rate_sd: sd(&w),
+            seeds: runs.len(),
+        }
+    }
+}
+
+/// Sample standard deviation (0 for fewer than two values).
+fn sd(v: &[f64]) -> f64 {
+    if v.len() < 2 {
+        return 0.0;
+    }
+    let m = buoy_base::stats::mean(v);
+    (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
 }
 
 /// Everything `experiment robustness` measured.
@@ -269,32 +307,55 @@ fn claims(scores: &[Score], switching: &[SwitchPoint]) -> Vec<Claim> {
         ),
         verdict: Verdict::of(ds.zip(dr).map(|(s, r)| r < s)),
     });
+    // What adapting can address: a current and a delay the policy infers from what its
+    // actions did. The other disturbances are reported beside them.
+    let (delay, noise) = (f64::from(DELAYS[DELAYS.len() - 1]), NOISE[NOISE.len() - 1]);
     let mut parts = Vec::new();
     let mut ok = Some(true);
-    for (factor, level) in [
-        ("still", 0.0),
-        ("current", top),
-        ("depth", 1.0),
-        ("noise", NOISE[NOISE.len() - 1]),
-        ("delay", f64::from(DELAYS[DELAYS.len() - 1])),
+    for (factor, level, counts) in [
+        ("current", top, true),
+        ("delay", delay, true),
+        ("still", 0.0, false),
+        ("depth", 1.0, false),
+        ("noise", noise, false),
     ] {
         match (
             mean_of(scores, RANDOMISED, factor, level),
             mean_of(scores, "mpc", factor, level),
         ) {
             (Some(r), Some(m)) => {
-                parts.push(format!("{factor} {level}: {r:.4} vs MPC {m:.4}"));
-                ok = ok.map(|o| o && r <= m);
+                let told = mean_of(scores, MPC_TOLD, factor, level)
+                    .map_or(String::new(), |t| format!(", MPC told the current {t:.4}"));
+                parts.push(format!("{factor} {level}: {r:.4} vs MPC {m:.4}{told}"));
+                if counts {
+                    ok = ok.map(|o| o && r < m);
+                }
             }
-            _ => ok = None,
+            _ if counts => ok = None,
+            _ => {}
         }
     }
     out.push(Claim {
         id: "learned-vs-mpc",
         source: "this project",
-        claim: "Under each disturbance at its largest level, the randomised π₂ tracks at least as well as MPC planning with the still-water model.".into(),
+        claim: format!("Under the largest current ({top} units/s) and the longest delay ({delay} steps), the randomised π₂ tracks better than MPC planning with the still-water model (the other disturbances beside them)."),
         measured: parts.join("; "),
         verdict: Verdict::of(ok),
+    });
+    let (still_s, still_r) = (
+        mean_of(scores, STILL, "still", 0.0),
+        mean_of(scores, RANDOMISED, "still", 0.0),
+    );
+    out.push(Claim {
+        id: "randomised-keeps-still-water",
+        source: "this project",
+        claim: "Trained on randomised worlds, π₂ is no more than 10 % worse in still water than when trained there.".into(),
+        measured: format!(
+            "mean tracking error in still water: still-water π₂ {}, randomised π₂ {}",
+            still_s.map_or("—".into(), |v| format!("{v:.4}")),
+            still_r.map_or("—".into(), |v| format!("{v:.4}"))
+        ),
+        verdict: Verdict::of(still_s.zip(still_r).map(|(s, r)| r <= 1.1 * s)),
     });
     let learned: Vec<&SwitchPoint> = switching.iter().filter(|p| p.penalty.is_some()).collect();
     let falls = (learned.len() >= 2).then(|| {
@@ -302,18 +363,23 @@ fn claims(scores: &[Score], switching: &[SwitchPoint]) -> Vec<Claim> {
             .windows(2)
             .all(|w| w[1].switch_rate <= w[0].switch_rate)
     });
+    let seeds = learned.iter().map(|p| p.seeds).max().unwrap_or(0);
     out.push(Claim {
         id: "switch-cost-smooths",
         source: "this project",
-        claim: "A larger switching cost makes π₂ switch actions less often.".into(),
+        claim: format!(
+            "The mean switch rate over {seeds} seeds falls at every step of the switching cost (0, 0.5, 2, 8)."
+        ),
         measured: learned
             .iter()
             .map(|p| {
                 format!(
-                    "cost {}: switch rate {:.3}, error {:.4}",
+                    "cost {}: switch rate {:.3} ± {:.3}, error {:.4} ± {:.4}",
                     p.penalty.unwrap_or(0.0),
                     p.switch_rate,
-                    p.error
+                    p.switch_rate_sd,
+                    p.error,
+                    p.error_sd
                 )
             })
             .collect::<Vec<_>>()
@@ -350,13 +416,12 @@ pub fn robustness(opts: &PaperOptions) -> Result<(RobustnessResults, PathBuf), E
     for (name, cfg) in &variants {
         let cfg_file = out.join(format!("train-{name}.toml"));
         write(&cfg_file, cfg.to_toml().as_bytes())?;
-        // The switching costs are measured on the first seed only.
-        let seeds = if name.starts_with("switch") {
-            &plan.seeds[..1]
+        let steps = if name == "randomized" {
+            RANDOMISED_STEPS * plan.steps
         } else {
-            &plan.seeds[..]
+            plan.steps
         };
-        for &seed in seeds {
+        for &seed in &plan.seeds {
             let dir = out.join("runs").join(format!("{name}-s{seed}"));
             let log = out.join("logs").join(format!("train-{name}-s{seed}.log"));
             jobs.push(train_job_at(
@@ -364,7 +429,7 @@ pub fn robustness(opts: &PaperOptions) -> Result<(RobustnessResults, PathBuf), E
                 format!("train π₂ {name} seed {seed}"),
                 log,
                 &cfg_file,
-                plan.steps,
+                steps,
                 PI2.0,
                 PI2.1,
                 seed,
@@ -431,34 +496,27 @@ pub fn robustness(opts: &PaperOptions) -> Result<(RobustnessResults, PathBuf), E
     }
     let still = &grid[0];
     let mut switching = Vec::new();
-    let still_pts: Vec<&Score> = scores
+    let cost0: Vec<(f64, f64)> = scores
         .iter()
-        .filter(|s| s.controller == STILL && s.factor == "still" && s.seed == plan.seeds[0])
+        .filter(|s| s.controller == STILL && s.factor == "still")
+        .map(|s| (s.error, s.switch_rate))
         .collect();
-    if let Some(s) = still_pts.first() {
-        switching.push(SwitchPoint {
-            controller: "π₂, cost 0".into(),
-            penalty: Some(0.0),
-            error: s.error,
-            switch_rate: s.switch_rate,
-        });
+    if !cost0.is_empty() {
+        switching.push(SwitchPoint::of("π₂, cost 0".into(), 0.0, &cost0));
     }
     for p in PENALTIES {
-        let dir = out
-            .join("runs")
-            .join(format!("switch-{p}-s{}", plan.seeds[0]));
-        let policy = SavedPolicy::load(&dir)?;
-        let r = evaluate(&env_of(still), &eval_cfg, |obs, rows| {
-            policy.runner.greedy(obs, rows)
-        })
-        .map_err(eval_err)?;
-        let s = summarise("switch", 0, still, &r);
-        switching.push(SwitchPoint {
-            controller: format!("π₂, cost {p}"),
-            penalty: Some(p),
-            error: s.error,
-            switch_rate: s.switch_rate,
-        });
+        let mut runs = Vec::new();
+        for &seed in &plan.seeds {
+            let dir = out.join("runs").join(format!("switch-{p}-s{seed}"));
+            let policy = SavedPolicy::load(&dir)?;
+            let r = evaluate(&env_of(still), &eval_cfg, |obs, rows| {
+                policy.runner.greedy(obs, rows)
+            })
+            .map_err(eval_err)?;
+            let s = summarise("switch", seed, still, &r);
+            runs.push((s.error, s.switch_rate));
+        }
+        switching.push(SwitchPoint::of(format!("π₂, cost {p}"), p, &runs));
     }
     for name in ["mpc", "greedy"] {
         if let Some(s) = scores
@@ -470,6 +528,9 @@ pub fn robustness(opts: &PaperOptions) -> Result<(RobustnessResults, PathBuf), E
                 penalty: None,
                 error: s.error,
                 switch_rate: s.switch_rate,
+                error_sd: 0.0,
+                switch_rate_sd: 0.0,
+                seeds: 1,
             });
         }
     }
@@ -519,15 +580,19 @@ fn write_data(r: &RobustnessResults, out: &Path) -> Result<(), ExperimentError> 
         );
     }
     write(&data.join("robustness.csv"), csv.as_bytes())?;
-    let mut csv = String::from("controller,penalty,error,switch_rate\n");
+    let mut csv =
+        String::from("controller,penalty,seeds,error,error_sd,switch_rate,switch_rate_sd\n");
     for p in &r.switching {
         let _ = writeln!(
             csv,
-            "{},{},{},{}",
+            "{},{},{},{},{},{},{}",
             p.controller,
             p.penalty.map_or(String::new(), |v| v.to_string()),
+            p.seeds,
             p.error,
-            p.switch_rate
+            p.error_sd,
+            p.switch_rate,
+            p.switch_rate_sd
         );
     }
     write(&data.join("switching.csv"), csv.as_bytes())
@@ -638,9 +703,11 @@ fn report(r: &RobustnessResults, figures: &[String], wall_s: f64) -> String {
     let _ = writeln!(
         s,
         "# Robustness — `{}` budget\n\nWritten by `buoy experiment robustness --budget {}` on 2 cores: this invocation took {}, the stages' own wall times add up to {} (every invocation that worked on this folder). \
-         π₂ (Env2, μ = 5, the `{}` preset) trained for {} environment steps per run, seeds {:?}, in still water and with \
-         domain randomisation (`[env.randomize]`'s defaults); each evaluation is path1, path2 and {} seeded Env2 episodes, \
-         one disturbance at a time; the error is the mean of the three tracking errors. MPC plans with the still-water model.\n",
+         π₂ (Env2, μ = 5, the `{}` preset) trained for {} environment steps per run in still water and with switching costs, \
+         and {} with domain randomisation (`[env.randomize]`'s defaults), seeds {:?}; each evaluation is \
+         path1, path2 and {} seeded Env2 episodes, one disturbance at a time; the error is the mean of the three tracking \
+         errors. MPC plans with the still-water model; \"MPC told the current\" plans with the true mean current (the bound \
+         on what inferring the current can buy).\n",
         r.budget,
         r.budget,
         clock(wall_s),
@@ -653,6 +720,7 @@ fn report(r: &RobustnessResults, figures: &[String], wall_s: f64) -> String {
         ),
         r.preset,
         r.steps,
+        RANDOMISED_STEPS * r.steps,
         r.seeds,
         r.episodes
     );
@@ -720,16 +788,19 @@ fn report(r: &RobustnessResults, figures: &[String], wall_s: f64) -> String {
     }
     let _ = writeln!(
         s,
-        "\n## Smoothness: switching cost against tracking\n\n| controller | switching cost | action-switch rate | mean tracking error |\n| --- | --- | --- | --- |"
+        "\n## Smoothness: switching cost against tracking\n\nStill water; learned policies mean ± sd over their seeds.\n\n| controller | switching cost | seeds | action-switch rate | mean tracking error |\n| --- | --- | --- | --- | --- |"
     );
     for p in &r.switching {
         let _ = writeln!(
             s,
-            "| {} | {} | {:.3} | {:.4} |",
+            "| {} | {} | {} | {:.3} ± {:.3} | {:.4} ± {:.4} |",
             p.controller,
             p.penalty.map_or("—".into(), |v| v.to_string()),
+            p.seeds,
             p.switch_rate,
-            p.error
+            p.switch_rate_sd,
+            p.error,
+            p.error_sd
         );
     }
     let _ = writeln!(s, "\n## Figures\n");
