@@ -50,9 +50,9 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let (cfg, run_dir) = resolve_config(args)?;
     let summary = buoy_cluster::embedded::run(&cfg, &run_dir, args.resume.clone())?;
     if args.json {
-        println!("{summary}");
+        println!("{}", serde_json::to_string(&summary)?);
     } else {
-        println!("{}", buoy_cluster::embedded::summary_text(&summary));
+        println!("{summary}");
     }
     Ok(())
 }

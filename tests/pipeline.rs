@@ -193,10 +193,9 @@ async fn actors_learner_and_replay_train_checkpoint_and_resume() {
         assert_eq!(first.sampler, "uniform");
         assert_eq!(first.priority_updates, 0);
         assert_eq!(first.updates, 300);
-        assert!(
-            first.stop_reason.contains("max_updates"),
-            "{}",
-            first.stop_reason
+        assert_eq!(
+            first.stop_reason,
+            buoy_base::StopReason::MaxUpdates { limit: 300 }
         );
         // Published at start, every 10 updates, and before checkpoints/best copies.
         assert!(

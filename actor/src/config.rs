@@ -144,7 +144,7 @@ impl ActorConfig {
 }
 
 /// What an actor did.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ActorSummary {
     /// Environment steps taken (all copies).
     pub env_steps: u64,
@@ -159,5 +159,5 @@ pub struct ActorSummary {
     /// Failed RPCs (inserts, policy watches, episode reports), each retried.
     pub rpc_errors: u64,
     /// Why it stopped.
-    pub stop_reason: String,
+    pub stop_reason: buoy_base::StopReason,
 }

@@ -7,6 +7,7 @@
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
+use buoy_base::StopReason;
 use buoy_model::runner::sample_categorical;
 use buoy_proto::{Transitions, wire};
 use buoy_sim::{Acting, Agent, EnvConfig, Episode, EpisodeRunner, NUM_ACTIONS, Transition, VecEnv};
@@ -102,7 +103,7 @@ pub(crate) fn step_loop(
     mut weights: watch::Receiver<Option<Arc<wire::PolicyWeights>>>,
     out: mpsc::Sender<Transitions>,
     shared: Arc<Shared>,
-) -> Result<String, ActorError> {
+) -> Result<StopReason, ActorError> {
     buoy_model::flush_denormals_to_zero();
     let envs = VecEnv::new(
         env_cfg.clone(),
@@ -151,7 +152,7 @@ pub(crate) fn step_loop(
             let mut full = std::mem::replace(&mut agent.batch, new_batch());
             full.policy_version = agent.version;
             if !hand_over(&out, full, &shared) {
-                return Ok("the insert task ended".into());
+                return Ok(StopReason::InsertStreamEnded);
             }
         }
     }
@@ -160,10 +161,10 @@ pub(crate) fn step_loop(
         let _ = out.try_send(agent.batch);
     }
     Ok(if shared.learner_done.load(Ordering::Relaxed) {
-        "the learner finished".into()
-    } else if budget_spent() {
-        "max_env_steps reached".into()
+        StopReason::LearnerFinished
+    } else if let Some(limit) = cfg.max_env_steps.filter(|_| budget_spent()) {
+        StopReason::MaxEnvSteps { limit }
     } else {
-        "shutdown requested".into()
+        StopReason::Shutdown
     })
 }

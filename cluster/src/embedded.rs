@@ -7,15 +7,14 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use buoy_config::Config;
-use buoy_learner::{LearnerRun, LearnerSummary};
+use buoy_config::{ActorLine, Config, TrainSummary};
+use buoy_learner::LearnerRun;
 use buoy_net::channel::ChannelOptions;
 use buoy_net::stop::Stop;
 use buoy_proto::wire;
 use buoy_replay::server::{ServerOptions, serve};
 use buoy_replay::service::{ReplayService, ServiceConfig};
 use buoy_replay::{RateLimiterConfig, ReplayTable};
-use serde_json::json;
 
 use crate::{ClusterError, io};
 
@@ -95,64 +94,6 @@ async fn progress(addr: String, stop: Stop, started: Instant) {
     }
 }
 
-/// The summary fields of a finished run.
-pub fn summary_json(
-    cfg: &Config,
-    run_dir: &Path,
-    s: &LearnerSummary,
-    actors: &[serde_json::Value],
-) -> serde_json::Value {
-    let best = s.best_eval.as_ref().or(s.final_eval.as_ref());
-    let pick = |f: fn(&buoy_learner::eval::EvalReport) -> f64| best.map(f);
-    json!({
-        "run_dir": run_dir.display().to_string(),
-        "env": cfg.actor.env,
-        "mu": cfg.env.mu,
-        "seed": cfg.train.seed,
-        "path1_error": pick(|r| r.path1_error),
-        "path2_error": pick(|r| r.path2_error),
-        "env1_settled_error": pick(|r| r.env1_settled_error),
-        "env2_settled_error": pick(|r| r.env2_settled_error),
-        "env2_hit_rate": pick(|r| r.env2_hit_rate),
-        "path1_action_switch_rate": pick(|r| r.path1.action_switch_rate),
-        "path2_action_switch_rate": pick(|r| r.path2.action_switch_rate),
-        "path1_mean_speed_change": pick(|r| r.path1.mean_speed_change),
-        "path2_mean_speed_change": pick(|r| r.path2.mean_speed_change),
-        "env_steps": s.env_steps,
-        "updates": s.updates,
-        "wall_s": s.wall_s,
-        "policy_version": s.policy_version,
-        "target_error": cfg.learner.target_error,
-        "time_to_target_s": s.target_reached.map(|t| t.wall_s),
-        "steps_to_target": s.target_reached.map(|t| t.env_steps),
-        "updates_to_target": s.target_reached.map(|t| t.updates),
-        "best_updates": s.best_updates,
-        "selected_on": "validation",
-        "sampler": s.sampler,
-        "priority_updates": s.priority_updates,
-        "priority_missing": s.priority_missing,
-        "priority_dropped": s.priority_dropped,
-        "validation_error": best.map(|r| r.validation_error()),
-        "best_policy": run_dir.join("checkpoints").join("best").display().to_string(),
-        "final_eval": s.final_eval.as_ref().map(|r| json!({
-            "validation_error": r.validation_error(),
-            "path1_error": r.path1_error,
-            "path2_error": r.path2_error,
-            "env1_settled_error": r.env1_settled_error,
-            "env2_settled_error": r.env2_settled_error,
-            "env2_hit_rate": r.env2_hit_rate,
-            "path1_action_switch_rate": r.path1.action_switch_rate,
-            "path2_action_switch_rate": r.path2.action_switch_rate,
-        })),
-        "episodes": s.episodes,
-        "updates_per_s": s.updates as f64 / s.wall_s.max(1e-9),
-        "env_steps_per_s": s.env_steps as f64 / s.wall_s.max(1e-9),
-        "stop_reason": s.stop_reason,
-        "checkpoint": s.checkpoint.as_ref().map(|p| p.display().to_string()),
-        "actors": actors,
-    })
-}
-
 /// Runs the job: a replay server, the learner and `cfg.train.actors` actors on ephemeral
 /// loopback ports, until the learner ends (budget, stop error, or SIGINT/SIGTERM, which
 /// checkpoints); returns `summary.json`'s contents. `config_toml` is saved with every
@@ -163,7 +104,7 @@ pub async fn train(
     config_toml: String,
     resume: Option<PathBuf>,
     started: Instant,
-) -> Result<serde_json::Value, ClusterError> {
+) -> Result<TrainSummary, ClusterError> {
     // The handlers are installed now: a signal during start-up stops the run cleanly too.
     let signal = buoy_net::stop::os_signal();
     // The budget is split between the actors, so the run takes the steps it was given (the
@@ -251,17 +192,20 @@ pub async fn train(
     };
     progress_stop.trigger();
     actor_stop.trigger();
-    let mut actor_json = Vec::new();
+    let mut actor_lines = Vec::new();
     for a in actors {
-        match tokio::time::timeout(Duration::from_secs(15), a).await {
-            Ok(Ok(Ok(s))) => actor_json.push(serde_json::to_value(&s).unwrap_or_default()),
-            Ok(Ok(Err(e))) => {
-                tracing::warn!(error = %e, "actor failed");
-                actor_json.push(json!({ "error": e.to_string() }));
-            }
-            Ok(Err(e)) => actor_json.push(json!({ "error": e.to_string() })),
-            Err(_) => actor_json.push(json!({ "error": "did not stop within 15 s" })),
-        }
+        let failed = |error: String| ActorLine::Failed { error };
+        actor_lines.push(
+            match tokio::time::timeout(Duration::from_secs(15), a).await {
+                Ok(Ok(Ok(s))) => ActorLine::Done(s),
+                Ok(Ok(Err(e))) => {
+                    tracing::warn!(error = %e, "actor failed");
+                    failed(e.to_string())
+                }
+                Ok(Err(e)) => failed(e.to_string()),
+                Err(_) => failed("did not stop within 15 s".into()),
+            },
+        );
     }
     replay_stop.trigger();
     let _ = bar.await;
@@ -274,7 +218,7 @@ pub async fn train(
         what: "learner task",
         reason: e.to_string(),
     })??;
-    Ok(summary_json(&cfg, &run_dir, &summary, &actor_json))
+    Ok(TrainSummary::of(&cfg, &run_dir, &summary, actor_lines))
 }
 
 /// Runs the job on a runtime of its own: the run folder with its `config.toml`, the training
@@ -283,7 +227,7 @@ pub fn run(
     cfg: &Config,
     run_dir: &Path,
     resume: Option<PathBuf>,
-) -> Result<serde_json::Value, ClusterError> {
+) -> Result<TrainSummary, ClusterError> {
     std::fs::create_dir_all(run_dir).map_err(io(run_dir))?;
     let config_toml = cfg.to_toml();
     let write = |name: &str, bytes: &[u8]| {
@@ -310,45 +254,4 @@ pub fn run(
     let text = serde_json::to_vec_pretty(&summary).unwrap_or_default();
     write("summary.json", &text)?;
     Ok(summary)
-}
-
-/// `summary.json` as `buoy train` prints it.
-pub fn summary_text(s: &serde_json::Value) -> String {
-    let f = |k: &str| {
-        s.get(k)
-            .and_then(|v| v.as_f64())
-            .map_or("-".into(), |v| format!("{v:.4}"))
-    };
-    let n = |k: &str| {
-        s.get(k)
-            .and_then(|v| v.as_u64())
-            .map_or("-".into(), |v| v.to_string())
-    };
-    let text = |k: &str| s[k].as_str().unwrap_or("").to_string();
-    format!(
-        "run folder        {}\nstopped because   {}\n\
-         best policy       path1 {}  path2 {}  env1 settled {}  env2 settled {}  env2 hit rate {}\n\
-         time to target    {} s ({} env steps, {} updates) for both path errors <= {}\n\
-         totals            {} env steps, {} updates, {} s, policy version {}\n\
-         sampler           {} ({} priorities set from TD errors, {} skipped, {} dropped)",
-        text("run_dir"),
-        text("stop_reason"),
-        f("path1_error"),
-        f("path2_error"),
-        f("env1_settled_error"),
-        f("env2_settled_error"),
-        f("env2_hit_rate"),
-        f("time_to_target_s"),
-        n("steps_to_target"),
-        n("updates_to_target"),
-        f("target_error"),
-        n("env_steps"),
-        n("updates"),
-        f("wall_s"),
-        n("policy_version"),
-        text("sampler"),
-        n("priority_updates"),
-        n("priority_missing"),
-        n("priority_dropped"),
-    )
 }

@@ -13,6 +13,10 @@ use buoy_replay::ReplayServerConfig;
 use buoy_sim::EnvConfig;
 use serde::{Deserialize, Serialize};
 
+mod summary;
+
+pub use summary::{ActorLine, PolicyFigures, SummaryError, TrainSummary};
+
 /// A config that cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -39,6 +43,9 @@ pub enum ConfigError {
         /// The folder.
         dir: PathBuf,
     },
+    /// A run's `summary.json` that cannot be read.
+    #[error(transparent)]
+    Summary(Box<SummaryError>),
     /// A value out of range.
     #[error("[{section}] {problem}")]
     Invalid {

@@ -183,8 +183,13 @@ fn load_runs(plan: &Plan, out: &Path) -> Result<(Vec<RunRow>, Runs), ExperimentE
             for &seed in &plan.seeds {
                 let dir = run_dir(out, env, mu, seed);
                 let m = Metrics::read(&dir.join("metrics.csv"))?;
-                let s = read_json(&dir.join("summary.json"))?;
-                let f = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
+                let s = buoy_config::TrainSummary::read(&dir.join("summary.json"))
+                    .map_err(buoy_config::ConfigError::from)?;
+                let selected = s.selected.ok_or_else(|| ExperimentError::BadFile {
+                    path: dir.join("summary.json"),
+                    problem: "no evaluation: the run has no selected policy".into(),
+                })?;
+                let last = s.final_eval.unwrap_or(selected);
                 rows.push(RunRow {
                     env: env.into(),
                     mu,
@@ -198,13 +203,13 @@ fn load_runs(plan: &Plan, out: &Path) -> Result<(Vec<RunRow>, Runs), ExperimentE
                         0.3,
                         true,
                     ),
-                    path1: f("path1_error"),
-                    path2: f("path2_error"),
-                    final_path1: s["final_eval"]["path1_error"].as_f64().unwrap_or(f64::NAN),
-                    final_path2: s["final_eval"]["path2_error"].as_f64().unwrap_or(f64::NAN),
-                    env_steps: s["env_steps"].as_u64().unwrap_or(0),
-                    updates: s["updates"].as_u64().unwrap_or(0),
-                    wall_s: f("wall_s"),
+                    path1: selected.path1_error,
+                    path2: selected.path2_error,
+                    final_path1: last.path1_error,
+                    final_path2: last.path2_error,
+                    env_steps: s.env_steps,
+                    updates: s.updates,
+                    wall_s: s.wall_s,
                 });
                 runs.metrics.insert(key(env, mu, seed), m);
             }

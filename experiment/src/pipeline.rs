@@ -23,13 +23,7 @@ use crate::{ExperimentError, analysis, io, report, write, write_report};
 
 /// Whether a training run finished its budget (a run stopped by a signal did not).
 fn train_done(dir: &Path) -> bool {
-    let Ok(text) = std::fs::read_to_string(dir.join("summary.json")) else {
-        return false;
-    };
-    serde_json::from_str::<serde_json::Value>(&text)
-        .ok()
-        .and_then(|v| v["stop_reason"].as_str().map(|s| s != "shutdown requested"))
-        .unwrap_or(false)
+    buoy_config::TrainSummary::read(&dir.join("summary.json")).is_ok_and(|s| s.finished())
 }
 
 fn train_job(out: &Path, cfg_file: &Path, steps: u64, env: &str, mu: f64, seed: u64) -> Job {

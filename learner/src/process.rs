@@ -28,6 +28,8 @@ use crate::checkpoint::{self, Checkpoint, CheckpointError, LearnerState};
 use crate::eval::{EvalConfig, EvalReport, evaluate};
 use crate::metrics::{Gauges, ScalarLog};
 use crate::policy_service::{PolicyHub, Published, StatusView};
+use buoy_base::StopReason;
+
 use crate::priorities::{self, Priorities, PriorityUpdate, beta_at, importance_weights};
 use crate::sac::{SacAgent, SacBatch, SacConfig, UpdateStats};
 
@@ -266,7 +268,7 @@ pub struct TargetReached {
 #[derive(Clone, Debug, Serialize)]
 pub struct LearnerSummary {
     /// Why it stopped.
-    pub stop_reason: String,
+    pub stop_reason: StopReason,
     /// Updates done (in total, across resumes).
     pub updates: u64,
     /// Newest policy version.
@@ -684,19 +686,19 @@ impl Trainer {
     }
 
     /// Why the run should stop now (a stop request or a spent budget), if it should.
-    fn stop_now(&self) -> Option<String> {
+    fn stop_now(&self) -> Option<StopReason> {
         if *self.stop.borrow() {
-            return Some("shutdown requested".to_string());
+            return Some(StopReason::Shutdown);
         }
         if let Some(m) = self.cfg.max_updates
             && self.state.updates >= m
         {
-            return Some(format!("max_updates {m} reached"));
+            return Some(StopReason::MaxUpdates { limit: m });
         }
         if let Some(m) = self.cfg.max_env_steps
             && self.hub.env_steps() >= m
         {
-            return Some(format!("max_env_steps {m} reached"));
+            return Some(StopReason::MaxEnvSteps { limit: m });
         }
         None
     }
@@ -826,7 +828,7 @@ impl Trainer {
         &mut self,
         wall: f64,
         alpha: f32,
-    ) -> Result<Option<String>, LearnerError> {
+    ) -> Result<Option<StopReason>, LearnerError> {
         let r = self.evaluate(wall)?;
         tracing::info!(
             updates = self.state.updates,
@@ -841,7 +843,7 @@ impl Trainer {
             .cfg
             .stop_error
             .filter(|&e| r.worst_path_error() <= e)
-            .map(|e| format!("both path errors <= stop_error {e}")))
+            .map(|error| StopReason::StopError { error }))
     }
 
     /// The training loop: batches in, updates, publication, logs, evaluations, checkpoints,
@@ -860,7 +862,7 @@ impl Trainer {
             }
             let t_wait = Instant::now();
             let Some(batch) = rx.blocking_recv() else {
-                break "shutdown requested".to_string();
+                break StopReason::Shutdown;
             };
             waited += t_wait.elapsed();
             let b = match batch {
@@ -897,7 +899,7 @@ impl Trainer {
     /// checkpointed; the summary.
     fn finish(
         mut self,
-        stop_reason: String,
+        stop_reason: StopReason,
         start: Instant,
         base_wall: f64,
     ) -> Result<LearnerSummary, LearnerError> {
