@@ -123,7 +123,7 @@ pub(crate) fn hand_over(
             Ok(()) => return true,
             Err(mpsc::error::TrySendError::Closed(_)) => return false,
             Err(mpsc::error::TrySendError::Full(b)) => {
-                if shared.stop.load(Ordering::Relaxed) {
+                if shared.stop.is_triggered() {
                     return true;
                 }
                 batch = b;
@@ -170,7 +170,7 @@ pub(crate) async fn insert_loop(
                         shared.rpc_errors.fetch_add(1, Ordering::Relaxed);
                         tokio::time::sleep(Duration::from_millis(500)).await;
                     }
-                    if shared.stop.load(Ordering::Relaxed) {
+                    if shared.stop.is_triggered() {
                         let until =
                             *drain_until.get_or_insert_with(|| tokio::time::Instant::now() + DRAIN);
                         if tokio::time::Instant::now() >= until {

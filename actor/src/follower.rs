@@ -39,7 +39,7 @@ pub(crate) async fn follow_weights(
 ) {
     let mut attempt = 0;
     let mut jitter = Jitter::new(FOLLOW, actor_id);
-    while !shared.stop.load(Ordering::Relaxed) {
+    while !shared.stop.is_triggered() {
         let after = tx.borrow().as_ref().map_or(0, |w| w.version);
         match client
             .watch(wire::WatchPolicyRequest {
@@ -56,7 +56,7 @@ pub(crate) async fn follow_weights(
                             let _ = tx.send(Some(Arc::new(w)));
                             // A learner publishing faster than every 500 ms never lets the
                             // timeout below fire: check for a stop here too.
-                            if shared.stop.load(Ordering::Relaxed) {
+                            if shared.stop.is_triggered() {
                                 return;
                             }
                         }
@@ -67,7 +67,7 @@ pub(crate) async fn follow_weights(
                             break;
                         }
                         Err(_) => {
-                            if shared.stop.load(Ordering::Relaxed) {
+                            if shared.stop.is_triggered() {
                                 return;
                             }
                         }

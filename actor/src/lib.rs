@@ -29,6 +29,7 @@ use std::time::Duration;
 
 use buoy_net::backoff::Backoff;
 use buoy_net::channel::{ChannelOptions, Channels};
+use buoy_net::stop::Stop;
 use buoy_proto::wire;
 use buoy_replay_client::{ClientOptions, ReplayClient};
 use buoy_sim::EnvConfig;
@@ -40,7 +41,8 @@ pub use config::{ActorConfig, ActorError, ActorSummary};
 /// Shared between the actor's thread and tasks.
 #[derive(Debug, Default)]
 pub(crate) struct Shared {
-    stop: AtomicBool,
+    /// The actor's stop: its shutdown, its budget, or the learner saying training is over.
+    stop: Stop,
     env_steps: AtomicU64,
     episodes: AtomicU64,
     policy_updates: AtomicU64,
@@ -107,7 +109,7 @@ pub async fn run(
         let shared = shared.clone();
         async move {
             shutdown.await;
-            shared.stop.store(true, Ordering::Relaxed);
+            shared.stop.trigger();
         }
     });
     let stepping = {
@@ -117,7 +119,7 @@ pub async fn run(
     let reason = stepping
         .await
         .map_err(|e| ActorError::Policy(format!("stepping thread: {e}")))?;
-    shared.stop.store(true, Ordering::Relaxed);
+    shared.stop.trigger();
     // The insert task drains for a moment; a replay that holds inserts back (its rate limiter
     // waits for a learner that has stopped) does not keep the actor alive.
     let mut inserter = inserter;

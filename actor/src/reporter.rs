@@ -22,7 +22,7 @@ pub(crate) async fn report_episodes(
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         tick.tick().await;
-        let last = shared.stop.load(Ordering::Relaxed);
+        let last = shared.stop.is_triggered();
         let episodes = shared
             .finished
             .lock()
@@ -45,7 +45,7 @@ pub(crate) async fn report_episodes(
             Ok(Ok(ack)) => {
                 if ack.into_inner().stop {
                     shared.learner_done.store(true, Ordering::Relaxed);
-                    shared.stop.store(true, Ordering::Relaxed);
+                    shared.stop.trigger();
                 }
             }
             failed => {

@@ -136,9 +136,9 @@ pub(crate) fn step_loop(
         cfg.max_env_steps
             .is_some_and(|m| shared.env_steps.load(Ordering::Relaxed) >= m)
     };
-    while !shared.stop.load(Ordering::Relaxed) {
+    while !shared.stop.is_triggered() {
         if budget_spent() {
-            shared.stop.store(true, Ordering::Relaxed);
+            shared.stop.trigger();
             break;
         }
         agent

@@ -15,20 +15,21 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use buoy_base::StopReason;
 use buoy_net::channel::ChannelOptions;
+use buoy_net::stop::Stop;
 use buoy_replay_client::{ClientOptions, ReplayClient, ReplayClientError, SampledBatch};
 use buoy_sim::{EnvConfig, NUM_ACTIONS};
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 use tokio::net::TcpListener;
-use tokio::sync::{mpsc, watch};
+use tokio::sync::mpsc;
 
 use crate::InvalidConfig;
 use crate::checkpoint::{self, Checkpoint, CheckpointError, LearnerState};
 use crate::eval::{EvalConfig, EvalReport, evaluate};
 use crate::metrics::{Gauges, ScalarLog};
 use crate::policy_service::{PolicyHub, Published, StatusView};
-use buoy_base::StopReason;
 
 use crate::priorities::{self, Priorities, PriorityUpdate, beta_at, importance_weights};
 use crate::sac::{SacAgent, SacBatch, SacConfig, UpdateStats};
@@ -301,11 +302,6 @@ pub struct LearnerSummary {
     pub priority_dropped: u64,
 }
 
-/// Resolves once `stop` is true (or its sender is gone).
-async fn stopped(stop: &mut watch::Receiver<bool>) {
-    let _ = stop.wait_for(|s| *s).await.map(|_| ());
-}
-
 /// What the prefetch task hands the training thread.
 enum Fetched {
     /// A sampled batch, with its keys and draw probabilities.
@@ -324,7 +320,7 @@ async fn prefetch(
     per_shard: usize,
     timeout: Duration,
     tx: mpsc::Sender<Fetched>,
-    mut stop: watch::Receiver<bool>,
+    stop: Stop,
 ) {
     loop {
         let mut stream = tokio::select! {
@@ -332,12 +328,12 @@ async fn prefetch(
                 Ok(s) => s,
                 Err(e) => { let _ = tx.send(Fetched::Failed(e)).await; return; }
             },
-            _ = stopped(&mut stop) => return,
+            _ = stop.wait() => return,
         };
         loop {
             let next = tokio::select! {
                 n = stream.next() => n,
-                _ = stopped(&mut stop) => return,
+                _ = stop.wait() => return,
             };
             match next {
                 Some(Ok(b)) => {
@@ -435,26 +431,24 @@ pub async fn run(
     let gauges = Arc::new(Gauges::default());
     let log = ScalarLog::open(&run.run_dir, gauges.clone()).map_err(io(&run.run_dir))?;
 
-    let (stop_tx, stop_rx) = watch::channel(false);
-    let (server_stop_tx, server_stop_rx) = watch::channel(false);
+    // Training stops on `stop` (the caller's shutdown, or the run's end); the servers a moment
+    // after it, on `servers_stop`, so that actors hear that training is over.
+    let (stop, servers_stop) = (Stop::new(), Stop::new());
     let server = tokio::spawn(crate::policy_service::serve(
         hub.clone(),
         listener,
         run.net.auth_token.clone(),
         run.tls.clone(),
-        {
-            let mut rx = server_stop_rx.clone();
-            async move {
-                let _ = rx.wait_for(|s| *s).await;
-            }
-        },
+        servers_stop.waiter(),
     ));
     let metrics_task = metrics.map(|l| {
-        let (g, mut stop) = (gauges.clone(), server_stop_rx.clone());
+        let g = gauges.clone();
         let render = move || Ok::<_, std::convert::Infallible>(g.render());
-        tokio::spawn(buoy_net::server::serve_metrics(l, render, async move {
-            stopped(&mut stop).await
-        }))
+        tokio::spawn(buoy_net::server::serve_metrics(
+            l,
+            render,
+            servers_stop.waiter(),
+        ))
     });
     let (tx, rx) = mpsc::channel(run.learner.prefetch * client.shards());
     let (prio, prio_rx) = Priorities::new(run.learner.priority_queue);
@@ -470,13 +464,15 @@ pub async fn run(
         run.learner.prefetch,
         Duration::from_millis(run.learner.sample_timeout_ms),
         tx,
-        stop_rx.clone(),
+        stop.clone(),
     ));
+    let interrupted = Stop::new();
     tokio::spawn({
-        let stop_tx = stop_tx.clone();
+        let (stop, interrupted) = (stop.clone(), interrupted.clone());
         async move {
             shutdown.await;
-            let _ = stop_tx.send(true);
+            interrupted.trigger();
+            stop.trigger();
         }
     });
 
@@ -489,7 +485,7 @@ pub async fn run(
         cfg: run.learner.clone(),
         run_dir: run.run_dir.clone(),
         config_toml: run.config_toml.clone(),
-        stop: stop_rx,
+        stop: stop.clone(),
         obs_dim,
         best_eval: None,
         best_updates: None,
@@ -501,12 +497,12 @@ pub async fn run(
         prioritized: false,
     };
     let result = tokio::task::spawn_blocking(move || trainer.train(rx)).await?;
-    let interrupted = *stop_tx.borrow();
-    let _ = stop_tx.send(true);
+    let interrupted = interrupted.is_triggered();
+    stop.trigger();
     hub.finish(!interrupted && result.is_ok());
     // Actors learn that training is over from their next report; give them a moment.
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let _ = server_stop_tx.send(true);
+    servers_stop.trigger();
     let _ = fetch.await;
     // The trainer (and with it the queue's sender) is gone: what is queued goes out, then the
     // task ends.
@@ -540,7 +536,7 @@ struct Trainer {
     cfg: LearnerConfig,
     run_dir: PathBuf,
     config_toml: String,
-    stop: watch::Receiver<bool>,
+    stop: Stop,
     obs_dim: usize,
     best_eval: Option<EvalReport>,
     best_updates: Option<u64>,
@@ -687,7 +683,7 @@ impl Trainer {
 
     /// Why the run should stop now (a stop request or a spent budget), if it should.
     fn stop_now(&self) -> Option<StopReason> {
-        if *self.stop.borrow() {
+        if self.stop.is_triggered() {
             return Some(StopReason::Shutdown);
         }
         if let Some(m) = self.cfg.max_updates

@@ -9,9 +9,9 @@ use std::time::Duration;
 
 pub use buoy_net::server::TlsFiles;
 use buoy_net::server::{GrpcOptions, serve_grpc, serve_metrics, server_tls};
+use buoy_net::stop::Stop;
 use buoy_proto::{MAX_MESSAGE_BYTES, wire};
 use tokio::net::TcpListener;
-use tokio::sync::watch;
 
 use crate::ReplayError;
 use crate::service::ReplayService;
@@ -53,20 +53,18 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ReplayError> {
     let tls = opts.tls.as_ref().map(server_tls).transpose()?;
-    let (stop_tx, stop_rx) = watch::channel(false);
-    let stopped = |mut stop: watch::Receiver<bool>| async move {
-        let _ = stop.changed().await;
-    };
+    // The periodic checkpoints and the metrics endpoint stop when the gRPC server has.
+    let tasks_stop = Stop::new();
     let mut tasks = Vec::new();
     if let Some(every) = opts.checkpoint_every {
-        let (svc, mut stop) = (svc.clone(), stop_rx.clone());
+        let (svc, stop) = (svc.clone(), tasks_stop.clone());
         tasks.push(tokio::spawn(async move {
             let mut tick = tokio::time::interval(every);
             tick.tick().await; // the first tick is immediate
             loop {
                 tokio::select! {
                     _ = tick.tick() => checkpoint_now(&svc, "periodic").await,
-                    _ = stop.changed() => break,
+                    _ = stop.wait() => break,
                 }
             }
         }));
@@ -77,7 +75,7 @@ pub async fn serve(
         tasks.push(tokio::spawn(serve_metrics(
             listener,
             render,
-            stopped(stop_rx.clone()),
+            tasks_stop.waiter(),
         )));
     }
     let replay = wire::replay_server::ReplayServer::new(svc.clone())
@@ -94,7 +92,7 @@ pub async fn serve(
     })
     .await
     .map_err(ReplayError::from);
-    let _ = stop_tx.send(true);
+    tasks_stop.trigger();
     for t in tasks {
         let _ = t.await;
     }
