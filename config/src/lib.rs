@@ -144,7 +144,8 @@ pub enum Preset {
     /// The paper's reward (uncapped streak bonus, μ = 1) and hyperparameters (γ 0.99,
     /// lr 1e-4, batch 64).
     Paper,
-    /// The fastest configuration found that meets the targets (see the README).
+    /// The configuration the policy study found best (docs/experiments/policy-study/report.md):
+    /// lr 1e-3, target entropy 0.2·log 5, the streak bonus capped at 10.
     Default,
 }
 
@@ -170,7 +171,9 @@ impl Preset {
                 c.sac.lr = 1e-3;
                 c.sac.adam_eps = 1e-4;
                 c.sac.batch_size = 64;
-                c.sac.target_entropy_ratio = 0.5;
+                // 0.2·log 5 rather than 0.5·log 5: the policy study's one clear win
+                // (docs/experiments/policy-study/report.md).
+                c.sac.target_entropy_ratio = 0.2;
                 c.env.bonus_cap = Some(10);
                 c.learner.eval_every = 500;
             }
