@@ -34,7 +34,7 @@ fn sigterm_checkpoints_the_learner_and_resume_continues_with_the_same_actor() {
     ]);
     let replay_url = format!(
         "http://{}",
-        replay.ready["listening"].as_str().expect("addr")
+        replay.ready.listening.as_deref().expect("addr")
     );
     let learner_addr = format!("127.0.0.1:{}", free_port());
     let learner_url = format!("http://{learner_addr}");

@@ -241,8 +241,9 @@ fn training_runs_over_tls_end_to_end_and_plaintext_is_refused() {
         &key,
     ]);
     let port = |proc: &common::Proc| {
-        proc.ready["listening"]
-            .as_str()
+        proc.ready
+            .listening
+            .as_deref()
             .and_then(|a| a.rsplit(':').next())
             .expect("port")
             .to_string()

@@ -40,8 +40,8 @@ fn start(args: &[&str]) -> Server {
     let line = rx
         .recv_timeout(Duration::from_secs(20))
         .expect("the server reports its address");
-    let ready: serde_json::Value = serde_json::from_str(line.trim()).expect("one JSON line");
-    let addr = format!("http://{}", ready["listening"].as_str().expect("address"));
+    let ready = buoy_cluster::ready::ReadyLine::parse(&line).expect("a ready line");
+    let addr = format!("http://{}", ready.listening.expect("address"));
     Server { child, addr }
 }
 

@@ -6,13 +6,14 @@
 //!   and flags of the compose file), supervised and stopped in order;
 //! - [`loadtest`]: `buoy loadtest`, that topology under full load, measured from outside.
 //!
-//! [`roles`] runs one role (replay, learner, actor) as a process; [`probe`] holds the one-shot `Status` and `Info` calls they (and `buoy status`) use;
+//! [`roles`] runs one role (replay, learner, actor) as a process and prints its [`ready`] line; [`probe`] holds the one-shot `Status` and `Info` calls they (and `buoy status`) use;
 //! [`replay_bench`] measures a replay server from outside (`buoy bench replay`).
 
 pub mod embedded;
 pub mod loadtest;
 pub mod local;
 pub mod probe;
+pub mod ready;
 pub mod replay_bench;
 pub mod roles;
 

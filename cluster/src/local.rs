@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 use buoy_net::stop::Stop;
 use serde_json::Value;
 
+use crate::ready::ReadyLine;
 use crate::{ClusterError, io};
 
 /// One child process.
@@ -24,18 +25,18 @@ pub struct Proc {
     /// The process.
     pub child: Child,
     /// Its ready line.
-    pub ready: Value,
+    pub ready: ReadyLine,
 }
 
 impl Proc {
     /// The address it listens on (`host:port`), from its ready line.
     pub fn listening(&self) -> Option<&str> {
-        self.ready.get("listening").and_then(Value::as_str)
+        self.ready.listening.as_deref()
     }
 
     /// Its metrics endpoint, from its ready line.
     pub fn metrics(&self) -> Option<&str> {
-        self.ready.get("metrics").and_then(Value::as_str)
+        self.ready.metrics.as_deref()
     }
 
     /// Sends `signal` (SIGTERM, SIGKILL…); a process that has exited is left alone.
@@ -150,7 +151,7 @@ pub fn spawn(opts: &LocalOptions, name: &str, args: &[String]) -> Result<Proc, C
             });
         }
     };
-    let ready: Value = serde_json::from_str(&line).map_err(|_| ClusterError::BadReadyLine {
+    let ready = ReadyLine::parse(&line).ok_or_else(|| ClusterError::BadReadyLine {
         name: name.to_string(),
         line: line.clone(),
     })?;

@@ -12,6 +12,7 @@ use buoy_proto::Transitions;
 use buoy_replay_client::{ClientOptions, ReplayClient};
 use serde::Serialize;
 
+use crate::ready::ReadyLine;
 use crate::{ClusterError, io};
 
 /// What to measure.
@@ -159,8 +160,9 @@ fn start_server(exe: &Path, capacity: usize, obs_dim: u32) -> Result<ServerProce
         name: "replay".into(),
         line: line.clone(),
     };
-    let ready: serde_json::Value = serde_json::from_str(line.trim()).map_err(|_| bad())?;
-    let addr = ready["listening"].as_str().ok_or_else(bad)?.to_string();
+    let addr = ReadyLine::parse(&line)
+        .and_then(|r| r.listening)
+        .ok_or_else(bad)?;
     Ok(ServerProcess {
         child,
         addr: format!("http://{addr}"),

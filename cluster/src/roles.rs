@@ -17,9 +17,9 @@ use buoy_net::stop::os_signal;
 use buoy_replay::server::{ServerOptions, serve};
 use buoy_replay::service::{ReplayService, ServiceConfig};
 use buoy_replay::{ReplayError, ReplayTable};
-use serde_json::{Value, json};
 use tokio::net::TcpListener;
 
+use crate::ready::ReadyLine;
 use crate::{ClusterError, io};
 
 /// Reads a token file: its first line, trimmed; an empty one is refused.
@@ -53,12 +53,6 @@ async fn bind(addr: SocketAddr) -> Result<TcpListener, ClusterError> {
         .map_err(io(Path::new(&addr.to_string())))
 }
 
-/// The ready line of a server: where it listens and serves metrics.
-fn ready_line(listener: &TcpListener, metrics: Option<&TcpListener>) -> Value {
-    let addr = |l: &TcpListener| l.local_addr().ok().map(|a| a.to_string());
-    json!({ "listening": addr(listener), "metrics": metrics.and_then(addr) })
-}
-
 async fn bind_both(
     listen: SocketAddr,
     metrics: Option<SocketAddr>,
@@ -86,7 +80,7 @@ pub enum Restore {
 pub fn replay(
     cfg: &Config,
     restore: Restore,
-    ready: impl FnOnce(Value),
+    ready: impl FnOnce(ReadyLine),
 ) -> Result<(), ClusterError> {
     let r = cfg.replay.clone();
     let table_cfg = r.table_config(cfg.env.policy_obs_dim(), buoy_sim::NUM_ACTIONS as u32);
@@ -137,7 +131,7 @@ pub fn replay(
     runtime("buoy-replay", r.worker_threads)?.block_on(async move {
         let stop = os_signal();
         let (listener, metrics) = bind_both(r.listen, r.metrics_listen).await?;
-        ready(ready_line(&listener, metrics.as_ref()));
+        ready(ReadyLine::server(&listener, metrics.as_ref()));
         let opts = ServerOptions {
             auth_token,
             tls,
@@ -168,7 +162,7 @@ pub struct LearnerProcess {
 pub fn learner(
     cfg: &Config,
     p: &LearnerProcess,
-    ready: impl FnOnce(Value),
+    ready: impl FnOnce(ReadyLine),
 ) -> Result<LearnerSummary, ClusterError> {
     let token = cfg
         .learner
@@ -216,7 +210,7 @@ pub fn learner(
     runtime("buoy-learner", 2)?.block_on(async move {
         let stop = os_signal();
         let (listener, metrics) = bind_both(l.listen, l.metrics_listen).await?;
-        ready(ready_line(&listener, metrics.as_ref()));
+        ready(ReadyLine::server(&listener, metrics.as_ref()));
         Ok(buoy_learner::run(run, listener, metrics, stop).await?)
     })
 }
@@ -226,7 +220,7 @@ pub fn learner(
 pub fn actor(
     cfg: &Config,
     tls_ca: Option<PathBuf>,
-    ready: impl FnOnce(Value),
+    ready: impl FnOnce(ReadyLine),
 ) -> Result<ActorSummary, ClusterError> {
     let token = cfg
         .actor
@@ -242,7 +236,7 @@ pub fn actor(
     let (a, env) = (cfg.actor_settings(), Arc::new(cfg.env.clone()));
     runtime("buoy-actor", 2)?.block_on(async move {
         let stop = os_signal();
-        ready(json!({ "actor_id": a.actor_id, "replay": a.replay, "learner": a.learner }));
+        ready(ReadyLine::actor(a.actor_id, &a.replay, &a.learner));
         Ok(buoy_actor::run(a, env, net, stop).await?)
     })
 }

@@ -12,7 +12,7 @@ use buoy_proto::wire;
 pub struct Proc {
     pub child: Child,
     /// Its ready line.
-    pub ready: serde_json::Value,
+    pub ready: buoy_cluster::ready::ReadyLine,
 }
 
 impl Drop for Proc {
@@ -27,8 +27,9 @@ impl Proc {
     pub fn url(&self) -> String {
         format!(
             "http://{}",
-            self.ready["listening"]
-                .as_str()
+            self.ready
+                .listening
+                .as_deref()
                 .expect("a listening address")
         )
     }
@@ -66,7 +67,7 @@ pub fn start(args: &[&str]) -> Proc {
     let line = rx
         .recv_timeout(Duration::from_secs(30))
         .expect("the process reports readiness");
-    let ready = serde_json::from_str(line.trim()).expect("one JSON line");
+    let ready = buoy_cluster::ready::ReadyLine::parse(&line).expect("a ready line");
     Proc { child, ready }
 }
 
