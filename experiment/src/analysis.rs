@@ -520,7 +520,10 @@ fn tracking(
             });
         }
         let scripted: [(&str, Box<dyn Controller>); 2] = [
-            ("mpc", Box::new(MpcController::new(&env_cfg, 8))),
+            (
+                "mpc",
+                Box::new(MpcController::new(&env_cfg, MpcController::DEFAULT_HORIZON)),
+            ),
             ("greedy", Box::new(GreedyController::new(&env_cfg))),
         ];
         for (name, mut c) in scripted {

@@ -492,13 +492,17 @@ pub fn run(
     let plots = plots.unwrap_or_else(|| winch_dir.join("plots"));
     std::fs::create_dir_all(&plots).map_err(crate::io(&plots))?;
     let (paths, gains) = evaluate(runner, &mut winch, env_cfg, Some(&plots), seeded)?;
-    if let Ok(text) = std::fs::read_to_string(winch_dir.join("report.json"))
-        && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
-        && let Some(curve) = v
-            .get("curve")
-            .and_then(|c| serde_json::from_value::<Vec<(usize, f64, f64)>>(c.clone()).ok())
-    {
-        draw_loss(&curve, &plots.join("loss.png"))?;
+    // The loss curve, when the folder holds the distillation's report (a model copied alone
+    // has none); a report that is there but unreadable is an error naming it.
+    let report_path = winch_dir.join("report.json");
+    if report_path.is_file() {
+        let text = std::fs::read_to_string(&report_path).map_err(crate::io(&report_path))?;
+        let report: crate::distill::DistillReport =
+            serde_json::from_str(&text).map_err(|e| WinchError::ModelFile {
+                path: report_path.clone(),
+                source: Box::new(WinchError::Json(e)),
+            })?;
+        draw_loss(&report.curve, &plots.join("loss.png"))?;
     }
     Ok(CollabRun {
         winch_model,

@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use buoy_dataset::{L_DIM, Rollouts, Standardizer, TOKEN_DIM, U_DIM, Windows, split_episodes};
 use buoy_learner::metrics::{Gauges, ScalarLog};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::config::DistillConfig;
 use crate::model::WinchModel;
@@ -31,8 +31,8 @@ pub struct Progress {
     pub val_loss: Option<f64>,
 }
 
-/// The outcome of a distillation.
-#[derive(Clone, Debug, Serialize)]
+/// The outcome of a distillation, as `report.json` holds it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct DistillReport {
     /// Epochs run.
     pub epochs: usize,
@@ -385,7 +385,11 @@ mod tests {
         for j in 0..L_DIM {
             assert!((next[j] - truth[j]).abs() < 0.05, "{next:?} vs {truth:?}");
         }
-        assert!(out.join("report.json").is_file() && out.join("metrics.csv").is_file());
+        assert!(out.join("metrics.csv").is_file());
+        // report.json is read back as the report (collab draws its loss curve from it).
+        let text = std::fs::read_to_string(out.join("report.json")).expect("report.json");
+        let back: DistillReport = serde_json::from_str(&text).expect("a DistillReport");
+        assert_eq!(back.curve.len(), back.epochs);
         let _ = std::fs::remove_dir_all(&out);
     }
 }
