@@ -206,6 +206,8 @@ pub struct RobustnessResults {
     pub seeds: Vec<u64>,
     /// Environment steps per training run.
     pub steps: u64,
+    /// What the learned policies see beside the observation (`[env.policy_input]`).
+    pub policy_input: buoy_sim::PolicyInputConfig,
     /// Seeded Env2 episodes per evaluation.
     pub episodes: usize,
     /// The grid.
@@ -541,6 +543,7 @@ pub fn robustness(opts: &PaperOptions) -> Result<(RobustnessResults, PathBuf), E
         preset: plan.preset.clone(),
         seeds: plan.seeds.clone(),
         steps: plan.steps,
+        policy_input: base.env.policy_input,
         episodes,
         claims: claims(&scores, &switching),
         conditions: grid,
@@ -698,6 +701,31 @@ fn draw(r: &RobustnessResults, out: &Path) -> Result<Vec<String>, ExperimentErro
     Ok(names)
 }
 
+/// What the learned policies see, in words.
+fn policy_input_sentence(p: &buoy_sim::PolicyInputConfig) -> String {
+    let mut parts = Vec::new();
+    if p.previous_actions > 0 {
+        parts.push(format!("their last {} actions", p.previous_actions));
+    }
+    if p.previous_observations > 0 {
+        parts.push(format!(
+            "their last {} observations",
+            p.previous_observations
+        ));
+    }
+    if p.relative {
+        parts.push("the robot relative to the buoy".to_string());
+    }
+    if parts.is_empty() {
+        "The learned policies see the observation alone (the paper's input).".into()
+    } else {
+        format!(
+            "The learned policies see {} beside the observation (`[env.policy_input]`).",
+            parts.join(", ")
+        )
+    }
+}
+
 fn report(r: &RobustnessResults, figures: &[String], wall_s: f64) -> String {
     let mut s = String::new();
     let _ = writeln!(
@@ -707,7 +735,7 @@ fn report(r: &RobustnessResults, figures: &[String], wall_s: f64) -> String {
          and {} with domain randomisation (`[env.randomize]`'s defaults), seeds {:?}; each evaluation is \
          path1, path2 and {} seeded Env2 episodes, one disturbance at a time; the error is the mean of the three tracking \
          errors. MPC plans with the still-water model; \"MPC told the current\" plans with the true mean current (the bound \
-         on what inferring the current can buy).\n",
+         on what inferring the current can buy). {}\n",
         r.budget,
         r.budget,
         clock(wall_s),
@@ -722,7 +750,8 @@ fn report(r: &RobustnessResults, figures: &[String], wall_s: f64) -> String {
         r.steps,
         RANDOMISED_STEPS * r.steps,
         r.seeds,
-        r.episodes
+        r.episodes,
+        policy_input_sentence(&r.policy_input)
     );
     let _ = writeln!(
         s,
@@ -812,4 +841,28 @@ fn report(r: &RobustnessResults, figures: &[String], wall_s: f64) -> String {
         "## Files\n\n- `results.json`: the grid, every score, the trade-off and the claims\n- `data/robustness.csv`, `data/switching.csv`\n- `runs/`: the training runs; `train-*.toml`: their configs; `logs/`"
     );
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::policy_input_sentence;
+    use buoy_sim::PolicyInputConfig;
+
+    #[test]
+    fn the_report_says_what_the_policies_see() {
+        assert_eq!(
+            policy_input_sentence(&PolicyInputConfig::default()),
+            "The learned policies see the observation alone (the paper's input)."
+        );
+        let history = PolicyInputConfig {
+            previous_actions: 2,
+            previous_observations: 2,
+            relative: false,
+        };
+        assert_eq!(
+            policy_input_sentence(&history),
+            "The learned policies see their last 2 actions, their last 2 observations beside the \
+             observation (`[env.policy_input]`)."
+        );
+    }
 }
