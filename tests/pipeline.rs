@@ -261,8 +261,11 @@ async fn actors_learner_and_replay_train_checkpoint_and_resume() {
             first.policy_version,
             second.policy_version
         );
+        // The step count resumes from the checkpoint rather than from zero. It need not grow:
+        // the replay's rate limiter may hold enough slack from the first run for all 100 new
+        // updates to finish before an actor's first 100 ms report reaches the learner.
         assert!(
-            second.env_steps > first.env_steps,
+            second.env_steps >= first.env_steps,
             "{} -> {}",
             first.env_steps,
             second.env_steps
