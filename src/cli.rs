@@ -438,7 +438,12 @@ pub struct ReplayArgs {
     /// Prometheus metrics listen address (GET /metrics).
     #[arg(long)]
     pub metrics_listen: Option<SocketAddr>,
-    /// TOML config file (`[env]` sets the observation size, `[replay]` the server).
+    /// Starting configuration, as the learner's and actors' `--preset`: its `[env]` sets the
+    /// observation size the table stores (the `default` preset's policy input has 15 values).
+    #[arg(long, value_enum, default_value = "default")]
+    pub preset: PresetArg,
+    /// TOML config file merged over the preset (`[env]` sets the observation size, `[replay]`
+    /// the server).
     #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
     pub config: Option<PathBuf>,
 }

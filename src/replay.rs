@@ -11,7 +11,7 @@ use crate::{set, set_some};
 
 /// Runs `buoy replay`.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
-    let mut cfg = Config::load(args.config.as_deref())?;
+    let mut cfg = Config::load_over(args.preset.config(), args.config.as_deref())?;
     let r = &mut cfg.replay;
     set(&mut r.listen, args.listen);
     set(&mut r.capacity, args.capacity);

@@ -50,10 +50,19 @@ fn authed<T>(msg: T, token: Option<&str>) -> tonic::Request<T> {
     r
 }
 
+/// Rows of the size a `buoy replay` started from the default preset stores.
 fn rows(n: usize, value: f32) -> Transitions {
-    let mut t = Transitions::with_obs_dim(11);
+    let dim = buoy_config::Preset::Default.config().env.policy_obs_dim();
+    let mut t = Transitions::with_obs_dim(dim);
     for i in 0..n {
-        t.push(&[value; 11], (i % 5) as u32, 0.0, &[0.5; 11], false, false);
+        t.push(
+            &vec![value; dim],
+            (i % 5) as u32,
+            0.0,
+            &vec![0.5; dim],
+            false,
+            false,
+        );
     }
     t
 }

@@ -64,11 +64,20 @@ fn sigterm(child: &Child) {
     assert!(ok.success());
 }
 
+/// Rows of the size a `buoy replay` started from the default preset stores.
 fn rows(n: usize) -> Transitions {
-    let mut t = Transitions::with_obs_dim(11);
+    let dim = buoy_config::Preset::Default.config().env.policy_obs_dim();
+    let mut t = Transitions::with_obs_dim(dim);
     for i in 0..n {
         let f = i as f32;
-        t.push(&[f; 11], (i % 5) as u32, f, &[f + 1.0; 11], false, false);
+        t.push(
+            &vec![f; dim],
+            (i % 5) as u32,
+            f,
+            &vec![f + 1.0; dim],
+            false,
+            false,
+        );
     }
     t
 }

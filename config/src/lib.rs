@@ -174,6 +174,9 @@ impl Preset {
                 // 0.2·log 5 rather than 0.5·log 5: the policy study's one clear win
                 // (docs/experiments/policy-study/report.md).
                 c.sac.target_entropy_ratio = 0.2;
+                // The robot relative to the buoy in the policy input: the same plateau in half
+                // the updates to target (docs/experiments/policy-study/report.md).
+                c.env.policy_input.relative = true;
                 c.env.bonus_cap = Some(10);
                 c.learner.eval_every = 500;
             }
