@@ -4,7 +4,8 @@
   python3 bench/python/sac_buoy_torch.py --wall-cap 900 --extra 120 [--env env2]
 
 Environment: buoy_env_ref (same folder), n envs stepped together (BuoyEnvBatch, autoreset),
-training mode env2 (or env1).  Observation: the spec's 11 values, fixed scaling
+training mode env2 (or env1); with --backend buoy, the project's own simulator through its Python
+package (buoy.BuoyVectorEnv, same-step autoreset; path errors from buoy.BuoyEnv).  Observation: the spec's 11 values, fixed scaling
 (velocities times 1/v_max; everything else as is), cast to float32.
 Reward: reward_scale * (r_base + mu * min(streak, bonus_cap) + r_rope) (bonus_cap None =
 uncapped = the spec's total; the env's own bonus_cap switch is used).  Truncation at 100 steps
@@ -146,8 +147,45 @@ class SAC:
         return alpha, ent
 
 
+class BuoyBackend:
+    """The project's own simulator through its Python package (``pip install`` the wheel
+    python/ builds), behind the NumPy reference's interface as this script uses it."""
+
+    def __init__(self, n, mode, seed, mu, bonus_cap):
+        import buoy
+
+        self._buoy = buoy
+        self._kw = {"mu": mu, **({"bonus_cap": bonus_cap} if bonus_cap is not None else {})}
+        self.env = buoy.BuoyVectorEnv(n, env=mode, seed=seed, **self._kw)
+        self.seed = seed
+
+    def reset(self):
+        obs, _ = self.env.reset(seed=self.seed)
+        return obs
+
+    def step(self, act):
+        obs, rew, term, trunc, info = self.env.step(act)
+        final = np.stack(info["final_obs"]) if trunc.any() else obs
+        return obs, {"r": rew}, term, trunc, {"final_obs": final}
+
+    def path_env(self, mode):
+        env = self._buoy.BuoyEnv(mode, **self._kw)
+
+        class Path:
+            def reset(self):
+                return env.reset(seed=0)[0]
+
+            def step(self, a):
+                return env.step(a)
+
+        return Path()
+
+
+BACKEND = None
+
+
 def evaluate(agent, mode):
-    env = BuoyEnv(mode)
+    env = BACKEND.path_env(mode) if BACKEND is not None else BuoyEnv(mode)
     o = env.reset()
     dists = []
     for _ in range(100):
@@ -179,6 +217,8 @@ def main():
     ap.add_argument("--wall-cap", type=float, default=900.0)
     ap.add_argument("--extra", type=float, default=120.0)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--backend", default="numpy", choices=["numpy", "buoy"],
+                    help="numpy: buoy_env_ref (this folder); buoy: the project's Python package")
     args = ap.parse_args()
 
     torch.set_num_threads(1)
@@ -187,8 +227,12 @@ def main():
     load_before = loadavg()
     agent = SAC(args)
     buf = Replay(args.buffer, args.seed)
-    envs = BuoyEnvBatch(args.n_envs, args.env, seed=args.seed, mu=args.mu, autoreset=True,
-                        bonus_cap=args.bonus_cap)
+    global BACKEND
+    if args.backend == "buoy":
+        BACKEND = envs = BuoyBackend(args.n_envs, args.env, args.seed, args.mu, args.bonus_cap)
+    else:
+        envs = BuoyEnvBatch(args.n_envs, args.env, seed=args.seed, mu=args.mu, autoreset=True,
+                            bonus_cap=args.bonus_cap)
     obs = prep(envs.reset())
 
     t0 = time.perf_counter()
