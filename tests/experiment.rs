@@ -92,7 +92,7 @@ fn the_smoke_budget_writes_every_figure_table_and_claim_and_a_rerun_redoes_only_
         );
     }
     let claims = v["claims"].as_array().expect("claims");
-    assert_eq!(claims.len(), 10, "{claims:?}");
+    assert_eq!(claims.len(), 11, "{claims:?}");
     for c in claims {
         let verdict = c["verdict"].as_str().expect("verdict");
         assert!(
@@ -151,22 +151,43 @@ fn the_smoke_budget_writes_every_figure_table_and_claim_and_a_rerun_redoes_only_
     for c in collab {
         assert_eq!(c["closed_loop"].as_array().map(Vec::len), Some(7), "{c}");
     }
-    let closed = v["claims"]
+    // The same closed loop under the current of winch/current.toml.
+    let under = v["winch"]["collab_current"]
         .as_array()
-        .expect("claims")
-        .iter()
-        .find(|c| c["id"] == "winch-closed-loop")
-        .expect("closed-loop claim");
-    assert_ne!(closed["verdict"], "not_measured", "{closed}");
+        .expect("collab_current");
+    assert_eq!(under.len(), 4);
+    for c in under {
+        assert_eq!(c["closed_loop"].as_array().map(Vec::len), Some(7), "{c}");
+    }
+    assert_eq!(v["winch"]["current_speed"], 0.2);
+    assert!(
+        std::fs::read_to_string(out.join("winch/current.toml"))
+            .expect("current.toml")
+            .contains("current_speed = 0.2")
+    );
+    assert!(report.contains("**Closed loop under a 0.2 units/s current**"));
+    for id in ["winch-closed-loop", "winch-closed-loop-current"] {
+        let closed = v["claims"]
+            .as_array()
+            .expect("claims")
+            .iter()
+            .find(|c| c["id"] == id)
+            .expect("closed-loop claim");
+        assert_ne!(closed["verdict"], "not_measured", "{closed}");
+    }
 
     // Lose one training run's result and the collaborative run: the rerun resumes that run
-    // from its checkpoint, redoes the collaborative run, and reuses the other nine stages.
+    // from its checkpoint, redoes the collaborative run, and reuses the other ten stages.
     std::fs::remove_file(out.join("runs/env2-mu3-s1/summary.json")).expect("rm");
     std::fs::remove_file(out.join("winch/collab.json")).expect("rm");
     std::fs::remove_file(out.join("report.md")).expect("rm");
     let (code, _, stderr) = experiment(&dir, &out, &[]);
     assert_eq!(code, Some(0), "{stderr}");
-    assert_eq!(stderr.matches("done before, reused").count(), 9, "{stderr}");
+    assert_eq!(
+        stderr.matches("done before, reused").count(),
+        10,
+        "{stderr}"
+    );
     assert!(
         stderr.contains("train env2 μ=3 seed 1: done in"),
         "{stderr}"

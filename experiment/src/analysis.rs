@@ -597,18 +597,23 @@ fn winch(
     let report_json = w.join("model").join("report.json");
     let distill: DistillView =
         serde_json::from_value(read_json(&report_json)?).map_err(|e| bad_file(&report_json, e))?;
-    let collab_json = w.join("collab.json");
-    let collab_v = read_json(&collab_json)?;
-    let collab: Vec<CollabPath> =
-        serde_json::from_value(collab_v["collaborative"]["paths"].clone())
-            .map_err(|e| bad_file(&collab_json, format!("collaborative.paths: {e}")))?;
+    let collab_paths = |file: &str| -> Result<Vec<CollabPath>, ExperimentError> {
+        let path = w.join(file);
+        let v = read_json(&path)?;
+        serde_json::from_value(v["collaborative"]["paths"].clone())
+            .map_err(|e| bad_file(&path, format!("collaborative.paths: {e}")))
+    };
+    let collab = collab_paths("collab.json")?;
+    let collab_current = collab_paths("collab-current.json")?;
     let name = fig(figures, "winch_loss.png");
     buoy_winch::collab::draw_loss(&distill.curve, &figures_dir.join(name))?;
-    for path in ["path1", "path2"] {
-        for kind in ["tracking", "lengths", "tension", "payout"] {
-            let f = format!("winch/{path}_{kind}.png");
-            if figures_dir.join(&f).is_file() {
-                figures.push(format!("figures/{f}"));
+    for dir in ["winch", "winch-current"] {
+        for path in ["path1", "path2"] {
+            for kind in ["tracking", "lengths", "tension", "payout"] {
+                let f = format!("{dir}/{path}_{kind}.png");
+                if figures_dir.join(&f).is_file() {
+                    figures.push(format!("figures/{f}"));
+                }
             }
         }
     }
@@ -622,6 +627,8 @@ fn winch(
         rows: rows_by_source,
         distill,
         collab,
+        current_speed: crate::plan::CLOSED_LOOP_CURRENT,
+        collab_current,
     })
 }
 

@@ -234,14 +234,30 @@ fn winch_claims(r: &Results, out: &mut Vec<Claim>) {
         measured: c_text,
         verdict: Verdict::of(c_ok),
     });
-    out.push(closed_loop_claim(&r.winch.collab));
+    out.push(closed_loop_claim(
+        &r.winch.collab,
+        "winch-closed-loop",
+        "Planning the reel's line speed over the winch transformer's predictions keeps the cable inside the safe band (not above the tension limit, not slack beyond the allowance) on more steps than the strongest reactive controller (persistence, linear, the tuned PI, feed-forward + PI), with reel travel no more than its + 10 %.".into(),
+    ));
+    out.push(closed_loop_claim(
+        &r.winch.collab_current,
+        "winch-closed-loop-current",
+        format!(
+            "The same holds under a {} units/s current on the buoy and the cable, with the policy and the winch model trained in still water.",
+            r.winch.current_speed
+        ),
+    ));
 }
 
 /// The closed loop: the predictive winch controller, planning over the transformer's
 /// predictions, keeps the cable inside the safe band on more steps than the strongest reactive
 /// controller (persistence, linear, the tuned PI, feed-forward + PI: the best of them on each
 /// path or seeded mode), with reel travel no more than that one's + 10 %.
-fn closed_loop_claim(collab: &[buoy_winch::collab::CollabPath]) -> Claim {
+fn closed_loop_claim(
+    collab: &[buoy_winch::collab::CollabPath],
+    id: &'static str,
+    claim: String,
+) -> Claim {
     use buoy_winch::closed_loop::{Controller, ControllerScore};
     let inside = |c: &ControllerScore| 1.0 - c.above_band - c.slack_beyond;
     let mut text = Vec::new();
@@ -282,9 +298,9 @@ fn closed_loop_claim(collab: &[buoy_winch::collab::CollabPath]) -> Claim {
         ok = None;
     }
     Claim {
-        id: "winch-closed-loop",
+        id,
         source: "this project",
-        claim: "Planning the reel's line speed over the winch transformer's predictions keeps the cable inside the safe band (not above the tension limit, not slack beyond the allowance) on more steps than the strongest reactive controller (persistence, linear, the tuned PI, feed-forward + PI), with reel travel no more than its + 10 %.".into(),
+        claim,
         measured: text.join("; "),
         verdict: Verdict::of(ok),
     }

@@ -16,7 +16,9 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::plan::{Budget, ENVS, PI2, Plan, run_dir, winch_dir};
+use crate::plan::{
+    Budget, CLOSED_LOOP_CURRENT, ENVS, PI2, Plan, closed_loop_current_toml, run_dir, winch_dir,
+};
 use crate::results::Results;
 use crate::stages::{Job, os, run_jobs, stage_seconds};
 use crate::{ExperimentError, analysis, io, report, write, write_report};
@@ -89,14 +91,18 @@ pub(crate) fn train_job_at(
     }
 }
 
-/// The winch stages: collect from π₂ (the first seed's), distill, the collaborative run
-/// (its JSON on stdout is the stage's result).
+/// The winch stages: collect from π₂ (the first seed's), distill, the collaborative run, and
+/// the same run under [`CLOSED_LOOP_CURRENT`] (each run's JSON on stdout is its stage's result).
 fn winch_jobs(plan: &Plan, out: &Path, cfg_file: &Path) -> Result<Vec<Job>, ExperimentError> {
     let pi2 = run_dir(out, PI2.0, PI2.1, plan.seeds[0]);
     let w = winch_dir(out);
     let figures = out.join("figures");
     std::fs::create_dir_all(figures.join("winch")).map_err(io(&figures))?;
+    std::fs::create_dir_all(figures.join("winch-current")).map_err(io(&figures))?;
+    std::fs::create_dir_all(&w).map_err(io(&w))?;
     let (dataset, model, collab) = (w.join("dataset"), w.join("model"), w.join("collab.json"));
+    let (current_toml, collab_current) = (w.join("current.toml"), w.join("collab-current.json"));
+    write(&current_toml, closed_loop_current_toml().as_bytes())?;
     Ok(vec![
         Job {
             name: format!(
@@ -168,6 +174,24 @@ fn winch_jobs(plan: &Plan, out: &Path, cfg_file: &Path) -> Result<Vec<Job>, Expe
                 let d = collab.clone();
                 Box::new(move || d.is_file())
             },
+        },
+        Job {
+            name: format!("collaborative run under a {CLOSED_LOOP_CURRENT} current"),
+            args: os(&[
+                &"eval",
+                &"--checkpoint",
+                &pi2,
+                &"--winch",
+                &model,
+                &"--config",
+                &current_toml,
+                &"--plots",
+                &figures.join("winch-current"),
+                &"--json",
+            ]),
+            log: out.join("logs").join("collab-current.log"),
+            stdout: Some(collab_current.clone()),
+            done: Box::new(move || collab_current.is_file()),
         },
     ])
 }

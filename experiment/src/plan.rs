@@ -136,6 +136,18 @@ pub fn winch_dir(out: &Path) -> PathBuf {
     out.join("winch")
 }
 
+/// The current the closed loop is run under a second time (units/s, flowing east), with the
+/// buoy's policy and the winch model both trained in still water.
+pub const CLOSED_LOOP_CURRENT: f64 = 0.2;
+
+/// The `[env]` override of that run (`buoy eval --config`).
+pub fn closed_loop_current_toml() -> String {
+    format!(
+        "# The closed loop under a current (the policy and the winch model trained in still water).\n\
+         [env.disturbance]\ncurrent_speed = {CLOSED_LOOP_CURRENT:?}\ncurrent_heading = 0.0\n"
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -412,26 +412,15 @@ fn winch_section(s: &mut String, r: &Results) {
          cable tension is the largest segment's, the band's edge and the slack allowance are \
          `[env.reel]`'s; reel travel is per episode:\n"
     );
+    closed_loop_table(s, &r.winch.collab);
     let _ = writeln!(
         s,
-        "| path | episodes | controller | peak tension | mean tension | above band | slack beyond | reel travel |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
+        "\n**Closed loop under a {} units/s current** (flowing east, on the buoy, the robot's \
+         surroundings and the cables: `[env.disturbance]`, `winch/current.toml`), the same \
+         policy, model and controllers, all of them trained or tuned in still water:\n",
+        r.winch.current_speed
     );
-    for c in &r.winch.collab {
-        for k in &c.closed_loop {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {:.3} | {:.3} | {:.1}% | {:.1}% | {:.3} |",
-                c.path,
-                c.episodes,
-                k.controller,
-                k.peak_tension,
-                k.mean_tension,
-                100.0 * k.above_band,
-                100.0 * k.slack_beyond,
-                k.reel_travel
-            );
-        }
-    }
+    closed_loop_table(s, &r.winch.collab_current);
     let _ = writeln!(s);
     for path in ["path1", "path2"] {
         for (kind, what) in [
@@ -447,6 +436,30 @@ fn winch_section(s: &mut String, r: &Results) {
     }
 }
 
+/// One closed-loop table: every controller on every path and seeded mode.
+fn closed_loop_table(s: &mut String, collab: &[buoy_winch::collab::CollabPath]) {
+    let _ = writeln!(
+        s,
+        "| path | episodes | controller | peak tension | mean tension | above band | slack beyond | reel travel |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
+    for c in collab {
+        for k in &c.closed_loop {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {:.3} | {:.3} | {:.1}% | {:.1}% | {:.3} |",
+                c.path,
+                c.episodes,
+                k.controller,
+                k.peak_tension,
+                k.mean_tension,
+                100.0 * k.above_band,
+                100.0 * k.slack_beyond,
+                k.reel_travel
+            );
+        }
+    }
+}
+
 /// The files written.
 fn files_section(s: &mut String, r: &Results) {
     let _ = writeln!(s, "## Files\n");
@@ -456,7 +469,7 @@ fn files_section(s: &mut String, r: &Results) {
          - `data/`: the numbers behind each figure (`sweep_runs.csv`, `sweep_curves.csv`, `components.csv`, `tracking.csv`, `winch_loss.csv`)\n\
          - `figures/`: {} PNGs\n\
          - `runs/<env>-mu<μ>-s<seed>/`: each training run (metrics.csv, TensorBoard events, eval/, checkpoints/)\n\
-         - `winch/`: dataset/, model/ (the distilled transformer), collab.json\n\
+         - `winch/`: dataset/, model/ (the distilled transformer), collab.json, collab-current.json (under the current of current.toml)\n\
          - `logs/`: every stage's output",
         r.figures.len()
     );

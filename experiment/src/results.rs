@@ -190,6 +190,10 @@ pub struct Winch {
     pub distill: DistillView,
     /// The collaborative run per path.
     pub collab: Vec<CollabPath>,
+    /// The current (units/s, flowing east) of the second collaborative run.
+    pub current_speed: f64,
+    /// The collaborative run per path under that current.
+    pub collab_current: Vec<CollabPath>,
 }
 
 /// Everything the report states.
