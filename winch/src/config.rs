@@ -36,6 +36,9 @@ pub struct DistillConfig {
     /// long enough to cover the reel drive's response, so that a predictive winch controller
     /// can plan over it (`docs/reel.md`).
     pub horizon: usize,
+    /// Threads a training step runs on: each batch's windows are split between them (forward
+    /// and backward passes side by side, the gradients summed). 1: the caller's thread.
+    pub threads: usize,
     /// Network sizes.
     pub model: WinchConfig,
 }
@@ -54,6 +57,7 @@ impl Default for DistillConfig {
             seed: 0,
             residual: true,
             horizon: 5,
+            threads: 2,
             model: WinchConfig::default(),
         }
     }
@@ -99,6 +103,12 @@ impl DistillConfig {
             return bad(
                 "distill.horizon",
                 format!("must be in 1..={MAX_HORIZON}, got {}", self.horizon),
+            );
+        }
+        if !(1..=64).contains(&self.threads) {
+            return bad(
+                "distill.threads",
+                format!("must be in 1..=64, got {}", self.threads),
             );
         }
         if self.model.input != TOKEN_DIM || self.model.output != L_DIM {

@@ -167,7 +167,7 @@ pub fn distill(
     let (tokens, delta) = fit_standardizers(&data, &train_eps, cfg.horizon);
     let mut m = WinchModel::fresh(&cfg.network(), tokens, delta, cfg.tau, cfg.seed)?;
     m.residual = cfg.residual;
-    let mut trainer = WinchTrainer::new(m, cfg.lr, cfg.weight_decay)?;
+    let mut trainer = WinchTrainer::new(m, cfg.lr, cfg.weight_decay)?.with_threads(cfg.threads)?;
     std::fs::create_dir_all(out).map_err(io(out))?;
     let mut log = ScalarLog::open(out, Arc::new(Gauges::default())).map_err(io(out))?;
     let start = Instant::now();

@@ -111,6 +111,17 @@ pub struct WinchTrainer {
     v: Vec<f32>,
     dout: Vec<f32>,
     steps: i32,
+    /// With two threads: the second half of every batch's passes.
+    half: Option<Half>,
+}
+
+/// The second thread's share of a step: its pool, its workspace and gradient, and the
+/// batch's whole output gathered for the loss.
+struct Half {
+    pool: rayon::ThreadPool,
+    ws: buoy_model::Workspace,
+    grad: Vec<f32>,
+    out: Vec<f32>,
 }
 
 impl WinchTrainer {
@@ -133,34 +144,54 @@ impl WinchTrainer {
             v: vec![0.0; n],
             dout: Vec::new(),
             steps: 0,
+            half: None,
         })
+    }
+
+    /// Runs each step on `threads` threads (1 or 2): the batch's windows are split in two,
+    /// their forward and backward passes run side by side, and the two gradients are summed
+    /// (the same gradient as one pass, up to the order of the sums).
+    pub fn with_threads(mut self, threads: usize) -> Result<Self, WinchError> {
+        self.half = match threads {
+            0 | 1 => None,
+            _ => Some(Half {
+                // Two workers: the caller waits while they run the two halves.
+                pool: rayon::ThreadPoolBuilder::new()
+                    .num_threads(2)
+                    .thread_name(|i| format!("buoy-distill-{i}"))
+                    .build()
+                    .map_err(|e| WinchError::InvalidConfig {
+                        key: "distill.threads",
+                        problem: format!("cannot start a thread: {e}"),
+                    })?,
+                ws: buoy_model::Workspace::default(),
+                grad: vec![0.0; self.grad.len()],
+                out: Vec::new(),
+            }),
+        };
+        Ok(self)
     }
 
     /// One gradient step on `b`; returns the loss before the step.
     pub fn step(&mut self, b: &Batch) -> Result<f32, WinchError> {
-        let m = &mut self.model;
-        m.net.forward(&b.x, &b.mask, b.b, b.t, &mut m.ws)?;
-        if b.y.len() != m.ws.output().len() {
-            return Err(WinchError::Shape {
-                targets: b.y.len(),
-                predictions: m.ws.output().len(),
-            });
-        }
-        let loss = masked_mse(m.ws.output(), b, Some(&mut self.dout));
+        let loss = match self.half.as_mut() {
+            Some(half) if b.b >= 2 => {
+                Self::gradient_split(&mut self.model, half, b, &mut self.dout, &mut self.grad)?
+            }
+            _ => Self::gradient(&mut self.model, b, &mut self.dout, &mut self.grad)?,
+        };
         if !loss.is_finite() {
             return Err(WinchError::Diverged {
                 step: self.steps as u64 + 1,
                 loss,
             });
         }
-        self.grad.fill(0.0);
-        m.net.backward(&mut m.ws, &self.dout, &mut self.grad)?;
         self.steps += 1;
         let (b1, b2, eps) = (0.9f32, 0.999f32, 1e-8f32);
         let c1 = 1.0 - b1.powi(self.steps);
         let c2 = 1.0 - b2.powi(self.steps);
         let (lr, wd) = (self.lr, self.weight_decay);
-        let params = m.net.params_mut();
+        let params = self.model.net.params_mut();
         for (i, p) in params.iter_mut().enumerate() {
             let g = self.grad[i];
             let mi = b1 * self.m[i] + (1.0 - b1) * g;
@@ -174,6 +205,87 @@ impl WinchTrainer {
         }
         Ok(loss as f32)
     }
+}
+
+impl WinchTrainer {
+    /// The loss on `b` and its gradient into `grad`, on this thread.
+    fn gradient(
+        m: &mut WinchModel,
+        b: &Batch,
+        dout: &mut Vec<f32>,
+        grad: &mut [f32],
+    ) -> Result<f64, WinchError> {
+        m.net.forward(&b.x, &b.mask, b.b, b.t, &mut m.ws)?;
+        check_shape(b, m.ws.output().len())?;
+        let loss = masked_mse(m.ws.output(), b, Some(dout));
+        if loss.is_finite() {
+            grad.fill(0.0);
+            m.net.backward(&mut m.ws, dout, grad)?;
+        }
+        Ok(loss)
+    }
+
+    /// The same with the batch's windows split between this thread and `half`'s: the first
+    /// ⌊b/2⌋ windows here, the rest there; the outputs gathered for the loss, the two
+    /// gradients summed into `grad`.
+    fn gradient_split(
+        m: &mut WinchModel,
+        half: &mut Half,
+        b: &Batch,
+        dout: &mut Vec<f32>,
+        grad: &mut [f32],
+    ) -> Result<f64, WinchError> {
+        let (h, t) = (b.b / 2, b.t);
+        let x_split = h * t * m.net.config().input;
+        if b.x.len() < x_split || b.mask.len() < h * t {
+            return Err(WinchError::Shape {
+                targets: b.y.len(),
+                predictions: b.x.len(),
+            });
+        }
+        let (x0, x1) = b.x.split_at(x_split);
+        let (k0, k1) = b.mask.split_at(h * t);
+        let (net, ws0) = (&m.net, &mut m.ws);
+        let (ws1, grad1) = (&mut half.ws, &mut half.grad);
+        let (f0, f1) = half.pool.join(
+            || net.forward(x0, k0, h, t, ws0),
+            || net.forward(x1, k1, b.b - h, t, ws1),
+        );
+        f0?;
+        f1?;
+        half.out.clear();
+        half.out.extend_from_slice(ws0.output());
+        half.out.extend_from_slice(ws1.output());
+        check_shape(b, half.out.len())?;
+        let loss = masked_mse(&half.out, b, Some(dout));
+        if !loss.is_finite() {
+            return Ok(loss);
+        }
+        let (d0, d1) = dout.split_at(ws0.output().len());
+        grad.fill(0.0);
+        grad1.fill(0.0);
+        let (g0, g1) = half.pool.join(
+            || net.backward(ws0, d0, grad),
+            || net.backward(ws1, d1, grad1),
+        );
+        g0?;
+        g1?;
+        for (g, o) in grad.iter_mut().zip(grad1.iter()) {
+            *g += o;
+        }
+        Ok(loss)
+    }
+}
+
+/// A batch whose targets do not match the predictions is refused.
+fn check_shape(b: &Batch, predictions: usize) -> Result<(), WinchError> {
+    if b.y.len() != predictions {
+        return Err(WinchError::Shape {
+            targets: b.y.len(),
+            predictions,
+        });
+    }
+    Ok(())
 }
 
 /// l at row `r + k` when that row is in `r`'s episode.
@@ -316,4 +428,77 @@ pub fn score(data: &Rollouts, windows: &Windows, m: &mut WinchModel) -> Result<S
             })
             .collect(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use buoy_dataset::Standardizer;
+    use buoy_model::WinchConfig;
+
+    use super::*;
+
+    fn trainer(threads: usize) -> WinchTrainer {
+        let identity = |dim: usize| Standardizer {
+            mean: vec![0.0; dim],
+            std: vec![1.0; dim],
+        };
+        let cfg = WinchConfig {
+            width: 16,
+            heads: 2,
+            ffn: 32,
+            ..WinchConfig::default()
+        };
+        let model =
+            WinchModel::fresh(&cfg, identity(TOKEN_DIM), identity(L_DIM), 12, 3).expect("model");
+        WinchTrainer::new(model, 1e-3, 0.01)
+            .and_then(|t| t.with_threads(threads))
+            .expect("trainer")
+    }
+
+    /// Seven windows of 12 steps, the first two left-padded, some targets missing.
+    fn batch() -> Batch {
+        let (b, t) = (7, 12);
+        let wave = |n: usize, f: f32| (0..n).map(|i| (i as f32 * f).sin()).collect::<Vec<f32>>();
+        let mut mask = vec![1.0; b * t];
+        mask[..3].fill(0.0);
+        mask[t..t + 5].fill(0.0);
+        let mut target_mask = vec![1.0; b * t];
+        target_mask[b * t - 4..].fill(0.0);
+        Batch {
+            b,
+            t,
+            x: wave(b * t * TOKEN_DIM, 0.37),
+            mask,
+            y: wave(b * t * L_DIM, 0.11),
+            base: wave(b * t * L_DIM, 0.05),
+            target_mask,
+        }
+    }
+
+    #[test]
+    fn a_gradient_split_over_two_threads_is_the_one_thread_gradient() {
+        let (mut one, mut two) = (trainer(1), trainer(2));
+        let b = batch();
+        let n = one.grad.len();
+        let (mut g1, mut g2) = (vec![0.0; n], vec![0.0; n]);
+        let (mut d1, mut d2) = (Vec::new(), Vec::new());
+        let l1 = WinchTrainer::gradient(&mut one.model, &b, &mut d1, &mut g1).expect("one");
+        let half = two.half.as_mut().expect("two threads");
+        let l2 =
+            WinchTrainer::gradient_split(&mut two.model, half, &b, &mut d2, &mut g2).expect("two");
+        assert!((l1 - l2).abs() <= 1e-9 * l1.abs(), "{l1} vs {l2}");
+        assert_eq!(d1, d2, "the same output gradient");
+        let scale = g1.iter().fold(0.0f32, |m, g| m.max(g.abs()));
+        assert!(scale > 0.0);
+        for (i, (a, b)) in g1.iter().zip(&g2).enumerate() {
+            assert!((a - b).abs() <= 1e-5 * scale, "parameter {i}: {a} vs {b}");
+        }
+        // Both steps train: the loss falls over a few steps either way.
+        let first = two.step(&b).expect("step");
+        let mut last = first;
+        for _ in 0..20 {
+            last = two.step(&b).expect("step");
+        }
+        assert!(last < first, "{first} -> {last}");
+    }
 }
