@@ -181,11 +181,9 @@ class BuoyBackend:
         return Path()
 
 
-BACKEND = None
-
-
-def evaluate(agent, mode):
-    env = BACKEND.path_env(mode) if BACKEND is not None else BuoyEnv(mode)
+def evaluate(agent, mode, path_env=BuoyEnv):
+    """Mean path error of the greedy policy; `path_env(mode)` makes the evaluation env."""
+    env = path_env(mode)
     o = env.reset()
     dists = []
     for _ in range(100):
@@ -227,9 +225,10 @@ def main():
     load_before = loadavg()
     agent = SAC(args)
     buf = Replay(args.buffer, args.seed)
-    global BACKEND
+    path_env = BuoyEnv
     if args.backend == "buoy":
-        BACKEND = envs = BuoyBackend(args.n_envs, args.env, args.seed, args.mu, args.bonus_cap)
+        envs = BuoyBackend(args.n_envs, args.env, args.seed, args.mu, args.bonus_cap)
+        path_env = envs.path_env
     else:
         envs = BuoyEnvBatch(args.n_envs, args.env, seed=args.seed, mu=args.mu, autoreset=True,
                             bonus_cap=args.bonus_cap)
@@ -271,7 +270,7 @@ def main():
             alpha_v, ent_v = float(a_), float(torch.cat(ents).mean())
         if steps >= next_eval:
             next_eval += args.eval_every
-            e1, e2 = evaluate(agent, "path1"), evaluate(agent, "path2")
+            e1, e2 = evaluate(agent, "path1", path_env), evaluate(agent, "path2", path_env)
             wall = time.perf_counter() - t0
             rec = {"env_steps": steps, "wall_s": round(wall, 2), "path1": round(e1, 4),
                    "path2": round(e2, 4), "alpha": round(alpha_v, 5), "entropy": round(ent_v, 4),

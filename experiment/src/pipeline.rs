@@ -156,44 +156,50 @@ fn winch_jobs(plan: &Plan, out: &Path, cfg_file: &Path) -> Result<Vec<Job>, Expe
                 Box::new(move || d.is_file())
             },
         },
-        Job {
-            name: "collaborative run (π₂ + winch transformer)".into(),
-            args: os(&[
-                &"eval",
-                &"--checkpoint",
-                &pi2,
-                &"--winch",
-                &model,
-                &"--plots",
-                &figures.join("winch"),
-                &"--json",
-            ]),
-            log: out.join("logs").join("collab.log"),
-            stdout: Some(collab.clone()),
-            done: {
-                let d = collab.clone();
-                Box::new(move || d.is_file())
-            },
-        },
-        Job {
-            name: format!("collaborative run under a {CLOSED_LOOP_CURRENT} current"),
-            args: os(&[
-                &"eval",
-                &"--checkpoint",
-                &pi2,
-                &"--winch",
-                &model,
-                &"--config",
-                &current_toml,
-                &"--plots",
-                &figures.join("winch-current"),
-                &"--json",
-            ]),
-            log: out.join("logs").join("collab-current.log"),
-            stdout: Some(collab_current.clone()),
-            done: Box::new(move || collab_current.is_file()),
-        },
+        collab_job(
+            "collaborative run (π₂ + winch transformer)".into(),
+            &pi2,
+            &model,
+            None,
+            &figures.join("winch"),
+            out.join("logs").join("collab.log"),
+            collab,
+        ),
+        collab_job(
+            format!("collaborative run under a {CLOSED_LOOP_CURRENT} current"),
+            &pi2,
+            &model,
+            Some(&current_toml),
+            &figures.join("winch-current"),
+            out.join("logs").join("collab-current.log"),
+            collab_current,
+        ),
     ])
+}
+
+/// `buoy eval --winch` of π₂ with the distilled model (under `config`'s `[env]` when given):
+/// its JSON on stdout is the stage's result, `result`.
+fn collab_job(
+    name: String,
+    pi2: &Path,
+    model: &Path,
+    config: Option<&Path>,
+    plots: &Path,
+    log: PathBuf,
+    result: PathBuf,
+) -> Job {
+    let mut args = os(&[&"eval", &"--checkpoint", &pi2, &"--winch", &model]);
+    if let Some(c) = config {
+        args.extend(os(&[&"--config", &c]));
+    }
+    args.extend(os(&[&"--plots", &plots, &"--json"]));
+    Job {
+        name,
+        args,
+        log,
+        stdout: Some(result.clone()),
+        done: Box::new(move || result.is_file()),
+    }
 }
 
 /// What `experiment paper` is asked to run.

@@ -382,8 +382,8 @@ impl VecEnv {
             self.envs = buoy_sim::VecEnv::new(self.cfg.clone(), self.mode, n, seed, self.threads)
                 .map_err(value_error)?;
             self.inputs = PolicyInputs::new(&self.cfg, n);
+            self.write_acting();
         }
-        self.write_acting();
         matrix(py, self.acting.clone(), self.inputs.dim())
     }
 

@@ -237,11 +237,9 @@ impl WinchTrainer {
     ) -> Result<f64, WinchError> {
         let (h, t) = (b.b / 2, b.t);
         let x_split = h * t * m.net.config().input;
-        if b.x.len() < x_split || b.mask.len() < h * t {
-            return Err(WinchError::Shape {
-                targets: b.y.len(),
-                predictions: b.x.len(),
-            });
+        if b.x.len() != b.b * t * m.net.config().input || b.mask.len() != b.b * t {
+            // A malformed batch: the one-thread pass reports what is wrong with it.
+            return Self::gradient(m, b, dout, grad);
         }
         let (x0, x1) = b.x.split_at(x_split);
         let (k0, k1) = b.mask.split_at(h * t);
