@@ -161,22 +161,13 @@ pub async fn train(
     ));
 
     let actor_stop = Stop::new();
-    let mut actors = Vec::new();
-    for k in 0..cfg.train.actors {
-        let mut a = cfg.actor_settings();
-        a.actor_id = k as u64;
-        a.envs = cfg.train.envs_per_actor;
-        a.seed = cfg.train.seed;
-        a.replay = vec![replay_url.clone()];
-        a.learner = learner_url.clone();
-        a.max_env_steps = Some(per_actor);
-        actors.push(tokio::spawn(buoy_actor::run(
-            a,
-            env.clone(),
-            ChannelOptions::default(),
-            actor_stop.waiter(),
-        )));
-    }
+    let actors = spawn_actors(
+        &cfg,
+        &env,
+        per_actor,
+        (&replay_url, &learner_url),
+        &actor_stop,
+    );
     let progress_stop = Stop::new();
     let bar = tokio::spawn(progress(learner_url, progress_stop.clone(), started));
 
@@ -192,21 +183,7 @@ pub async fn train(
     };
     progress_stop.trigger();
     actor_stop.trigger();
-    let mut actor_lines = Vec::new();
-    for a in actors {
-        let failed = |error: String| ActorLine::Failed { error };
-        actor_lines.push(
-            match tokio::time::timeout(Duration::from_secs(15), a).await {
-                Ok(Ok(Ok(s))) => ActorLine::Done(s),
-                Ok(Ok(Err(e))) => {
-                    tracing::warn!(error = %e, "actor failed");
-                    failed(e.to_string())
-                }
-                Ok(Err(e)) => failed(e.to_string()),
-                Err(_) => failed("did not stop within 15 s".into()),
-            },
-        );
-    }
+    let actor_lines = actor_lines(actors).await;
     replay_stop.trigger();
     let _ = bar.await;
     match replay.await {
@@ -219,6 +196,56 @@ pub async fn train(
         reason: e.to_string(),
     })??;
     Ok(TrainSummary::of(&cfg, &run_dir, &summary, actor_lines))
+}
+
+type ActorTask = tokio::task::JoinHandle<Result<buoy_actor::ActorSummary, buoy_actor::ActorError>>;
+
+/// `cfg.train.actors` actors, each with its share of the steps, on the replay and learner at
+/// `urls`, stopping when `stop` fires.
+fn spawn_actors(
+    cfg: &Config,
+    env: &Arc<buoy_sim::EnvConfig>,
+    per_actor: u64,
+    (replay_url, learner_url): (&str, &str),
+    stop: &Stop,
+) -> Vec<ActorTask> {
+    (0..cfg.train.actors)
+        .map(|k| {
+            let mut a = cfg.actor_settings();
+            a.actor_id = k as u64;
+            a.envs = cfg.train.envs_per_actor;
+            a.seed = cfg.train.seed;
+            a.replay = vec![replay_url.to_string()];
+            a.learner = learner_url.to_string();
+            a.max_env_steps = Some(per_actor);
+            tokio::spawn(buoy_actor::run(
+                a,
+                env.clone(),
+                ChannelOptions::default(),
+                stop.waiter(),
+            ))
+        })
+        .collect()
+}
+
+/// Each stopped actor's line for the summary: its totals, or why it has none.
+async fn actor_lines(actors: Vec<ActorTask>) -> Vec<ActorLine> {
+    let mut lines = Vec::new();
+    for a in actors {
+        let failed = |error: String| ActorLine::Failed { error };
+        lines.push(
+            match tokio::time::timeout(Duration::from_secs(15), a).await {
+                Ok(Ok(Ok(s))) => ActorLine::Done(s),
+                Ok(Ok(Err(e))) => {
+                    tracing::warn!(error = %e, "actor failed");
+                    failed(e.to_string())
+                }
+                Ok(Err(e)) => failed(e.to_string()),
+                Err(_) => failed("did not stop within 15 s".into()),
+            },
+        );
+    }
+    lines
 }
 
 /// Runs the job on a runtime of its own: the run folder with its `config.toml`, the training

@@ -606,7 +606,7 @@ fn winch(
     let collab = collab_paths("collab.json")?;
     let collab_current = collab_paths("collab-current.json")?;
     let name = fig(figures, "winch_loss.png");
-    buoy_winch::collab::draw_loss(&distill.curve, &figures_dir.join(name))?;
+    buoy_winch::distill::draw_loss(&distill.curve, &figures_dir.join(name))?;
     for dir in ["winch", "winch-current"] {
         for path in ["path1", "path2"] {
             for kind in ["tracking", "lengths", "tension", "payout"] {

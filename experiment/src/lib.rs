@@ -22,8 +22,8 @@ pub mod stages;
 
 use std::path::{Path, PathBuf};
 
-pub use pipeline::{PaperOptions, paper};
-pub use plan::Budget;
+pub use pipeline::paper;
+pub use plan::{Budget, PaperOptions};
 pub use robustness::robustness;
 
 /// Everything an experiment can fail with.
@@ -74,6 +74,14 @@ pub enum ExperimentError {
         /// The file.
         path: PathBuf,
         /// What is wrong.
+        problem: String,
+    },
+    /// An evaluation that failed.
+    #[error("evaluating {what}: {problem}")]
+    Evaluation {
+        /// The controller and the condition.
+        what: String,
+        /// What went wrong.
         problem: String,
     },
     /// The experiment's config.

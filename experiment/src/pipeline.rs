@@ -17,7 +17,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::plan::{
-    Budget, CLOSED_LOOP_CURRENT, ENVS, PI2, Plan, closed_loop_current_toml, run_dir, winch_dir,
+    CLOSED_LOOP_CURRENT, ENVS, PI2, PaperOptions, Plan, closed_loop_current_toml, run_dir,
+    winch_dir,
 };
 use crate::results::Results;
 use crate::stages::{Job, os, run_jobs, stage_seconds};
@@ -200,28 +201,6 @@ fn collab_job(
         stdout: Some(result.clone()),
         done: Box::new(move || result.is_file()),
     }
-}
-
-/// What `experiment paper` is asked to run.
-#[derive(Clone, Debug)]
-pub struct PaperOptions {
-    /// The budget.
-    pub budget: Budget,
-    /// Training seeds per setting (overrides the budget's).
-    pub seeds: Option<u64>,
-    /// Environment steps per training run (overrides the budget's).
-    pub steps: Option<u64>,
-    /// Training runs at a time (default: the number of cores).
-    pub jobs: Option<usize>,
-    /// Output folder (default: `runs/experiment-paper-<budget>`).
-    pub out: Option<PathBuf>,
-    /// TOML config merged over the preset for every training run.
-    pub config: Option<PathBuf>,
-    /// The preset the training config starts from (`default`: the bonus capped at 10 steps;
-    /// `paper`: the paper's uncapped reward and lr 1e-4).
-    pub preset: buoy_config::Preset,
-    /// The `buoy` binary the stages run.
-    pub exe: PathBuf,
 }
 
 /// Runs the paper's experiments (see the crate docs); returns the results and the folder

@@ -8,7 +8,6 @@ use buoy_config::{Config, Preset};
 use serde::{Deserialize, Serialize};
 
 use crate::ExperimentError;
-use crate::pipeline::PaperOptions;
 
 /// How much an experiment runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -146,6 +145,28 @@ pub fn closed_loop_current_toml() -> String {
         "# The closed loop under a current (the policy and the winch model trained in still water).\n\
          [env.disturbance]\ncurrent_speed = {CLOSED_LOOP_CURRENT:?}\ncurrent_heading = 0.0\n"
     )
+}
+
+/// What `experiment paper` is asked to run.
+#[derive(Clone, Debug)]
+pub struct PaperOptions {
+    /// The budget.
+    pub budget: Budget,
+    /// Training seeds per setting (overrides the budget's).
+    pub seeds: Option<u64>,
+    /// Environment steps per training run (overrides the budget's).
+    pub steps: Option<u64>,
+    /// Training runs at a time (default: the number of cores).
+    pub jobs: Option<usize>,
+    /// Output folder (default: `runs/experiment-paper-<budget>`).
+    pub out: Option<PathBuf>,
+    /// TOML config merged over the preset for every training run.
+    pub config: Option<PathBuf>,
+    /// The preset the training config starts from (`default`: the bonus capped at 10 steps;
+    /// `paper`: the paper's uncapped reward and lr 1e-4).
+    pub preset: Preset,
+    /// The `buoy` binary the stages run.
+    pub exe: PathBuf,
 }
 
 #[cfg(test)]

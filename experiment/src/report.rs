@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 
 use crate::plan::{PI1, PI2};
-use crate::results::{Results, TrackingRow, Verdict};
+use crate::results::{Claim, DistillView, Results, TrackingRow, Verdict};
 
 fn img(s: &mut String, file: &str, alt: &str) {
     let _ = writeln!(s, "![{alt}]({file})\n");
@@ -110,12 +110,17 @@ fn setup(s: &mut String, r: &Results) {
 
 /// The paper's claims, each with its verdict.
 fn claims_section(s: &mut String, r: &Results) {
-    let _ = writeln!(s, "## The paper's claims at this budget\n");
+    claims_table(s, "## The paper's claims at this budget", &r.claims);
+}
+
+/// A claims table under `heading`, numbered, with its verdicts and how many held.
+pub(crate) fn claims_table(s: &mut String, heading: &str, claims: &[Claim]) {
+    let _ = writeln!(s, "{heading}\n");
     let _ = writeln!(
         s,
         "| | section | claim | measured | verdict |\n| --- | --- | --- | --- | --- |"
     );
-    for (i, c) in r.claims.iter().enumerate() {
+    for (i, c) in claims.iter().enumerate() {
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | **{}** |",
@@ -126,12 +131,8 @@ fn claims_section(s: &mut String, r: &Results) {
             c.verdict.label()
         );
     }
-    let held = r
-        .claims
-        .iter()
-        .filter(|c| c.verdict == Verdict::Held)
-        .count();
-    let _ = writeln!(s, "\n{held} of {} held.\n", r.claims.len());
+    let held = claims.iter().filter(|c| c.verdict == Verdict::Held).count();
+    let _ = writeln!(s, "\n{held} of {} held.\n", claims.len());
 }
 
 /// 1. The bonus sweep (Figs. 4–7).
@@ -318,6 +319,12 @@ fn winch_section(s: &mut String, r: &Results) {
         d.wall_s
     );
     img(s, "figures/winch_loss.png", "winch loss");
+    winch_predictions(s, d);
+    winch_collab(s, r);
+}
+
+/// The model's predictions on every split, one step and several steps ahead.
+fn winch_predictions(s: &mut String, d: &DistillView) {
     let _ = writeln!(
         s,
         "| split | transitions | raw MSE of l_(t+1): transformer | persistence | linear | standardised-Δl MSE: transformer | persistence | linear |\n\
@@ -373,6 +380,10 @@ fn winch_section(s: &mut String, r: &Results) {
             let _ = writeln!(s, "| {k} | {} |", cells.join(" | "));
         }
     }
+}
+
+/// The collaborative run and the closed loop, in still water and under the current.
+fn winch_collab(s: &mut String, r: &Results) {
     let _ = writeln!(
         s,
         "\n**Collaborative run** — π₂ drives the buoy while the transformer, fed the last 50 steps, \

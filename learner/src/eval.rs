@@ -4,6 +4,7 @@
 
 use std::sync::Arc;
 
+use buoy_sim::controllers::Controller;
 use buoy_sim::{
     Acting, Agent, EnvConfig, Episode, EpisodeMetrics, EpisodeRunner, Mode, SimError, VecEnv,
 };
@@ -29,7 +30,7 @@ impl Default for EvalConfig {
 }
 
 /// Mean figures over a mode's episodes.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ModeScore {
     /// Mean tracking error (mean e_t over the whole episode).
     pub tracking_error: f64,
@@ -78,7 +79,7 @@ impl ModeScore {
 }
 
 /// One evaluation.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct EvalReport {
     /// Path tracking error on path1 (the paper's figure).
     pub path1_error: f64,
@@ -159,22 +160,23 @@ pub enum EvalError<E: std::fmt::Display> {
     },
 }
 
-/// The evaluator as an agent: the greedy policy, no adder; it keeps each episode's totals.
+/// The evaluator as an agent: a greedy chooser of one action per row, no adder; it keeps each
+/// episode's totals.
 struct Evaluator<F> {
-    greedy: F,
+    choose: F,
     episodes: Vec<Option<Episode>>,
 }
 
 impl<E, F> Agent for Evaluator<F>
 where
     E: std::fmt::Display,
-    F: FnMut(&[f32], usize) -> Result<Vec<u32>, E>,
+    F: FnMut(&Acting<'_>) -> Result<Vec<u32>, E>,
 {
     type Error = EvalError<E>;
 
     fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), Self::Error> {
         let rows = acting.envs();
-        let a = (self.greedy)(acting.obs, rows).map_err(EvalError::Policy)?;
+        let a = (self.choose)(acting).map_err(EvalError::Policy)?;
         if a.len() != rows {
             return Err(EvalError::Actions { got: a.len(), rows });
         }
@@ -194,7 +196,27 @@ where
 pub fn evaluate<E: std::fmt::Display>(
     env_cfg: &Arc<EnvConfig>,
     cfg: &EvalConfig,
-    greedy: impl FnMut(&[f32], usize) -> Result<Vec<u32>, E>,
+    mut greedy: impl FnMut(&[f32], usize) -> Result<Vec<u32>, E>,
+) -> Result<EvalReport, EvalError<E>> {
+    evaluate_with(env_cfg, cfg, |a| greedy(a.obs, a.envs()))
+}
+
+/// The same evaluation of a scripted controller, which acts on each environment's own
+/// observation (the `f64` one, not the policy input).
+pub fn evaluate_controller(
+    env_cfg: &Arc<EnvConfig>,
+    cfg: &EvalConfig,
+    controller: &mut dyn Controller,
+) -> Result<EvalReport, EvalError<std::convert::Infallible>> {
+    evaluate_with(env_cfg, cfg, |a| {
+        Ok(a.raw.iter().map(|(obs, _)| controller.act(obs)).collect())
+    })
+}
+
+fn evaluate_with<E: std::fmt::Display>(
+    env_cfg: &Arc<EnvConfig>,
+    cfg: &EvalConfig,
+    choose: impl FnMut(&Acting<'_>) -> Result<Vec<u32>, E>,
 ) -> Result<EvalReport, EvalError<E>> {
     // Domain randomisation is for training: every evaluation runs on the same episodes.
     let env_cfg = &if env_cfg.randomize.enabled {
@@ -208,7 +230,7 @@ pub fn evaluate<E: std::fmt::Display>(
     }
     let mut runner = EpisodeRunner::new(VecEnv::with_seeds(env_cfg.clone(), &modes, 1)?);
     let mut agent = Evaluator {
-        greedy,
+        choose,
         episodes: vec![None; modes.len()],
     };
     runner.run(&mut agent, env_cfg.horizon)?;
@@ -336,6 +358,33 @@ mod tests {
         .expect("eval");
         assert!(r.worst_path_error() < 0.04, "{r:?}");
         assert!(r.env2_hit_rate > 0.9, "{r:?}");
+    }
+
+    #[test]
+    fn a_scripted_controller_is_scored_on_its_own_observations() {
+        let env_cfg = Arc::new(EnvConfig::default());
+        let cfg = EvalConfig {
+            episodes: 2,
+            seed: 9,
+        };
+        let r = evaluate_controller(&env_cfg, &cfg, &mut GreedyController::new(&env_cfg))
+            .expect("eval");
+        assert!(r.worst_path_error() < 0.04, "{r:?}");
+        // What it acts on is the environment's own observation, not one rebuilt from f32.
+        struct Recorder(Vec<buoy_sim::Observation>);
+        impl Controller for Recorder {
+            fn act(&mut self, obs: &buoy_sim::Observation) -> u32 {
+                self.0.push(*obs);
+                0
+            }
+        }
+        let mut rec = Recorder(Vec::new());
+        evaluate_controller(&env_cfg, &cfg, &mut rec).expect("eval");
+        let first = Env::new(env_cfg.clone(), Mode::Path1, 0)
+            .expect("env")
+            .observation();
+        assert_eq!(rec.0[0], first);
+        assert!(first.iter().any(|&v| f64::from(v as f32) != v), "{first:?}");
     }
 
     #[test]

@@ -14,7 +14,6 @@ pub mod adam;
 pub mod bench;
 pub mod checkpoint;
 pub mod eval;
-pub mod fused;
 pub mod kernels;
 pub mod losses;
 pub mod metrics;

@@ -30,9 +30,7 @@ use crate::particle::{ACTION_DIRS, Particle, ParticleParams};
 use crate::paths::{PathKind, PathTrack};
 use crate::reward::Reward;
 
-/// The policy observation s of Eq. (1):
-/// `[x_b, y_b, x_r, y_r, D_br, v_bx, v_by, v_rx, v_ry, ‖v_b‖, ag_b]`.
-pub type Observation = [f64; OBS_DIM];
+pub use crate::config::Observation;
 
 /// Which robot the environment has.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]

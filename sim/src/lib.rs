@@ -38,16 +38,18 @@ pub mod runner;
 pub mod vec_env;
 
 pub use cable::CableLengths;
+pub use config::disturbance::{DisturbanceConfig, RandomizeConfig};
+pub use config::policy_input::PolicyInputConfig;
+pub use config::reel::ReelConfig;
 pub use config::{
     BaseDistance, BonusCondition, EnvConfig, HeadingFeature, IntegrationOrder, NUM_ACTIONS,
     OBS_DIM, WINCH_INPUT_DIM,
 };
-pub use disturbance::{DisturbanceConfig, RandomizeConfig};
 pub use env::{Env, Mode, Observation, Step};
 pub use error::SimError;
 pub use metrics::{EpisodeMetrics, Smoothness};
-pub use policy_input::{PolicyInputConfig, PolicyInputs};
-pub use reel::{Drive, ReelCable, ReelConfig, ReelState};
+pub use policy_input::PolicyInputs;
+pub use reel::{Drive, ReelCable, ReelState};
 pub use reward::Reward;
 pub use runner::{Acting, Agent, Episode, EpisodeRunner, Transition};
 pub use vec_env::{VecEnv, VecStep};

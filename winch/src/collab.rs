@@ -374,26 +374,6 @@ pub fn evaluate(
     Ok((out, gains))
 }
 
-/// Draws the distillation's training and validation loss per epoch (the paper's Fig. 14).
-pub fn draw_loss(curve: &[(usize, f64, f64)], path: &Path) -> Result<(), WinchError> {
-    let pts = |k: usize| -> Vec<(f64, f64)> {
-        curve
-            .iter()
-            .map(|c| (c.0 as f64, if k == 0 { c.1 } else { c.2 }))
-            .collect()
-    };
-    Ok(plot::lines(
-        path,
-        "winch transformer: loss (standardised Δl MSE)",
-        "epoch",
-        "loss",
-        &[
-            Series::new("training", pts(0)),
-            Series::new("validation", pts(1)),
-        ],
-    )?)
-}
-
 /// A collaborative run of both paths with a distilled model (what `buoy eval --winch` adds).
 #[derive(Clone, Debug, Serialize)]
 pub struct CollabRun {
@@ -502,7 +482,7 @@ pub fn run(
                 path: report_path.clone(),
                 source: Box::new(WinchError::Json(e)),
             })?;
-        draw_loss(&report.curve, &plots.join("loss.png"))?;
+        crate::distill::draw_loss(&report.curve, &plots.join("loss.png"))?;
     }
     Ok(CollabRun {
         winch_model,

@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use buoy_dataset::{L_DIM, Rollouts, Standardizer, TOKEN_DIM, U_DIM, Windows, split_episodes};
 use buoy_learner::metrics::{Gauges, ScalarLog};
+use buoy_plot::{self as plot, Series};
 use serde::{Deserialize, Serialize};
 
 use crate::config::DistillConfig;
@@ -258,7 +259,7 @@ pub fn distill(
     )?;
     let plots = out.join("plots");
     std::fs::create_dir_all(&plots).map_err(io(&plots))?;
-    crate::collab::draw_loss(&report.curve, &plots.join("loss.png"))?;
+    draw_loss(&report.curve, &plots.join("loss.png"))?;
     Ok(report)
 }
 
@@ -312,6 +313,26 @@ fn merge(sets: &[Rollouts]) -> Result<Rollouts, WinchError> {
     }
     all.validate()?;
     Ok(all)
+}
+
+/// Draws the distillation's training and validation loss per epoch (the paper's Fig. 14).
+pub fn draw_loss(curve: &[(usize, f64, f64)], path: &Path) -> Result<(), WinchError> {
+    let pts = |k: usize| -> Vec<(f64, f64)> {
+        curve
+            .iter()
+            .map(|c| (c.0 as f64, if k == 0 { c.1 } else { c.2 }))
+            .collect()
+    };
+    Ok(plot::lines(
+        path,
+        "winch transformer: loss (standardised Δl MSE)",
+        "epoch",
+        "loss",
+        &[
+            Series::new("training", pts(0)),
+            Series::new("validation", pts(1)),
+        ],
+    )?)
 }
 
 #[cfg(test)]

@@ -1,5 +1,7 @@
 //! The discrete-SAC agent: networks, optimisers, and one update that reads top to bottom.
 
+pub mod fused;
+
 use std::collections::HashMap;
 
 use buoy_model::weights::{decode_tensors, encode_tensors, from_safetensors, load_into};
@@ -59,7 +61,7 @@ pub struct SacConfig {
     /// (the critics' forward pass beside the target's; then the critics' step beside the
     /// actor's and the temperature's), which gives the same result. More are not used.
     pub threads: usize,
-    /// How an update is computed: `fused` (the default: [`crate::fused`], forward and
+    /// How an update is computed: `fused` (the default: [`fused`], forward and
     /// backward passes written out over the parameters, reused buffers, in-place steps) or
     /// `autograd` (candle's tensor ops and autograd; the reference the fused update is
     /// tested against, and the path for devices other than the CPU).
@@ -268,7 +270,7 @@ pub struct SacAgent {
     /// The second thread of an update (`threads` 2).
     pool: Option<rayon::ThreadPool>,
     /// The fused update's networks and buffers (`engine = "fused"`).
-    fused: Option<Box<crate::fused::FusedUpdate>>,
+    fused: Option<Box<fused::FusedUpdate>>,
     /// The averaged policy (`policy_average`): its weights, under the policy's names.
     average: Option<(VarMap, PolicyNet)>,
 }
@@ -348,7 +350,7 @@ impl SacAgent {
             None
         };
         let fused = match cfg.engine {
-            UpdateEngine::Fused => Some(Box::new(crate::fused::FusedUpdate::new(
+            UpdateEngine::Fused => Some(Box::new(fused::FusedUpdate::new(
                 &actor_vars,
                 &critic_vars,
                 &target_vars,
@@ -480,9 +482,9 @@ impl SacAgent {
     pub fn update_with_td(&mut self, b: &SacBatch) -> candle_core::Result<(UpdateStats, Vec<f32>)> {
         let alpha = self.alpha()?;
         if let Some(fused) = self.fused.as_mut() {
-            let host = crate::fused::HostBatch::of(b)?;
+            let host = fused::HostBatch::of(b)?;
             let out = fused.run(
-                crate::fused::Step {
+                fused::Step {
                     cfg: &self.cfg,
                     critic_vars: &self.critic_vars,
                     target_vars: &self.target_vars,
@@ -517,7 +519,7 @@ impl SacAgent {
         } = self;
         let cfg = &*cfg;
 
-        let (q, y) = crate::fused::join(
+        let (q, y) = fused::join(
             pool.as_ref(),
             || critics.forward(&b.obs).map_err(m),
             || -> candle_core::Result<Tensor> {
@@ -535,7 +537,7 @@ impl SacAgent {
             q1.minimum(&q2)?.detach()
         };
 
-        let (critic, actor) = crate::fused::join(
+        let (critic, actor) = fused::join(
             pool.as_ref(),
             || -> candle_core::Result<_> {
                 let w = b.weights.as_ref();

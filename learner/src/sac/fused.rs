@@ -406,17 +406,8 @@ impl FusedUpdate {
                     net.forward(&b.next_obs, rows, acts)?;
                 }
                 log_softmax(t.policy.output(), actions, &mut t.probs, &mut t.log_probs);
-                let (t1, t2) = (t.targets[0].output(), t.targets[1].output());
-                t.y.clear();
-                for r in 0..rows {
-                    let at = r * actions..(r + 1) * actions;
-                    // V(s′) = Σ π (min(Q̄₁, Q̄₂) − α log π), exact over the actions.
-                    let v: f32 = at
-                        .clone()
-                        .map(|i| t.probs[i] * (t1[i].min(t2[i]) - alpha * t.log_probs[i]))
-                        .sum();
-                    t.y.push(b.rewards[r] + b.discount[r] * v);
-                }
+                let q = [t.targets[0].output(), t.targets[1].output()];
+                soft_targets(b, actions, alpha, (&t.probs, &t.log_probs), q, &mut t.y);
                 Ok(())
             },
         );
@@ -424,17 +415,8 @@ impl FusedUpdate {
         y?;
         let y = &target_side.y;
         // The actor maximises the critics' values before their step, held constant.
-        actor_side.q.clear();
-        let (q1, q2) = (critic_side.acts[0].output(), critic_side.acts[1].output());
-        if s.cfg.avg_q_actor {
-            actor_side
-                .q
-                .extend(q1.iter().zip(q2).map(|(a, b)| 0.5 * (a + b)));
-        } else {
-            actor_side
-                .q
-                .extend(q1.iter().zip(q2).map(|(a, b)| a.min(*b)));
-        }
+        let q = [critic_side.acts[0].output(), critic_side.acts[1].output()];
+        actor_values(q, s.cfg.avg_q_actor, &mut actor_side.q);
 
         // Phase 2: the critics' loss and step, then the targets' Polyak step | the actor's
         // loss and step, then the temperature's.
@@ -457,18 +439,7 @@ impl FusedUpdate {
                 let mut losses = [0f32; 2];
                 let mut td = vec![0f32; rows];
                 for ((loss, acts), d) in losses.iter_mut().zip(&c.acts).zip(&mut c.d_out) {
-                    let q = acts.output();
-                    d.clear();
-                    d.resize(rows * actions, 0.0);
-                    for r in 0..rows {
-                        let i = r * actions + b.actions[r] as usize;
-                        let e = q[i] - y[r];
-                        *loss += b.weights[r] * e * e;
-                        // ∂(½ · mean w e²)/∂Q(s, a) = w e / B, on the taken action only.
-                        d[i] = b.weights[r] * e / rows as f32;
-                        td[r] = td[r].max(e.abs());
-                    }
-                    *loss *= 0.5 / rows as f32;
+                    *loss = critic_loss(b, actions, acts.output(), y, d, &mut td);
                 }
                 for ((net, acts), (d, g)) in critics
                     .iter()
@@ -485,21 +456,14 @@ impl FusedUpdate {
                 let a = &mut *actor_side;
                 policy.forward(&b.obs, rows, &mut a.acts)?;
                 log_softmax(a.acts.output(), actions, &mut a.probs, &mut a.log_probs);
-                a.d_logits.clear();
-                let (mut loss, mut entropy) = (0f32, 0f32);
-                for r in 0..rows {
-                    let at = r * actions..(r + 1) * actions;
-                    // Row loss ḡ = Σ π g with g = α log π − Q; ∂ḡ/∂z_j = π_j (g_j − ḡ) (the
-                    // log π term's own derivative sums to zero).
-                    let g = |i: usize| alpha * a.log_probs[i] - a.q[i];
-                    let mean_g: f32 = at.clone().map(|i| a.probs[i] * g(i)).sum();
-                    loss += mean_g;
-                    entropy -= at.clone().map(|i| a.probs[i] * a.log_probs[i]).sum::<f32>();
-                    for i in at {
-                        a.d_logits.push(a.probs[i] * (g(i) - mean_g) / rows as f32);
-                    }
-                }
-                let (loss, entropy) = (loss / rows as f32, entropy / rows as f32);
+                let (loss, entropy) = actor_loss(
+                    rows,
+                    actions,
+                    alpha,
+                    (&a.probs, &a.log_probs),
+                    &a.q,
+                    &mut a.d_logits,
+                );
                 policy.backward(&a.acts, &a.d_logits, &mut a.grads)?;
                 actor_opt.apply(&actor_order.views(&[&a.grads]))?;
                 // mean Σ π (−α (log π + H̄)) = −α (H̄ − H); its gradient in log α is itself.
@@ -524,6 +488,87 @@ impl FusedUpdate {
             td,
         ))
     }
+}
+
+/// The values the actor maximises: the critics' mean (`avg_q_actor`) or their minimum.
+fn actor_values([q1, q2]: [&[f32]; 2], average: bool, q: &mut Vec<f32>) {
+    q.clear();
+    if average {
+        q.extend(q1.iter().zip(q2).map(|(a, b)| 0.5 * (a + b)));
+    } else {
+        q.extend(q1.iter().zip(q2).map(|(a, b)| a.min(*b)));
+    }
+}
+
+/// The soft TD targets y = r + γⁿ Σ π (min(Q̄₁, Q̄₂) − α log π) (V(s′) exact over the actions),
+/// from the policy's probabilities and log-probabilities at s′ and the target critics' values.
+fn soft_targets(
+    b: &HostBatch,
+    actions: usize,
+    alpha: f32,
+    (probs, log_probs): (&[f32], &[f32]),
+    [t1, t2]: [&[f32]; 2],
+    y: &mut Vec<f32>,
+) {
+    y.clear();
+    for r in 0..b.rows {
+        let v: f32 = (r * actions..(r + 1) * actions)
+            .map(|i| probs[i] * (t1[i].min(t2[i]) - alpha * log_probs[i]))
+            .sum();
+        y.push(b.rewards[r] + b.discount[r] * v);
+    }
+}
+
+/// One critic's loss ½ · mean w (Q(s, a) − y)², its gradient in the critic's outputs (`d`) and
+/// each row's largest |TD error| so far (`td`).
+fn critic_loss(
+    b: &HostBatch,
+    actions: usize,
+    q: &[f32],
+    y: &[f32],
+    d: &mut Vec<f32>,
+    td: &mut [f32],
+) -> f32 {
+    let rows = b.rows;
+    d.clear();
+    d.resize(rows * actions, 0.0);
+    let mut loss = 0f32;
+    for r in 0..rows {
+        let i = r * actions + b.actions[r] as usize;
+        let e = q[i] - y[r];
+        loss += b.weights[r] * e * e;
+        // ∂(½ · mean w e²)/∂Q(s, a) = w e / B, on the taken action only.
+        d[i] = b.weights[r] * e / rows as f32;
+        td[r] = td[r].max(e.abs());
+    }
+    loss * 0.5 / rows as f32
+}
+
+/// The actor's loss mean Σ π (α log π − Q) and the policy's entropy, with the loss's gradient
+/// in the logits written to `d_logits`.
+fn actor_loss(
+    rows: usize,
+    actions: usize,
+    alpha: f32,
+    (probs, log_probs): (&[f32], &[f32]),
+    q: &[f32],
+    d_logits: &mut Vec<f32>,
+) -> (f32, f32) {
+    d_logits.clear();
+    let (mut loss, mut entropy) = (0f32, 0f32);
+    for r in 0..rows {
+        let at = r * actions..(r + 1) * actions;
+        // Row loss ḡ = Σ π g with g = α log π − Q; ∂ḡ/∂z_j = π_j (g_j − ḡ) (the log π term's
+        // own derivative sums to zero).
+        let g = |i: usize| alpha * log_probs[i] - q[i];
+        let mean_g: f32 = at.clone().map(|i| probs[i] * g(i)).sum();
+        loss += mean_g;
+        entropy -= at.clone().map(|i| probs[i] * log_probs[i]).sum::<f32>();
+        for i in at {
+            d_logits.push(probs[i] * (g(i) - mean_g) / rows as f32);
+        }
+    }
+    (loss / rows as f32, entropy / rows as f32)
 }
 
 /// `a` and `b`, side by side on `pool`'s two threads, or one after the other without it.

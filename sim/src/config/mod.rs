@@ -5,6 +5,10 @@
 //! `base_weight`, `obs_include_streak`, the policy input's history, the heading rate,
 //! PettingZoo's integration order) are off by default.
 
+pub mod disturbance;
+pub mod policy_input;
+pub mod reel;
+
 use serde::{Deserialize, Serialize};
 
 use crate::SimError;
@@ -206,13 +210,13 @@ pub struct EnvConfig {
     pub paths: PathsConfig,
     /// The winch's reel and the cable it pays out (the closed-loop evaluation's; it never acts
     /// on the environment).
-    pub reel: crate::reel::ReelConfig,
+    pub reel: reel::ReelConfig,
     /// Current, depth variation, sensor noise and actuation delay (all off: still water).
-    pub disturbance: crate::disturbance::DisturbanceConfig,
+    pub disturbance: disturbance::DisturbanceConfig,
     /// Domain randomisation of the disturbances per episode (training only; off).
-    pub randomize: crate::disturbance::RandomizeConfig,
+    pub randomize: disturbance::RandomizeConfig,
     /// The recent past in the policy input (none: the specification's input).
-    pub policy_input: crate::policy_input::PolicyInputConfig,
+    pub policy_input: policy_input::PolicyInputConfig,
 }
 
 impl Default for EnvConfig {
@@ -257,16 +261,20 @@ impl Default for EnvConfig {
             steady_from_step: 21,
             settled_from_step: 51,
             paths: PathsConfig::default(),
-            reel: crate::reel::ReelConfig::default(),
-            disturbance: crate::disturbance::DisturbanceConfig::default(),
-            randomize: crate::disturbance::RandomizeConfig::default(),
-            policy_input: crate::policy_input::PolicyInputConfig::default(),
+            reel: reel::ReelConfig::default(),
+            disturbance: disturbance::DisturbanceConfig::default(),
+            randomize: disturbance::RandomizeConfig::default(),
+            policy_input: policy_input::PolicyInputConfig::default(),
         }
     }
 }
 
 /// Length of the specification's observation s (Eq. 1).
 pub const OBS_DIM: usize = 11;
+
+/// The policy observation s of Eq. (1):
+/// `[x_b, y_b, x_r, y_r, D_br, v_bx, v_by, v_rx, v_ry, ‖v_b‖, ag_b]`.
+pub type Observation = [f64; OBS_DIM];
 /// Length of the winch input u_t: s_t followed by h_r.
 pub const WINCH_INPUT_DIM: usize = 12;
 /// Number of buoy actions.
@@ -306,7 +314,7 @@ impl EnvConfig {
 
     /// Length of the observation part of a policy input: 11, or 12 with the streak.
     pub fn observation_dim(&self) -> usize {
-        crate::policy_input::observation_dim(self)
+        policy_input::observation_dim(self)
     }
 
     /// Length of the policy input handed to learning: the observation part, then
@@ -509,7 +517,7 @@ impl EnvConfig {
                 return bad(field, "steps are numbered from 1".into());
             }
         }
-        let max = crate::policy_input::PolicyInputConfig::MAX;
+        let max = policy_input::PolicyInputConfig::MAX;
         for (field, n) in [
             (
                 "policy_input.previous_actions",

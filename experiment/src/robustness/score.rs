@@ -1,0 +1,176 @@
+//! Every controller scored under every condition of the grid: the learned policies from their
+//! saved best checkpoints, the scripted ones on the environment's own observations; and the
+//! switching trade-off in still water.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use buoy_learner::eval::{EvalConfig, EvalReport, evaluate, evaluate_controller};
+use buoy_learner::saved::SavedPolicy;
+use buoy_sim::EnvConfig;
+use buoy_sim::controllers::{GreedyController, MpcController};
+
+use super::grid::{Condition, Factor, Group, conditions};
+use super::plan::{PENALTIES, Variant};
+use super::results::{Score, SwitchPoint};
+use crate::ExperimentError;
+
+/// Scores controllers under conditions: the base environment, the evaluation and MPC's
+/// horizon.
+pub struct Scorer<'a> {
+    /// The training environment (its disturbance replaced per condition).
+    pub base: &'a EnvConfig,
+    /// The episodes of each evaluation.
+    pub eval: EvalConfig,
+    /// MPC's look-ahead.
+    pub horizon: usize,
+}
+
+impl Scorer<'_> {
+    fn env(&self, c: &Condition) -> Arc<EnvConfig> {
+        let mut e = self.base.clone();
+        e.disturbance = c.disturbance;
+        Arc::new(e)
+    }
+
+    fn failed(what: String, c: &Condition, e: impl std::fmt::Display) -> ExperimentError {
+        ExperimentError::Evaluation {
+            what: format!("{what} under {}", c.describe()),
+            problem: e.to_string(),
+        }
+    }
+
+    /// A saved policy under `c`.
+    fn policy(
+        &self,
+        p: &SavedPolicy,
+        what: &str,
+        c: &Condition,
+    ) -> Result<EvalReport, ExperimentError> {
+        evaluate(&self.env(c), &self.eval, |obs, rows| {
+            p.runner.greedy(obs, rows)
+        })
+        .map_err(|e| Self::failed(what.into(), c, e))
+    }
+
+    /// Every scripted controller under `c`.
+    fn scripted(&self, c: &Condition) -> Result<Vec<Score>, ExperimentError> {
+        let env = self.env(c);
+        let mut out = Vec::new();
+        for group in [Group::Mpc, Group::MpcTold, Group::Greedy] {
+            let r = match group {
+                Group::Mpc => {
+                    let mut mpc = MpcController::new(&env, self.horizon);
+                    evaluate_controller(&env, &self.eval, &mut mpc)
+                }
+                Group::MpcTold => {
+                    let current = c.disturbance.mean_current();
+                    let mut mpc = MpcController::with_current(&env, self.horizon, current);
+                    evaluate_controller(&env, &self.eval, &mut mpc)
+                }
+                _ => evaluate_controller(&env, &self.eval, &mut GreedyController::new(&env)),
+            }
+            .map_err(|e| Self::failed(group.label().into(), c, e))?;
+            out.push(Score::of(group, 0, c, &r));
+        }
+        Ok(out)
+    }
+
+    /// Every controller × seed × condition of `grid`: the learned policies from the run folders
+    /// under `out`, then the scripted controllers.
+    pub fn grid(
+        &self,
+        out: &Path,
+        seeds: &[u64],
+        grid: &[Condition],
+    ) -> Result<Vec<Score>, ExperimentError> {
+        let mut scores = Vec::new();
+        for (group, variant) in [
+            (Group::StillPi2, Variant::Still),
+            (Group::RandomisedPi2, Variant::Randomised),
+        ] {
+            for &seed in seeds {
+                let p = SavedPolicy::load(&variant.run_dir(out, seed))?;
+                let what = format!("{} seed {seed}", group.label());
+                for c in grid {
+                    scores.push(Score::of(group, seed, c, &self.policy(&p, &what, c)?));
+                }
+            }
+        }
+        for c in grid {
+            scores.extend(self.scripted(c)?);
+        }
+        Ok(scores)
+    }
+
+    /// The switching trade-off in still water: the still-water π₂ (cost 0, from `scores`), π₂
+    /// trained with each cost, and the scripted controllers.
+    pub fn trade_off(
+        &self,
+        out: &Path,
+        seeds: &[u64],
+        scores: &[Score],
+    ) -> Result<Vec<SwitchPoint>, ExperimentError> {
+        let still = &conditions()[0];
+        let mut points = Vec::new();
+        let cost0: Vec<(f64, f64)> = scores
+            .iter()
+            .filter(|s| s.controller == Group::StillPi2 && s.factor == Factor::Still)
+            .map(|s| (s.error, s.switch_rate))
+            .collect();
+        if !cost0.is_empty() {
+            points.push(SwitchPoint::learned(0.0, &cost0));
+        }
+        for p in PENALTIES {
+            let mut runs = Vec::new();
+            for &seed in seeds {
+                let policy = SavedPolicy::load(&Variant::Switch(p).run_dir(out, seed))?;
+                let what = format!("π₂ with switching cost {p}, seed {seed}");
+                let s = Score::of(
+                    Group::StillPi2,
+                    seed,
+                    still,
+                    &self.policy(&policy, &what, still)?,
+                );
+                runs.push((s.error, s.switch_rate));
+            }
+            points.push(SwitchPoint::learned(p, &runs));
+        }
+        for group in [Group::Mpc, Group::Greedy] {
+            if let Some(s) = scores
+                .iter()
+                .find(|s| s.controller == group && s.factor == Factor::Still)
+            {
+                points.push(SwitchPoint::scripted(group, s));
+            }
+        }
+        Ok(points)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scripted_controllers_are_scored_under_the_condition() {
+        let base = EnvConfig::default();
+        let scorer = Scorer {
+            base: &base,
+            eval: EvalConfig {
+                episodes: 1,
+                seed: 3,
+            },
+            horizon: 1,
+        };
+        let g = conditions();
+        let still = scorer.scripted(&g[0]).expect("still");
+        let current = scorer.scripted(&g[16]).expect("current");
+        let groups: Vec<Group> = still.iter().map(|s| s.controller).collect();
+        assert_eq!(groups, [Group::Mpc, Group::MpcTold, Group::Greedy]);
+        // In still water MPC told the current (none) is MPC; in a current, they differ.
+        assert_eq!(still[0].error, still[1].error);
+        assert_ne!(current[0].error, current[1].error);
+        assert!(current[2].error > still[2].error, "{current:?} {still:?}");
+    }
+}
