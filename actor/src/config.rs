@@ -1,5 +1,6 @@
 //! `[actor]`: an actor's settings, what can end it, and what it reports when it stops.
 
+use buoy_base::InvalidSetting;
 use std::path::PathBuf;
 
 use buoy_sim::Mode;
@@ -69,8 +70,8 @@ impl Default for ActorConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum ActorError {
     /// Bad settings.
-    #[error("{0}")]
-    Config(String),
+    #[error(transparent)]
+    InvalidSetting(#[from] InvalidSetting),
     /// Unusable network settings (token, TLS files, URLs).
     #[error(transparent)]
     Net(#[from] buoy_net::NetError),
@@ -84,15 +85,26 @@ pub enum ActorError {
     #[error("replay: {0}")]
     Replay(String),
     /// Inference failed.
-    #[error("policy: {0}")]
-    Policy(String),
+    #[error("policy inference")]
+    Inference(#[source] buoy_model::ModelError),
+    /// The learner's policy does not fit this environment.
+    #[error("the learner's policy takes {policy} inputs, this environment gives {env}")]
+    PolicyInput {
+        /// The policy's input size.
+        policy: usize,
+        /// The environment's policy input size.
+        env: usize,
+    },
+    /// The stepping thread panicked or was cancelled.
+    #[error("stepping thread")]
+    SteppingThread(#[source] tokio::task::JoinError),
 }
 
 impl ActorError {
     /// Whether the user's settings caused it.
     pub fn is_usage(&self) -> bool {
         match self {
-            Self::Config(_) => true,
+            Self::InvalidSetting(_) => true,
             Self::Net(n) => n.is_settings(),
             Self::ReplayClient(e) => matches!(
                 e,
@@ -106,38 +118,43 @@ impl ActorError {
 
 impl ActorConfig {
     /// The training mode named by `env`.
-    pub fn mode(&self) -> Result<Mode, ActorError> {
+    pub fn mode(&self) -> Result<Mode, InvalidSetting> {
         match self.env.as_str() {
             "env1" => Ok(Mode::Env1),
             "env2" => Ok(Mode::Env2),
-            other => Err(ActorError::Config(format!(
-                "actor.env must be env1 or env2, got {other:?}"
-            ))),
+            other => {
+                InvalidSetting::err("actor.env", format!("must be env1 or env2, got {other:?}"))
+            }
         }
     }
 
     /// Checks the values.
-    pub fn validate(&self) -> Result<(), ActorError> {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         self.mode()?;
-        let bad = |m: &str| Err(ActorError::Config(m.into()));
         if self.envs == 0 || self.env_threads == 0 {
-            return bad("actor.envs and actor.env_threads must be at least 1");
+            return InvalidSetting::err("actor.envs", "and actor.env_threads must be at least 1");
         }
         if self.insert_rows == 0 || self.max_in_flight == 0 || self.buffer_batches == 0 {
-            return bad("actor.insert_rows, max_in_flight and buffer_batches must be at least 1");
+            return InvalidSetting::err(
+                "actor.insert_rows",
+                "max_in_flight and buffer_batches must be at least 1",
+            );
         }
         if self.report_every_ms == 0 {
-            return bad("actor.report_every_ms must be at least 1");
+            return InvalidSetting::err("actor.report_every_ms", "must be at least 1");
         }
         if self.replay.is_empty() {
-            return bad("actor.replay needs at least one endpoint");
+            return InvalidSetting::err("actor.replay", "needs at least one endpoint");
         }
         if !(1..=buoy_proto::MAX_RETURN_STEPS).contains(&self.returns.n) {
-            return Err(ActorError::Config(format!(
-                "sac.n_step must be in 1..={}, got {}",
-                buoy_proto::MAX_RETURN_STEPS,
-                self.returns.n
-            )));
+            return InvalidSetting::err(
+                "sac.n_step",
+                format!(
+                    "must be in 1..={}, got {}",
+                    buoy_proto::MAX_RETURN_STEPS,
+                    self.returns.n
+                ),
+            );
         }
         Ok(())
     }

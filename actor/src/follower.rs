@@ -127,10 +127,10 @@ impl Follower {
             return Ok(());
         }
         if let Some(p) = self.policy.as_ref().filter(|p| p.config().input != dim) {
-            return Err(ActorError::Policy(format!(
-                "the learner's policy takes {} inputs, this environment gives {dim}",
-                p.config().input
-            )));
+            return Err(ActorError::PolicyInput {
+                policy: p.config().input,
+                env: dim,
+            });
         }
         self.learning = w.updates > 0;
         shared.policy_updates.fetch_add(1, Ordering::Relaxed);

@@ -116,9 +116,7 @@ pub async fn run(
         let (cfg, env_cfg, shared) = (cfg.clone(), env_cfg.clone(), shared.clone());
         tokio::task::spawn_blocking(move || stepping::step_loop(cfg, env_cfg, wrx, btx, shared))
     };
-    let reason = stepping
-        .await
-        .map_err(|e| ActorError::Policy(format!("stepping thread: {e}")))?;
+    let reason = stepping.await.map_err(ActorError::SteppingThread)?;
     shared.stop.trigger();
     // The insert task drains for a moment; a replay that holds inserts back (its rate limiter
     // waits for a learner that has stopped) does not keep the actor alive.

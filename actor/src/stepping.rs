@@ -38,9 +38,7 @@ impl Agent for ActorAgent {
         let n = acting.envs();
         match (&self.follower.policy, self.follower.learning) {
             (Some(p), true) => {
-                let logits = p
-                    .logits(acting.obs, n)
-                    .map_err(|e| ActorError::Policy(e.to_string()))?;
+                let logits = p.logits(acting.obs, n).map_err(ActorError::Inference)?;
                 for row in logits.chunks_exact(NUM_ACTIONS) {
                     actions.push(if self.greedy {
                         buoy_model::runner::argmax(row)

@@ -1,13 +1,15 @@
 //! `buoy-base`: the few primitives every buoy crate shares, each defined once: the uniform draw in [0, 1)
 //! ([`draw`]), the mean and the percentile ([`stats`]), writes that survive a crash
-//! ([`durable`]), the wall clock ([`clock`]), a process's memory ([`procfs`]) and why a role
-//! stopped ([`StopReason`]). No network, no tensors, no physics.
+//! ([`durable`]), the wall clock ([`clock`]), a process's memory ([`procfs`]), why a role
+//! stopped ([`StopReason`]) and what is wrong with a setting ([`InvalidSetting`]). No network, no tensors, no physics.
 
 pub mod clock;
 pub mod draw;
 pub mod durable;
 pub mod procfs;
+mod setting;
 pub mod stats;
 mod stop_reason;
 
+pub use setting::InvalidSetting;
 pub use stop_reason::StopReason;

@@ -112,7 +112,7 @@ impl ClusterError {
         match self {
             Self::Checkpoint(_) => true,
             Self::Net(n) => n.is_settings(),
-            Self::Replay(buoy_replay::ReplayError::Config(_)) => true,
+            Self::Replay(buoy_replay::ReplayError::InvalidSetting(_)) => true,
             Self::Learner(l) => l.is_usage(),
             Self::Actor(a) => a.is_usage(),
             _ => false,

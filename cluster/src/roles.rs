@@ -4,6 +4,7 @@
 //! SIGINT/SIGTERM or the end of its work, and stops cleanly (the replay and the learner write
 //! a checkpoint first). The caller resolves the config; the role does the rest.
 
+use buoy_base::InvalidSetting;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -14,9 +15,9 @@ use buoy_learner::{LearnerRun, LearnerSummary};
 use buoy_net::channel::ChannelOptions;
 use buoy_net::server::{TlsFiles, server_tls};
 use buoy_net::stop::os_signal;
+use buoy_replay::ReplayTable;
 use buoy_replay::server::{ServerOptions, serve};
 use buoy_replay::service::{ReplayService, ServiceConfig};
-use buoy_replay::{ReplayError, ReplayTable};
 use tokio::net::TcpListener;
 
 use crate::ready::ReadyLine;
@@ -105,9 +106,9 @@ pub fn replay(
         Restore::IfPresent => ckpt.as_ref().is_some_and(|p| p.exists()),
     };
     if restore != Restore::No && ckpt.is_none() {
-        return Err(ClusterError::Replay(ReplayError::Config(
-            "restoring needs a checkpoint folder (--checkpoint-dir)".into(),
-        )));
+        return Err(ClusterError::Replay(
+            InvalidSetting::new("restore", "needs a checkpoint folder (--checkpoint-dir)").into(),
+        ));
     }
     let table = match (&ckpt, restoring) {
         (Some(path), true) => {

@@ -8,7 +8,8 @@
 use std::path::{Path, PathBuf};
 
 use buoy_actor::ActorConfig;
-use buoy_learner::{InvalidConfig, LearnerConfig, SacConfig};
+use buoy_base::InvalidSetting;
+use buoy_learner::{LearnerConfig, SacConfig};
 use buoy_replay::ReplayServerConfig;
 use buoy_sim::EnvConfig;
 use serde::{Deserialize, Serialize};
@@ -47,12 +48,12 @@ pub enum ConfigError {
     #[error(transparent)]
     Summary(Box<SummaryError>),
     /// A value out of range.
-    #[error("[{section}] {problem}")]
+    #[error("[{section}] {setting}")]
     Invalid {
         /// The section (`env`, `sac`, …).
         section: &'static str,
-        /// What is wrong (the component's own message).
-        problem: String,
+        /// The setting and what is wrong with it.
+        setting: InvalidSetting,
     },
 }
 
@@ -96,8 +97,8 @@ impl Default for TrainConfig {
 
 impl TrainConfig {
     /// Checks the values.
-    pub fn validate(&self) -> Result<(), InvalidConfig> {
-        let bad = |key, problem| Err(InvalidConfig::new(key, problem));
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
+        let bad = |key, problem| Err(InvalidSetting::new(key, problem));
         if self.actors == 0 || self.actors > 64 {
             return bad("train.actors", "must be in 1..=64");
         }
@@ -281,9 +282,9 @@ impl Config {
     /// delay). Any other section, or a change to what the policy's inputs are (their past,
     /// the streak, the heading feature), is refused.
     pub fn env_over(env: &EnvConfig, text: &str, origin: &str) -> Result<EnvConfig, ConfigError> {
-        let invalid = |problem: String| ConfigError::Invalid {
+        let invalid = |setting: InvalidSetting| ConfigError::Invalid {
             section: "env",
-            problem,
+            setting,
         };
         let top: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Parse {
             origin: origin.to_string(),
@@ -300,13 +301,13 @@ impl Config {
             ..Config::default()
         };
         let merged = Self::from_toml_over(base, text, origin)?.env;
-        merged.validate().map_err(|e| invalid(e.to_string()))?;
+        merged.validate().map_err(invalid)?;
         if !merged.same_policy_input(env) {
-            return Err(invalid(
-                "policy_input, obs_include_streak, heading and heading_eps are the policy's own \
-                 and cannot change"
-                    .into(),
-            ));
+            return Err(invalid(InvalidSetting::new(
+                "policy_input",
+                "obs_include_streak, heading and heading_eps are the policy's own and cannot \
+                 change",
+            )));
         }
         Ok(merged)
     }
@@ -318,14 +319,8 @@ impl Config {
 
     /// Checks every section.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        fn check<E: std::fmt::Display>(
-            section: &'static str,
-            r: Result<(), E>,
-        ) -> Result<(), ConfigError> {
-            r.map_err(|e| ConfigError::Invalid {
-                section,
-                problem: e.to_string(),
-            })
+        fn check(section: &'static str, r: Result<(), InvalidSetting>) -> Result<(), ConfigError> {
+            r.map_err(|setting| ConfigError::Invalid { section, setting })
         }
         check("env", self.env.validate())?;
         check("replay", self.replay.validate())?;
@@ -339,7 +334,14 @@ impl Config {
         check("learner", self.learner.validate())?;
         check("actor", self.actor.validate())?;
         check("train", self.train.validate())?;
-        check("distill", self.distill.validate())
+        // The distillation's own settings, or its network's sizes.
+        check(
+            "distill",
+            self.distill.validate().map_err(|e| match e {
+                buoy_winch::WinchError::InvalidSetting(s) => s,
+                other => InvalidSetting::new("distill.model", other.to_string()),
+            }),
+        )
     }
 }
 

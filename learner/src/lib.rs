@@ -26,23 +26,4 @@ pub mod tfevents;
 
 pub use process::{LearnerConfig, LearnerError, LearnerRun, LearnerSummary, run};
 
-/// A setting out of range: which key, and what is wrong with its value.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("{key} {problem}")]
-pub struct InvalidConfig {
-    /// The setting (`sac.lr`, `learner.eval_every`, …).
-    pub key: &'static str,
-    /// What is wrong with it.
-    pub problem: String,
-}
-
-impl InvalidConfig {
-    /// `key` and what is wrong with it.
-    pub fn new(key: &'static str, problem: impl Into<String>) -> Self {
-        Self {
-            key,
-            problem: problem.into(),
-        }
-    }
-}
 pub use sac::{AgentState, SacAgent, SacBatch, SacConfig, UpdateEngine, UpdateStats};

@@ -1,12 +1,13 @@
 //! `[replay]`: the replay server's section of the config file.
 
+use buoy_base::InvalidSetting;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use crate::{RateLimiterConfig, ReplayError, SamplerConfig, TableConfig};
+use crate::{RateLimiterConfig, SamplerConfig, TableConfig};
 
 /// Settings of a replay server process. Every field has a default; CLI flags override.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -97,19 +98,18 @@ impl ReplayServerConfig {
     }
 
     /// Checks the settings that do not depend on the table (see [`TableConfig::validate`]).
-    pub fn validate(&self) -> Result<(), ReplayError> {
-        let bad = |m: &str| Err(ReplayError::Config(m.to_string()));
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         if self.timeout_ms == 0 {
-            return bad("timeout_ms must be at least 1");
+            return InvalidSetting::err("timeout_ms", "must be at least 1");
         }
         if self.worker_threads == 0 || self.worker_threads > 256 {
-            return bad("worker_threads must be in 1..=256");
+            return InvalidSetting::err("worker_threads", "must be in 1..=256");
         }
         if self.tls_cert.is_some() != self.tls_key.is_some() {
-            return bad("tls_cert and tls_key go together");
+            return InvalidSetting::err("tls_cert", "and tls_key go together");
         }
         if self.tls_client_ca.is_some() && self.tls_cert.is_none() {
-            return bad("tls_client_ca needs tls_cert and tls_key");
+            return InvalidSetting::err("tls_client_ca", "needs tls_cert and tls_key");
         }
         self.table_config(1, 1).validate()
     }

@@ -35,8 +35,8 @@ pub enum ReplayError {
     #[error(transparent)]
     InvalidBatch(#[from] buoy_proto::ProtoError),
     /// Bad settings.
-    #[error("invalid replay config: {0}")]
-    Config(String),
+    #[error(transparent)]
+    InvalidSetting(#[from] buoy_base::InvalidSetting),
     /// Priorities that are not finite and non-negative, or keys and priorities of different
     /// lengths.
     #[error("invalid priorities: {0}")]

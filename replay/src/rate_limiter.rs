@@ -8,9 +8,8 @@
 //! limiter may overshoot by up to one batch, which the other side then repays; this cannot
 //! deadlock for any batch size. Every check is O(1).
 
+use buoy_base::InvalidSetting;
 use serde::{Deserialize, Serialize};
-
-use crate::ReplayError;
 
 /// Rate limiter settings.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -36,19 +35,23 @@ impl Default for RateLimiterConfig {
 
 impl RateLimiterConfig {
     /// Checks the settings.
-    pub fn validate(&self) -> Result<(), ReplayError> {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         if let Some(spi) = self.samples_per_insert {
             if !(spi.is_finite() && spi > 0.0) {
-                return Err(ReplayError::Config(format!(
-                    "samples_per_insert must be > 0, got {spi}"
-                )));
+                return InvalidSetting::err(
+                    "rate_limiter.samples_per_insert",
+                    format!("must be > 0, got {spi}"),
+                );
             }
             if !(self.error_buffer.is_finite() && self.error_buffer >= spi.max(1.0)) {
-                return Err(ReplayError::Config(format!(
-                    "error_buffer must be >= max(1, samples_per_insert) = {}, got {}",
-                    spi.max(1.0),
-                    self.error_buffer
-                )));
+                return InvalidSetting::err(
+                    "rate_limiter.error_buffer",
+                    format!(
+                        "must be >= max(1, samples_per_insert) = {}, got {}",
+                        spi.max(1.0),
+                        self.error_buffer
+                    ),
+                );
             }
         }
         Ok(())

@@ -25,7 +25,7 @@ impl From<ReplayError> for Status {
             ReplayError::InvalidBatch(_)
             | ReplayError::InvalidPriorities(_)
             | ReplayError::CannotSample(_) => Status::invalid_argument(e.to_string()),
-            ReplayError::Config(_) => Status::failed_precondition(e.to_string()),
+            ReplayError::InvalidSetting(_) => Status::failed_precondition(e.to_string()),
             ReplayError::Checkpoint { .. } | ReplayError::Io { .. } | ReplayError::Net(_) => {
                 Status::internal(e.to_string())
             }

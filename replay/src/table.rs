@@ -6,6 +6,7 @@
 //! (flags: terminated, truncated, n-step count) + 8 (policy version), plus 16 for the
 //! prioritized sampler's sum tree.
 
+use buoy_base::InvalidSetting;
 use buoy_proto::{BatchLimits, Transitions};
 use rand_core::SeedableRng;
 use rand_pcg::Pcg64;
@@ -85,37 +86,49 @@ impl Default for TableConfig {
 
 impl TableConfig {
     /// Checks the settings.
-    pub fn validate(&self) -> Result<(), ReplayError> {
-        let bad = |m: String| Err(ReplayError::Config(m));
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         if self.capacity == 0 || self.capacity > 1 << 32 {
-            return bad(format!(
-                "capacity must be in 1..=2^32, got {}",
-                self.capacity
-            ));
+            return InvalidSetting::err(
+                "capacity",
+                format!("must be in 1..=2^32, got {}", self.capacity),
+            );
         }
         if self.obs_dim == 0 || self.obs_dim > 4096 {
-            return bad(format!("obs_dim must be in 1..=4096, got {}", self.obs_dim));
+            return InvalidSetting::err(
+                "obs_dim",
+                format!("must be in 1..=4096, got {}", self.obs_dim),
+            );
         }
         if self.num_actions == 0 {
-            return bad("num_actions must be at least 1".into());
+            return InvalidSetting::err("num_actions", "must be at least 1");
         }
         if self.max_batch_rows == 0 {
-            return bad("max_batch_rows must be at least 1".into());
+            return InvalidSetting::err("max_batch_rows", "must be at least 1");
         }
         if self.rate_limiter.min_size > self.capacity as u64 {
-            return bad(format!(
-                "rate_limiter.min_size {} exceeds the capacity {}: sampling could never start",
-                self.rate_limiter.min_size, self.capacity
-            ));
+            return InvalidSetting::err(
+                "rate_limiter.min_size",
+                format!(
+                    "{} exceeds the capacity {}: sampling could never start",
+                    self.rate_limiter.min_size, self.capacity
+                ),
+            );
         }
         if let SamplerConfig::Prioritized { alpha, beta, eps } = self.sampler {
-            for (name, v) in [("alpha", alpha), ("beta", beta), ("eps", eps)] {
+            for (key, v) in [
+                ("sampler.alpha", alpha),
+                ("sampler.beta", beta),
+                ("sampler.eps", eps),
+            ] {
                 if !(v.is_finite() && v >= 0.0) {
-                    return bad(format!("sampler.{name} must be finite and >= 0, got {v}"));
+                    return InvalidSetting::err(key, format!("must be finite and >= 0, got {v}"));
                 }
             }
             if eps == 0.0 {
-                return bad("sampler.eps must be > 0 so that no item has zero probability".into());
+                return InvalidSetting::err(
+                    "sampler.eps",
+                    "must be > 0 so that no item has zero probability",
+                );
             }
         }
         self.rate_limiter.validate()

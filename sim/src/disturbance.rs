@@ -160,7 +160,7 @@ impl Disturbance {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::SimError;
+    use buoy_base::InvalidSetting;
 
     #[test]
     fn the_varying_current_has_the_configured_spread_and_correlation_time() {
@@ -229,7 +229,7 @@ mod tests {
             ),
         ] {
             match cfg.validate() {
-                Err(SimError::InvalidConfig { field: f, .. }) => assert_eq!(f, field),
+                Err(InvalidSetting { key, .. }) => assert_eq!(key, field),
                 other => panic!("{field}: {other:?}"),
             }
         }

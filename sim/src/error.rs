@@ -4,13 +4,8 @@
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
 pub enum SimError {
     /// A config field holds a value the physics cannot run with.
-    #[error("invalid config: `{field}` {reason}")]
-    InvalidConfig {
-        /// The offending field, dotted for nested sections.
-        field: &'static str,
-        /// What is wrong with it.
-        reason: String,
-    },
+    #[error(transparent)]
+    InvalidSetting(#[from] buoy_base::InvalidSetting),
     /// The config text is not valid TOML for `EnvConfig`, or could not be read.
     #[error("cannot read config: {0}")]
     ConfigParse(String),

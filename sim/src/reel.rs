@@ -265,7 +265,7 @@ impl ReelCable {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::SimError;
+    use buoy_base::InvalidSetting;
 
     fn env() -> EnvConfig {
         EnvConfig::default()
@@ -491,7 +491,7 @@ mod tests {
             ),
         ] {
             match cfg.validate(&e) {
-                Err(SimError::InvalidConfig { field: f, .. }) => assert_eq!(f, field),
+                Err(InvalidSetting { key, .. }) => assert_eq!(key, field),
                 other => panic!("{field}: {other:?}"),
             }
         }

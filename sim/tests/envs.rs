@@ -249,7 +249,7 @@ fn config_round_trips_through_toml_and_rejects_bad_values() {
     let partial = EnvConfig::from_toml_str("mu = 2.0\n[paths]\npath2_radius = 0.3\n").expect("ok");
     assert_eq!((partial.mu, partial.paths.path2_radius), (2.0, 0.3));
     let field = |text: &str| match EnvConfig::from_toml_str(text) {
-        Err(SimError::InvalidConfig { field, .. }) => field.to_string(),
+        Err(SimError::InvalidSetting(e)) => e.key.to_string(),
         Err(SimError::ConfigParse(m)) => format!("parse: {m}"),
         other => panic!("{text:?} accepted: {other:?}"),
     };

@@ -1,5 +1,6 @@
 //! `[distill]`: the settings of a distillation, checked before anything runs.
 
+use buoy_base::InvalidSetting;
 use buoy_dataset::{L_DIM, TOKEN_DIM};
 use buoy_model::WinchConfig;
 use serde::{Deserialize, Serialize};
@@ -77,42 +78,38 @@ impl DistillConfig {
 
     /// Checks the values.
     pub fn validate(&self) -> Result<(), WinchError> {
-        let bad = |key, problem: String| Err(WinchError::InvalidConfig { key, problem });
         if self.tau == 0 || self.tau > self.model.max_len {
-            return bad(
+            return InvalidSetting::err(
                 "distill.tau",
                 format!("must be in 1..={}", self.model.max_len),
             );
         }
         if self.batch_size == 0 || self.max_epochs == 0 {
-            return bad(
-                "distill.batch_size",
-                "and max_epochs must be at least 1".into(),
-            );
+            return InvalidSetting::err("distill.batch_size", "and max_epochs must be at least 1");
         }
         if !(self.lr > 0.0 && self.lr.is_finite() && self.weight_decay >= 0.0) {
-            return bad(
+            return InvalidSetting::err(
                 "distill.lr",
-                "must be positive and weight_decay non-negative".into(),
+                "must be positive and weight_decay non-negative",
             );
         }
         if !(0.0..1.0).contains(&self.val_fraction) {
-            return bad("distill.val_fraction", "must be in [0, 1)".into());
+            return InvalidSetting::err("distill.val_fraction", "must be in [0, 1)");
         }
         if !(1..=MAX_HORIZON).contains(&self.horizon) {
-            return bad(
+            return InvalidSetting::err(
                 "distill.horizon",
                 format!("must be in 1..={MAX_HORIZON}, got {}", self.horizon),
             );
         }
         if !(1..=64).contains(&self.threads) {
-            return bad(
+            return InvalidSetting::err(
                 "distill.threads",
                 format!("must be in 1..=64, got {}", self.threads),
             );
         }
         if self.model.input != TOKEN_DIM || self.model.output != L_DIM {
-            return bad(
+            return InvalidSetting::err(
                 "distill.model",
                 format!(
                     "must take {TOKEN_DIM} inputs and give {L_DIM} outputs per step ahead \

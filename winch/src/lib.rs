@@ -52,13 +52,8 @@ pub enum BadWeights {
 #[derive(Debug, thiserror::Error)]
 pub enum WinchError {
     /// A setting out of range.
-    #[error("{key} {problem}")]
-    InvalidConfig {
-        /// The setting.
-        key: &'static str,
-        /// What is wrong with it.
-        problem: String,
-    },
+    #[error(transparent)]
+    InvalidSetting(#[from] buoy_base::InvalidSetting),
     /// A weights file that cannot be used.
     #[error("winch weights: {0}")]
     BadWeights(BadWeights),
@@ -145,7 +140,7 @@ impl WinchError {
     pub fn is_usage(&self) -> bool {
         matches!(
             self,
-            Self::InvalidConfig { .. }
+            Self::InvalidSetting(_)
                 | Self::BadWeights(_)
                 | Self::Dataset(_)
                 | Self::Inconsistent(_)

@@ -2,6 +2,7 @@
 //! the standardised change of the lengths, AdamW on flat slices, and scores beside the
 //! persistence and linear-extrapolation baselines.
 
+use buoy_base::InvalidSetting;
 use buoy_dataset::{L_DIM, Rollouts, TOKEN_DIM, Windows};
 use serde::{Deserialize, Serialize};
 
@@ -128,10 +129,10 @@ impl WinchTrainer {
     /// Wraps `model` with AdamW at `lr` and `weight_decay` (β = 0.9, 0.999; ε = 1e-8).
     pub fn new(model: WinchModel, lr: f64, weight_decay: f64) -> Result<Self, WinchError> {
         if !(lr > 0.0 && lr.is_finite() && weight_decay >= 0.0) {
-            return Err(WinchError::InvalidConfig {
-                key: "distill.lr",
-                problem: format!("AdamW needs lr > 0 and decay ≥ 0: lr {lr}, decay {weight_decay}"),
-            });
+            return InvalidSetting::err(
+                "distill.lr",
+                format!("AdamW needs lr > 0 and decay ≥ 0: lr {lr}, decay {weight_decay}"),
+            );
         }
         let n = model.net.params().len();
         Ok(Self {
@@ -160,9 +161,11 @@ impl WinchTrainer {
                     .num_threads(2)
                     .thread_name(|i| format!("buoy-distill-{i}"))
                     .build()
-                    .map_err(|e| WinchError::InvalidConfig {
-                        key: "distill.threads",
-                        problem: format!("cannot start a thread: {e}"),
+                    .map_err(|e| {
+                        InvalidSetting::new(
+                            "distill.threads",
+                            format!("cannot start a thread: {e}"),
+                        )
                     })?,
                 ws: buoy_model::Workspace::default(),
                 grad: vec![0.0; self.grad.len()],

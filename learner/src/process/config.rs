@@ -5,8 +5,8 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::InvalidConfig;
 use crate::eval::EvalConfig;
+use buoy_base::InvalidSetting;
 
 /// `[learner]`: the learner process's settings. Every field has a default.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -81,9 +81,9 @@ impl Default for LearnerConfig {
 
 impl LearnerConfig {
     /// Checks the values.
-    pub fn validate(&self) -> Result<(), InvalidConfig> {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         if self.replay.is_empty() {
-            return Err(InvalidConfig::new(
+            return Err(InvalidSetting::new(
                 "learner.replay",
                 "needs at least one endpoint",
             ));
@@ -96,32 +96,35 @@ impl LearnerConfig {
             ("learner.sample_timeout_ms", self.sample_timeout_ms),
         ] {
             if v == 0 {
-                return Err(InvalidConfig::new(name, "must be at least 1"));
+                return Err(InvalidSetting::new(name, "must be at least 1"));
             }
         }
         if self.prefetch == 0 || self.keep_checkpoints == 0 {
-            return Err(InvalidConfig::new(
+            return Err(InvalidSetting::new(
                 "learner.prefetch",
                 "and learner.keep_checkpoints must be at least 1",
             ));
         }
         if !(self.target_error > 0.0 && self.target_error.is_finite()) {
-            return Err(InvalidConfig::new(
+            return Err(InvalidSetting::new(
                 "learner.target_error",
                 "must be positive",
             ));
         }
         if self.stop_error.is_some_and(|e| !(e > 0.0 && e.is_finite())) {
-            return Err(InvalidConfig::new("learner.stop_error", "must be positive"));
+            return Err(InvalidSetting::new(
+                "learner.stop_error",
+                "must be positive",
+            ));
         }
         if !(0.0..=1.0).contains(&self.priority_beta) {
-            return Err(InvalidConfig::new(
+            return Err(InvalidSetting::new(
                 "learner.priority_beta",
                 format!("must be in [0, 1], got {}", self.priority_beta),
             ));
         }
         if self.priority_queue == 0 {
-            return Err(InvalidConfig::new(
+            return Err(InvalidSetting::new(
                 "learner.priority_queue",
                 "must be at least 1",
             ));

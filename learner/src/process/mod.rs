@@ -38,11 +38,11 @@ pub use config::LearnerConfig;
 use prefetch::prefetch;
 use trainer::Trainer;
 
-use crate::InvalidConfig;
 use crate::checkpoint::{self, CheckpointError, LearnerState};
 use crate::eval::EvalReport;
 use crate::metrics::{Gauges, ScalarLog};
 use crate::policy_service::PolicyHub;
+use buoy_base::InvalidSetting;
 
 use crate::priorities::{self, Priorities};
 use crate::sac::{SacAgent, SacConfig};
@@ -52,7 +52,7 @@ use crate::sac::{SacAgent, SacConfig};
 pub enum LearnerError {
     /// A setting out of range.
     #[error(transparent)]
-    Config(#[from] InvalidConfig),
+    Config(#[from] InvalidSetting),
     /// The replay holds observations of another size than the learner's environment.
     #[error(
         "the replay holds observations of {replay} values, the learner's environment has {learner}"

@@ -10,7 +10,7 @@ use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
-use crate::InvalidConfig;
+use buoy_base::InvalidSetting;
 
 use crate::adam::{Adam, AdamParams, AdamState};
 use crate::losses;
@@ -81,8 +81,8 @@ pub enum UpdateEngine {
 
 impl SacConfig {
     /// Checks the values.
-    pub fn validate(&self) -> Result<(), InvalidConfig> {
-        let bad = |key: &'static str, problem: String| Err(InvalidConfig::new(key, problem));
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
+        let bad = |key: &'static str, problem: String| Err(InvalidSetting::new(key, problem));
         if !(self.gamma > 0.0 && self.gamma < 1.0) {
             return bad(
                 "sac.gamma",

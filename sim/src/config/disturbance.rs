@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::SimError;
+use buoy_base::InvalidSetting;
 
 /// `[env.disturbance]`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -65,26 +65,27 @@ impl DisturbanceConfig {
     }
 
     /// Every field finite and in range, the first violation named.
-    pub fn validate(&self) -> Result<(), SimError> {
-        let bad =
-            |field: &'static str, reason: String| Err(SimError::InvalidConfig { field, reason });
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         for (field, v) in [
             ("disturbance.current_speed", self.current_speed),
             ("disturbance.current_sigma", self.current_sigma),
             ("disturbance.obs_noise_std", self.obs_noise_std),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return bad(field, format!("must be a finite number >= 0, got {v}"));
+                return InvalidSetting::err(
+                    field,
+                    format!("must be a finite number >= 0, got {v}"),
+                );
             }
         }
         if !self.current_heading.is_finite() {
-            return bad(
+            return InvalidSetting::err(
                 "disturbance.current_heading",
                 format!("must be finite, got {}", self.current_heading),
             );
         }
         if !(self.current_tau.is_finite() && self.current_tau > 0.0) {
-            return bad(
+            return InvalidSetting::err(
                 "disturbance.current_tau",
                 format!("must be a finite number > 0, got {}", self.current_tau),
             );
@@ -94,20 +95,20 @@ impl DisturbanceConfig {
             ("disturbance.depth_scale_range", self.depth_scale_range),
         ] {
             if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-                return bad(
+                return InvalidSetting::err(
                     field,
                     format!("must be finite with lo <= hi, got [{lo}, {hi}]"),
                 );
             }
         }
         if self.depth_scale_range[0] < 0.0 {
-            return bad(
+            return InvalidSetting::err(
                 "disturbance.depth_scale_range",
                 format!("must be >= 0, got {}", self.depth_scale_range[0]),
             );
         }
         if self.action_delay_steps > 1000 {
-            return bad(
+            return InvalidSetting::err(
                 "disturbance.action_delay_steps",
                 format!("at most 1000, got {}", self.action_delay_steps),
             );
@@ -160,9 +161,7 @@ impl Default for RandomizeConfig {
 
 impl RandomizeConfig {
     /// Every range finite, ordered and of the sign its field needs.
-    pub fn validate(&self) -> Result<(), SimError> {
-        let bad =
-            |field: &'static str, reason: String| Err(SimError::InvalidConfig { field, reason });
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         for (field, [lo, hi], min) in [
             ("randomize.current_speed", self.current_speed, 0.0),
             ("randomize.current_heading", self.current_heading, f64::MIN),
@@ -172,7 +171,7 @@ impl RandomizeConfig {
             ("randomize.obs_noise_std", self.obs_noise_std, 0.0),
         ] {
             if !(lo.is_finite() && hi.is_finite() && lo <= hi && lo >= min) {
-                return bad(
+                return InvalidSetting::err(
                     field,
                     format!("must be finite with {min} <= lo <= hi, got [{lo}, {hi}]"),
                 );
@@ -180,7 +179,7 @@ impl RandomizeConfig {
         }
         let [lo, hi] = self.action_delay_steps;
         if lo > hi || hi > 1000 {
-            return bad(
+            return InvalidSetting::err(
                 "randomize.action_delay_steps",
                 format!("must have lo <= hi <= 1000, got [{lo}, {hi}]"),
             );

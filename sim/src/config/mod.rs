@@ -11,6 +11,8 @@ pub mod reel;
 
 use serde::{Deserialize, Serialize};
 
+use buoy_base::InvalidSetting;
+
 use crate::SimError;
 
 /// Which quantity gates the streak bonus of Eq. (3).
@@ -331,9 +333,7 @@ impl EnvConfig {
     }
 
     /// Every magnitude positive, non-negative or finite as its physics needs.
-    fn check_magnitudes(&self) -> Result<(), SimError> {
-        let bad =
-            |field: &'static str, reason: String| Err(SimError::InvalidConfig { field, reason });
+    fn check_magnitudes(&self) -> Result<(), InvalidSetting> {
         let positive = [
             ("dt_s", self.dt_s),
             ("mass", self.mass),
@@ -357,7 +357,7 @@ impl EnvConfig {
         ];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return bad(field, format!("must be a finite number > 0, got {v}"));
+                return InvalidSetting::err(field, format!("must be a finite number > 0, got {v}"));
             }
         }
         let non_negative = [
@@ -375,7 +375,10 @@ impl EnvConfig {
         ];
         for (field, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
-                return bad(field, format!("must be a finite number >= 0, got {v}"));
+                return InvalidSetting::err(
+                    field,
+                    format!("must be a finite number >= 0, got {v}"),
+                );
             }
         }
         let finite = [
@@ -394,7 +397,7 @@ impl EnvConfig {
         ];
         for (field, v) in finite {
             if !v.is_finite() {
-                return bad(field, format!("must be finite, got {v}"));
+                return InvalidSetting::err(field, format!("must be finite, got {v}"));
             }
         }
         let finite_vecs: [(&'static str, &[f64]); 4] = [
@@ -408,18 +411,16 @@ impl EnvConfig {
         ];
         for (field, v) in finite_vecs {
             if let Some(x) = v.iter().find(|x| !x.is_finite()) {
-                return bad(field, format!("must be finite, got {x}"));
+                return InvalidSetting::err(field, format!("must be finite, got {x}"));
             }
         }
         Ok(())
     }
 
     /// Damping, boxes and depths that describe a world.
-    fn check_geometry(&self) -> Result<(), SimError> {
-        let bad =
-            |field: &'static str, reason: String| Err(SimError::InvalidConfig { field, reason });
+    fn check_geometry(&self) -> Result<(), InvalidSetting> {
         if !(0.0..1.0).contains(&self.damping) {
-            return bad(
+            return InvalidSetting::err(
                 "damping",
                 format!("must be in [0, 1), got {}", self.damping),
             );
@@ -429,11 +430,14 @@ impl EnvConfig {
             ("depth_redraw_p", self.depth_redraw_p),
         ] {
             if !(0.0..=1.0).contains(&p) {
-                return bad(field, format!("a probability must be in [0, 1], got {p}"));
+                return InvalidSetting::err(
+                    field,
+                    format!("a probability must be in [0, 1], got {p}"),
+                );
             }
         }
         if self.depth_max <= self.depth_min || !self.depth_max.is_finite() {
-            return bad(
+            return InvalidSetting::err(
                 "depth_max",
                 format!(
                     "must be finite and > depth_min ({}), got {}",
@@ -442,7 +446,7 @@ impl EnvConfig {
             );
         }
         if self.start_box > self.robot_box.min(self.buoy_box) {
-            return bad(
+            return InvalidSetting::err(
                 "start_box",
                 format!(
                     "must fit inside both boxes (<= {}), got {}",
@@ -455,34 +459,32 @@ impl EnvConfig {
     }
 
     /// Horizon, cable nodes and a stable substep.
-    fn check_discretisation(&self) -> Result<(), SimError> {
-        let bad =
-            |field: &'static str, reason: String| Err(SimError::InvalidConfig { field, reason });
+    fn check_discretisation(&self) -> Result<(), InvalidSetting> {
         if self.horizon == 0 {
-            return bad("horizon", "must be at least 1 step".into());
+            return InvalidSetting::err("horizon", "must be at least 1 step");
         }
         if self.n_ab < 2 {
-            return bad(
+            return InvalidSetting::err(
                 "n_ab",
                 format!("a cable needs at least 2 nodes, got {}", self.n_ab),
             );
         }
         if self.n_bc < 2 {
-            return bad(
+            return InvalidSetting::err(
                 "n_bc",
                 format!("a cable needs at least 2 nodes, got {}", self.n_bc),
             );
         }
         if self.n_ab > 10_000 || self.n_bc > 10_000 {
-            return bad("n_ab", "cables are limited to 10000 nodes".into());
+            return InvalidSetting::err("n_ab", "cables are limited to 10000 nodes");
         }
         if self.substeps == 0 {
-            return bad("substeps", "must be at least 1".into());
+            return InvalidSetting::err("substeps", "must be at least 1");
         }
         // Symplectic Euler on the stiffest chain mode (ω = 2√K) is stable for h·ω < 2.
         let h_omega = self.substep_s() * 2.0 * self.k_spring.sqrt();
         if h_omega >= 2.0 {
-            return bad(
+            return InvalidSetting::err(
                 "substeps",
                 format!(
                     "h·2√K = {h_omega:.3} >= 2: the cable integrator would be unstable; use more substeps"
@@ -493,20 +495,15 @@ impl EnvConfig {
     }
 
     /// The bonus cap, the evaluation paths and the metric windows.
-    fn check_reward_and_paths(&self) -> Result<(), SimError> {
-        let bad =
-            |field: &'static str, reason: String| Err(SimError::InvalidConfig { field, reason });
+    fn check_reward_and_paths(&self) -> Result<(), InvalidSetting> {
         if self.bonus_cap == Some(0) {
-            return bad("bonus_cap", "must be at least 1 when set".into());
+            return InvalidSetting::err("bonus_cap", "must be at least 1 when set");
         }
         if self.paths.path1_waypoints.len() < 2 {
-            return bad("paths.path1_waypoints", "needs at least 2 waypoints".into());
+            return InvalidSetting::err("paths.path1_waypoints", "needs at least 2 waypoints");
         }
         if self.paths.path1_steps_per_waypoint == 0 {
-            return bad(
-                "paths.path1_steps_per_waypoint",
-                "must be at least 1".into(),
-            );
+            return InvalidSetting::err("paths.path1_steps_per_waypoint", "must be at least 1");
         }
         // Windows may start past a short horizon: their means are then undefined (NaN).
         for (field, step) in [
@@ -514,7 +511,7 @@ impl EnvConfig {
             ("settled_from_step", self.settled_from_step),
         ] {
             if step == 0 {
-                return bad(field, "steps are numbered from 1".into());
+                return InvalidSetting::err(field, "steps are numbered from 1");
             }
         }
         let max = policy_input::PolicyInputConfig::MAX;
@@ -529,14 +526,14 @@ impl EnvConfig {
             ),
         ] {
             if n > max {
-                return bad(field, format!("must be at most {max}, got {n}"));
+                return InvalidSetting::err(field, format!("must be at most {max}, got {n}"));
             }
         }
         Ok(())
     }
 
     /// Checks every field; the first violation is returned with the field's name.
-    pub fn validate(&self) -> Result<(), SimError> {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         self.check_magnitudes()?;
         self.check_geometry()?;
         self.check_discretisation()?;

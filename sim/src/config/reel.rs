@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::EnvConfig;
-use crate::SimError;
+use buoy_base::InvalidSetting;
 
 /// `[env.reel]`: the reel, the paid-out cable and the limits that say whether it is safe.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -65,9 +65,7 @@ impl Default for ReelConfig {
 impl ReelConfig {
     /// Every field finite and of the sign its physics needs; the segment spring stable at the
     /// environment's substep.
-    pub fn validate(&self, env: &EnvConfig) -> Result<(), SimError> {
-        let bad =
-            |field: &'static str, reason: String| Err(SimError::InvalidConfig { field, reason });
+    pub fn validate(&self, env: &EnvConfig) -> Result<(), InvalidSetting> {
         for (field, v) in [
             ("reel.stiffness", self.stiffness),
             ("reel.cable_mass", self.cable_mass),
@@ -76,7 +74,7 @@ impl ReelConfig {
             ("reel.max_tension", self.max_tension),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return bad(field, format!("must be a finite number > 0, got {v}"));
+                return InvalidSetting::err(field, format!("must be a finite number > 0, got {v}"));
             }
         }
         for (field, v) in [
@@ -89,11 +87,14 @@ impl ReelConfig {
             ("reel.tension_ki", self.tension_ki),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return bad(field, format!("must be a finite number >= 0, got {v}"));
+                return InvalidSetting::err(
+                    field,
+                    format!("must be a finite number >= 0, got {v}"),
+                );
             }
         }
         if self.tension_target > self.max_tension {
-            return bad(
+            return InvalidSetting::err(
                 "reel.tension_target",
                 format!(
                     "must lie inside the safe band [0, {}], got {}",
@@ -103,7 +104,7 @@ impl ReelConfig {
         }
         let h_omega = env.substep_s() * 2.0 * (self.stiffness / self.node_mass(env)).sqrt();
         if h_omega >= 2.0 {
-            return bad(
+            return InvalidSetting::err(
                 "reel.stiffness",
                 format!("h·2√K = {h_omega:.3} >= 2: the reel's cable would be unstable"),
             );
