@@ -33,6 +33,7 @@ const CRATES: &[&str] = &[
     "python",
     "replay",
     "replay-client",
+    "server",
     "sim",
     "winch",
 ];

@@ -13,11 +13,11 @@ use buoy_actor::ActorSummary;
 use buoy_config::Config;
 use buoy_learner::{LearnerRun, LearnerSummary};
 use buoy_net::channel::ChannelOptions;
-use buoy_net::server::{TlsFiles, server_tls};
 use buoy_net::stop::os_signal;
 use buoy_replay::ReplayTable;
 use buoy_replay::server::{ServerOptions, serve};
 use buoy_replay::service::{ReplayService, ServiceConfig};
+use buoy_server::{TlsFiles, server_tls};
 use tokio::net::TcpListener;
 
 use crate::ready::ReadyLine;

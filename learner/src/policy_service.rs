@@ -12,8 +12,8 @@ use std::time::Duration;
 
 use buoy_base::stats::quantile_sorted;
 use buoy_net::NetError;
-use buoy_net::server::{GrpcOptions, serve_grpc};
 use buoy_proto::{MAX_MESSAGE_BYTES, wire};
+use buoy_server::{GrpcOptions, serve_grpc};
 use bytes::Bytes;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
@@ -448,7 +448,7 @@ impl wire::policy_server::Policy for PolicyService {
 }
 
 /// Serves the policy service (with health, reflection, auth and TLS; see
-/// [`buoy_net::server`]) on `listener` until `shutdown`; then the `Watch` streams end and
+/// [`buoy_server`]) on `listener` until `shutdown`; then the `Watch` streams end and
 /// in-flight calls get the drain period to finish.
 pub async fn serve(
     hub: Arc<PolicyHub>,

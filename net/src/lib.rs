@@ -1,15 +1,13 @@
-//! `buoy-net`: the network layer every buoy process shares, so the replay server, the learner and the
-//! actors set up gRPC one way: [`server`] (health, reflection, bearer auth, TLS, message
-//! limits, a bounded drain on shutdown, the Prometheus endpoint), [`channel`] (client
-//! channels with TLS, token and limits), [`backoff`] (exponential reconnect delays with
-//! jitter seeded per client) and [`stop`] (the one stop signal, and SIGINT/SIGTERM).
+//! `buoy-net`: the network layer every buoy process shares as a client, so the replay client,
+//! the learner and the actors reach gRPC servers one way: [`channel`] (client channels with
+//! TLS, token and limits), [`backoff`] (exponential reconnect delays with jitter seeded per
+//! client) and [`stop`] (the one stop signal, and SIGINT/SIGTERM). The servers' scaffolding is
+//! `buoy-server`'s, so a process that only connects (an actor) links no server code.
 //!
-//! Entry points: [`server::serve_grpc`], [`server::serve_metrics`], [`channel::Channels`],
-//! [`backoff::Backoff`], [`stop::Stop`].
+//! Entry points: [`channel::Channels`], [`backoff::Backoff`], [`stop::Stop`].
 
 pub mod backoff;
 pub mod channel;
-pub mod server;
 pub mod stop;
 
 use std::path::PathBuf;
@@ -61,7 +59,8 @@ impl NetError {
     }
 }
 
-fn read_pem(path: &PathBuf) -> Result<Vec<u8>, NetError> {
+/// The bytes of a PEM file, or [`NetError::Read`] naming it.
+pub fn read_pem(path: &PathBuf) -> Result<Vec<u8>, NetError> {
     std::fs::read(path).map_err(|source| NetError::Read {
         path: path.clone(),
         source,

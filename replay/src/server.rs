@@ -7,10 +7,10 @@
 
 use std::time::Duration;
 
-pub use buoy_net::server::TlsFiles;
-use buoy_net::server::{GrpcOptions, serve_grpc, serve_metrics, server_tls};
 use buoy_net::stop::Stop;
 use buoy_proto::{MAX_MESSAGE_BYTES, wire};
+pub use buoy_server::TlsFiles;
+use buoy_server::{GrpcOptions, serve_grpc, serve_metrics, server_tls};
 use tokio::net::TcpListener;
 
 use crate::ReplayError;

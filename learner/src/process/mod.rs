@@ -272,11 +272,7 @@ pub async fn run(
     let metrics_task = metrics.map(|l| {
         let g = gauges.clone();
         let render = move || Ok::<_, std::convert::Infallible>(g.render());
-        tokio::spawn(buoy_net::server::serve_metrics(
-            l,
-            render,
-            servers_stop.waiter(),
-        ))
+        tokio::spawn(buoy_server::serve_metrics(l, render, servers_stop.waiter()))
     });
     let (tx, rx) = mpsc::channel(run.learner.prefetch * client.shards());
     let (prio, prio_rx) = Priorities::new(run.learner.priority_queue);

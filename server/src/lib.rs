@@ -1,4 +1,4 @@
-//! Server scaffolding for every buoy gRPC service: the service with message limits behind a
+//! `buoy-server`: the server scaffolding for every buoy gRPC service: the service with message limits behind a
 //! bearer-token check, the gRPC health service (left open for orchestrators' probes; it
 //! reveals nothing but SERVING) and reflection beside it, optional TLS, Nagle off, and a
 //! graceful shutdown that lets in-flight calls finish for at most a drain period, so an idle
@@ -20,7 +20,7 @@ use tonic::server::NamedService;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Certificate, Identity, Server, ServerTlsConfig};
 
-use crate::{NetError, read_pem};
+use buoy_net::{NetError, read_pem};
 
 /// PEM files for a server's TLS.
 #[derive(Clone, Debug)]
