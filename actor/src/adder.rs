@@ -1,7 +1,8 @@
 //! The adder: the stepping thread's transitions turned into n-step rows ([`NStepAdder`], as
-//! Acme's `NStepTransitionAdder`), batched into `Transitions` of `insert_rows` rows, handed to
-//! the insert task through a bounded queue (a full queue stops the stepping instead of dropping
-//! data), and streamed to the actor's replay shard with every batch kept until acknowledged.
+//! Acme's `NStepTransitionAdder`) written into the stepping agent's batch (the stepping thread,
+//! `stepping.rs`, cuts it every `insert_rows` rows), each batch handed to the insert task through
+//! a bounded queue (a full queue stops the stepping instead of dropping data) and streamed to
+//! the actor's replay shard, kept until acknowledged.
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;

@@ -6,7 +6,9 @@
 //! - [`TwinQ`]: observation → 5 Q-values for each of two critics.
 //! - [`weights`]: a `VarMap` ↔ safetensors bytes carrying a policy version.
 //! - [`PolicyRunner`]: inference on plain slices for actors and evaluation.
-//! - [`WinchTransformer`]: the lightweight transformer that predicts the next cable lengths.
+//! - [`WinchNet`]: the lightweight winch transformer that predicts the next cable lengths, with
+//!   hand-written forward and backward passes (what distillation trains and the winch runs);
+//!   [`WinchTransformer`] is its candle reference, which the tests check it against.
 //!
 //! Parameter names mirror the struct tree (`policy.layers.0.weight`, `q1.layers.1.bias`, …)
 //! through `VarBuilder::pp`, so files are readable from Python's `safetensors` as they are.
