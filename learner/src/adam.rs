@@ -1,9 +1,11 @@
 //! Adam whose state can be saved and restored (candle-nn's optimisers keep theirs private,
 //! and a resumed run must continue with the same moments).
 //!
-//! The update runs on plain `f32` slices, one pass per variable, instead of the dozen
-//! tensor-sized temporaries a tensor-op formulation allocates per variable.
+//! The update runs on plain `f32` slices, one pass per variable through the one Adam kernel
+//! (`buoy_base::adam`), instead of the dozen tensor-sized temporaries a tensor-op formulation
+//! allocates per variable.
 
+use buoy_base::adam::AdamStep;
 use candle_core::{Result, Tensor, Var};
 
 /// Adam hyperparameters.
@@ -124,11 +126,8 @@ impl Adam {
         }
         self.step += 1;
         let p = self.params;
-        let bc1 = 1.0 - p.beta1.powf(self.step as f64);
-        let bc2 = 1.0 - p.beta2.powf(self.step as f64);
-        let step_size = (p.lr / bc1) as f32;
-        let bc2_sqrt = bc2.sqrt() as f32;
-        let (b1, b2, eps, scale) = (p.beta1 as f32, p.beta2 as f32, p.eps as f32, scale as f32);
+        let kernel = AdamStep::new(p.lr, (p.beta1, p.beta2), p.eps, self.step);
+        let scale = scale as f32;
         for (i, g) in grads.iter().enumerate() {
             let Some(g) = g else { continue };
             let (m, v) = (&mut self.m[i], &mut self.v[i]);
@@ -142,10 +141,7 @@ impl Adam {
             }
             crate::kernels::rewrite(self.vars[i].1.as_tensor(), |w| {
                 for (((w, &g), m), v) in w.iter_mut().zip(*g).zip(m.iter_mut()).zip(v.iter_mut()) {
-                    let g = g * scale;
-                    *m = b1 * *m + (1.0 - b1) * g;
-                    *v = b2 * *v + (1.0 - b2) * g * g;
-                    *w -= step_size * *m / (v.sqrt() / bc2_sqrt + eps);
+                    kernel.apply(w, g * scale, m, v);
                 }
             })?;
         }

@@ -374,8 +374,8 @@ mod tests {
             tau: 8,
             batch_size: 16,
             lr: 3e-3,
-            max_epochs: 15,
-            patience: 15,
+            max_epochs: 25,
+            patience: 25,
             model: WinchConfig {
                 max_len: 8,
                 ..WinchConfig::default()

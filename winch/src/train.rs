@@ -3,6 +3,7 @@
 //! persistence and linear-extrapolation baselines.
 
 use buoy_base::InvalidSetting;
+use buoy_base::adam::{AdamStep, DEFAULT_BETAS, DEFAULT_EPS};
 use buoy_dataset::{L_DIM, Rollouts, TOKEN_DIM, Windows};
 use serde::{Deserialize, Serialize};
 
@@ -111,7 +112,7 @@ pub struct WinchTrainer {
     m: Vec<f32>,
     v: Vec<f32>,
     dout: Vec<f32>,
-    steps: i32,
+    steps: u64,
     /// With two threads: the second half of every batch's passes.
     half: Option<Half>,
 }
@@ -185,26 +186,19 @@ impl WinchTrainer {
         };
         if !loss.is_finite() {
             return Err(WinchError::Diverged {
-                step: self.steps as u64 + 1,
+                step: self.steps + 1,
                 loss,
             });
         }
         self.steps += 1;
-        let (b1, b2, eps) = (0.9f32, 0.999f32, 1e-8f32);
-        let c1 = 1.0 - b1.powi(self.steps);
-        let c2 = 1.0 - b2.powi(self.steps);
-        let (lr, wd) = (self.lr, self.weight_decay);
+        let kernel = AdamStep::new(f64::from(self.lr), DEFAULT_BETAS, DEFAULT_EPS, self.steps);
+        let decayed = 1.0 - self.lr * self.weight_decay;
         let params = self.model.net.params_mut();
         for (i, p) in params.iter_mut().enumerate() {
-            let g = self.grad[i];
-            let mi = b1 * self.m[i] + (1.0 - b1) * g;
-            let vi = b2 * self.v[i] + (1.0 - b2) * g * g;
-            self.m[i] = mi;
-            self.v[i] = vi;
             if self.decay[i] {
-                *p *= 1.0 - lr * wd;
+                *p *= decayed;
             }
-            *p -= lr * (mi / c1) / ((vi / c2).sqrt() + eps);
+            kernel.apply(p, self.grad[i], &mut self.m[i], &mut self.v[i]);
         }
         Ok(loss as f32)
     }
