@@ -1,5 +1,6 @@
 //! Uniform draws in [0, 1) from 64 random bits, the one conversion every sampler uses
-//! (environment noise, replay sampling, exploration, initialisation, backoff jitter).
+//! (environment noise, replay sampling, exploration, initialisation, backoff jitter), and the
+//! one normal draw built on it.
 
 use rand_core::RngCore;
 
@@ -17,6 +18,22 @@ pub fn unit(bits: u64) -> f64 {
 #[inline]
 pub fn uniform(rng: &mut impl RngCore) -> f64 {
     unit(rng.next_u64())
+}
+
+/// The midpoint of [`unit`]'s cell for `bits`: a draw in (0, 1] (the top cell rounds to 1),
+/// never 0, which is what a logarithm needs.
+#[inline]
+pub fn open_unit(bits: u64) -> f64 {
+    ((bits >> 11) as f64 + 0.5) * UNIT
+}
+
+/// A standard normal draw (Box–Muller, the cosine of the pair), the one every Gaussian uses
+/// (the current's variation, sensor noise, the winch network's initial weights). Cost: two
+/// `next_u64`, one logarithm, one square root, one cosine.
+#[inline]
+pub fn normal(rng: &mut impl RngCore) -> f64 {
+    let (a, b) = (open_unit(rng.next_u64()), open_unit(rng.next_u64()));
+    (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
 }
 
 /// A small seedable source for draws that need no statistical quality and no state beyond a
@@ -49,6 +66,33 @@ impl SplitMix {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn normal_draws_are_standard_and_never_take_the_log_of_zero() {
+        assert!(open_unit(0) > 0.0 && open_unit(u64::MAX) <= 1.0);
+        let mut rng = SplitMix::new(7);
+        struct Source<'a>(&'a mut SplitMix);
+        impl RngCore for Source<'_> {
+            fn next_u32(&mut self) -> u32 {
+                (self.0.next_u64() >> 32) as u32
+            }
+            fn next_u64(&mut self) -> u64 {
+                self.0.next_u64()
+            }
+            fn fill_bytes(&mut self, dst: &mut [u8]) {
+                rand_core::impls::fill_bytes_via_next(self, dst)
+            }
+        }
+        let mut src = Source(&mut rng);
+        let xs: Vec<f64> = (0..100_000).map(|_| normal(&mut src)).collect();
+        let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64;
+        assert!(
+            mean.abs() < 0.01 && (var - 1.0).abs() < 0.02,
+            "{mean} {var}"
+        );
+        assert!(xs.iter().all(|x| x.is_finite()));
+    }
 
     #[test]
     fn unit_spans_zero_to_just_below_one() {

@@ -459,17 +459,14 @@ impl WinchNet {
         let layout = Layout::new(cfg);
         let mut params = vec![0.0f32; layout.len];
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
-        let mut uniform = || buoy_base::draw::uniform(&mut rng);
         for l in layout.linears() {
             let std = (2.0 / l.i as f64).sqrt();
             for w in &mut params[l.w..l.w + l.o * l.i] {
-                // Box–Muller.
-                let (u1, u2) = (uniform().max(1e-300), uniform());
-                *w = (std * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32;
+                *w = (std * buoy_base::draw::normal(&mut rng)) as f32;
             }
             let bound = 1.0 / (l.i as f64).sqrt();
             for b in &mut params[l.b..l.b + l.o] {
-                *b = ((uniform() * 2.0 - 1.0) * bound) as f32;
+                *b = ((buoy_base::draw::uniform(&mut rng) * 2.0 - 1.0) * bound) as f32;
             }
         }
         for ln in [layout.norm1, layout.norm2, layout.norm_out] {

@@ -22,6 +22,7 @@
 
 use std::collections::VecDeque;
 
+use buoy_base::draw::normal;
 use rand_core::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
 
@@ -30,13 +31,6 @@ use crate::config::disturbance::{DisturbanceConfig, RandomizeConfig};
 
 /// The shallowest depth a varied depth law may reach.
 pub const MIN_DEPTH: f64 = 0.05;
-
-/// A standard normal draw (Box–Muller; one of the pair).
-fn normal(rng: &mut Pcg64) -> f64 {
-    let u = |rng: &mut Pcg64| ((rng.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
-    let (a, b) = (u(rng), u(rng));
-    (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
-}
 
 /// One environment's disturbance state.
 #[derive(Clone, Debug)]
