@@ -258,13 +258,13 @@ fn closed_loop_claim(
     id: &'static str,
     claim: String,
 ) -> Claim {
-    use buoy_winch::closed_loop::{Controller, ControllerScore};
+    use buoy_winch::closed_loop::{ControllerScore, WinchController};
     let inside = |c: &ControllerScore| 1.0 - c.above_band - c.slack_beyond;
     let mut text = Vec::new();
     let mut ok = Some(true);
     for p in collab {
         let pick = |name: &str| p.closed_loop.iter().find(|c| c.controller == name);
-        let strongest = Controller::REACTIVE
+        let strongest = WinchController::REACTIVE
             .iter()
             .filter_map(|c| pick(c.name()))
             .max_by(|a, b| {
@@ -273,9 +273,9 @@ fn closed_loop_claim(
                     .then(b.reel_travel.total_cmp(&a.reel_travel))
             });
         match (
-            pick(Controller::Predictive.name()),
+            pick(WinchController::Predictive.name()),
             strongest,
-            pick(Controller::Oracle.name()),
+            pick(WinchController::Oracle.name()),
         ) {
             (Some(t), Some(r), Some(o)) => {
                 text.push(format!(

@@ -406,10 +406,10 @@ fn winch_collab(s: &mut String, r: &Results) {
                 c.tracking_error,
                 e.l_ab.mean,
                 e.l_ab.max,
-                e.l_bc_h.mean,
-                e.l_bc_h.max,
-                e.l_bc_v.mean,
-                e.l_bc_v.max
+                e.l_bc_a.mean,
+                e.l_bc_a.max,
+                e.l_bc_l.mean,
+                e.l_bc_l.max
             );
         }
     }

@@ -26,9 +26,9 @@ pub struct CableLengths {
     /// L_AB: horizontal length of the surface cable.
     pub ab: f64,
     /// L_BC(A): horizontal length of the underwater cable.
-    pub bc_horizontal: f64,
+    pub bc_a: f64,
     /// L_BC(L): vertical length of the underwater cable, Σ|Δz|.
-    pub bc_vertical: f64,
+    pub bc_l: f64,
     /// ‖R_BC‖: true 3-D length of the underwater cable.
     pub bc_3d: f64,
     /// Winch tension: K · length of the first surface segment.
@@ -38,7 +38,7 @@ pub struct CableLengths {
 impl CableLengths {
     /// l_t = [L_AB, L_BC(A), L_BC(L)], the winch model's target.
     pub fn l(&self) -> [f64; 3] {
-        [self.ab, self.bc_horizontal, self.bc_vertical]
+        [self.ab, self.bc_a, self.bc_l]
     }
 }
 
@@ -313,8 +313,8 @@ impl<const L: usize> CableBlock<L> {
         }
         std::array::from_fn(|l| CableLengths {
             ab: ab[l],
-            bc_horizontal: bch[l],
-            bc_vertical: bcv[l],
+            bc_a: bch[l],
+            bc_l: bcv[l],
             bc_3d: bc3[l],
             winch_tension: self.k_spring * first[l],
         })

@@ -29,7 +29,7 @@ fn every_length_is_at_least_the_straight_distance() {
             .collect();
         for s in venv.step(&acts).expect("valid") {
             let l = s.step.lengths;
-            let got = [l.ab, l.bc_horizontal, l.bc_vertical, l.bc_3d];
+            let got = [l.ab, l.bc_a, l.bc_l, l.bc_3d];
             for (i, (g, w)) in got.iter().zip(straight(&cfg, &s.step)).enumerate() {
                 assert!(*g >= w - 1e-12, "length {i}: {g} < straight {w}");
             }
@@ -58,8 +58,8 @@ fn at_rest_lengths_converge_to_the_equilibrium() {
             s.lengths.ab,
             w[0]
         );
-        assert!((s.lengths.bc_horizontal - w[1]).abs() < 1e-6);
-        assert!((s.lengths.bc_vertical - w[2]).abs() < 1e-6);
+        assert!((s.lengths.bc_a - w[1]).abs() < 1e-6);
+        assert!((s.lengths.bc_l - w[2]).abs() < 1e-6);
         let n = cfg.n_bc - 1;
         let (b, r) = (s.buoy.p, s.robot.p);
         let eq: Vec<[f64; 3]> = (0..=n)
@@ -109,8 +109,8 @@ fn without_gravity_every_length_converges_to_the_straight_distance() {
     let w = straight(&cfg, &s);
     let got = [
         s.lengths.ab,
-        s.lengths.bc_horizontal,
-        s.lengths.bc_vertical,
+        s.lengths.bc_a,
+        s.lengths.bc_l,
         s.lengths.bc_3d,
     ];
     for (g, w) in got.iter().zip(w) {
@@ -149,13 +149,7 @@ fn no_nan_or_inf_over_a_million_random_env2_steps() {
         for s in venv.step(&acts).expect("valid") {
             let st = &s.step;
             let l = st.lengths;
-            let extra = [
-                l.ab,
-                l.bc_horizontal,
-                l.bc_vertical,
-                l.bc_3d,
-                st.reward.total,
-            ];
+            let extra = [l.ab, l.bc_a, l.bc_l, l.bc_3d, st.reward.total];
             for v in st.obs.iter().chain(&extra) {
                 assert!(v.is_finite(), "non-finite value in {st:?}");
             }

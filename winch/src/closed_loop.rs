@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 /// A winch controller.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Controller {
+pub enum WinchController {
     /// Reactive: commands the paid-out length L_AB(t) + margin for the next step (the need
     /// now).
     Persistence,
@@ -34,7 +34,7 @@ pub enum Controller {
     Oracle,
 }
 
-impl Controller {
+impl WinchController {
     /// Every controller, in report order.
     pub const ALL: [Self; 7] = [
         Self::Persistence,
@@ -82,9 +82,9 @@ pub struct Gains {
 /// The tension controllers' gains (see [`tune`]).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TensionGains {
-    /// [`Controller::Tension`]'s.
+    /// [`WinchController::Tension`]'s.
     pub tension: Gains,
-    /// [`Controller::FeedForward`]'s PI.
+    /// [`WinchController::FeedForward`]'s PI.
     pub feedforward: Gains,
 }
 
@@ -214,7 +214,7 @@ impl ControllerScore {
 /// One controller driving one reel through an episode.
 #[derive(Clone, Debug)]
 pub struct Loop {
-    controller: Controller,
+    controller: WinchController,
     cfg: ReelConfig,
     dt: f64,
     substeps: u32,
@@ -236,14 +236,19 @@ pub struct Loop {
 
 impl Loop {
     /// `controller` on a fresh reel, the buoy at `b`; `gains` for the tension controllers.
-    pub fn new(controller: Controller, env: &EnvConfig, b: [f64; 2], gains: TensionGains) -> Self {
+    pub fn new(
+        controller: WinchController,
+        env: &EnvConfig,
+        b: [f64; 2],
+        gains: TensionGains,
+    ) -> Self {
         Self {
             controller,
             cfg: env.reel,
             dt: env.dt_s,
             substeps: env.substeps,
             gains: match controller {
-                Controller::FeedForward => gains.feedforward,
+                WinchController::FeedForward => gains.feedforward,
                 _ => gains.tension,
             },
             cable: ReelCable::new(env, env.reel, b),
@@ -278,14 +283,16 @@ impl Loop {
         // A length reference for the end of the step, reached through the drive.
         let toward = |target: f64| (target - s.paid) / self.dt;
         match self.controller {
-            Controller::Persistence => toward(k.l_ab + m),
-            Controller::Linear => toward(2.0 * k.l_ab - k.l_ab_prev + m),
-            Controller::Transformer => toward(k.predicted.first().copied().unwrap_or(k.l_ab) + m),
-            Controller::Tension => self.pi(0.0),
-            Controller::FeedForward => self.pi((k.l_ab - k.l_ab_prev) / self.dt),
-            Controller::Predictive | Controller::Oracle => {
+            WinchController::Persistence => toward(k.l_ab + m),
+            WinchController::Linear => toward(2.0 * k.l_ab - k.l_ab_prev + m),
+            WinchController::Transformer => {
+                toward(k.predicted.first().copied().unwrap_or(k.l_ab) + m)
+            }
+            WinchController::Tension => self.pi(0.0),
+            WinchController::FeedForward => self.pi((k.l_ab - k.l_ab_prev) / self.dt),
+            WinchController::Predictive | WinchController::Oracle => {
                 let ahead = match self.controller {
-                    Controller::Oracle => k.spans_ahead,
+                    WinchController::Oracle => k.spans_ahead,
                     _ => k.predicted,
                 };
                 let needs: Vec<f64> = ahead.iter().map(|x| x + m).collect();
@@ -359,7 +366,7 @@ impl Course {
 
     /// `controller` over the course: the oracle sees the true spans as far ahead as the model
     /// predicts (fewer near the end).
-    pub fn run(&self, env: &EnvConfig, controller: Controller, gains: TensionGains) -> Loop {
+    pub fn run(&self, env: &EnvConfig, controller: WinchController, gains: TensionGains) -> Loop {
         let spans = self.spans(env);
         let mut l = Loop::new(controller, env, self.buoy[0], gains);
         let steps = self.buoy.len().saturating_sub(1);
@@ -386,13 +393,13 @@ fn tuning_cost(s: &ControllerScore) -> f64 {
 
 /// The tension controllers' gains tuned on `courses` (training episodes, never the ones
 /// reported): every (kp, ki) of a grid — kp 0.05 … 4 units/s per unit tension, ki 0 … 4 — for
-/// [`Controller::Tension`] and [`Controller::FeedForward`] each, keeping the pair whose mean
+/// [`WinchController::Tension`] and [`WinchController::FeedForward`] each, keeping the pair whose mean
 /// [`tuning_cost`] over the courses is lowest. 90 closed-loop runs per course and controller.
 pub fn tune(env: &EnvConfig, courses: &[Course]) -> TensionGains {
     const KP: [f64; 10] = [0.05, 0.1, 0.2, 0.3, 0.5, 0.8, 1.2, 2.0, 3.0, 4.0];
     const KI: [f64; 9] = [0.0, 0.05, 0.1, 0.2, 0.4, 0.8, 1.5, 2.5, 4.0];
     let untuned = TensionGains::of(&env.reel);
-    let best = |c: Controller| {
+    let best = |c: WinchController| {
         let mut best = (f64::INFINITY, untuned.tension);
         for kp in KP {
             for ki in KI {
@@ -414,8 +421,8 @@ pub fn tune(env: &EnvConfig, courses: &[Course]) -> TensionGains {
         best.1
     };
     TensionGains {
-        tension: best(Controller::Tension),
-        feedforward: best(Controller::FeedForward),
+        tension: best(WinchController::Tension),
+        feedforward: best(WinchController::FeedForward),
     }
 }
 
@@ -443,7 +450,7 @@ mod tests {
         }
     }
 
-    fn score(env: &EnvConfig, c: Controller) -> ControllerScore {
+    fn score(env: &EnvConfig, c: WinchController) -> ControllerScore {
         course(env, 5)
             .run(env, c, TensionGains::of(&env.reel))
             .score()
@@ -452,9 +459,9 @@ mod tests {
     #[test]
     fn with_a_lagging_drive_a_reactive_winch_is_late_and_the_one_that_plans_ahead_is_not() {
         let env = EnvConfig::default();
-        let oracle = score(&env, Controller::Oracle);
-        let persistence = score(&env, Controller::Persistence);
-        let predictive = score(&env, Controller::Predictive);
+        let oracle = score(&env, WinchController::Oracle);
+        let persistence = score(&env, WinchController::Persistence);
+        let predictive = score(&env, WinchController::Predictive);
         assert_eq!(oracle.above_band, 0.0, "{oracle:?}");
         assert_eq!(oracle.slack_beyond, 0.0, "{oracle:?}");
         // Persistence asks for the need of now; the drive takes its time to get there, so
@@ -479,7 +486,7 @@ mod tests {
             tension: Gains { kp: 0.2, ki: 0.1 },
             feedforward: Gains { kp: 0.2, ki: 0.1 },
         };
-        let l = course(&env, 1).run(&env, Controller::Tension, gains);
+        let l = course(&env, 1).run(&env, WinchController::Tension, gains);
         let s = l.score();
         assert!(s.reel_travel > 0.55, "it paid out as the buoy left: {s:?}");
         // Once the buoy has stopped the cable comes to rest at about the set point.
@@ -516,7 +523,7 @@ mod tests {
         let env = EnvConfig::default();
         let courses = [course(&env, 1)];
         let tuned = tune(&env, &courses);
-        for c in [Controller::Tension, Controller::FeedForward] {
+        for c in [WinchController::Tension, WinchController::FeedForward] {
             let cost = |g| tuning_cost(&courses[0].run(&env, c, g).score());
             assert!(
                 cost(tuned) <= cost(TensionGains::of(&env.reel)),

@@ -16,7 +16,7 @@ use buoy_plot::{self as plot, Series};
 use buoy_sim::{Acting, Agent, EnvConfig, EpisodeRunner, Mode, Transition, VecEnv};
 use serde::{Deserialize, Serialize};
 
-use crate::closed_loop::{Controller, ControllerScore, Course, Loop, TensionGains};
+use crate::closed_loop::{ControllerScore, Course, Loop, TensionGains, WinchController};
 use crate::{WinchError, WinchModel};
 
 /// Mean and largest absolute error of one predictor on one cable length.
@@ -33,10 +33,12 @@ pub struct AbsError {
 pub struct LengthErrors {
     /// L_AB, the surface cable the winch pays out.
     pub l_ab: AbsError,
-    /// L_BC(A), the underwater cable's horizontal length.
-    pub l_bc_h: AbsError,
-    /// L_BC(L), the underwater cable's vertical length.
-    pub l_bc_v: AbsError,
+    /// L_BC(A), the underwater cable's horizontal length (`l_bc_a` in files before the rename).
+    #[serde(alias = "l_bc_h")]
+    pub l_bc_a: AbsError,
+    /// L_BC(L), the underwater cable's vertical length (`l_bc_l` in files before the rename).
+    #[serde(alias = "l_bc_v")]
+    pub l_bc_l: AbsError,
 }
 
 /// One path driven by the collaborative system.
@@ -57,7 +59,7 @@ pub struct CollabPath {
     /// Episodes driven (1 on a path; the seeded episodes on env1/env2).
     #[serde(default)]
     pub episodes: usize,
-    /// The closed loop: each winch controller driving its own reel (`Controller::ALL` order).
+    /// The closed loop: each winch controller driving its own reel (`WinchController::ALL` order).
     #[serde(default)]
     pub closed_loop: Vec<ControllerScore>,
 }
@@ -77,8 +79,8 @@ impl CollabPath {
             (&mut self.linear, &other.linear),
         ] {
             abs(&mut x.l_ab, &y.l_ab);
-            abs(&mut x.l_bc_h, &y.l_bc_h);
-            abs(&mut x.l_bc_v, &y.l_bc_v);
+            abs(&mut x.l_bc_a, &y.l_bc_a);
+            abs(&mut x.l_bc_l, &y.l_bc_l);
         }
         self.tracking_error = w(self.tracking_error, other.tracking_error);
         for (x, y) in self.closed_loop.iter_mut().zip(&other.closed_loop) {
@@ -113,8 +115,8 @@ fn errors(pred: &[[f64; L_DIM]], actual: &[[f64; L_DIM]]) -> LengthErrors {
     };
     LengthErrors {
         l_ab: one(0),
-        l_bc_h: one(1),
-        l_bc_v: one(2),
+        l_bc_a: one(1),
+        l_bc_l: one(2),
     }
 }
 
@@ -224,7 +226,7 @@ fn drive(
 
 /// Every controller over `course`, each on its own reel.
 fn closed_loops(env_cfg: &EnvConfig, course: &Course, gains: TensionGains) -> Vec<Loop> {
-    Controller::ALL
+    WinchController::ALL
         .iter()
         .map(|&c| course.run(env_cfg, c, gains))
         .collect()
@@ -275,7 +277,7 @@ fn draw(
     )?;
     let mut tension: Vec<Series> = loops
         .iter()
-        .zip(Controller::ALL)
+        .zip(WinchController::ALL)
         .map(|(l, c)| Series::new(c.name(), over(&|i| l.tension[i], n)))
         .collect();
     let band = env_cfg.reel.max_tension;
@@ -289,7 +291,7 @@ fn draw(
     )?;
     let mut paid: Vec<Series> = loops
         .iter()
-        .zip(Controller::ALL)
+        .zip(WinchController::ALL)
         .map(|(l, c)| Series::new(c.name(), over(&|i| l.paid[i], n)))
         .collect();
     paid.push(Series::dashed(
@@ -422,10 +424,10 @@ impl std::fmt::Display for CollabRun {
                     "  {name:<12} L_AB {:.2e} / {:.2e}   L_BC(A) {:.2e} / {:.2e}   L_BC(L) {:.2e} / {:.2e}",
                     e.l_ab.mean,
                     e.l_ab.max,
-                    e.l_bc_h.mean,
-                    e.l_bc_h.max,
-                    e.l_bc_v.mean,
-                    e.l_bc_v.max
+                    e.l_bc_a.mean,
+                    e.l_bc_a.max,
+                    e.l_bc_l.mean,
+                    e.l_bc_l.max
                 )?;
             }
             writeln!(

@@ -9,7 +9,7 @@
 
 use buoy_sim::controllers::{Controller as _, GreedyController};
 use buoy_sim::{Env, EnvConfig, Mode, ReelConfig};
-use buoy_winch::closed_loop::{Controller, Course, tune};
+use buoy_winch::closed_loop::{Course, WinchController, tune};
 
 /// The greedy buoy's course in `mode`, with an ideal predictor `horizon` steps ahead.
 fn course(env: &EnvConfig, mode: Mode, seed: u64, horizon: usize) -> Course {
@@ -73,7 +73,7 @@ fn reel_calibration_table() {
                 .iter()
                 .map(|&(m, s)| course(&env, m, s, horizon))
                 .collect();
-            for c in Controller::ALL {
+            for c in WinchController::ALL {
                 let (mut peak, mut above, mut slack, mut travel, mut n) =
                     (0.0f64, 0.0, 0.0, 0.0, 0.0);
                 for co in &courses {
