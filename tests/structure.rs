@@ -20,6 +20,7 @@ const MAX_FN_LINES: usize = 120;
 const CRATES: &[&str] = &[
     ".",
     "actor",
+    "artifacts",
     "base",
     "cluster",
     "config",

@@ -10,24 +10,7 @@ use buoy_sim::{
 };
 use serde::{Deserialize, Serialize};
 
-/// What the evaluator runs.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct EvalConfig {
-    /// Seeded episodes of Env1 and of Env2 each.
-    pub episodes: usize,
-    /// Seed of episode k is `seed + k` (the same set every evaluation).
-    pub seed: u64,
-}
-
-impl Default for EvalConfig {
-    fn default() -> Self {
-        Self {
-            episodes: 10,
-            seed: 1_000_000,
-        }
-    }
-}
+pub use buoy_artifacts::EvalConfig;
 
 /// Mean figures over a mode's episodes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]

@@ -6,9 +6,11 @@
 //!   hyperparameter.
 //! - [`process`]: the learner process (prefetch, training thread, publication, evaluation,
 //!   metrics, checkpoints); [`policy_service`] is its gRPC face, [`checkpoint`] its files,
-//!   [`eval`] the evaluator, [`metrics`] and [`tfevents`] its logs, [`priorities`] its
-//!   prioritized-replay half (importance weights, priority updates sent back to the shards).
-//! - [`saved::SavedPolicy`]: a trained policy loaded from its checkpoint, ready to drive.
+//!   [`eval`] the evaluator, [`priorities`] its prioritized-replay half (importance weights,
+//!   priority updates sent back to the shards).
+//! - What a run leaves on disk and what reads it back (the checkpoint folders' format, the
+//!   scalar logs, [`saved::SavedPolicy`]) is `buoy-artifacts`', re-exported here as
+//!   [`metrics`], [`tfevents`] and [`saved`].
 
 pub mod adam;
 pub mod bench;
@@ -16,14 +18,12 @@ pub mod checkpoint;
 pub mod eval;
 pub mod kernels;
 pub mod losses;
-pub mod metrics;
 pub mod policy_service;
 pub mod priorities;
 pub mod process;
 pub mod sac;
-pub mod saved;
-pub mod tfevents;
 
 pub use process::{LearnerConfig, LearnerError, LearnerRun, LearnerSummary, run};
 
+pub use buoy_artifacts::{metrics, saved, tfevents};
 pub use sac::{AgentState, SacAgent, SacBatch, SacConfig, UpdateEngine, UpdateStats};

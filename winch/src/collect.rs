@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use buoy_artifacts::saved::SavedPolicy;
 use buoy_dataset::{Meta, Rollouts};
-use buoy_learner::saved::SavedPolicy;
 use buoy_model::PolicyRunner;
 use buoy_sim::{Acting, Agent, EnvConfig, EpisodeRunner, Mode, Transition, VecEnv};
 use serde::Serialize;

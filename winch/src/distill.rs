@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
+use buoy_artifacts::metrics::{Gauges, ScalarLog};
 use buoy_dataset::{L_DIM, Rollouts, Standardizer, TOKEN_DIM, U_DIM, Windows, split_episodes};
-use buoy_learner::metrics::{Gauges, ScalarLog};
 use buoy_plot::{self as plot, Series};
 use serde::{Deserialize, Serialize};
 

@@ -9,8 +9,8 @@ use buoy_model::PolicyRunner;
 use buoy_sim::EnvConfig;
 use serde::Deserialize;
 
-use crate::checkpoint::{CheckpointError, PolicyFiles, load_policy};
-use crate::eval::EvalConfig;
+use crate::EvalConfig;
+use crate::folder::{CheckpointError, PolicyFiles, load_policy};
 
 /// A loaded policy.
 pub struct SavedPolicy {
