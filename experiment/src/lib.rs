@@ -9,7 +9,8 @@
 //! - [`pipeline`]: `experiment paper` itself ([`paper`]);
 //! - [`analysis`]: runs → tables, figures and data files ([`results`] holds them);
 //! - [`claims`] and [`report`]: the claims checked and the markdown report;
-//! - [`robustness`]: `experiment robustness`, the disturbances the paper leaves out.
+//! - [`robustness`](mod@robustness): `experiment robustness`, the disturbances the paper leaves
+//!   out.
 
 pub mod analysis;
 pub mod claims;

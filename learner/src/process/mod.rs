@@ -10,9 +10,9 @@
 //! tokio owns only the network edges; the training thread runs candle synchronously and never
 //! waits on a client.
 //!
-//! - [`config`]: the `[learner]` table;
-//! - [`prefetch`]: the prefetch task;
-//! - [`trainer`]: the training thread;
+//! - `config`: the `[learner]` table;
+//! - `prefetch`: the prefetch task;
+//! - `trainer`: the training thread;
 //! - [`best`]: each evaluation's record and the choice of the policy kept as `checkpoints/best`.
 
 use std::path::PathBuf;
