@@ -12,7 +12,8 @@ use buoy::cli::CollectArgs;
 /// Runs `buoy collect`.
 pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
     buoy_model::flush_denormals_to_zero();
-    let policy = SavedPolicy::load(&args.checkpoint).map_err(|e| usage(e.to_string()))?;
+    let policy =
+        SavedPolicy::load(&args.checkpoint).map_err(|e| usage(buoy_base::Chain(&e).to_string()))?;
     let out = args
         .out
         .clone()

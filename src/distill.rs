@@ -18,7 +18,8 @@ pub fn run(args: &DistillArgs) -> anyhow::Result<()> {
     if let Some(n) = args.windows_per_epoch {
         cfg.windows_per_epoch = Some(n);
     }
-    cfg.validate().map_err(|e| usage(e.to_string()))?;
+    cfg.validate()
+        .map_err(|e| usage(buoy_base::Chain(&e).to_string()))?;
     let (train, heldout) = read_dataset(&args.dataset).map_err(anyhow::Error::new)?;
     let out = args
         .out

@@ -11,7 +11,8 @@ use crate::{set, usage};
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     // Inference as the learner's evaluator runs it.
     buoy_model::flush_denormals_to_zero();
-    let mut p = SavedPolicy::load(&args.checkpoint).map_err(|e| usage(e.to_string()))?;
+    let mut p =
+        SavedPolicy::load(&args.checkpoint).map_err(|e| usage(buoy_base::Chain(&e).to_string()))?;
     if let Some(file) = &args.config {
         let text = std::fs::read_to_string(file)
             .map_err(|e| usage(format!("cannot read config {}: {e}", file.display())))?;

@@ -159,15 +159,15 @@ pub(crate) async fn insert_loop(
                     break;
                 }
                 Err(e) if e.code() == Some(tonic::Code::InvalidArgument) => {
-                    return Err(ActorError::Replay(e.to_string()));
+                    return Err(ActorError::Replay(buoy_base::Chain(&e).to_string()));
                 }
                 Err(e) => {
                     if e.code() == Some(tonic::Code::DeadlineExceeded) {
                         // The rate limiter is holding inserts back: training is slower than
                         // acting. That is the intended backpressure.
-                        tracing::debug!(error = %e, "insert waited past its deadline");
+                        tracing::debug!(error = %buoy_base::Chain(&e), "insert waited past its deadline");
                     } else {
-                        tracing::warn!(error = %e, "replay insert failed; retrying");
+                        tracing::warn!(error = %buoy_base::Chain(&e), "replay insert failed; retrying");
                         shared.rpc_errors.fetch_add(1, Ordering::Relaxed);
                         tokio::time::sleep(Duration::from_millis(500)).await;
                     }
@@ -189,7 +189,7 @@ pub(crate) async fn insert_loop(
         match tokio::time::timeout_at(until, w.flush()).await {
             Ok(Ok(acks)) => count(&acks, &shared),
             Ok(Err(e)) => {
-                tracing::debug!(error = %e, pending = w.in_flight(), "final flush failed");
+                tracing::debug!(error = %buoy_base::Chain(&e), pending = w.in_flight(), "final flush failed");
                 tokio::time::sleep(Duration::from_millis(100)).await;
             }
             Err(_) => break,

@@ -79,7 +79,7 @@ pub enum ActorError {
     #[error(transparent)]
     ReplayClient(#[from] buoy_replay_client::ReplayClientError),
     /// The environment refused something.
-    #[error("environment: {0}")]
+    #[error("environment")]
     Sim(#[from] buoy_sim::SimError),
     /// The replay refused our data for good.
     #[error("replay: {0}")]

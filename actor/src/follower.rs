@@ -123,7 +123,7 @@ impl Follower {
             }),
         };
         if let Err(e) = loaded {
-            tracing::warn!(error = %e, version = w.version, "refused policy weights");
+            tracing::warn!(error = %buoy_base::Chain(&e), version = w.version, "refused policy weights");
             return Ok(());
         }
         if let Some(p) = self.policy.as_ref().filter(|p| p.config().input != dim) {

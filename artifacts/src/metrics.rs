@@ -289,7 +289,7 @@ impl ScalarLog {
 #[derive(Debug, thiserror::Error)]
 pub enum MetricsCsvError {
     /// The file cannot be read.
-    #[error("cannot read {}: {source}", path.display())]
+    #[error("cannot read {}", path.display())]
     Read {
         /// The file.
         path: PathBuf,

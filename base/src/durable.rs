@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 /// A failed durable write: what was being written and why it failed.
 #[derive(Debug, thiserror::Error)]
-#[error("cannot write {}: {source}", path.display())]
+#[error("cannot write {}", path.display())]
 pub struct WriteError {
     /// The file or folder.
     pub path: PathBuf,

@@ -15,3 +15,39 @@ mod stop_reason;
 
 pub use setting::InvalidSetting;
 pub use stop_reason::StopReason;
+
+/// An error and its causes on one line, `outer: cause: root cause` (what a log line or a
+/// message that outlives the error should say; an error's own message never repeats its
+/// source).
+pub struct Chain<'a>(pub &'a (dyn std::error::Error + 'a));
+
+impl std::fmt::Display for Chain<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)?;
+        let mut cause = self.0.source();
+        while let Some(c) = cause {
+            write!(f, ": {c}")?;
+            cause = c.source();
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("cannot read run/x")]
+    struct Outer(#[source] std::io::Error);
+
+    #[test]
+    fn a_chain_says_the_error_then_each_cause_once() {
+        let e = Outer(std::io::Error::other("permission denied"));
+        assert_eq!(e.to_string(), "cannot read run/x");
+        assert_eq!(
+            Chain(&e).to_string(),
+            "cannot read run/x: permission denied"
+        );
+    }
+}

@@ -187,8 +187,8 @@ pub async fn train(
     replay_stop.trigger();
     let _ = bar.await;
     match replay.await {
-        Ok(Err(e)) => tracing::warn!(error = %e, "replay server failed"),
-        Err(e) => tracing::warn!(error = %e, "replay task failed"),
+        Ok(Err(e)) => tracing::warn!(error = %buoy_base::Chain(&e), "replay server failed"),
+        Err(e) => tracing::warn!(error = %buoy_base::Chain(&e), "replay task failed"),
         Ok(Ok(())) => {}
     }
     let summary = summary.map_err(|e| ClusterError::Task {
@@ -237,8 +237,8 @@ async fn actor_lines(actors: Vec<ActorTask>) -> Vec<ActorLine> {
             match tokio::time::timeout(Duration::from_secs(15), a).await {
                 Ok(Ok(Ok(s))) => ActorLine::Done(s),
                 Ok(Ok(Err(e))) => {
-                    tracing::warn!(error = %e, "actor failed");
-                    failed(e.to_string())
+                    tracing::warn!(error = %buoy_base::Chain(&e), "actor failed");
+                    failed(buoy_base::Chain(&e).to_string())
                 }
                 Ok(Err(e)) => failed(e.to_string()),
                 Err(_) => failed("did not stop within 15 s".into()),

@@ -22,7 +22,7 @@ pub use summary::{ActorLine, PolicyFigures, SummaryError, TrainSummary};
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The file cannot be read.
-    #[error("cannot read config {}: {source}", path.display())]
+    #[error("cannot read config {}", path.display())]
     Read {
         /// The file.
         path: PathBuf,

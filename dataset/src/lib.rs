@@ -38,7 +38,7 @@ pub const FORMAT: &str = "buoy-dataset-v1";
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     /// The file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: String,

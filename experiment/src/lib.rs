@@ -61,7 +61,7 @@ pub enum ExperimentError {
         log: PathBuf,
     },
     /// A file or folder that cannot be read or written, or a process that cannot start.
-    #[error("{}: {source}", path.display())]
+    #[error("{}", path.display())]
     Io {
         /// The file, folder or program.
         path: PathBuf,
@@ -107,7 +107,7 @@ pub enum ExperimentError {
     #[error(transparent)]
     Model(#[from] buoy_model::ModelError),
     /// Results that do not serialise.
-    #[error("results: {0}")]
+    #[error("results")]
     Json(#[from] serde_json::Error),
 }
 

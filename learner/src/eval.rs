@@ -128,7 +128,7 @@ impl EvalReport {
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError<E: std::fmt::Display> {
     /// The environment refused a step.
-    #[error("environment: {0}")]
+    #[error("environment")]
     Sim(#[from] SimError),
     /// The policy failed.
     #[error("policy failed: {0}")]

@@ -137,7 +137,7 @@ pub async fn send(
                         .fetch_add(u64::from(r.missing), Ordering::Relaxed);
                 }
                 Err(e) => {
-                    tracing::debug!(error = %e, items = n, "priority update lost");
+                    tracing::debug!(error = %buoy_base::Chain(&e), items = n, "priority update lost");
                     counters.dropped.fetch_add(n, Ordering::Relaxed);
                 }
             }

@@ -104,7 +104,7 @@ impl Channels {
     fn endpoint(&self, url: &str) -> Result<Endpoint, NetError> {
         let bad = |e: tonic::transport::Error| NetError::Settings {
             what: format!("endpoint {url}"),
-            reason: e.to_string(),
+            reason: buoy_base::Chain(&e).to_string(),
         };
         let mut ep = Endpoint::from_shared(url.to_string())
             .map_err(bad)?

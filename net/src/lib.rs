@@ -24,7 +24,7 @@ pub enum NetError {
         reason: String,
     },
     /// A PEM file that cannot be read.
-    #[error("cannot read {}: {source}", path.display())]
+    #[error("cannot read {}", path.display())]
     Read {
         /// The file.
         path: PathBuf,
@@ -33,7 +33,7 @@ pub enum NetError {
         source: std::io::Error,
     },
     /// A server that cannot be reached.
-    #[error("cannot reach {url}: {source}")]
+    #[error("cannot reach {url}")]
     Connect {
         /// Where.
         url: String,
@@ -42,7 +42,7 @@ pub enum NetError {
         source: tonic::transport::Error,
     },
     /// The server stopped with an error.
-    #[error("{server} server: {source}")]
+    #[error("{server} server failed")]
     Serve {
         /// Which server.
         server: &'static str,

@@ -79,7 +79,9 @@ impl Stop {
             Ok(_) => {
                 let _ = installed.recv_timeout(std::time::Duration::from_secs(5));
             }
-            Err(e) => tracing::warn!(error = %e, "cannot watch for SIGINT/SIGTERM"),
+            Err(e) => {
+                tracing::warn!(error = %buoy_base::Chain(&e), "cannot watch for SIGINT/SIGTERM")
+            }
         }
         stop
     }

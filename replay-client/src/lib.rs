@@ -45,7 +45,7 @@ pub enum ReplayClientError {
     #[error("replay client: no replay endpoints")]
     NoEndpoints,
     /// Bad client settings (endpoint URL, token, TLS files).
-    #[error("replay client: {0}")]
+    #[error("replay client")]
     Settings(#[from] buoy_net::NetError),
     /// A reply that does not decode.
     #[error("replay {endpoint}: malformed reply: {reason}")]

@@ -40,7 +40,7 @@ async fn checkpoint_now(svc: &ReplayService, why: &str) {
             "checkpoint written"
         ),
         Ok(Err(status)) => tracing::error!(%status, why, "checkpoint failed"),
-        Err(e) => tracing::error!(error = %e, why, "checkpoint task failed"),
+        Err(e) => tracing::error!(error = %buoy_base::Chain(&e), why, "checkpoint task failed"),
     }
 }
 

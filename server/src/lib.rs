@@ -175,6 +175,6 @@ pub async fn serve_metrics<F, E>(
         .with_graceful_shutdown(stop)
         .await
     {
-        tracing::error!(error = %e, "metrics server failed");
+        tracing::error!(error = %buoy_base::Chain(&e), "metrics server failed");
     }
 }

@@ -21,7 +21,7 @@ pub enum RolloutError {
     #[error(transparent)]
     Sim(#[from] SimError),
     /// The trajectory could not be written.
-    #[error("writing the trajectory: {0}")]
+    #[error("writing the trajectory")]
     Csv(#[from] std::io::Error),
     /// An action file that cannot be read or replayed (`path:line: problem`).
     #[error("{}{}: {problem}", path.display(), if *line > 0 { format!(":{line}") } else { String::new() })]

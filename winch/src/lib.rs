@@ -61,10 +61,10 @@ pub enum WinchError {
     #[error(transparent)]
     Model(#[from] buoy_model::ModelError),
     /// A tensor operation failed.
-    #[error("tensor: {0}")]
+    #[error("tensor operation")]
     Tensor(#[from] candle_core::Error),
     /// Metadata that does not (de)serialise.
-    #[error("metadata: {0}")]
+    #[error("metadata")]
     Json(#[from] serde_json::Error),
     /// A dataset that cannot be read, written or used.
     #[error(transparent)]
@@ -107,7 +107,7 @@ pub enum WinchError {
     #[error("empty history")]
     EmptyHistory,
     /// A winch model file that cannot be read or used.
-    #[error("winch model {}: {source}", path.display())]
+    #[error("winch model {}", path.display())]
     ModelFile {
         /// The file.
         path: PathBuf,
@@ -116,7 +116,7 @@ pub enum WinchError {
         source: Box<WinchError>,
     },
     /// A file or folder that cannot be read or written.
-    #[error("{}: {source}", path.display())]
+    #[error("{}", path.display())]
     Io {
         /// The file or folder.
         path: PathBuf,

@@ -33,10 +33,10 @@ impl Scorer<'_> {
         Arc::new(e)
     }
 
-    fn failed(what: String, c: &Condition, e: impl std::fmt::Display) -> ExperimentError {
+    fn failed(what: String, c: &Condition, e: &dyn std::error::Error) -> ExperimentError {
         ExperimentError::Evaluation {
             what: format!("{what} under {}", c.describe()),
-            problem: e.to_string(),
+            problem: buoy_base::Chain(e).to_string(),
         }
     }
 
@@ -50,7 +50,7 @@ impl Scorer<'_> {
         evaluate(&self.env(c), &self.eval, |obs, rows| {
             p.runner.greedy(obs, rows)
         })
-        .map_err(|e| Self::failed(what.into(), c, e))
+        .map_err(|e| Self::failed(what.into(), c, &e))
     }
 
     /// Every scripted controller under `c`.
@@ -70,7 +70,7 @@ impl Scorer<'_> {
                 }
                 _ => evaluate_controller(&env, &self.eval, &mut GreedyController::new(&env)),
             }
-            .map_err(|e| Self::failed(group.label().into(), c, e))?;
+            .map_err(|e| Self::failed(group.label().into(), c, &e))?;
             out.push(Score::of(group, 0, c, &r));
         }
         Ok(out)

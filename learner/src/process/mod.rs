@@ -67,13 +67,13 @@ pub enum LearnerError {
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
     /// The replay servers failed for good (or cannot be reached with these settings).
-    #[error("replay: {0}")]
+    #[error("replay")]
     Replay(#[from] ReplayClientError),
     /// A tensor operation of training failed.
-    #[error("training: {0}")]
+    #[error("training")]
     Tensor(#[from] candle_core::Error),
     /// Weights that do not serialise.
-    #[error("training: {0}")]
+    #[error("training")]
     Weights(#[from] buoy_model::ModelError),
     /// The losses stopped being finite.
     #[error("training: losses became non-finite at update {update}: {stats}")]
@@ -84,16 +84,16 @@ pub enum LearnerError {
         stats: String,
     },
     /// The evaluation failed.
-    #[error("evaluation: {0}")]
+    #[error("evaluation")]
     Eval(#[from] crate::eval::EvalError<buoy_model::ModelError>),
     /// A version was published out of order.
     #[error(transparent)]
     Publish(#[from] crate::policy_service::StaleVersion),
     /// The training thread died.
-    #[error("training thread: {0}")]
+    #[error("training thread")]
     Thread(#[from] tokio::task::JoinError),
     /// A file or folder of the run could not be written.
-    #[error("{}: {source}", path.display())]
+    #[error("{}", path.display())]
     Io {
         /// The file or folder.
         path: PathBuf,
@@ -206,7 +206,7 @@ fn start_or_resume(
                 .map_err(|e| {
                     LearnerError::Checkpoint(CheckpointError::Invalid {
                         path: dir.clone(),
-                        reason: e.to_string(),
+                        reason: buoy_base::Chain(&e).to_string(),
                     })
                 })?;
             tracing::info!(checkpoint = %dir.display(), updates = ck.state.updates, policy_version = ck.state.policy_version, "resuming");
@@ -322,8 +322,8 @@ pub async fn run(
     });
     // The server gives open connections the drain period, then returns.
     match server.await {
-        Ok(Err(e)) => tracing::error!(error = %e, "policy service failed"),
-        Err(e) => tracing::error!(error = %e, "policy service task failed"),
+        Ok(Err(e)) => tracing::error!(error = %buoy_base::Chain(&e), "policy service failed"),
+        Err(e) => tracing::error!(error = %buoy_base::Chain(&e), "policy service task failed"),
         Ok(Ok(())) => {}
     }
     if let Some(t) = metrics_task {

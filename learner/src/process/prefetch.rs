@@ -54,7 +54,7 @@ pub(crate) async fn prefetch(
                         break;
                     }
                     Some(tonic::Code::Unavailable) => {
-                        tracing::warn!(error = %e, "replay unavailable; retrying");
+                        tracing::warn!(error = %buoy_base::Chain(&e), "replay unavailable; retrying");
                         tokio::time::sleep(Duration::from_secs(1)).await;
                         break;
                     }
