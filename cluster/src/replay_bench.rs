@@ -3,16 +3,14 @@
 //! memory per stored item. Without a target it starts `buoy replay` as a separate process on
 //! a loopback port, so the server's memory is its own.
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use buoy_proto::Transitions;
 use buoy_replay_client::{ClientOptions, ReplayClient};
 use serde::Serialize;
 
-use crate::ready::ReadyLine;
+use crate::local::{self, LocalOptions, Proc};
 use crate::{ClusterError, io};
 
 /// What to measure.
@@ -110,16 +108,13 @@ impl std::fmt::Display for ReplayBench {
     }
 }
 
-/// The server child, killed on drop.
-struct ServerProcess {
-    child: Child,
-    addr: String,
-}
+/// The server child (a [`crate::local::Proc`] like every other role's), killed on drop.
+struct ServerProcess(Proc);
 
 impl Drop for ServerProcess {
     fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        let _ = self.0.child.kill();
+        let _ = self.0.child.wait();
     }
 }
 
@@ -127,6 +122,8 @@ fn rss_bytes(pid: u32) -> Option<u64> {
     buoy_base::procfs::status_bytes(pid, "VmRSS:")
 }
 
+/// A replay server as `buoy cluster local` starts one (`local::spawn`: logs under a
+/// temporary folder, the ready line awaited).
 fn start_server(exe: &Path, capacity: usize, obs_dim: u32) -> Result<ServerProcess, ClusterError> {
     let dir = std::env::temp_dir().join(format!("buoy-bench-replay-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(io(&dir))?;
@@ -136,37 +133,36 @@ fn start_server(exe: &Path, capacity: usize, obs_dim: u32) -> Result<ServerProce
         format!("[replay]\ncapacity = {capacity}\nobs_dim = {obs_dim}\n"),
     )
     .map_err(io(&cfg))?;
-    let mut cmd = Command::new(exe);
-    cmd.args([
+    let opts = LocalOptions {
+        exe: exe.to_path_buf(),
+        config: None,
+        dir,
+        actors: 0,
+        replay_shards: 1,
+        learner_args: Vec::new(),
+        actor_args: Vec::new(),
+        ready_timeout: Duration::from_secs(30),
+    };
+    let args = [
         "replay",
         "--listen",
         "127.0.0.1:0",
         "--min-size",
         "1",
         "--config",
-    ])
-    .arg(&cfg)
-    .env("RUST_LOG", "warn")
-    .stdout(Stdio::piped())
-    .stderr(Stdio::inherit());
-    let mut child = cmd.spawn().map_err(io(exe))?;
-    let mut line = String::new();
-    if let Some(stdout) = child.stdout.take() {
-        BufReader::new(stdout)
-            .read_line(&mut line)
-            .map_err(io(exe))?;
+    ]
+    .map(String::from)
+    .into_iter()
+    .chain([cfg.display().to_string()])
+    .collect::<Vec<_>>();
+    let proc = local::spawn(&opts, "replay", &args)?;
+    if proc.listening().is_none() {
+        return Err(ClusterError::BadReadyLine {
+            name: "replay".into(),
+            line: "(no listening address)".into(),
+        });
     }
-    let bad = || ClusterError::BadReadyLine {
-        name: "replay".into(),
-        line: line.clone(),
-    };
-    let addr = ReadyLine::parse(&line)
-        .and_then(|r| r.listening)
-        .ok_or_else(bad)?;
-    Ok(ServerProcess {
-        child,
-        addr: format!("http://{addr}"),
-    })
+    Ok(ServerProcess(proc))
 }
 
 /// A pool of distinct random batches, so the timed loops only send.
@@ -313,10 +309,10 @@ pub fn run(args: &ReplayBenchOptions) -> Result<ReplayBench, ClusterError> {
     };
     let target = match (&args.target, &server) {
         (Some(t), _) => t.clone(),
-        (None, Some(s)) => s.addr.clone(),
+        (None, Some(s)) => format!("http://{}", s.0.listening().unwrap_or_default()),
         (None, None) => unreachable!("a server was started without a target"),
     };
-    let pid = server.as_ref().map(|s| s.child.id());
+    let pid = server.as_ref().map(|s| s.0.child.id());
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
