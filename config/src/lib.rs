@@ -334,14 +334,7 @@ impl Config {
         check("learner", self.learner.validate())?;
         check("actor", self.actor.validate())?;
         check("train", self.train.validate())?;
-        // The distillation's own settings, or its network's sizes.
-        check(
-            "distill",
-            self.distill.validate().map_err(|e| match e {
-                buoy_winch::WinchError::InvalidSetting(s) => s,
-                other => InvalidSetting::new("distill.model", other.to_string()),
-            }),
-        )
+        check("distill", self.distill.validate())
     }
 }
 

@@ -39,7 +39,10 @@ pub enum ModelError {
     /// Safetensors bytes that do not decode, or lack what is needed.
     #[error("weights: {0}")]
     Weights(String),
-    /// Bad network sizes.
-    #[error("invalid network config: {0}")]
-    Config(String),
+    /// Network sizes out of range.
+    #[error(transparent)]
+    InvalidSetting(#[from] buoy_base::InvalidSetting),
+    /// An input or a parameter whose shape does not fit the network.
+    #[error("shape mismatch: {0}")]
+    Shape(String),
 }

@@ -30,11 +30,12 @@ impl Default for MlpConfig {
 
 impl MlpConfig {
     /// Checks the sizes.
-    pub fn validate(&self) -> Result<(), ModelError> {
+    pub fn validate(&self) -> Result<(), buoy_base::InvalidSetting> {
         if self.input == 0 || self.output == 0 || self.hidden.contains(&0) {
-            return Err(ModelError::Config(format!(
-                "every layer needs a width >= 1: {self:?}"
-            )));
+            return buoy_base::InvalidSetting::err(
+                "sac.hidden",
+                format!("every layer needs a width >= 1: {self:?}"),
+            );
         }
         Ok(())
     }
@@ -68,7 +69,7 @@ pub fn set_input_scale(vars: &candle_nn::VarMap, scale: &[f32]) -> Result<(), Mo
         .map_err(|_| ModelError::Weights("variable map lock poisoned".into()))?;
     for (name, var) in data.iter().filter(|(n, _)| !is_trainable(n)) {
         if var.elem_count() != scale.len() {
-            return Err(ModelError::Config(format!(
+            return Err(ModelError::Shape(format!(
                 "{name}: {} inputs, scale has {}",
                 var.elem_count(),
                 scale.len()

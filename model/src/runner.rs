@@ -73,7 +73,7 @@ impl PolicyRunner {
     /// Logits, row-major `[rows, actions]`, for `obs` row-major `[rows, input]`.
     pub fn logits(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>, ModelError> {
         if rows == 0 || obs.len() != rows * self.cfg.input {
-            return Err(ModelError::Config(format!(
+            return Err(ModelError::Shape(format!(
                 "{} observation values for {rows} rows of {}",
                 obs.len(),
                 self.cfg.input

@@ -52,15 +52,21 @@ impl Default for WinchConfig {
 
 impl WinchConfig {
     /// Checks the sizes.
-    pub fn validate(&self) -> Result<(), ModelError> {
+    pub fn validate(&self) -> Result<(), buoy_base::InvalidSetting> {
         if self.input == 0 || self.output == 0 || self.ffn == 0 || self.max_len == 0 {
-            return Err(ModelError::Config(format!("sizes must be >= 1: {self:?}")));
+            return buoy_base::InvalidSetting::err(
+                "distill.model",
+                format!("sizes must be >= 1: {self:?}"),
+            );
         }
         if self.heads == 0 || self.width == 0 || !self.width.is_multiple_of(self.heads) {
-            return Err(ModelError::Config(format!(
-                "width {} must be a positive multiple of heads {}",
-                self.width, self.heads
-            )));
+            return buoy_base::InvalidSetting::err(
+                "distill.model.width",
+                format!(
+                    "{} must be a positive multiple of heads {}",
+                    self.width, self.heads
+                ),
+            );
         }
         Ok(())
     }
@@ -159,7 +165,7 @@ impl WinchTransformer {
     pub fn forward(&self, x: &Tensor, mask: &Tensor) -> Result<Tensor, ModelError> {
         let (b, t, input) = x.dims3()?;
         if input != self.cfg.input || t == 0 || t > self.cfg.max_len {
-            return Err(ModelError::Config(format!(
+            return Err(ModelError::Shape(format!(
                 "input [{b}, {t}, {input}] does not fit [batch, 1..={}, {}]",
                 self.cfg.max_len, self.cfg.input
             )));

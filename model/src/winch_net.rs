@@ -522,10 +522,10 @@ impl WinchNet {
             .names
             .iter()
             .find(|(n, _, _)| n == name)
-            .ok_or_else(|| ModelError::Config(format!("no parameter named {name}")))?;
+            .ok_or_else(|| ModelError::Shape(format!("no parameter named {name}")))?;
         let len = s.iter().product::<usize>();
         if s.as_slice() != shape || values.len() != len {
-            return Err(ModelError::Config(format!(
+            return Err(ModelError::Shape(format!(
                 "{name}: shape {shape:?}, expected {s:?}"
             )));
         }
@@ -545,13 +545,13 @@ impl WinchNet {
 
     fn check(&self, x: &[f32], keep: &[f32], b: usize, t: usize) -> Result<(), ModelError> {
         if t == 0 || t > self.cfg.max_len || b == 0 {
-            return Err(ModelError::Config(format!(
+            return Err(ModelError::Shape(format!(
                 "input [{b}, {t}] does not fit [batch >= 1, 1..={}]",
                 self.cfg.max_len
             )));
         }
         if x.len() != b * t * self.cfg.input || keep.len() != b * t {
-            return Err(ModelError::Config(format!(
+            return Err(ModelError::Shape(format!(
                 "input of {} values and mask of {} for [{b}, {t}, {}]",
                 x.len(),
                 keep.len(),
@@ -681,7 +681,7 @@ impl WinchNet {
         let (heads, lay, p) = (self.cfg.heads, &self.layout, &self.params);
         let hd = w / heads;
         if dout.len() != n * o || grad.len() != p.len() || ws.out.len() != n * o {
-            return Err(ModelError::Config(format!(
+            return Err(ModelError::Shape(format!(
                 "backward: {} output gradients and {} parameter gradients for [{b}, {t}]",
                 dout.len(),
                 grad.len()

@@ -39,7 +39,7 @@ pub struct CheckpointStats {
 fn io(path: &Path, e: std::io::Error) -> ReplayError {
     ReplayError::Io {
         path: path.display().to_string(),
-        cause: e.to_string(),
+        source: std::sync::Arc::new(e),
     }
 }
 

@@ -51,12 +51,13 @@ pub enum ReplayError {
         reason: String,
     },
     /// A file-system failure while writing or reading a checkpoint.
-    #[error("checkpoint {path}: {cause}")]
+    #[error("checkpoint {path}")]
     Io {
         /// The file.
         path: String,
-        /// The I/O error, as text (so the error stays `Clone`).
-        cause: String,
+        /// The I/O error (shared, so the error stays `Clone`).
+        #[source]
+        source: std::sync::Arc<std::io::Error>,
     },
     /// The network layer failed (TLS files, the gRPC server).
     #[error(transparent)]

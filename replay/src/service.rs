@@ -27,7 +27,7 @@ impl From<ReplayError> for Status {
             | ReplayError::CannotSample(_) => Status::invalid_argument(e.to_string()),
             ReplayError::InvalidSetting(_) => Status::failed_precondition(e.to_string()),
             ReplayError::Checkpoint { .. } | ReplayError::Io { .. } | ReplayError::Net(_) => {
-                Status::internal(e.to_string())
+                Status::internal(buoy_base::Chain(&e).to_string())
             }
         }
     }

@@ -5,8 +5,6 @@ use buoy_dataset::{L_DIM, TOKEN_DIM};
 use buoy_model::WinchConfig;
 use serde::{Deserialize, Serialize};
 
-use crate::WinchError;
-
 /// `[distill]`: behaviour-cloning settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -77,7 +75,7 @@ impl DistillConfig {
     }
 
     /// Checks the values.
-    pub fn validate(&self) -> Result<(), WinchError> {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         if self.tau == 0 || self.tau > self.model.max_len {
             return InvalidSetting::err(
                 "distill.tau",
@@ -117,6 +115,6 @@ impl DistillConfig {
                 ),
             );
         }
-        Ok(self.model.validate()?)
+        self.model.validate()
     }
 }
