@@ -239,7 +239,8 @@ fn graph(mods: &[Module]) -> BTreeMap<Vec<String>, BTreeSet<Vec<String>>> {
         .find(|m| m.path.is_empty())
         .map(root_exports)
         .unwrap_or_default();
-    let owner = |p: &[String]| -> Option<Vec<String>> {
+    // The module that defines what `p` names: the longest known prefix (the root at worst).
+    let owner = |p: &[String]| -> Vec<String> {
         let mut p = p.to_vec();
         if p.len() == 1
             && let Some(target) = exports.get(&p[0])
@@ -249,7 +250,7 @@ fn graph(mods: &[Module]) -> BTreeMap<Vec<String>, BTreeSet<Vec<String>>> {
         while !p.is_empty() && !known.contains(&p) {
             p.pop();
         }
-        Some(p)
+        p
     };
     let mut out = BTreeMap::new();
     for m in mods.iter().filter(|m| !m.path.is_empty()) {
@@ -261,7 +262,7 @@ fn graph(mods: &[Module]) -> BTreeMap<Vec<String>, BTreeSet<Vec<String>>> {
         let edges: BTreeSet<Vec<String>> = uses
             .found
             .iter()
-            .filter_map(|p| owner(p))
+            .map(|p| owner(p))
             .filter(|t| !t.is_empty() && !t.starts_with(&m.path) && !m.path.starts_with(t))
             .collect();
         out.insert(m.path.clone(), edges);

@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 pub use buoy_artifacts::folder::{
-    CheckpointError, PolicyFiles, load_policy, read_checked, resolve, write_folder,
+    CheckpointError, PolicyFiles, io, load_policy, read_checked, resolve, write_folder,
 };
 
 use crate::sac::AgentState;
@@ -41,13 +41,6 @@ pub struct LearnerState {
     pub best_score: Option<f64>,
     /// When both path errors first reached the target: (wall_s, env_steps, updates).
     pub target_reached: Option<(f64, u64, u64)>,
-}
-
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
-    move |source| CheckpointError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
 }
 
 /// A complete learner checkpoint in memory.

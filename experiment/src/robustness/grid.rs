@@ -20,8 +20,7 @@ pub const NOISE: [f64; 3] = [0.0, 0.01, 0.03];
 pub const DELAYS: [u32; 3] = [0, 1, 2];
 
 /// Which disturbance a condition turns on.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Factor {
     /// None: still water.
     Still,
@@ -55,22 +54,17 @@ impl std::fmt::Display for Factor {
 }
 
 /// Every controller the grid scores, in report order.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Group {
     /// π₂ trained in still water.
-    #[serde(rename = "still-water π₂")]
     StillPi2,
     /// π₂ trained with domain randomisation.
-    #[serde(rename = "randomised π₂")]
     RandomisedPi2,
     /// MPC planning with the still-water model.
-    #[serde(rename = "mpc")]
     Mpc,
     /// MPC planning with the current it is told (the bound on what adapting to it can buy).
-    #[serde(rename = "mpc told the current")]
     MpcTold,
     /// The coast-predicting bang-bang controller.
-    #[serde(rename = "greedy")]
     Greedy,
 }
 
@@ -93,6 +87,19 @@ impl Group {
             Group::MpcTold => "mpc told the current",
             Group::Greedy => "greedy",
         }
+    }
+}
+
+// Both are written as their names: one spelling for the tables, the files and `results.json`.
+impl Serialize for Factor {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl Serialize for Group {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.label())
     }
 }
 
