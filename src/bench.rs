@@ -72,18 +72,22 @@ fn learner(a: &BenchLearnerArgs) -> anyhow::Result<()> {
         _ => buoy_learner::UpdateEngine::Fused,
     };
     let out = buoy_learner::bench::run(
-        a.batch as usize,
-        a.obs_dim as usize,
-        usize::from(a.threads),
-        engine,
+        buoy_learner::bench::BenchSetup {
+            batch: a.batch as usize,
+            obs_dim: a.obs_dim as usize,
+            threads: usize::from(a.threads),
+            engine,
+            head: buoy_model::PolicyHead::for_space(a.action_space.into()),
+        },
         a.reps,
         a.seconds,
     )?;
     let text = format!(
-        "discrete SAC ({} update), batch {}, obs {}, hidden {:?}, update threads {} (candle {}):\n  \
+        "{} SAC ({} update), batch {}, obs {}, hidden {:?}, update threads {} (candle {}):\n  \
          {:.1} updates/s (median of {})\n  \
          bound: {:.1} MFLOP per update at {:.1} GFLOP/s gemm per thread = {:.1} updates/s; \
          reached {:.0} %\n  greedy policy inference, batch 1: {:.1} µs",
+        out.action_space,
         out.engine,
         out.batch,
         out.obs_dim,

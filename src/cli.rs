@@ -21,6 +21,9 @@ pub enum PresetArg {
     Paper,
     /// The fastest configuration found that meets the targets.
     Default,
+    /// `default` with continuous actions: a 2-D acceleration command on the unit disc, trained
+    /// by continuous SAC.
+    Continuous,
 }
 
 impl PresetArg {
@@ -29,6 +32,7 @@ impl PresetArg {
         match self {
             Self::Paper => buoy_config::Preset::Paper,
             Self::Default => buoy_config::Preset::Default,
+            Self::Continuous => buoy_config::Preset::Continuous,
         }
     }
 
@@ -287,23 +291,54 @@ impl From<ModeArg> for buoy_sim::Mode {
     }
 }
 
+/// The action space on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ActionSpaceArg {
+    /// The paper's five actions.
+    Discrete,
+    /// A command on the unit disc.
+    Continuous,
+}
+
+impl From<ActionSpaceArg> for buoy_sim::ActionSpace {
+    fn from(a: ActionSpaceArg) -> Self {
+        match a {
+            ActionSpaceArg::Discrete => Self::Discrete,
+            ActionSpaceArg::Continuous => Self::Continuous,
+        }
+    }
+}
+
 /// Scripted controller on the command line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum ControllerArg {
-    /// Uniformly random actions.
+    /// Uniformly random actions (an index, or a point of the disc).
     Random,
-    /// Coast-predicting bang-bang.
+    /// Coast-predicting: bang-bang over the five actions, the nearest point of the disc.
     Greedy,
-    /// Exhaustive receding-horizon search (branch and bound).
+    /// Exhaustive receding-horizon search over the five actions (branch and bound).
     Mpc,
+    /// The search over stay and 8 full pushes (continuous action space only).
+    Mpc9,
+    /// The search over stay and 8 headings at half and full push (continuous only).
+    Mpc17,
+    /// The search over stay and 16 headings at half and full push (continuous only).
+    Mpc33,
+    /// Cross-entropy sampling MPC over the whole disc (continuous only).
+    Cem,
 }
 
 impl From<ControllerArg> for buoy_sim::controllers::ControllerKind {
     fn from(c: ControllerArg) -> Self {
+        use buoy_sim::controllers::ActionGrid;
         match c {
             ControllerArg::Random => Self::Random,
             ControllerArg::Greedy => Self::Greedy,
             ControllerArg::Mpc => Self::Mpc,
+            ControllerArg::Mpc9 => Self::Grid(ActionGrid::NINE),
+            ControllerArg::Mpc17 => Self::Grid(ActionGrid::SEVENTEEN),
+            ControllerArg::Mpc33 => Self::Grid(ActionGrid::THIRTY_THREE),
+            ControllerArg::Cem => Self::Cem,
         }
     }
 }
@@ -317,19 +352,23 @@ pub struct RolloutArgs {
     /// Scripted controller (ignored with --actions).
     #[arg(long, value_enum, default_value = "mpc")]
     pub controller: ControllerArg,
-    /// Replay this action sequence (one integer 0..=4 per line; `#` starts a comment) instead of
-    /// a controller.
+    /// Replay this action sequence instead of a controller: one integer 0..=4 per line, or with
+    /// continuous actions a pair `x y` per line; `#` starts a comment.
     #[arg(long, value_name = "FILE")]
     pub actions: Option<PathBuf>,
+    /// The action space (overrides the config's `env.action_space`).
+    #[arg(long, value_enum)]
+    pub action_space: Option<ActionSpaceArg>,
     /// Seed of the environment (start positions, Env2's walk) and of the random controller.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Bonus weight μ (overrides the config).
     #[arg(long, allow_negative_numbers = true)]
     pub mu: Option<f64>,
-    /// MPC search horizon in steps.
-    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u16).range(1..=12))]
-    pub mpc_horizon: u16,
+    /// Planning horizon of the MPC controllers in steps (default: 8 for `mpc`, 3 for the grids,
+    /// 2 for `cem`; at most 12, 20 for `cem`).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=20))]
+    pub mpc_horizon: Option<u16>,
     /// TOML config file; its `[env]` section sets the environment.
     #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
     pub config: Option<PathBuf>,
@@ -491,6 +530,9 @@ pub struct BenchLearnerArgs {
     /// `autograd` (candle's tensor ops and autograd).
     #[arg(long, default_value = "fused", value_parser = ["fused", "autograd"])]
     pub engine: String,
+    /// The action space: the five discrete actions, or continuous SAC over the 2-D command.
+    #[arg(long, value_enum, default_value = "discrete")]
+    pub action_space: ActionSpaceArg,
     /// Seconds per timed repetition.
     #[arg(long, default_value_t = 2.0)]
     pub seconds: f64,

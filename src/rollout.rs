@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use buoy_config::Config;
-use buoy_sim::rollout::{CSV_HEADER, Driver, RolloutError, rollout};
+use buoy_sim::rollout::{Driver, RolloutError, csv_header, rollout};
 
 use crate::{set, usage};
 use buoy::cli::RolloutArgs;
@@ -15,26 +15,28 @@ use buoy::cli::RolloutArgs;
 pub fn run(args: &RolloutArgs) -> anyhow::Result<()> {
     let mut cfg = Config::load(args.config.as_deref())?;
     set(&mut cfg.env.mu, args.mu);
+    set(&mut cfg.env.action_space, args.action_space.map(Into::into));
     cfg.validate()?;
     let env_cfg = Arc::new(cfg.env);
     let (driver, name) = match &args.actions {
         Some(path) => (
-            Driver::actions_file(path, env_cfg.horizon).map_err(|e| usage(e.to_string()))?,
+            Driver::actions_file(path, &env_cfg).map_err(|e| usage(e.to_string()))?,
             "actions".to_string(),
         ),
         None => Driver::scripted(
             args.controller.into(),
             &env_cfg,
             args.seed,
-            usize::from(args.mpc_horizon),
-        ),
+            args.mpc_horizon.map(usize::from),
+        )
+        .map_err(|e| usage(e.to_string()))?,
     };
     let mut csv = match &args.csv {
         Some(path) => {
             let f = std::fs::File::create(path)
                 .with_context(|| format!("cannot create {}", path.display()))?;
             let mut w = BufWriter::new(f);
-            writeln!(w, "{CSV_HEADER}")?;
+            writeln!(w, "{}", csv_header(env_cfg.action_space))?;
             Some(w)
         }
         None => None,

@@ -33,6 +33,9 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
     set(&mut cfg.train.actors, args.actors);
     set(&mut cfg.train.env_steps, args.steps);
     set(&mut cfg.train.seed, args.seed);
+    // One seed for the run: the learner's networks and draws and the replay's sampler too.
+    cfg.sac.seed = cfg.train.seed;
+    cfg.replay.seed = cfg.train.seed;
     set_some(&mut cfg.learner.stop_error, args.stop_error);
     if let Some(sampler) = args.sampler {
         cfg.replay.sampler = sampler.config();

@@ -38,6 +38,7 @@ async fn start_replay(batch: usize, sampler: SamplerConfig) -> Replay {
         capacity: 100_000,
         obs_dim: buoy_sim::OBS_DIM,
         num_actions: 5,
+        action_dim: 0,
         max_batch_rows: 4096,
         sampler,
         rate_limiter: RateLimiterConfig {

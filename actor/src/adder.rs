@@ -8,8 +8,9 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use buoy_proto::{Transitions, wire};
+use buoy_proto::{RowAction, Transitions, wire};
 use buoy_replay_client::ReplayClient;
+use buoy_sim::Action;
 use tokio::sync::mpsc;
 
 use crate::{ActorError, Shared};
@@ -33,8 +34,20 @@ impl Default for Returns {
 #[derive(Clone, Debug)]
 struct Pending {
     obs: Vec<f32>,
-    action: u32,
+    action: Action,
     reward: f64,
+}
+
+/// `a` as a row of the batch: its index, or its command's values as f32 (the policy's values
+/// are f32 already, so nothing is rounded).
+fn row_action(a: Action, values: &mut [f32; 2]) -> RowAction<'_> {
+    match a {
+        Action::Discrete(i) => RowAction::Index(i),
+        Action::Continuous(c) => {
+            *values = c.map(|v| v as f32);
+            RowAction::Values(values)
+        }
+    }
 }
 
 /// Turns each environment's steps into n-step rows: the row of step t is (s_t, a_t,
@@ -67,15 +80,17 @@ impl NStepAdder {
         &mut self,
         env: usize,
         obs: &[f32],
-        action: u32,
+        action: Action,
         reward: f64,
         next_obs: &[f32],
         terminated: bool,
         truncated: bool,
         out: &mut Transitions,
     ) {
+        let mut values = [0f32; 2];
         if self.returns.n == 1 {
-            out.push(obs, action, reward as f32, next_obs, terminated, truncated);
+            let a = row_action(action, &mut values);
+            out.push(obs, a, reward as f32, next_obs, terminated, truncated);
             return;
         }
         let gamma = self.returns.gamma;
@@ -89,9 +104,10 @@ impl NStepAdder {
             // The oldest pending step's return over everything after it, newest last.
             let ret = q.iter().rev().fold(0.0, |acc, p| p.reward + gamma * acc);
             let first = &q[0];
+            let mut values = [0f32; 2];
             out.push_steps(
                 &first.obs,
-                first.action,
+                row_action(first.action, &mut values),
                 ret as f32,
                 next_obs,
                 terminated,
@@ -225,7 +241,7 @@ mod tests {
             adder.add(
                 env,
                 &[t as f32],
-                t % 5,
+                Action::Discrete(t % 5),
                 f64::from(t + 1),
                 &[(t + 1) as f32],
                 terminated,
@@ -273,13 +289,41 @@ mod tests {
     fn environments_keep_their_own_windows() {
         let mut adder = NStepAdder::new(Returns { n: 2, gamma: 1.0 }, 2);
         let mut out = Transitions::with_obs_dim(1);
-        adder.add(0, &[0.0], 0, 1.0, &[1.0], false, false, &mut out);
-        adder.add(1, &[10.0], 1, 100.0, &[11.0], false, false, &mut out);
-        adder.add(0, &[1.0], 0, 2.0, &[2.0], false, false, &mut out);
-        adder.add(1, &[11.0], 1, 200.0, &[12.0], false, false, &mut out);
+        let (a, b) = (Action::Discrete(0), Action::Discrete(1));
+        adder.add(0, &[0.0], a, 1.0, &[1.0], false, false, &mut out);
+        adder.add(1, &[10.0], b, 100.0, &[11.0], false, false, &mut out);
+        adder.add(0, &[1.0], a, 2.0, &[2.0], false, false, &mut out);
+        adder.add(1, &[11.0], b, 200.0, &[12.0], false, false, &mut out);
         assert_eq!(out.obs, [0.0, 10.0]);
         assert_eq!(out.reward, [3.0, 300.0]);
         assert_eq!(out.next_obs, [2.0, 12.0]);
+    }
+
+    #[test]
+    fn continuous_actions_travel_as_their_commands_in_one_and_n_step_rows() {
+        let spec = buoy_proto::ActionSpec::Continuous(2);
+        for n in [1, 3] {
+            let mut adder = NStepAdder::new(Returns { n, gamma: 0.5 }, 1);
+            let mut out = Transitions::new(1, spec);
+            for t in 0..4 {
+                let c = [0.25 * f64::from(t), -0.5];
+                let a = Action::Continuous(c);
+                adder.add(0, &[t as f32], a, 1.0, &[0.0], false, t == 3, &mut out);
+            }
+            assert_eq!(out.rows(), 4, "n = {n}");
+            assert!(out.action.is_empty());
+            assert_eq!(
+                out.continuous_action,
+                [0.0, -0.5, 0.25, -0.5, 0.5, -0.5, 0.75, -0.5],
+                "n = {n}"
+            );
+            let limits = buoy_proto::BatchLimits {
+                obs_dim: 1,
+                actions: spec,
+                max_rows: 8,
+            };
+            assert_eq!(out.validate(&limits), Ok(()));
+        }
     }
 
     #[test]

@@ -8,9 +8,13 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
 use buoy_base::StopReason;
+use buoy_model::PolicyHead;
 use buoy_model::runner::sample_categorical;
-use buoy_proto::{Transitions, wire};
-use buoy_sim::{Acting, Agent, EnvConfig, Episode, EpisodeRunner, NUM_ACTIONS, Transition, VecEnv};
+use buoy_proto::{ActionSpec, Transitions, wire};
+use buoy_sim::{
+    Acting, Action, ActionSpace, Agent, EnvConfig, Episode, EpisodeRunner, NUM_ACTIONS, Transition,
+    VecEnv,
+};
 use rand_core::SeedableRng;
 use tokio::sync::{mpsc, watch};
 
@@ -34,23 +38,36 @@ struct ActorAgent {
 impl Agent for ActorAgent {
     type Error = ActorError;
 
-    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), ActorError> {
+    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<Action>) -> Result<(), ActorError> {
         let n = acting.envs();
         match (&self.follower.policy, self.follower.learning) {
             (Some(p), true) => {
-                let logits = p.logits(acting.obs, n).map_err(ActorError::Inference)?;
-                for row in logits.chunks_exact(NUM_ACTIONS) {
-                    actions.push(if self.greedy {
-                        buoy_model::runner::argmax(row)
-                    } else {
-                        sample_categorical(row, buoy_base::draw::uniform(&mut self.rng))
-                    });
+                let out = p.outputs(acting.obs, n).map_err(ActorError::Inference)?;
+                let head = p.head();
+                if self.greedy {
+                    actions.extend(head.greedy(&out));
+                    return Ok(());
+                }
+                match head {
+                    PolicyHead::Categorical(k) => {
+                        for row in out.chunks_exact(k) {
+                            let u = buoy_base::draw::uniform(&mut self.rng);
+                            actions.push(Action::Discrete(sample_categorical(row, u)));
+                        }
+                    }
+                    PolicyHead::Gaussian(d) => {
+                        for row in out.chunks_exact(2 * d) {
+                            let eps: Vec<f64> = (0..d)
+                                .map(|_| buoy_base::draw::normal(&mut self.rng))
+                                .collect();
+                            let draw = buoy_model::gaussian::draw(row, &eps);
+                            actions.push(buoy_model::continuous_action(&draw.a));
+                        }
+                    }
                 }
             }
-            _ => actions.extend((0..n).map(|_| {
-                let u = buoy_base::draw::uniform(&mut self.rng);
-                ((u * NUM_ACTIONS as f64) as u32).min(NUM_ACTIONS as u32 - 1)
-            })),
+            _ => actions
+                .extend((0..n).map(|_| random_action(&mut self.rng, self.env_cfg.action_space))),
         }
         Ok(())
     }
@@ -93,6 +110,30 @@ impl Agent for ActorAgent {
     }
 }
 
+/// A uniformly random action of `space` (before learning starts): an index, or a point of the
+/// disc rounded to f32 as the wire carries it.
+fn random_action(rng: &mut rand_pcg::Pcg64, space: ActionSpace) -> Action {
+    match space {
+        ActionSpace::Discrete => {
+            let u = buoy_base::draw::uniform(rng);
+            Action::Discrete(((u * NUM_ACTIONS as f64) as u32).min(NUM_ACTIONS as u32 - 1))
+        }
+        ActionSpace::Continuous => {
+            let p = buoy_sim::controllers::uniform_on_disc(rng);
+            buoy_model::continuous_action(&p)
+        }
+    }
+}
+
+/// The wire's actions for an environment's action space: five indices, or a point of the 2-D
+/// disc (what a replay table of that environment stores).
+pub fn wire_actions(space: ActionSpace) -> ActionSpec {
+    match space {
+        ActionSpace::Discrete => ActionSpec::Discrete(NUM_ACTIONS as u32),
+        ActionSpace::Continuous => ActionSpec::Continuous(buoy_sim::ACTION_DIM),
+    }
+}
+
 /// The stepping loop (runs on its own thread) until a stop, the step budget, or the insert
 /// task ending; returns why it stopped.
 pub(crate) fn step_loop(
@@ -113,8 +154,9 @@ pub(crate) fn step_loop(
     let n = envs.len() as u64;
     let dim = env_cfg.policy_obs_dim();
     let mut runner = EpisodeRunner::new(envs);
+    let spec = wire_actions(env_cfg.action_space);
     let new_batch = || {
-        let mut b = Transitions::with_obs_dim(dim);
+        let mut b = Transitions::new(dim, spec);
         b.actor_id = cfg.actor_id;
         b
     };

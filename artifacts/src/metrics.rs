@@ -68,7 +68,14 @@ pub const LEARNER_METRICS: &[MetricDef] = &[
     gauge("loss/policy", "Actor loss at the last update."),
     gauge("loss/alpha", "Temperature loss at the last update."),
     gauge("alpha", "Entropy temperature α."),
-    gauge("entropy", "Mean policy entropy over the last batch (nats)."),
+    gauge(
+        "entropy",
+        "Mean policy entropy over the last batch (nats; continuous: −mean log π of the draws).",
+    ),
+    gauge(
+        "loss/smoothness",
+        "The continuous actor's temporal smoothness term at the last update (0 when off).",
+    ),
     gauge(
         "perf/updates_per_s",
         "Gradient updates per second since the last log.",

@@ -129,9 +129,10 @@ pub async fn train(
     let mut replay_cfg = cfg.replay.clone();
     replay_cfg.rate_limiter = train_rate_limiter(&cfg);
     replay_cfg.capacity = replay_cfg.capacity.max(cfg.sac.batch_size);
-    let table = ReplayTable::new(
-        replay_cfg.table_config(env.policy_obs_dim(), buoy_sim::NUM_ACTIONS as u32),
-    )?;
+    let table = ReplayTable::new(replay_cfg.table_config(
+        env.policy_obs_dim(),
+        buoy_actor::wire_actions(env.action_space),
+    ))?;
     let svc = ReplayService::new(table, ServiceConfig::default());
     let replay_stop = Stop::new();
     let replay = tokio::spawn(serve(

@@ -76,7 +76,9 @@ pub struct TrainConfig {
     pub ratio_slack: u64,
     /// Folder that run folders are created in.
     pub runs_dir: PathBuf,
-    /// Base seed of the actors' environments.
+    /// The run's seed: the actors' environments and exploration, and (`buoy train` sets them
+    /// from it) the networks' initial weights and the update's draws (`sac.seed`) and the
+    /// replay's sampler (`replay.seed`).
     pub seed: u64,
 }
 
@@ -148,6 +150,9 @@ pub enum Preset {
     /// The configuration the policy study found best (docs/experiments/policy-study/report.md):
     /// lr 1e-3, target entropy 0.2·log 5, the streak bonus capped at 10.
     Default,
+    /// `Default` with continuous actions (a command on the unit disc) and continuous SAC
+    /// (docs/experiments/continuous/report.md).
+    Continuous,
 }
 
 impl Preset {
@@ -156,6 +161,7 @@ impl Preset {
         match self {
             Preset::Paper => "paper",
             Preset::Default => "default",
+            Preset::Continuous => "continuous",
         }
     }
 
@@ -168,7 +174,7 @@ impl Preset {
                 c.sac.batch_size = 64;
                 c.sac.gamma = 0.99;
             }
-            Preset::Default => {
+            Preset::Default | Preset::Continuous => {
                 c.sac.lr = 1e-3;
                 c.sac.adam_eps = 1e-4;
                 c.sac.batch_size = 64;
@@ -180,6 +186,9 @@ impl Preset {
                 c.env.policy_input.relative = true;
                 c.env.bonus_cap = Some(10);
                 c.learner.eval_every = 500;
+                if self == Preset::Continuous {
+                    c.env.action_space = buoy_sim::ActionSpace::Continuous;
+                }
             }
         }
         c
@@ -327,7 +336,10 @@ impl Config {
         check(
             "replay",
             self.replay
-                .table_config(self.env.policy_obs_dim(), buoy_sim::NUM_ACTIONS as u32)
+                .table_config(
+                    self.env.policy_obs_dim(),
+                    buoy_actor::wire_actions(self.env.action_space),
+                )
                 .validate(),
         )?;
         check("sac", self.sac.validate())?;

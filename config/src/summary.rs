@@ -46,6 +46,13 @@ pub struct PolicyFigures {
     /// The same on path2.
     #[serde(with = "nullable")]
     pub path2_mean_speed_change: f64,
+    /// Mean ‖a_t − a_{t−1}‖ of the pushes on the unit disc on path1 (a discrete switch is 1 or
+    /// √2).
+    #[serde(with = "nullable", default)]
+    pub path1_mean_action_change: f64,
+    /// The same on path2.
+    #[serde(with = "nullable", default)]
+    pub path2_mean_action_change: f64,
 }
 
 impl From<&EvalReport> for PolicyFigures {
@@ -61,6 +68,8 @@ impl From<&EvalReport> for PolicyFigures {
             path2_action_switch_rate: r.path2.action_switch_rate,
             path1_mean_speed_change: r.path1.mean_speed_change,
             path2_mean_speed_change: r.path2.mean_speed_change,
+            path1_mean_action_change: r.path1.mean_action_change,
+            path2_mean_action_change: r.path2.mean_action_change,
         }
     }
 }
@@ -105,7 +114,10 @@ pub struct TrainSummary {
     pub env: String,
     /// The bonus weight μ.
     pub mu: f64,
-    /// The actors' base seed.
+    /// `discrete` or `continuous`.
+    #[serde(default = "discrete")]
+    pub action_space: String,
+    /// The run's seed.
     pub seed: u64,
     /// How the best policy was chosen: always `validation`.
     pub selected_on: String,
@@ -156,6 +168,10 @@ pub struct TrainSummary {
     pub actors: Vec<ActorLine>,
 }
 
+fn discrete() -> String {
+    buoy_sim::ActionSpace::Discrete.name().into()
+}
+
 /// A `summary.json` that cannot be read.
 #[derive(Debug, thiserror::Error)]
 pub enum SummaryError {
@@ -193,6 +209,7 @@ impl TrainSummary {
             run_dir: run_dir.to_path_buf(),
             env: cfg.actor.env.clone(),
             mu: cfg.env.mu,
+            action_space: cfg.env.action_space.name().into(),
             seed: cfg.train.seed,
             selected_on: "validation".into(),
             selected: best.map(PolicyFigures::from),
@@ -253,6 +270,7 @@ impl std::fmt::Display for TrainSummary {
             f,
             "run folder        {}\nstopped because   {}\n\
              best policy       path1 {}  path2 {}  env1 settled {}  env2 settled {}  env2 hit rate {}\n\
+             smoothness        {} actions: mean |Δa| path1 {} path2 {}, switches path1 {} path2 {}\n\
              time to target    {} s ({} env steps, {} updates) for both path errors <= {:.4}\n\
              totals            {} env steps, {} updates, {:.4} s, policy version {}\n\
              sampler           {} ({} priorities set from TD errors, {} skipped, {} dropped)",
@@ -263,6 +281,11 @@ impl std::fmt::Display for TrainSummary {
             v(s.map(|s| s.env1_settled_error)),
             v(s.map(|s| s.env2_settled_error)),
             v(s.map(|s| s.env2_hit_rate)),
+            self.action_space,
+            v(s.map(|s| s.path1_mean_action_change)),
+            v(s.map(|s| s.path2_mean_action_change)),
+            v(s.map(|s| s.path1_action_switch_rate)),
+            v(s.map(|s| s.path2_action_switch_rate)),
             v(self.time_to_target_s),
             n(self.steps_to_target),
             n(self.updates_to_target),

@@ -7,7 +7,8 @@
 //! | --- | --- | --- | --- |
 //! | `u` | F32 | `[rows, 12]` | u_t = s_t followed by h_r |
 //! | `l` | F32 | `[rows, 3]` | l_t = [L_AB, L_BC(A), L_BC(L)] |
-//! | `action` | I32 | `[rows]` | the action that led to row t (−1 on an episode's first row) |
+//! | `action` | I32 | `[rows]` | the discrete action that led to row t (−1 on an episode's first row, and for continuous actions) |
+//! | `command` | F32 | `[rows, 2]` | the push on the unit disc that led to row t, either kind (0 on first rows; files without it are discrete and get it from `action`) |
 //! | `episode` | I32 | `[rows]` | episode index within the file |
 //! | `step` | I32 | `[rows]` | t = 0..=T within the episode |
 //!
@@ -29,6 +30,8 @@ use serde::{Deserialize, Serialize};
 pub const U_DIM: usize = 12;
 /// Values of l_t.
 pub const L_DIM: usize = 3;
+/// Values of a recorded push.
+pub const COMMAND_DIM: usize = 2;
 /// Values of a model token [u_t, l_t].
 pub const TOKEN_DIM: usize = U_DIM + L_DIM;
 /// The format this crate writes and reads.
@@ -76,8 +79,8 @@ pub enum Inconsistent {
         /// Rows.
         rows: usize,
     },
-    /// Episode or step columns of another length than the rows.
-    #[error("episode and step columns do not match the rows")]
+    /// Episode, step or command columns of another length than the rows.
+    #[error("episode, step and command columns do not match the rows")]
     IndexColumns,
     /// NaN or infinite values.
     #[error("non-finite values")]
@@ -116,8 +119,10 @@ pub struct Rollouts {
     pub u: Vec<f32>,
     /// l rows, row-major `[rows, 3]`.
     pub l: Vec<f32>,
-    /// Action per row (−1 on first rows).
+    /// Discrete action per row (−1 on first rows and for continuous actions).
     pub action: Vec<i32>,
+    /// The push on the unit disc per row, `[rows, 2]` (0 on first rows).
+    pub command: Vec<f32>,
     /// Episode per row.
     pub episode: Vec<i32>,
     /// Step t per row.
@@ -132,6 +137,7 @@ impl Rollouts {
             u: Vec::new(),
             l: Vec::new(),
             action: Vec::new(),
+            command: Vec::new(),
             episode: Vec::new(),
             step: Vec::new(),
         }
@@ -142,18 +148,21 @@ impl Rollouts {
         self.action.len()
     }
 
-    /// Appends one row.
+    /// Appends one row: `action` is what led to it (none on an episode's first row).
     pub fn push(
         &mut self,
         u: &[f64; U_DIM],
         l: &[f64; L_DIM],
-        action: i32,
+        action: Option<buoy_sim::Action>,
         episode: i32,
         step: i32,
     ) {
         self.u.extend(u.iter().map(|&v| v as f32));
         self.l.extend(l.iter().map(|&v| v as f32));
-        self.action.push(action);
+        self.action
+            .push(action.and_then(|a| a.index()).map_or(-1, |i| i as i32));
+        let push = action.map_or([0.0; 2], |a| a.push());
+        self.command.extend(push.iter().map(|&v| v as f32));
         self.episode.push(episode);
         self.step.push(step);
     }
@@ -180,10 +189,17 @@ impl Rollouts {
                 rows: n,
             });
         }
-        if self.episode.len() != n || self.step.len() != n {
+        if self.episode.len() != n || self.step.len() != n || self.command.len() != n * COMMAND_DIM
+        {
             return Err(Inconsistent::IndexColumns);
         }
-        if self.u.iter().chain(&self.l).any(|v| !v.is_finite()) {
+        if self
+            .u
+            .iter()
+            .chain(&self.l)
+            .chain(&self.command)
+            .any(|v| !v.is_finite())
+        {
             return Err(Inconsistent::NonFinite);
         }
         for (start, len) in self.episodes() {
@@ -216,6 +232,12 @@ impl Rollouts {
                 safetensors::Dtype::I32,
                 vec![n],
                 i32b(&self.action),
+            ),
+            (
+                "command",
+                safetensors::Dtype::F32,
+                vec![n, COMMAND_DIM],
+                f32b(&self.command),
             ),
             (
                 "episode",
@@ -311,11 +333,26 @@ impl Rollouts {
                 "u is {us:?} and l {ls:?}; expected [rows, {U_DIM}] and [rows, {L_DIM}]"
             )));
         }
+        let action = i32s(&a);
+        // Files written before continuous actions have no `command`: their actions are
+        // discrete, and the push is the index's.
+        let command = match st.tensor("command") {
+            Ok(v) if v.dtype() == safetensors::Dtype::F32 => f32s(v.data()),
+            Ok(v) => return Err(bad(format!("`command` is {:?}, expected F32", v.dtype()))),
+            Err(_) => action
+                .iter()
+                .flat_map(|&i| match u32::try_from(i) {
+                    Ok(i) => buoy_sim::Action::Discrete(i).push().map(|v| v as f32),
+                    Err(_) => [0.0; 2],
+                })
+                .collect(),
+        };
         let r = Self {
             meta,
             u: f32s(&u),
             l: f32s(&l),
-            action: i32s(&a),
+            action,
+            command,
             episode: i32s(&e),
             step: i32s(&s),
         };

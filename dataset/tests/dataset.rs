@@ -23,7 +23,7 @@ fn rollouts(lens: &[usize]) -> Rollouts {
             r.push(
                 &u,
                 &l,
-                if t == 0 { -1 } else { (t % 5) as i32 },
+                (t > 0).then_some(buoy_sim::Action::Discrete((t % 5) as u32)),
                 e as i32,
                 t as i32,
             );

@@ -11,7 +11,9 @@ use buoy_learner::metrics::MetricsCsv as Metrics;
 use buoy_learner::saved::SavedPolicy;
 use buoy_plot::{self as plot, BoxGroup, Series};
 use buoy_sim::controllers::{Controller, GreedyController, MpcController};
-use buoy_sim::{Acting, Agent, EnvConfig, EpisodeRunner, Mode, Observation, Transition, VecEnv};
+use buoy_sim::{
+    Acting, Action, Agent, EnvConfig, EpisodeRunner, Mode, Observation, Transition, VecEnv,
+};
 use buoy_winch::collab::CollabPath;
 
 use crate::ExperimentError;
@@ -129,11 +131,11 @@ struct Driver<F> {
 
 impl<F> Agent for Driver<F>
 where
-    F: FnMut(&[f32], &Observation) -> Result<u32, ExperimentError>,
+    F: FnMut(&[f32], &Observation) -> Result<Action, ExperimentError>,
 {
     type Error = ExperimentError;
 
-    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), Self::Error> {
+    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<Action>) -> Result<(), Self::Error> {
         actions.push((self.act)(acting.obs, &acting.raw[0].0)?);
         Ok(())
     }
@@ -152,7 +154,7 @@ where
 fn drive(
     env_cfg: &Arc<EnvConfig>,
     mode: Mode,
-    act: impl FnMut(&[f32], &Observation) -> Result<u32, ExperimentError>,
+    act: impl FnMut(&[f32], &Observation) -> Result<Action, ExperimentError>,
 ) -> Result<(f64, Vec<[f64; 4]>), ExperimentError> {
     let envs = VecEnv::with_seeds(env_cfg.clone(), &[(mode, 0)], 1)?;
     let mut d = Driver {

@@ -87,6 +87,14 @@ impl Adam {
 
     /// Backpropagates `loss` and takes one step on every variable it reaches.
     pub fn backward_step(&mut self, loss: &Tensor) -> Result<()> {
+        let flat = self.gradients(loss)?;
+        self.apply_owned(&flat)
+    }
+
+    /// Backpropagates `loss` and returns its gradient in each of the optimiser's variables
+    /// ([`Adam::names`] order; `None` where it does not reach), changing nothing: reading the
+    /// variables only, so another thread may read them meanwhile.
+    pub fn gradients(&self, loss: &Tensor) -> Result<Vec<Option<Vec<f32>>>> {
         let grads = loss.backward()?;
         let mut flat: Vec<Option<Vec<f32>>> = Vec::with_capacity(self.vars.len());
         for (_, var) in &self.vars {
@@ -95,7 +103,12 @@ impl Adam {
                 None => None,
             });
         }
-        let views: Vec<Option<&[f32]>> = flat.iter().map(Option::as_deref).collect();
+        Ok(flat)
+    }
+
+    /// [`Adam::apply`] of gradients [`Adam::gradients`] returned.
+    pub fn apply_owned(&mut self, grads: &[Option<Vec<f32>>]) -> Result<()> {
+        let views: Vec<Option<&[f32]>> = grads.iter().map(Option::as_deref).collect();
         self.apply(&views)
     }
 

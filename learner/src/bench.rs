@@ -1,13 +1,16 @@
-//! The learner's speed, measured (`buoy bench learner`): discrete-SAC updates per second on a
-//! fixed random batch and greedy policy inference at batch 1, with the networks of the
-//! PyTorch reference comparison (2×256 MLPs, 5 actions), on `threads` update threads
-//! (`sac.threads`); candle's own matrix-product threads are the caller's (`RAYON_NUM_THREADS`).
+//! The learner's speed, measured (`buoy bench learner`): SAC updates per second on a fixed
+//! random batch and greedy policy inference at batch 1, with the networks of the PyTorch
+//! reference comparison (2×256 MLPs; 5 actions, or the 2-D continuous command), on `threads`
+//! update threads (`sac.threads`); candle's own matrix-product threads are the caller's
+//! (`RAYON_NUM_THREADS`).
 
 use std::time::Instant;
 
 use buoy_base::stats::median;
 use candle_core::Tensor;
 use serde::Serialize;
+
+use buoy_model::PolicyHead;
 
 use crate::{SacAgent, SacBatch, SacConfig, UpdateEngine};
 
@@ -34,8 +37,11 @@ pub struct LearnerBench {
     pub inference_batch1_us: f64,
     /// `fused` or `autograd` (`sac.engine`).
     pub engine: &'static str,
+    /// `discrete` or `continuous`.
+    pub action_space: &'static str,
     /// Floating-point operations of the matrix products in one update (the fused update's:
-    /// six network forward passes, three backward passes).
+    /// discrete, six network forward passes and three backward passes; continuous, eight
+    /// forward passes, three backward passes and two input-gradient passes).
     pub flops_per_update: f64,
     /// This machine's single-thread gemm rate on exactly those products, GFLOP/s.
     pub gemm_gflops: f64,
@@ -66,6 +72,41 @@ pub fn update_products(batch: usize, widths: &[usize]) -> Vec<Product> {
                 out.push((batch, k, n));
             }
         }
+    }
+    out
+}
+
+/// The matrix products of one fused continuous update with `batch` rows, policy widths
+/// `policy` and critic widths `critic` (inputs first): forward passes of the policy at s′ and s
+/// and of the four critics (targets at (s′, a′), critics at (s, a) and at (s, ã)); weight and
+/// input gradients of the two critics and the policy (every layer but the first for inputs);
+/// input gradients of the two critics at (s, ã) through every layer, with no weight gradient.
+pub fn continuous_products(batch: usize, policy: &[usize], critic: &[usize]) -> Vec<Product> {
+    let layers =
+        |w: &[usize]| -> Vec<(usize, usize)> { w.windows(2).map(|w| (w[0], w[1])).collect() };
+    let (p, c) = (layers(policy), layers(critic));
+    let forward = |ls: &[(usize, usize)], out: &mut Vec<Product>| {
+        out.extend(ls.iter().map(|&(k, n)| (batch, n, k)));
+    };
+    let backward = |ls: &[(usize, usize)], out: &mut Vec<Product>| {
+        for (i, &(k, n)) in ls.iter().enumerate() {
+            out.push((n, k, batch));
+            if i > 0 {
+                out.push((batch, k, n));
+            }
+        }
+    };
+    let mut out = Vec::new();
+    for _ in 0..2 {
+        forward(&p, &mut out);
+    }
+    for _ in 0..6 {
+        forward(&c, &mut out);
+    }
+    backward(&p, &mut out);
+    for _ in 0..2 {
+        backward(&c, &mut out);
+        out.extend(c.iter().map(|&(k, n)| (batch, k, n)));
     }
     out
 }
@@ -108,18 +149,35 @@ pub fn gemm_rate(products: &[Product], seconds: f64) -> f64 {
     flops(products) * passes as f64 / start.elapsed().as_secs_f64() / 1e9
 }
 
-/// Times `reps` repetitions of `seconds` of updates at `batch` × `obs_dim` on `threads`
-/// update threads, after a warm-up.
+/// What one benchmark run measures.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BenchSetup {
+    /// Rows per update.
+    pub batch: usize,
+    /// Observation size.
+    pub obs_dim: usize,
+    /// Update threads (`sac.threads`).
+    pub threads: usize,
+    /// The update engine.
+    pub engine: UpdateEngine,
+    /// The policy's head: five logits or the 2-D Gaussian.
+    pub head: PolicyHead,
+}
+
+/// Times `reps` repetitions of `seconds` of updates of `setup`, after a warm-up.
 pub fn run(
-    batch: usize,
-    obs_dim: usize,
-    threads: usize,
-    engine: UpdateEngine,
+    setup: BenchSetup,
     reps: u16,
     seconds: f64,
 ) -> Result<LearnerBench, buoy_model::ModelError> {
     buoy_model::flush_denormals_to_zero();
-    let (b, d) = (batch, obs_dim);
+    let BenchSetup {
+        batch: b,
+        obs_dim: d,
+        threads,
+        engine,
+        head,
+    } = setup;
     let cfg = SacConfig {
         batch_size: b,
         threads,
@@ -129,13 +187,21 @@ pub fn run(
     cfg.validate()
         .map_err(|e| buoy_model::ModelError::Weights(e.to_string()))?;
     let hidden = cfg.hidden.clone();
-    let mut agent = SacAgent::new(cfg, d, 5)?;
+    let mut agent = SacAgent::new(cfg, d, head)?;
     let dev = agent.device().clone();
     let obs = Tensor::randn(0f32, 1.0, (b, d), &dev)?;
+    let actions = match head {
+        PolicyHead::Categorical(n) => Tensor::from_vec(
+            (0..b as u32).map(|i| i % n as u32).collect::<Vec<_>>(),
+            b,
+            &dev,
+        )?,
+        PolicyHead::Gaussian(k) => Tensor::rand(-0.7f32, 0.7, (b, k), &dev)?,
+    };
     let data = SacBatch {
         next_obs: Tensor::randn(0f32, 1.0, (b, d), &dev)?,
         obs,
-        actions: Tensor::from_vec((0..b as u32).map(|i| i % 5).collect::<Vec<_>>(), b, &dev)?,
+        actions,
         rewards: Tensor::randn(0f32, 1.0, b, &dev)?,
         discount: Tensor::full(0.99f32, b, &dev)?,
         weights: None,
@@ -157,14 +223,28 @@ pub fn run(
     let n_inf = 5000;
     let start = Instant::now();
     for _ in 0..n_inf {
-        std::hint::black_box(agent.policy().greedy(&one)?);
+        let out = agent
+            .policy()
+            .logits(&one)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        std::hint::black_box(head.greedy(&out));
     }
     let inference_batch1_us = start.elapsed().as_secs_f64() * 1e6 / f64::from(n_inf);
-    let widths: Vec<usize> = std::iter::once(d)
-        .chain(hidden.iter().copied())
-        .chain(std::iter::once(5))
-        .collect();
-    let products = update_products(b, &widths);
+    let widths = |input: usize, output: usize| -> Vec<usize> {
+        std::iter::once(input)
+            .chain(hidden.iter().copied())
+            .chain(std::iter::once(output))
+            .collect()
+    };
+    let products = match head {
+        PolicyHead::Categorical(n) => update_products(b, &widths(d, n)),
+        PolicyHead::Gaussian(_) => continuous_products(
+            b,
+            &widths(d, head.outputs()),
+            &widths(head.critic_input(d), head.critic_output()),
+        ),
+    };
     let flops_per_update = flops(&products);
     let gemm_gflops = gemm_rate(&products, seconds.min(1.0));
     let bound_updates_per_s = threads as f64 * gemm_gflops * 1e9 / flops_per_update;
@@ -183,6 +263,7 @@ pub fn run(
             UpdateEngine::Fused => "fused",
             UpdateEngine::Autograd => "autograd",
         },
+        action_space: head.space().name(),
         flops_per_update,
         gemm_gflops,
         bound_updates_per_s,

@@ -6,7 +6,8 @@ use std::sync::Arc;
 
 use buoy_sim::controllers::Controller;
 use buoy_sim::{
-    Acting, Agent, EnvConfig, Episode, EpisodeMetrics, EpisodeRunner, Mode, SimError, VecEnv,
+    Acting, Action, Agent, EnvConfig, Episode, EpisodeMetrics, EpisodeRunner, Mode, SimError,
+    VecEnv,
 };
 use serde::{Deserialize, Serialize};
 
@@ -38,6 +39,9 @@ pub struct ModeScore {
     /// Mean ‖Δv‖ of the buoy per step.
     #[serde(default)]
     pub mean_speed_change: f64,
+    /// Mean ‖a_t − a_{t−1}‖ of the pushes on the unit disc.
+    #[serde(default)]
+    pub mean_action_change: f64,
 }
 
 /// One episode's metrics and its Σ r_base, Σ r^B, Σ r_rope.
@@ -57,6 +61,7 @@ impl ModeScore {
             return_rope: avg(&|m| m.1[2]),
             action_switch_rate: avg(&|m| m.0.action_switch_rate),
             mean_speed_change: avg(&|m| m.0.mean_speed_change),
+            mean_action_change: avg(&|m| m.0.mean_action_change),
         }
     }
 }
@@ -92,16 +97,20 @@ impl EvalReport {
     /// The report as `buoy eval` prints it (`episodes` seeded episodes per mode).
     pub fn text(&self, episodes: usize) -> String {
         format!(
-            "path1             tracking error {:.4}  settled {:.4}  action switches {:.1} %\n\
-             path2             tracking error {:.4}  settled {:.4}  action switches {:.1} %\n\
+            "path1             tracking error {:.4}  settled {:.4}  action switches {:.1} %  mean |Δa| {:.3}  mean |Δv| {:.4}\n\
+             path2             tracking error {:.4}  settled {:.4}  action switches {:.1} %  mean |Δa| {:.3}  mean |Δv| {:.4}\n\
              env1 ({episodes} seeds)   settled error {:.4}  hit rate {:.3}  action switches {:.1} %\n\
              env2 ({episodes} seeds)   settled error {:.4}  hit rate {:.3}  action switches {:.1} %",
             self.path1_error,
             self.path1.settled_error,
             100.0 * self.path1.action_switch_rate,
+            self.path1.mean_action_change,
+            self.path1.mean_speed_change,
             self.path2_error,
             self.path2.settled_error,
             100.0 * self.path2.action_switch_rate,
+            self.path2.mean_action_change,
+            self.path2.mean_speed_change,
             self.env1_settled_error,
             self.env1.hit_rate,
             100.0 * self.env1.action_switch_rate,
@@ -153,11 +162,11 @@ struct Evaluator<F> {
 impl<E, F> Agent for Evaluator<F>
 where
     E: std::fmt::Display,
-    F: FnMut(&Acting<'_>) -> Result<Vec<u32>, E>,
+    F: FnMut(&Acting<'_>) -> Result<Vec<Action>, E>,
 {
     type Error = EvalError<E>;
 
-    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), Self::Error> {
+    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<Action>) -> Result<(), Self::Error> {
         let rows = acting.envs();
         let a = (self.choose)(acting).map_err(EvalError::Policy)?;
         if a.len() != rows {
@@ -179,7 +188,7 @@ where
 pub fn evaluate<E: std::fmt::Display>(
     env_cfg: &Arc<EnvConfig>,
     cfg: &EvalConfig,
-    mut greedy: impl FnMut(&[f32], usize) -> Result<Vec<u32>, E>,
+    mut greedy: impl FnMut(&[f32], usize) -> Result<Vec<Action>, E>,
 ) -> Result<EvalReport, EvalError<E>> {
     evaluate_with(env_cfg, cfg, |a| greedy(a.obs, a.envs()))
 }
@@ -199,7 +208,7 @@ pub fn evaluate_controller(
 fn evaluate_with<E: std::fmt::Display>(
     env_cfg: &Arc<EnvConfig>,
     cfg: &EvalConfig,
-    choose: impl FnMut(&Acting<'_>) -> Result<Vec<u32>, E>,
+    choose: impl FnMut(&Acting<'_>) -> Result<Vec<Action>, E>,
 ) -> Result<EvalReport, EvalError<E>> {
     // Domain randomisation is for training: every evaluation runs on the same episodes.
     let env_cfg = &if env_cfg.randomize.enabled {
@@ -264,7 +273,10 @@ mod tests {
             episodes: 2,
             seed: 5,
         };
-        let r = evaluate(&env_cfg, &cfg, |_, rows| Ok::<_, String>(vec![0; rows])).expect("eval");
+        let r = evaluate(&env_cfg, &cfg, |_, rows| {
+            Ok::<_, String>(vec![Action::Discrete(0); rows])
+        })
+        .expect("eval");
         // The same episode stepped by hand.
         let mut env = Env::new(env_cfg.clone(), Mode::Path1, 0).expect("env");
         let mut parts = [0.0f64; 3];
@@ -318,7 +330,7 @@ mod tests {
             episodes: 2,
             seed: 5,
         };
-        let policy = |_: &[f32], rows: usize| Ok::<_, String>(vec![3; rows]);
+        let policy = |_: &[f32], rows: usize| Ok::<_, String>(vec![Action::Discrete(3); rows]);
         let a = evaluate(&plain, &cfg, policy).expect("eval");
         let b = evaluate(&Arc::new(randomised), &cfg, policy).expect("eval");
         assert_eq!(a, b);
@@ -356,9 +368,9 @@ mod tests {
         // What it acts on is the environment's own observation, not one rebuilt from f32.
         struct Recorder(Vec<buoy_sim::Observation>);
         impl Controller for Recorder {
-            fn act(&mut self, obs: &buoy_sim::Observation) -> u32 {
+            fn act(&mut self, obs: &buoy_sim::Observation) -> Action {
                 self.0.push(*obs);
-                0
+                Action::Discrete(0)
             }
         }
         let mut rec = Recorder(Vec::new());
@@ -374,7 +386,7 @@ mod tests {
     fn a_wrong_number_of_actions_is_an_error() {
         let env_cfg = Arc::new(EnvConfig::default());
         let err = evaluate(&env_cfg, &EvalConfig::default(), |_, _| {
-            Ok::<_, String>(vec![0; 3])
+            Ok::<_, String>(vec![Action::Discrete(0); 3])
         })
         .expect_err("refused")
         .to_string();

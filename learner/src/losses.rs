@@ -13,6 +13,8 @@
 
 use candle_core::{D, Result, Tensor};
 
+pub mod continuous;
+
 /// π and log π from policy logits, `[B, A]` each (composed ops, so gradients flow).
 pub fn policy_distribution(logits: &Tensor) -> Result<(Tensor, Tensor)> {
     let log_probs = candle_nn::ops::log_softmax(logits, D::Minus1)?;

@@ -1,6 +1,7 @@
 //! The SAC update on tiny problems whose answers are known.
 
 use buoy_learner::{SacAgent, SacBatch, SacConfig};
+use buoy_model::PolicyHead;
 use candle_core::{Device, Tensor};
 
 /// Two one-step "episodes" (terminated, so y = r): in state A action 3 pays 1, in state B
@@ -47,7 +48,7 @@ fn flat(t: &Tensor) -> Vec<f32> {
 
 #[test]
 fn one_update_moves_every_policy_and_critic_parameter() {
-    let mut agent = SacAgent::new(small(), 3, 5).expect("agent");
+    let mut agent = SacAgent::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
     let snapshot = |vars: &candle_nn::VarMap| -> Vec<(String, Vec<f32>)> {
         let mut v: Vec<_> = vars
             .data()
@@ -70,7 +71,7 @@ fn one_update_moves_every_policy_and_critic_parameter() {
 
 #[test]
 fn updates_learn_the_rewards_and_the_best_actions() {
-    let mut agent = SacAgent::new(small(), 3, 5).expect("agent");
+    let mut agent = SacAgent::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
     let b = bandit_batch();
     let first = agent.update(&b).expect("update");
     let mut last = first;
@@ -114,7 +115,7 @@ fn the_input_scale_is_fixed_and_saved_with_the_policy() {
         scale_inputs: true,
         ..small()
     };
-    let mut agent = SacAgent::new(cfg, 3, 5).expect("agent");
+    let mut agent = SacAgent::new(cfg, 3, PolicyHead::Categorical(5)).expect("agent");
     agent.update(&bandit_batch()).expect("update");
     let bytes = agent.policy_safetensors(7).expect("bytes");
     let w = buoy_model::weights::from_safetensors(&bytes, &Device::Cpu).expect("decode");
@@ -126,7 +127,13 @@ fn the_input_scale_is_fixed_and_saved_with_the_policy() {
     let b = Tensor::from_slice(&obs, (2, 3), &Device::Cpu).expect("t");
     assert_eq!(
         runner.greedy(&obs, 2).expect("greedy"),
-        agent.policy().greedy(&b).expect("greedy")
+        agent
+            .policy()
+            .greedy(&b)
+            .expect("greedy")
+            .into_iter()
+            .map(buoy_sim::Action::Discrete)
+            .collect::<Vec<_>>()
     );
     assert_eq!(runner.config().hidden, vec![32, 32]);
 }
@@ -134,12 +141,12 @@ fn the_input_scale_is_fixed_and_saved_with_the_policy() {
 #[test]
 fn a_restored_agent_continues_exactly() {
     let b = bandit_batch();
-    let mut a = SacAgent::new(small(), 3, 5).expect("agent");
+    let mut a = SacAgent::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
     for _ in 0..5 {
         a.update(&b).expect("update");
     }
     let state = a.state(3).expect("state");
-    let mut r = SacAgent::restore(small(), 3, 5, &state).expect("restore");
+    let mut r = SacAgent::restore(small(), 3, PolicyHead::Categorical(5), &state).expect("restore");
     assert_eq!(r.updates(), 5);
     assert_eq!(r.alpha().expect("alpha"), a.alpha().expect("alpha"));
     // Same state, same batch: the next update must give identical results.
@@ -162,10 +169,10 @@ fn two_update_threads_give_the_same_update_as_one() {
         threads: 2,
         ..small()
     };
-    let mut a = SacAgent::new(one.clone(), 3, 5).expect("agent");
+    let mut a = SacAgent::new(one.clone(), 3, PolicyHead::Categorical(5)).expect("agent");
     a.update(&b).expect("update");
     let state = a.state(1).expect("state");
-    let mut p = SacAgent::restore(two, 3, 5, &state).expect("restore");
+    let mut p = SacAgent::restore(two, 3, PolicyHead::Categorical(5), &state).expect("restore");
     for _ in 0..3 {
         assert_eq!(a.update(&b).expect("update"), p.update(&b).expect("update"));
     }
@@ -187,15 +194,16 @@ fn two_update_threads_give_the_same_update_as_one() {
 
 #[test]
 fn a_corrupt_optimiser_state_is_refused() {
-    let a = SacAgent::new(small(), 3, 5).expect("agent");
+    let a = SacAgent::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
     let mut state = a.state(1).expect("state");
     let n = state.optim.len();
     state.optim.truncate(n / 2);
-    let err = SacAgent::restore(small(), 3, 5, &state).expect_err("refused");
+    let err =
+        SacAgent::restore(small(), 3, PolicyHead::Categorical(5), &state).expect_err("refused");
     assert!(err.to_string().contains("weights"), "{err}");
     let mut state = a.state(1).expect("state");
     state.critics = a.state(1).expect("state").policy;
-    assert!(SacAgent::restore(small(), 3, 5, &state).is_err());
+    assert!(SacAgent::restore(small(), 3, PolicyHead::Categorical(5), &state).is_err());
 }
 
 #[test]
@@ -212,9 +220,15 @@ fn importance_weights_reach_the_critic_loss() {
         v.sort_by(|a, b| a.0.cmp(&b.0));
         v.into_iter().map(|(_, x)| x).collect()
     };
-    let agent = SacAgent::new(small(), 3, 5).expect("agent");
+    let agent = SacAgent::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
     let copy = |a: &SacAgent| {
-        SacAgent::restore(small(), 3, 5, &a.state(1).expect("state")).expect("restore")
+        SacAgent::restore(
+            small(),
+            3,
+            PolicyHead::Categorical(5),
+            &a.state(1).expect("state"),
+        )
+        .expect("restore")
     };
     let b = bandit_batch();
     let rows = b.rewards.dims()[0];
@@ -318,10 +332,16 @@ fn the_fused_update_is_candle_autograds_update() {
             engine,
             ..SacConfig::default()
         };
-        let mut fused = SacAgent::new(cfg(UpdateEngine::Fused), 11, 5).expect("agent");
+        let mut fused =
+            SacAgent::new(cfg(UpdateEngine::Fused), 11, PolicyHead::Categorical(5)).expect("agent");
         let state = fused.state(1).expect("state");
-        let mut reference =
-            SacAgent::restore(cfg(UpdateEngine::Autograd), 11, 5, &state).expect("restore");
+        let mut reference = SacAgent::restore(
+            cfg(UpdateEngine::Autograd),
+            11,
+            PolicyHead::Categorical(5),
+            &state,
+        )
+        .expect("restore");
         for step in 0..6 {
             let b = varied_batch(64, step);
             let (sf, tdf) = fused.update_with_td(&b).expect("fused update");

@@ -2,8 +2,11 @@
 //! the learner (training), so that an actor never links the learner.
 //!
 //! - [`Mlp`]: ReLU multilayer perceptron, the building block.
-//! - [`PolicyNet`]: observation → 5 action logits.
-//! - [`TwinQ`]: observation → 5 Q-values for each of two critics.
+//! - [`PolicyNet`]: observation → 5 action logits, or the `[μ, ρ]` of a squashed Gaussian over
+//!   the continuous command ([`gaussian`], [`PolicyHead`]).
+//! - [`TwinQ`]: observation → 5 Q-values (or observation and action → Q(s, a)) for each of two
+//!   critics.
+//! - [`init`]: seeded initial weights.
 //! - [`weights`]: a `VarMap` ↔ safetensors bytes carrying a policy version.
 //! - [`PolicyRunner`]: inference on plain slices for actors and evaluation.
 //! - [`WinchNet`]: the lightweight winch transformer that predicts the next cable lengths, with
@@ -14,6 +17,8 @@
 //! through `VarBuilder::pp`, so files are readable from Python's `safetensors` as they are.
 
 mod denormals;
+pub mod gaussian;
+pub mod init;
 pub mod linalg;
 mod mlp;
 pub mod runner;
@@ -23,8 +28,8 @@ pub mod winch_net;
 
 pub use denormals::flush_denormals_to_zero;
 pub use mlp::{
-    INPUT_SCALE, Mlp, MlpConfig, PolicyNet, TwinQ, default_input_scale, is_trainable,
-    set_input_scale,
+    INPUT_SCALE, Mlp, MlpConfig, PolicyHead, PolicyNet, TwinQ, continuous_action,
+    default_input_scale, is_trainable, set_input_scale,
 };
 pub use runner::PolicyRunner;
 pub use winch::{WinchConfig, WinchTransformer};

@@ -121,7 +121,107 @@ impl Module for Mlp {
     }
 }
 
-/// The discrete policy: `obs: [batch, obs_dim]` → logits `[batch, actions]`.
+/// What a policy network's output row means, and the critics' shapes that go with it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PolicyHead {
+    /// Logits of n discrete actions; the critics map s to n values Q(s, ·).
+    Categorical(usize),
+    /// `[μ, ρ]` of a squashed Gaussian over d dimensions ([`crate::gaussian`]); the critics map
+    /// (s, a) to one value Q(s, a).
+    Gaussian(usize),
+}
+
+impl PolicyHead {
+    /// The head for an environment's action space: five logits, or a Gaussian over the 2-D
+    /// command.
+    pub fn for_space(space: buoy_sim::ActionSpace) -> Self {
+        match space {
+            buoy_sim::ActionSpace::Discrete => Self::Categorical(buoy_sim::NUM_ACTIONS),
+            buoy_sim::ActionSpace::Continuous => Self::Gaussian(buoy_sim::ACTION_DIM),
+        }
+    }
+
+    /// The action space it acts in.
+    pub fn space(self) -> buoy_sim::ActionSpace {
+        match self {
+            Self::Categorical(_) => buoy_sim::ActionSpace::Discrete,
+            Self::Gaussian(_) => buoy_sim::ActionSpace::Continuous,
+        }
+    }
+
+    /// Values of one output row.
+    pub fn outputs(self) -> usize {
+        match self {
+            Self::Categorical(n) => n,
+            Self::Gaussian(d) => 2 * d,
+        }
+    }
+
+    /// A critic's input width for observations of `obs_dim`: s, or s then a.
+    pub fn critic_input(self, obs_dim: usize) -> usize {
+        match self {
+            Self::Categorical(_) => obs_dim,
+            Self::Gaussian(d) => obs_dim + d,
+        }
+    }
+
+    /// A critic's output width: one Q per action, or Q(s, a).
+    pub fn critic_output(self) -> usize {
+        match self {
+            Self::Categorical(n) => n,
+            Self::Gaussian(_) => 1,
+        }
+    }
+
+    /// Its name in weight files' metadata: `categorical:<n>` or `gaussian:<d>`.
+    pub fn tag(self) -> String {
+        match self {
+            Self::Categorical(n) => format!("categorical:{n}"),
+            Self::Gaussian(d) => format!("gaussian:{d}"),
+        }
+    }
+
+    /// Reads [`PolicyHead::tag`].
+    pub fn parse(tag: &str) -> Option<Self> {
+        let (kind, n) = tag.split_once(':')?;
+        let n: usize = n.parse().ok().filter(|&n| n > 0)?;
+        match kind {
+            "categorical" => Some(Self::Categorical(n)),
+            "gaussian" => Some(Self::Gaussian(n)),
+            _ => None,
+        }
+    }
+
+    /// The greedy action of every output row (`outputs`, row-major `[rows, self.outputs()]`):
+    /// the most likely index, or the squashed mean (rounded to f32, as the wire carries it).
+    pub fn greedy(self, outputs: &[f32]) -> Vec<buoy_sim::Action> {
+        match self {
+            Self::Categorical(n) => outputs
+                .chunks_exact(n)
+                .map(|row| buoy_sim::Action::Discrete(crate::runner::argmax(row)))
+                .collect(),
+            Self::Gaussian(d) => outputs
+                .chunks_exact(2 * d)
+                .map(|row| {
+                    let mut a = vec![0.0; d];
+                    crate::gaussian::mean_action(row, &mut a);
+                    continuous_action(&a)
+                })
+                .collect(),
+        }
+    }
+}
+
+/// A continuous action from a policy's f64 values, each rounded to f32 first, so that the
+/// environment applies exactly what the transition on the wire records. The first two values
+/// are the command (the buoy's action has two).
+pub fn continuous_action(a: &[f64]) -> buoy_sim::Action {
+    let v = |i: usize| f64::from(a.get(i).copied().unwrap_or(0.0) as f32);
+    buoy_sim::Action::Continuous([v(0), v(1)])
+}
+
+/// The policy: `obs: [batch, obs_dim]` → `[batch, head.outputs()]` (logits, or a Gaussian's
+/// `[μ, ρ]`).
 #[derive(Clone, Debug)]
 pub struct PolicyNet {
     mlp: Mlp,
@@ -165,8 +265,19 @@ impl TwinQ {
         })
     }
 
-    /// Both critics' Q-values for every action.
+    /// Both critics' Q-values for every action (categorical heads: `[batch, actions]`), or
+    /// their Q(s, a) for inputs that already hold the action.
     pub fn forward(&self, obs: &Tensor) -> Result<(Tensor, Tensor), ModelError> {
         Ok((self.q1.forward(obs)?, self.q2.forward(obs)?))
+    }
+
+    /// Both critics' Q(s, a), `[batch, 1]` each, for continuous actions `actions:
+    /// [batch, d]` (the input is s then a).
+    pub fn forward_actions(
+        &self,
+        obs: &Tensor,
+        actions: &Tensor,
+    ) -> Result<(Tensor, Tensor), ModelError> {
+        self.forward(&Tensor::cat(&[obs, actions], 1)?)
     }
 }

@@ -4,14 +4,15 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 
 use crate::weights::{Weights, from_safetensors, load_into};
-use crate::{MlpConfig, ModelError, PolicyNet};
+use crate::{MlpConfig, ModelError, PolicyHead, PolicyNet};
 
-/// A policy network that follows published weights. The network's sizes come from the first
-/// weights it is given, so actors need no network config.
+/// A policy network that follows published weights. The network's sizes and head come from the
+/// first weights it is given, so actors need no network config.
 pub struct PolicyRunner {
     vars: VarMap,
     net: PolicyNet,
     cfg: MlpConfig,
+    head: PolicyHead,
     version: u64,
     device: Device,
 }
@@ -20,6 +21,7 @@ impl std::fmt::Debug for PolicyRunner {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("PolicyRunner")
             .field("cfg", &self.cfg)
+            .field("head", &self.head)
             .field("version", &self.version)
             .finish()
     }
@@ -32,6 +34,7 @@ impl PolicyRunner {
         let device = Device::Cpu;
         let weights = from_safetensors(bytes, &device)?;
         let cfg = mlp_config_of(&weights, "policy")?;
+        let head = head_of(&weights, &cfg)?;
         let vars = VarMap::new();
         let net = PolicyNet::new(&cfg, VarBuilder::from_varmap(&vars, DType::F32, &device))?;
         load_into(&vars, "policy.", &weights)?;
@@ -39,6 +42,7 @@ impl PolicyRunner {
             vars,
             net,
             cfg,
+            head,
             version: weights.version,
             device,
         })
@@ -53,6 +57,14 @@ impl PolicyRunner {
             return Err(ModelError::Weights(format!(
                 "network sizes changed from {:?} to {:?}",
                 self.cfg, cfg
+            )));
+        }
+        let head = head_of(&weights, &cfg)?;
+        if head != self.head {
+            return Err(ModelError::Weights(format!(
+                "policy head changed from {} to {}",
+                self.head.tag(),
+                head.tag()
             )));
         }
         load_into(&self.vars, "policy.", &weights)?;
@@ -70,8 +82,14 @@ impl PolicyRunner {
         &self.cfg
     }
 
-    /// Logits, row-major `[rows, actions]`, for `obs` row-major `[rows, input]`.
-    pub fn logits(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>, ModelError> {
+    /// What its output rows mean.
+    pub fn head(&self) -> PolicyHead {
+        self.head
+    }
+
+    /// Output rows, row-major `[rows, head.outputs()]` (logits, or a Gaussian's `[μ, ρ]`), for
+    /// `obs` row-major `[rows, input]`.
+    pub fn outputs(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>, ModelError> {
         if rows == 0 || obs.len() != rows * self.cfg.input {
             return Err(ModelError::Shape(format!(
                 "{} observation values for {rows} rows of {}",
@@ -83,11 +101,29 @@ impl PolicyRunner {
         Ok(self.net.logits(&x)?.flatten_all()?.to_vec1::<f32>()?)
     }
 
-    /// The most likely action of each row.
-    pub fn greedy(&self, obs: &[f32], rows: usize) -> Result<Vec<u32>, ModelError> {
-        let logits = self.logits(obs, rows)?;
-        Ok(logits.chunks_exact(self.cfg.output).map(argmax).collect())
+    /// The greedy action of each row: the most likely index, or the squashed mean.
+    pub fn greedy(&self, obs: &[f32], rows: usize) -> Result<Vec<buoy_sim::Action>, ModelError> {
+        Ok(self.head.greedy(&self.outputs(obs, rows)?))
     }
+}
+
+/// The head the weights declare (categorical over every output when they declare none), checked
+/// against the network's output width.
+fn head_of(weights: &Weights, cfg: &MlpConfig) -> Result<PolicyHead, ModelError> {
+    let head = match &weights.head {
+        None => PolicyHead::Categorical(cfg.output),
+        Some(tag) => PolicyHead::parse(tag)
+            .ok_or_else(|| ModelError::Weights(format!("unknown policy head `{tag}`")))?,
+    };
+    if head.outputs() != cfg.output {
+        return Err(ModelError::Weights(format!(
+            "a {} head needs {} outputs, the network has {}",
+            head.tag(),
+            head.outputs(),
+            cfg.output
+        )));
+    }
+    Ok(head)
 }
 
 /// Index of the largest value (the first on ties).

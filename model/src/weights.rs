@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
 
-use crate::ModelError;
+use crate::{ModelError, PolicyHead};
 
 /// Metadata key of the format name.
 pub const FORMAT_KEY: &str = "format";
@@ -14,10 +14,31 @@ pub const FORMAT_KEY: &str = "format";
 pub const FORMAT: &str = "buoy-weights-v1";
 /// Metadata key of the version.
 pub const VERSION_KEY: &str = "policy_version";
+/// Metadata key of a policy's head ([`PolicyHead::tag`]); absent: categorical.
+pub const HEAD_KEY: &str = "policy_head";
 
 /// Serialises every variable of `vars` whose name starts with `prefix` (all with `""`), as f32,
 /// with `version` in the metadata.
 pub fn to_safetensors(vars: &VarMap, prefix: &str, version: u64) -> Result<Vec<u8>, ModelError> {
+    to_safetensors_with(vars, prefix, version, &[])
+}
+
+/// A policy's weights (`policy.*` of `vars`) with `version` and its head in the metadata.
+pub fn policy_safetensors(
+    vars: &VarMap,
+    version: u64,
+    head: PolicyHead,
+) -> Result<Vec<u8>, ModelError> {
+    to_safetensors_with(vars, "policy.", version, &[(HEAD_KEY, head.tag())])
+}
+
+/// [`to_safetensors`] with `extra` metadata entries.
+pub fn to_safetensors_with(
+    vars: &VarMap,
+    prefix: &str,
+    version: u64,
+    extra: &[(&str, String)],
+) -> Result<Vec<u8>, ModelError> {
     let data = vars
         .data()
         .lock()
@@ -28,10 +49,13 @@ pub fn to_safetensors(vars: &VarMap, prefix: &str, version: u64) -> Result<Vec<u
         .map(|(name, var)| (name.clone(), var.as_tensor().clone()))
         .collect();
     drop(data);
-    let metadata: HashMap<String, String> = HashMap::from([
+    let mut metadata: HashMap<String, String> = HashMap::from([
         (FORMAT_KEY.into(), FORMAT.into()),
         (VERSION_KEY.into(), version.to_string()),
     ]);
+    for (k, v) in extra {
+        metadata.insert((*k).to_string(), v.clone());
+    }
     encode_tensors(&tensors, metadata)
 }
 
@@ -101,13 +125,15 @@ pub fn decode_tensors(
     Ok((tensors, meta))
 }
 
-/// Decoded weights: tensors by name and the policy version.
+/// Decoded weights: tensors by name, the policy version and the head.
 #[derive(Debug)]
 pub struct Weights {
     /// Tensors by parameter name.
     pub tensors: HashMap<String, Tensor>,
     /// The policy version they belong to.
     pub version: u64,
+    /// The `policy_head` metadata, when present.
+    pub head: Option<String>,
 }
 
 /// Decodes safetensors bytes written by [`to_safetensors`].
@@ -124,7 +150,11 @@ pub fn from_safetensors(bytes: &[u8], device: &Device) -> Result<Weights, ModelE
         .get(VERSION_KEY)
         .and_then(|v| v.parse().ok())
         .ok_or_else(|| bad("missing or malformed policy_version".into()))?;
-    Ok(Weights { tensors, version })
+    Ok(Weights {
+        tensors,
+        version,
+        head: meta.get(HEAD_KEY).cloned(),
+    })
 }
 
 /// Copies `weights` into the matching variables of `vars`. Every variable under `prefix` must

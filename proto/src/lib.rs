@@ -10,7 +10,9 @@
 pub mod auth;
 mod transitions;
 
-pub use transitions::{BatchLimits, MAX_RETURN_STEPS, ProtoError, Transitions};
+pub use transitions::{
+    ActionSpec, BatchLimits, DISC_TOLERANCE, MAX_RETURN_STEPS, ProtoError, RowAction, Transitions,
+};
 
 /// Generated protocol code (package `buoy.v1`).
 #[allow(missing_docs, unused_qualifications, clippy::all)]

@@ -66,6 +66,23 @@ pub enum ProtoError {
         /// Its row.
         row: usize,
     },
+    /// Actions of the other kind (discrete where the receiver stores continuous ones, or the
+    /// reverse), or continuous ones with another number of values.
+    #[error("the batch carries {got} actions, the table stores {expected}")]
+    WrongActions {
+        /// What the receiver stores.
+        expected: ActionSpec,
+        /// What the batch carries.
+        got: ActionSpec,
+    },
+    /// A continuous action outside the unit ball (beyond f32 rounding).
+    #[error("continuous action at row {row} has norm {norm}, outside the unit disc")]
+    ActionOutsideDisc {
+        /// Its row.
+        row: usize,
+        /// Its Euclidean norm.
+        norm: f32,
+    },
     /// A required message field is absent.
     #[error("missing field `{0}`")]
     Missing(&'static str),
@@ -80,19 +97,44 @@ impl From<ProtoError> for tonic::Status {
     }
 }
 
+/// The actions a batch carries or a receiver stores.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ActionSpec {
+    /// Indices in 0..n.
+    Discrete(u32),
+    /// Points of the unit ball in this many dimensions, f32 each.
+    Continuous(usize),
+}
+
+impl std::fmt::Display for ActionSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Discrete(0) => f.write_str("discrete"),
+            Self::Discrete(n) => write!(f, "discrete (0..{n})"),
+            Self::Continuous(d) => write!(f, "continuous ({d} values)"),
+        }
+    }
+}
+
+/// How far past the unit ball a continuous action may lie: f32 rounding of a point on its
+/// edge, with room to spare.
+pub const DISC_TOLERANCE: f32 = 1e-4;
+
 /// What a receiver accepts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct BatchLimits {
     /// Observation length every row must have.
     pub obs_dim: usize,
-    /// Actions are in 0..num_actions.
-    pub num_actions: u32,
+    /// The actions every row must have.
+    pub actions: ActionSpec,
     /// Most rows in one batch.
     pub max_rows: usize,
 }
 
 /// A columnar batch: row i is (obs[i], action[i], reward[i], next_obs[i], terminated[i],
-/// truncated[i]); `obs` and `next_obs` are row-major `[rows, obs_dim]`.
+/// truncated[i]); `obs` and `next_obs` are row-major `[rows, obs_dim]`. Its actions are either
+/// discrete (`action`, one index per row; `action_dim` 0) or continuous (`continuous_action`,
+/// `[rows, action_dim]`; `action` empty).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Transitions {
     /// Observation length.
@@ -101,8 +143,12 @@ pub struct Transitions {
     pub obs: Vec<f32>,
     /// Next observations, `[rows, obs_dim]` (the final observation on truncation).
     pub next_obs: Vec<f32>,
-    /// Actions taken.
+    /// Discrete actions taken (empty in a continuous batch).
     pub action: Vec<u32>,
+    /// Values per continuous action (0: the batch's actions are discrete).
+    pub action_dim: usize,
+    /// Continuous actions taken, `[rows, action_dim]` (empty in a discrete batch).
+    pub continuous_action: Vec<f32>,
     /// Rewards received.
     pub reward: Vec<f32>,
     /// Episode ended in a terminal state (no bootstrap).
@@ -134,7 +180,7 @@ fn f32_to_le(values: &[f32]) -> Bytes {
 }
 
 impl Transitions {
-    /// An empty batch for observations of length `obs_dim`.
+    /// An empty batch of discrete actions for observations of length `obs_dim`.
     pub fn with_obs_dim(obs_dim: usize) -> Self {
         Self {
             obs_dim,
@@ -142,9 +188,35 @@ impl Transitions {
         }
     }
 
-    /// Number of rows (by the action column).
+    /// An empty batch for observations of length `obs_dim` and actions of `actions`' kind.
+    pub fn new(obs_dim: usize, actions: ActionSpec) -> Self {
+        Self {
+            obs_dim,
+            action_dim: match actions {
+                ActionSpec::Discrete(_) => 0,
+                ActionSpec::Continuous(d) => d,
+            },
+            ..Self::default()
+        }
+    }
+
+    /// Number of rows (by the `terminated` column, which every kind of batch has).
     pub fn rows(&self) -> usize {
-        self.action.len()
+        self.terminated.len()
+    }
+
+    /// Row `row`'s action.
+    pub fn action_of(&self, row: usize) -> RowAction<'_> {
+        if self.action_dim == 0 {
+            RowAction::Index(self.action.get(row).copied().unwrap_or(0))
+        } else {
+            let d = self.action_dim;
+            RowAction::Values(
+                self.continuous_action
+                    .get(row * d..(row + 1) * d)
+                    .unwrap_or(&[]),
+            )
+        }
     }
 
     /// Row `row`'s step count (1 without a `steps` column).
@@ -155,10 +227,10 @@ impl Transitions {
     /// Appends one n-step row: `reward` sums `steps` rewards and `next_obs` is that many
     /// steps on. The first such row gives earlier rows a step count of 1.
     #[allow(clippy::too_many_arguments)]
-    pub fn push_steps(
+    pub fn push_steps<'a>(
         &mut self,
         obs: &[f32],
-        action: u32,
+        action: impl Into<RowAction<'a>>,
         reward: f32,
         next_obs: &[f32],
         terminated: bool,
@@ -172,12 +244,12 @@ impl Transitions {
         }
     }
 
-    /// Appends one row. `obs` and `next_obs` must have `obs_dim` values (checked by
-    /// [`Transitions::validate`], not here).
-    pub fn push(
+    /// Appends one row. `obs` and `next_obs` must have `obs_dim` values and the action must be
+    /// of the batch's kind (checked by [`Transitions::validate`], not here).
+    pub fn push<'a>(
         &mut self,
         obs: &[f32],
-        action: u32,
+        action: impl Into<RowAction<'a>>,
         reward: f32,
         next_obs: &[f32],
         terminated: bool,
@@ -185,7 +257,10 @@ impl Transitions {
     ) {
         self.obs.extend_from_slice(obs);
         self.next_obs.extend_from_slice(next_obs);
-        self.action.push(action);
+        match action.into() {
+            RowAction::Index(a) => self.action.push(a),
+            RowAction::Values(v) => self.continuous_action.extend_from_slice(v),
+        }
         self.reward.push(reward);
         self.terminated.push(terminated);
         self.truncated.push(truncated);
@@ -194,7 +269,15 @@ impl Transitions {
         }
     }
 
-    /// Checks the whole batch against `limits`: shape, finiteness, action range, size.
+    /// The kind of actions the batch carries.
+    pub fn action_spec(&self, num_actions: u32) -> ActionSpec {
+        match self.action_dim {
+            0 => ActionSpec::Discrete(num_actions),
+            d => ActionSpec::Continuous(d),
+        }
+    }
+
+    /// Checks the whole batch against `limits`: shape, finiteness, action kind and range, size.
     pub fn validate(&self, limits: &BatchLimits) -> Result<(), ProtoError> {
         if self.obs_dim == 0 {
             return Err(ProtoError::ZeroObsDim);
@@ -217,7 +300,6 @@ impl Transitions {
         }
         let columns = [
             ("reward", self.reward.len()),
-            ("terminated", self.terminated.len()),
             ("truncated", self.truncated.len()),
         ];
         if !self.steps.is_empty() && self.steps.len() != rows {
@@ -267,14 +349,100 @@ impl Transitions {
                 row,
             });
         }
-        if let Some(row) = self.action.iter().position(|&a| a >= limits.num_actions) {
-            return Err(ProtoError::ActionOutOfRange {
-                action: self.action[row],
-                row,
-                num_actions: limits.num_actions,
-            });
+        self.validate_actions(limits.actions)
+    }
+
+    /// The action columns against `spec`: the kind, the shape, and every value (an index in
+    /// range; a finite point of the unit ball, within [`DISC_TOLERANCE`]).
+    fn validate_actions(&self, spec: ActionSpec) -> Result<(), ProtoError> {
+        let rows = self.rows();
+        match spec {
+            ActionSpec::Discrete(n) => {
+                if self.action_dim != 0 {
+                    return Err(ProtoError::WrongActions {
+                        expected: spec,
+                        got: ActionSpec::Continuous(self.action_dim),
+                    });
+                }
+                let column = ("action", self.action.len(), rows);
+                let extra = ("continuous_action", self.continuous_action.len(), 0);
+                for (column, got, expected) in [column, extra] {
+                    if got != expected {
+                        return Err(ProtoError::Ragged {
+                            column,
+                            expected,
+                            got,
+                        });
+                    }
+                }
+                if let Some(row) = self.action.iter().position(|&a| a >= n) {
+                    return Err(ProtoError::ActionOutOfRange {
+                        action: self.action[row],
+                        row,
+                        num_actions: n,
+                    });
+                }
+            }
+            ActionSpec::Continuous(d) => {
+                if self.action_dim != d {
+                    return Err(ProtoError::WrongActions {
+                        expected: spec,
+                        got: self.action_spec(0),
+                    });
+                }
+                let column = ("continuous_action", self.continuous_action.len(), rows * d);
+                let extra = ("action", self.action.len(), 0);
+                for (column, got, expected) in [column, extra] {
+                    if got != expected {
+                        return Err(ProtoError::Ragged {
+                            column,
+                            expected,
+                            got,
+                        });
+                    }
+                }
+                for (row, a) in self.continuous_action.chunks_exact(d).enumerate() {
+                    if a.iter().any(|v| !v.is_finite()) {
+                        return Err(ProtoError::NonFinite {
+                            column: "continuous_action",
+                            row,
+                        });
+                    }
+                    let norm = a.iter().map(|v| v * v).sum::<f32>().sqrt();
+                    if norm > 1.0 + DISC_TOLERANCE {
+                        return Err(ProtoError::ActionOutsideDisc { row, norm });
+                    }
+                }
+            }
         }
         Ok(())
+    }
+}
+
+/// One row's action as [`Transitions::push`] takes it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RowAction<'a> {
+    /// A discrete action's index.
+    Index(u32),
+    /// A continuous action's values.
+    Values(&'a [f32]),
+}
+
+impl From<u32> for RowAction<'_> {
+    fn from(a: u32) -> Self {
+        Self::Index(a)
+    }
+}
+
+impl<'a> From<&'a [f32]> for RowAction<'a> {
+    fn from(v: &'a [f32]) -> Self {
+        Self::Values(v)
+    }
+}
+
+impl<'a, const N: usize> From<&'a [f32; N]> for RowAction<'a> {
+    fn from(v: &'a [f32; N]) -> Self {
+        Self::Values(v)
     }
 }
 
@@ -285,7 +453,11 @@ impl TryFrom<wire::TransitionBatch> for Transitions {
     /// here, the rest by [`Transitions::validate`].
     fn try_from(b: wire::TransitionBatch) -> Result<Self, Self::Error> {
         let obs_dim = b.obs_dim as usize;
-        for (column, bytes) in [("obs", &b.obs), ("next_obs", &b.next_obs)] {
+        for (column, bytes) in [
+            ("obs", &b.obs),
+            ("next_obs", &b.next_obs),
+            ("continuous_action", &b.continuous_action),
+        ] {
             if bytes.len() % 4 != 0 {
                 return Err(ProtoError::Ragged {
                     column,
@@ -299,6 +471,8 @@ impl TryFrom<wire::TransitionBatch> for Transitions {
             obs: f32_from_le(&b.obs),
             next_obs: f32_from_le(&b.next_obs),
             action: b.action,
+            action_dim: b.action_dim as usize,
+            continuous_action: f32_from_le(&b.continuous_action),
             reward: b.reward,
             terminated: b.terminated,
             truncated: b.truncated,
@@ -316,6 +490,8 @@ impl From<&Transitions> for wire::TransitionBatch {
             obs: f32_to_le(&t.obs),
             next_obs: f32_to_le(&t.next_obs),
             action: t.action.clone(),
+            action_dim: t.action_dim as u32,
+            continuous_action: f32_to_le(&t.continuous_action),
             reward: t.reward.clone(),
             terminated: t.terminated.clone(),
             truncated: t.truncated.clone(),
@@ -332,9 +508,85 @@ mod tests {
 
     const LIMITS: BatchLimits = BatchLimits {
         obs_dim: 3,
-        num_actions: 5,
+        actions: ActionSpec::Discrete(5),
         max_rows: 4,
     };
+
+    const CONTINUOUS: BatchLimits = BatchLimits {
+        obs_dim: 3,
+        actions: ActionSpec::Continuous(2),
+        max_rows: 4,
+    };
+
+    fn continuous(rows: usize) -> Transitions {
+        let mut t = Transitions::new(3, ActionSpec::Continuous(2));
+        for i in 0..rows {
+            let f = i as f32;
+            t.push(&[f; 3], &[0.6, -0.8 + 0.1 * f], 0.5, &[f; 3], false, false);
+        }
+        t
+    }
+
+    #[test]
+    fn continuous_batches_round_trip_and_are_checked_value_by_value() {
+        let t = continuous(3);
+        let w = wire::TransitionBatch::from(&t);
+        assert_eq!((w.action_dim, w.continuous_action.len()), (2, 3 * 2 * 4));
+        assert!(w.action.is_empty());
+        let back = Transitions::try_from(w).expect("decodes");
+        assert_eq!(back, t);
+        assert_eq!(back.validate(&CONTINUOUS), Ok(()));
+        assert_eq!(back.action_of(1), RowAction::Values(&[0.6, -0.7]));
+        let check = |t: Transitions| t.validate(&CONTINUOUS).expect_err("refused");
+        let mut bad = continuous(2);
+        bad.continuous_action[3] = f32::NAN;
+        assert_eq!(
+            check(bad),
+            ProtoError::NonFinite {
+                column: "continuous_action",
+                row: 1
+            }
+        );
+        let mut bad = continuous(2);
+        bad.continuous_action[2] = f32::NEG_INFINITY;
+        assert!(matches!(check(bad), ProtoError::NonFinite { row: 1, .. }));
+        let mut bad = continuous(2);
+        bad.continuous_action[0] = 0.61;
+        assert!(matches!(
+            check(bad),
+            ProtoError::ActionOutsideDisc { row: 0, .. }
+        ));
+        // On the edge, as f32 rounds it: accepted.
+        let mut edge = continuous(1);
+        edge.continuous_action = vec![0.6, 0.8];
+        assert_eq!(edge.validate(&CONTINUOUS), Ok(()));
+        let mut bad = continuous(2);
+        bad.continuous_action.pop();
+        assert!(matches!(
+            check(bad),
+            ProtoError::Ragged {
+                column: "continuous_action",
+                ..
+            }
+        ));
+        assert_eq!(
+            check(batch(2)),
+            ProtoError::WrongActions {
+                expected: ActionSpec::Continuous(2),
+                got: ActionSpec::Discrete(0)
+            }
+        );
+        assert_eq!(
+            continuous(2).validate(&LIMITS),
+            Err(ProtoError::WrongActions {
+                expected: ActionSpec::Discrete(5),
+                got: ActionSpec::Continuous(2)
+            })
+        );
+        let mut three = Transitions::new(3, ActionSpec::Continuous(3));
+        three.push(&[0.0; 3], &[0.0; 3], 0.0, &[0.0; 3], false, false);
+        assert!(matches!(check(three), ProtoError::WrongActions { .. }));
+    }
 
     fn batch(rows: usize) -> Transitions {
         let mut t = Transitions::with_obs_dim(3);

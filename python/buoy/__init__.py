@@ -10,12 +10,13 @@ observations and rewards ``buoy sim rollout`` gives, to the last bit.
     envs = gym.make_vec("buoy/Buoy-v0", num_envs=1024, vectorization_mode="vector_entry_point")
 
 ``Controller("mpc")`` and ``Controller("greedy")`` are the scripted yardsticks; they act on
-``info["raw_obs"]``.
+``info["raw_obs"]``. ``action_space="continuous"`` gives a ``Box`` of 2-D acceleration commands
+on the unit disc instead of the paper's five actions (``Controller("cem")`` is its planner).
 """
 
 from importlib.metadata import PackageNotFoundError, version
 
-from ._native import NUM_ACTIONS, RAW_OBS_DIM, STEP_FIELDS, Controller, env_seed
+from ._native import ACTION_DIM, NUM_ACTIONS, RAW_OBS_DIM, STEP_FIELDS, Controller, env_seed
 from .envs import BuoyEnv, BuoyVectorEnv, env_config
 
 try:
@@ -24,6 +25,7 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
     __version__ = "0+unknown"
 
 __all__ = [
+    "ACTION_DIM",
     "BuoyEnv",
     "BuoyVectorEnv",
     "Controller",

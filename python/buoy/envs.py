@@ -57,10 +57,20 @@ def _info(raw_obs: np.ndarray, fields: np.ndarray) -> dict[str, Any]:
     return info
 
 
+def _action_space(kind: str) -> spaces.Space:
+    """``Discrete(5)``, or for ``action_space = "continuous"`` a ``float64`` ``Box`` of the 2-D
+    command in [−1, 1]² (the simulator takes any command onto the unit disc)."""
+    if kind == "continuous":
+        return spaces.Box(-1.0, 1.0, shape=(_native.ACTION_DIM,), dtype=np.float64)
+    return spaces.Discrete(_native.NUM_ACTIONS)
+
+
 class BuoyEnv(gymnasium.Env):
-    """One buoy–winch environment: ``Discrete(5)`` buoy actions (stay, +x, −x, +y, −y), the
-    policy input as a ``float32`` ``Box`` (11 values, more with ``[env.policy_input]``), the
-    reward of Eq. (5). Episodes never terminate; they truncate at the horizon.
+    """One buoy–winch environment: ``Discrete(5)`` buoy actions (stay, +y, −y, +x, −x) or, with
+    ``action_space="continuous"``, a ``Box`` of 2-D acceleration commands taken onto the unit
+    disc; the policy input as a ``float32`` ``Box`` (11 values, more with
+    ``[env.policy_input]``), the reward of Eq. (5). Episodes never terminate; they truncate at
+    the horizon.
 
     ``env`` is the mode (env1, env2, path1, path2); ``config`` a ``buoy`` config file, TOML text
     or a dict of ``[env]`` keys; other keyword arguments set ``[env]`` keys (``mu=5.0``).
@@ -79,7 +89,8 @@ class BuoyEnv(gymnasium.Env):
         self._sim = _native.Env(env, seed, self._toml)
         dim = self._sim.obs_dim
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
-        self.action_space = spaces.Discrete(_native.NUM_ACTIONS)
+        self.action_space = _action_space(self._sim.action_space)
+        self.continuous = self._sim.action_space == "continuous"
         self.horizon = self._sim.horizon
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -90,7 +101,12 @@ class BuoyEnv(gymnasium.Env):
         return obs, {"raw_obs": self._sim.raw_observation()}
 
     def step(self, action):
-        obs, reward, terminated, truncated, info = self._sim.step(int(action))
+        if self.continuous:
+            a = np.asarray(action, dtype=np.float64).reshape(-1)
+            action = [float(v) for v in a]
+        else:
+            action = int(action)
+        obs, reward, terminated, truncated, info = self._sim.step(action)
         return obs, reward, terminated, truncated, info
 
     @property
@@ -125,11 +141,14 @@ class BuoyVectorEnv(VectorEnv):
         self._sim = _native.VecEnv(env, self.num_envs, seed, threads, self._toml)
         dim = self._sim.obs_dim
         self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
-        self.single_action_space = spaces.Discrete(_native.NUM_ACTIONS)
+        self.single_action_space = _action_space(self._sim.action_space)
+        self.continuous = self._sim.action_space == "continuous"
         self.observation_space = gymnasium.vector.utils.batch_space(
             self.single_observation_space, self.num_envs
         )
-        self.action_space = spaces.MultiDiscrete(np.full(self.num_envs, _native.NUM_ACTIONS))
+        self.action_space = gymnasium.vector.utils.batch_space(
+            self.single_action_space, self.num_envs
+        )
         self.horizon = self._sim.horizon
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -142,7 +161,10 @@ class BuoyVectorEnv(VectorEnv):
         return self._sim.reset(seed), {}
 
     def step(self, actions):
-        actions = np.ascontiguousarray(actions, dtype=np.int64).reshape(-1)
+        if self.continuous:
+            actions = np.ascontiguousarray(actions, dtype=np.float64).reshape(self.num_envs, -1)
+        else:
+            actions = np.ascontiguousarray(actions, dtype=np.int64).reshape(-1)
         obs, rewards, terminated, truncated, final_obs, raw_obs, fields = self._sim.step(actions)
         info = _info(raw_obs, fields)
         ended = terminated | truncated

@@ -10,9 +10,15 @@ use std::sync::Arc;
 
 use std::sync::Mutex;
 
-use buoy_sim::controllers::{ControllerKind, MpcController};
-use buoy_sim::{EnvConfig, Mode, NUM_ACTIONS, OBS_DIM, Observation, PolicyInputs, SimError, Step};
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
+use buoy_sim::controllers::ControllerKind;
+use buoy_sim::{
+    ACTION_DIM, Action, ActionSpace, EnvConfig, Mode, NUM_ACTIONS, OBS_DIM, Observation,
+    PolicyInputs, SimError, Step,
+};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
+    PyUntypedArrayMethods,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -43,6 +49,46 @@ fn check_action(a: i64) -> PyResult<u32> {
         .ok()
         .filter(|&a| (a as usize) < NUM_ACTIONS)
         .ok_or_else(|| value_error(format!("action must be in 0..{NUM_ACTIONS}, got {a}")))
+}
+
+/// A continuous action from two finite values.
+fn check_command(values: &[f64]) -> PyResult<Action> {
+    let command: [f64; ACTION_DIM] = values.try_into().map_err(|_| {
+        value_error(format!(
+            "a continuous action has {ACTION_DIM} values, got {}",
+            values.len()
+        ))
+    })?;
+    Action::Continuous(command)
+        .check(ActionSpace::Continuous)
+        .map_err(value_error)
+}
+
+/// One action of `space` from Python: an integer for discrete actions, a pair of floats (a
+/// sequence or an array) for continuous ones.
+fn action_of(space: ActionSpace, action: &Bound<'_, PyAny>) -> PyResult<Action> {
+    match space {
+        ActionSpace::Discrete => {
+            let a: i64 = action.extract().map_err(|_| {
+                value_error("the environment takes discrete actions: an integer in 0..5")
+            })?;
+            Ok(Action::Discrete(check_action(a)?))
+        }
+        ActionSpace::Continuous => {
+            let values: Vec<f64> = action.extract().map_err(|_| {
+                value_error("the environment takes continuous actions: two numbers (x, y)")
+            })?;
+            check_command(&values)
+        }
+    }
+}
+
+/// An action as Python sees it: an int, or an (x, y) tuple.
+fn action_to_py(py: Python<'_>, a: Action) -> PyResult<Py<PyAny>> {
+    Ok(match a {
+        Action::Discrete(i) => i.into_pyobject(py)?.into_any().unbind(),
+        Action::Continuous([x, y]) => (x, y).into_pyobject(py)?.into_any().unbind(),
+    })
 }
 
 fn raw_observation(values: &[f64]) -> PyResult<Observation> {
@@ -161,6 +207,12 @@ impl Env {
         self.inputs.dim()
     }
 
+    /// `discrete` or `continuous`.
+    #[getter]
+    fn action_space(&self) -> &'static str {
+        self.cfg.action_space.name()
+    }
+
     /// Steps in an episode.
     #[getter]
     fn horizon(&self) -> u32 {
@@ -200,11 +252,13 @@ impl Env {
         PyArray1::from_slice(py, &self.env.observation())
     }
 
-    /// One step: `(obs, reward, terminated, truncated, info)`. `info` holds the raw
-    /// observation (`raw_obs`, f64), the reward's parts, the tracking error, cable lengths,
-    /// depth, streak and step index. After truncation, `step` fails until `reset`.
-    fn step<'py>(&mut self, py: Python<'py>, action: i64) -> PyResult<EnvStep<'py>> {
-        let action = check_action(action)?;
+    /// One step with an action of the environment's space (an integer in 0..5, or a pair of
+    /// floats taken onto the unit disc): `(obs, reward, terminated, truncated, info)`. `info`
+    /// holds the raw observation (`raw_obs`, f64), the reward's parts, the tracking error,
+    /// cable lengths, depth, streak and step index. After truncation, `step` fails until
+    /// `reset`.
+    fn step<'py>(&mut self, py: Python<'py>, action: &Bound<'py, PyAny>) -> PyResult<EnvStep<'py>> {
+        let action = action_of(self.cfg.action_space, action)?;
         let step = self.env.step(action).map_err(value_error)?;
         self.inputs.advance(0, &self.acting, action);
         self.inputs
@@ -235,7 +289,7 @@ struct VecEnv {
     inputs: PolicyInputs,
     /// Policy inputs the next actions are chosen on, `[n, dim]`.
     acting: Vec<f32>,
-    actions: Vec<u32>,
+    actions: Vec<Action>,
 }
 
 /// What one vector step returns to Python, before it becomes arrays.
@@ -341,7 +395,7 @@ impl VecEnv {
         let inputs = PolicyInputs::new(&cfg, n);
         let mut me = Self {
             acting: vec![0.0; n * inputs.dim()],
-            actions: vec![0; n],
+            actions: vec![Action::stay(cfg.action_space); n],
             cfg,
             mode,
             threads: threads.max(1),
@@ -355,6 +409,12 @@ impl VecEnv {
     /// Number of environments.
     fn __len__(&self) -> usize {
         self.envs.len()
+    }
+
+    /// `discrete` or `continuous`.
+    #[getter]
+    fn action_space(&self) -> &'static str {
+        self.cfg.action_space.name()
     }
 
     /// Values in a policy input.
@@ -387,24 +447,49 @@ impl VecEnv {
         matrix(py, self.acting.clone(), self.inputs.dim())
     }
 
-    /// Steps all environments (the GIL released). Returns `(obs, rewards, terminated,
+    /// Steps all environments (the GIL released) with `actions`: `[n]` int64 for discrete
+    /// actions, `[n, 2]` float64 for continuous ones. Returns `(obs, rewards, terminated,
     /// truncated, final_obs, raw_obs, fields)`: `obs` the inputs to act on next (a truncated
     /// environment's new s_0), `final_obs` every environment's post-step input (the one to
     /// bootstrap from), `raw_obs` `[n, 11]` f64, `fields` `[n, len(STEP_FIELDS)]`.
     fn step<'py>(
         &mut self,
         py: Python<'py>,
-        actions: PyReadonlyArray1<'py, i64>,
+        actions: &Bound<'py, PyAny>,
     ) -> PyResult<VecEnvStep<'py>> {
-        let given = actions.as_slice().map_err(value_error)?;
-        if given.len() != self.envs.len() {
-            return Err(value_error(SimError::WrongBatch {
-                expected: self.envs.len(),
-                got: given.len(),
-            }));
-        }
-        for (slot, &a) in self.actions.iter_mut().zip(given) {
-            *slot = check_action(a)?;
+        let n = self.envs.len();
+        let wrong = |got: usize| value_error(SimError::WrongBatch { expected: n, got });
+        match self.cfg.action_space {
+            ActionSpace::Discrete => {
+                let a: PyReadonlyArray1<'py, i64> = actions
+                    .extract()
+                    .map_err(|_| value_error("discrete actions are a 1-D int64 array"))?;
+                let given = a.as_slice().map_err(value_error)?;
+                if given.len() != n {
+                    return Err(wrong(given.len()));
+                }
+                for (slot, &a) in self.actions.iter_mut().zip(given) {
+                    *slot = Action::Discrete(check_action(a)?);
+                }
+            }
+            ActionSpace::Continuous => {
+                let a: PyReadonlyArray2<'py, f64> = actions
+                    .extract()
+                    .map_err(|_| value_error("continuous actions are an [n, 2] float64 array"))?;
+                let shape = a.shape();
+                if shape[1] != ACTION_DIM {
+                    return Err(value_error(format!(
+                        "continuous actions are [n, {ACTION_DIM}], got {shape:?}"
+                    )));
+                }
+                if shape[0] != n {
+                    return Err(wrong(shape[0]));
+                }
+                let given = a.as_slice().map_err(value_error)?;
+                for (slot, row) in self.actions.iter_mut().zip(given.chunks_exact(ACTION_DIM)) {
+                    *slot = check_command(row)?;
+                }
+            }
         }
         let out = py.detach(|| self.step_all()).map_err(value_error)?;
         let dim = self.inputs.dim();
@@ -420,8 +505,10 @@ impl VecEnv {
     }
 }
 
-/// A scripted reference controller: `greedy`, `mpc` (exhaustive receding-horizon search over
-/// `horizon` steps) or `random` (seeded), acting on raw observations.
+/// A scripted reference controller (`buoy_sim::controllers`): `greedy`, `mpc` (exhaustive
+/// receding-horizon search over `horizon` steps), `random` (seeded), and for continuous
+/// actions `mpc9`, `mpc17`, `mpc33` (finer grids) and `cem` (sampling MPC), acting on raw
+/// observations in the action space of `config`.
 #[pyclass(module = "buoy._native")]
 struct Controller {
     /// A controller keeps state (the random one's stream); Python may share the object
@@ -432,32 +519,26 @@ struct Controller {
 
 #[pymethods]
 impl Controller {
-    /// `Controller(kind, horizon=8, seed=0, config=None)`.
+    /// `Controller(kind, horizon=None, seed=0, config=None)`; `horizon` defaults to the
+    /// planner's own (8 for `mpc`, 3 for the grids, 2 for `cem`).
     #[new]
-    #[pyo3(signature = (kind, horizon=MpcController::DEFAULT_HORIZON, seed=0, config=None))]
-    fn new(kind: &str, horizon: usize, seed: u64, config: Option<&str>) -> PyResult<Self> {
+    #[pyo3(signature = (kind, horizon=None, seed=0, config=None))]
+    fn new(kind: &str, horizon: Option<usize>, seed: u64, config: Option<&str>) -> PyResult<Self> {
         let cfg = env_config(config)?;
-        let kind = match kind {
-            "greedy" => ControllerKind::Greedy,
-            "mpc" => ControllerKind::Mpc,
-            "random" => ControllerKind::Random,
-            other => {
-                return Err(value_error(format!(
-                    "unknown controller `{other}` (expected greedy, mpc or random)"
-                )));
-            }
-        };
-        if kind == ControllerKind::Mpc && !(1..=12).contains(&horizon) {
+        let kind: ControllerKind = kind.parse().map_err(value_error)?;
+        let max = if kind == ControllerKind::Cem { 20 } else { 12 };
+        let horizon = horizon.unwrap_or(kind.default_horizon());
+        if kind.plans() && !(1..=max).contains(&horizon) {
             return Err(value_error(format!(
-                "the MPC's horizon must be in 1..=12, got {horizon}"
+                "the {} horizon must be in 1..={max}, got {horizon}",
+                kind.name()
             )));
         }
-        let (inner, name): (Box<dyn buoy_sim::controllers::Controller>, String) = match kind {
-            ControllerKind::Mpc => (
-                Box::new(MpcController::new(&cfg, horizon)),
-                format!("mpc-h{horizon}"),
-            ),
-            k => (k.build(&cfg, seed), k.name().to_string()),
+        let inner = kind.build(&cfg, seed, Some(horizon)).map_err(value_error)?;
+        let name = if kind.plans() {
+            format!("{}-h{horizon}", kind.name())
+        } else {
+            kind.name().to_string()
         };
         Ok(Self {
             inner: Mutex::new(inner),
@@ -465,23 +546,26 @@ impl Controller {
         })
     }
 
-    /// The controller's name (`greedy`, `random`, `mpc-h<H>`).
+    /// The controller's name (`greedy`, `random`, `mpc-h<H>`, `cem-h<H>`, …).
     #[getter]
     fn name(&self) -> &str {
         &self.name
     }
 
-    /// The action for raw observation `obs` (11 finite values, `info["raw_obs"]`).
-    fn act(&self, py: Python<'_>, obs: Vec<f64>) -> PyResult<u32> {
+    /// The action for raw observation `obs` (11 finite values, `info["raw_obs"]`): an int, or
+    /// an (x, y) tuple for continuous actions.
+    fn act(&self, py: Python<'_>, obs: Vec<f64>) -> PyResult<Py<PyAny>> {
         let obs = raw_observation(&obs)?;
         let inner = &self.inner;
-        py.detach(|| {
-            inner
-                .lock()
-                .map(|mut c| c.act(&obs))
-                .map_err(|_| "a controller panicked earlier".to_string())
-        })
-        .map_err(value_error)
+        let a = py
+            .detach(|| {
+                inner
+                    .lock()
+                    .map(|mut c| c.act(&obs))
+                    .map_err(|_| "a controller panicked earlier".to_string())
+            })
+            .map_err(value_error)?;
+        action_to_py(py, a)
     }
 }
 
@@ -500,6 +584,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(env_seed, m)?)?;
     m.add("STEP_FIELDS", STEP_FIELDS.to_vec())?;
     m.add("NUM_ACTIONS", NUM_ACTIONS)?;
+    m.add("ACTION_DIM", ACTION_DIM)?;
     m.add("RAW_OBS_DIM", OBS_DIM)?;
     Ok(())
 }

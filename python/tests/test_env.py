@@ -236,7 +236,82 @@ def test_bad_input_is_refused_with_a_clear_error_and_the_environment_keeps_worki
     short.step(0)
 
 
+def rollout_csv_continuous(tmp_path, mode, seed, commands):
+    """`buoy sim rollout --action-space continuous` replaying `commands` (pairs)."""
+    acts = tmp_path / "commands.txt"
+    acts.write_text("".join(f"{x!r} {y!r}\n" for x, y in commands))
+    out = tmp_path / "trajectory.csv"
+    cmd = [buoy_bin(), "sim", "rollout", "--env", mode, "--seed", str(seed),
+           "--action-space", "continuous", "--actions", str(acts), "--csv", str(out), "--json"]
+    subprocess.run(cmd, check=True, stdout=subprocess.PIPE, env=ENV)
+    with open(out) as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+@pytest.mark.parametrize("mode,seed", [("path1", 0), ("env2", 3)])
+def test_continuous_actions_give_what_buoy_sim_rollout_gives_to_the_last_bit(tmp_path, mode, seed):
+    rng = np.random.default_rng(seed + 7)
+    # Some inside the disc, some beyond it (taken onto its edge).
+    commands = rng.uniform(-1.3, 1.3, size=(100, 2))
+    rows = rollout_csv_continuous(tmp_path, mode, seed, commands)
+    env = BuoyEnv(mode, action_space="continuous")
+    assert isinstance(env.action_space, gymnasium.spaces.Box) and env.action_space.shape == (2,)
+    env.reset(seed=seed)
+    for t, (a, row) in enumerate(zip(commands, rows, strict=True)):
+        obs, reward, _, truncated, info = env.step(a)
+        assert info["raw_obs"].tolist() == [row[f"obs_{i}"] for i in range(11)], f"step {t + 1}"
+        assert reward == row["reward"]
+        assert [row["action_x"], row["action_y"]] == a.tolist()
+    assert truncated
+
+
+def test_the_continuous_vector_env_and_controllers():
+    n = 4
+    vec = BuoyVectorEnv(n, env="env2", seed=3, action_space="continuous")
+    singles = [BuoyEnv("env2", action_space="continuous") for _ in range(n)]
+    assert vec.single_action_space.shape == (2,) and vec.action_space.shape == (n, 2)
+    vec.reset(seed=3)
+    for i, e in enumerate(singles):
+        e.reset(seed=env_seed(3, i))
+    rng = np.random.default_rng(2)
+    for _ in range(30):
+        acts = rng.uniform(-1, 1, size=(n, 2))
+        obs, rewards, *_ = vec.step(acts)
+        for i, e in enumerate(singles):
+            o, r, *_ = e.step(acts[i])
+            assert obs[i].tolist() == o.tolist() and rewards[i] == r
+    with pytest.raises(ValueError, match="must be finite"):
+        vec.step(np.array([[0.0, np.nan]] * n))
+    with pytest.raises(ValueError, match="expected 4 actions"):
+        vec.step(np.zeros((3, 2)))
+    # The sampling MPC over the disc beats the five-action search on path1.
+    errors = {}
+    for kind in ["cem", "mpc"]:
+        ctl = Controller(kind, horizon=3 if kind == "mpc" else None,
+                         config=buoy.env_config(action_space="continuous"))
+        env = BuoyEnv("path1", action_space="continuous")
+        _, info = env.reset(seed=0)
+        errs, truncated = [], False
+        while not truncated:
+            a = ctl.act(info["raw_obs"])
+            assert isinstance(a, tuple) and len(a) == 2
+            _, _, _, truncated, info = env.step(a)
+            errs.append(info["tracking_error"])
+        errors[kind] = float(np.mean(errs))
+    assert errors["cem"] < 0.8 * errors["mpc"], errors
+    assert Controller("cem", config=buoy.env_config(action_space="continuous")).name == "cem-h2"
+    with pytest.raises(ValueError, match="continuous action space"):
+        Controller("cem")
+    env = BuoyEnv("path1", action_space="continuous")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="two numbers"):
+        env.step(3)
+    with pytest.raises(ValueError, match="must be finite"):
+        env.step([float("inf"), 0.0])
+    check_env(BuoyEnv("env2", action_space="continuous"), skip_render_check=True)
+
+
 def test_the_package_says_what_it_is():
-    assert buoy.NUM_ACTIONS == 5 and buoy.RAW_OBS_DIM == 11
+    assert buoy.NUM_ACTIONS == 5 and buoy.RAW_OBS_DIM == 11 and buoy.ACTION_DIM == 2
     assert "tracking_error" in buoy.STEP_FIELDS
     assert "horizon = 100" in BuoyEnv("env1").config_toml

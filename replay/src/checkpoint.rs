@@ -5,17 +5,18 @@
 //! | bytes | field |
 //! | --- | --- |
 //! | 8 | magic `BUOYRPL\0` |
-//! | 4 | format version (1) |
+//! | 4 | format version (2; version 1, without the next field, is read as discrete) |
 //! | 4 | obs_dim |
+//! | 4 | action_dim (0: discrete actions) |
 //! | 8 × 7 | capacity, size, next_key, inserted, sampled, removed, rejected |
 //! | 8 | largest priority seen (f64) |
 //! | 1 | 1 when per-item priorities follow |
-//! | per item, oldest first | obs, next_obs (f32 × obs_dim each), action u32, reward f32, flags u8 (terminated, truncated, n-step count − 1), policy version u64, [sum-tree leaf f64] |
+//! | per item, oldest first | obs, next_obs (f32 × obs_dim each), action (u32, or f32 × action_dim), reward f32, flags u8 (terminated, truncated, n-step count − 1), policy version u64, [sum-tree leaf f64] |
 //! | 4 | CRC-32 of everything above |
 //!
 //! Writing goes to `<file>.tmp`, is synced, then renamed over the target, so a crash leaves
 //! either the old checkpoint or the new one. Loading checks the length, the checksum, the magic,
-//! the version and the obs_dim before it builds anything: a corrupt or mismatched file is
+//! the version, the obs_dim and the action_dim before it builds anything: a corrupt or mismatched file is
 //! refused with the reason and never half-loaded.
 
 use std::path::Path;
@@ -24,8 +25,14 @@ use crate::table::ReplayTable;
 use crate::{RateLimiter, ReplayError, TableConfig};
 
 const MAGIC: &[u8; 8] = b"BUOYRPL\0";
-const VERSION: u32 = 1;
-const HEADER: usize = 8 + 4 + 4 + 8 * 7 + 8 + 1;
+const VERSION: u32 = 2;
+/// Header bytes of a version-2 file (a version-1 file's are 4 fewer: no action_dim).
+const HEADER: usize = 8 + 4 + 4 + 4 + 8 * 7 + 8 + 1;
+
+/// Bytes one item takes in the file.
+fn item_bytes(obs_dim: usize, action_dim: usize, with_priorities: bool) -> usize {
+    8 * obs_dim + 4 * action_dim.max(1) + 4 + 1 + 8 + if with_priorities { 8 } else { 0 }
+}
 
 /// What a checkpoint wrote.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -89,12 +96,14 @@ impl ReplayTable {
     /// encode under its lock and write after releasing it. O(size · obs_dim).
     pub fn encode_checkpoint(&self) -> CheckpointImage {
         let d = self.cfg.obs_dim;
+        let ad = self.cfg.action_dim;
         let with_priorities = self.priorities.is_some();
-        let per_item = 8 * d + 4 + 4 + 1 + 8 + if with_priorities { 8 } else { 0 };
+        let per_item = item_bytes(d, ad, with_priorities);
         let mut buf = Vec::with_capacity(HEADER + self.size as usize * per_item + 4);
         buf.extend_from_slice(MAGIC);
         buf.extend_from_slice(&VERSION.to_le_bytes());
         buf.extend_from_slice(&(d as u32).to_le_bytes());
+        buf.extend_from_slice(&(ad as u32).to_le_bytes());
         let (inserted, sampled) = self.limiter.counts();
         for v in [
             self.cfg.capacity as u64,
@@ -117,7 +126,13 @@ impl ReplayTable {
             for v in &self.next_obs[s * d..(s + 1) * d] {
                 buf.extend_from_slice(&v.to_le_bytes());
             }
-            buf.extend_from_slice(&self.action[s].to_le_bytes());
+            if ad == 0 {
+                buf.extend_from_slice(&self.action[s].to_le_bytes());
+            } else {
+                for v in &self.continuous_action[s * ad..(s + 1) * ad] {
+                    buf.extend_from_slice(&v.to_le_bytes());
+                }
+            }
             buf.extend_from_slice(&self.reward[s].to_le_bytes());
             buf.push(self.flags[s]);
             buf.extend_from_slice(&self.policy_version[s].to_le_bytes());
@@ -151,7 +166,14 @@ impl ReplayTable {
         for i in 0..d {
             self.next_obs[s * d + i] = r.f32().ok_or_else(bad)?;
         }
-        self.action[s] = r.u32().ok_or_else(bad)?;
+        let ad = self.cfg.action_dim;
+        if ad == 0 {
+            self.action[s] = r.u32().ok_or_else(bad)?;
+        } else {
+            for i in 0..ad {
+                self.continuous_action[s * ad + i] = r.f32().ok_or_else(bad)?;
+            }
+        }
         self.reward[s] = r.f32().ok_or_else(bad)?;
         self.flags[s] = r.u8().ok_or_else(bad)?;
         self.policy_version[s] = r.u64().ok_or_else(bad)?;
@@ -185,10 +207,10 @@ impl ReplayTable {
         };
         let short = || refuse(path, "truncated inside the header");
         let version = r.u32().ok_or_else(short)?;
-        if version != VERSION {
+        if !(1..=VERSION).contains(&version) {
             return Err(refuse(
                 path,
-                format!("format version {version}, this build reads {VERSION}"),
+                format!("format version {version}, this build reads 1..={VERSION}"),
             ));
         }
         let d = r.u32().ok_or_else(short)? as usize;
@@ -198,6 +220,24 @@ impl ReplayTable {
                 format!(
                     "items have obs_dim {d}, the table is configured for {}",
                     cfg.obs_dim
+                ),
+            ));
+        }
+        let (ad, header) = match version {
+            1 => (0, HEADER - 4),
+            _ => (r.u32().ok_or_else(short)? as usize, HEADER),
+        };
+        if ad != cfg.action_dim {
+            let kind = |ad: usize| match ad {
+                0 => "discrete actions".to_string(),
+                d => format!("continuous actions of {d} values"),
+            };
+            return Err(refuse(
+                path,
+                format!(
+                    "items have {}, the table is configured for {}",
+                    kind(ad),
+                    kind(cfg.action_dim)
                 ),
             ));
         }
@@ -231,13 +271,13 @@ impl ReplayTable {
                 format!("size {size} exceeds next key {next_key}"),
             ));
         }
-        let per_item = 8 * d + 4 + 4 + 1 + 8 + if with_priorities { 8 } else { 0 };
-        if body.len() != HEADER + size as usize * per_item {
+        let per_item = item_bytes(d, ad, with_priorities);
+        if body.len() != header + size as usize * per_item {
             return Err(refuse(
                 path,
                 format!(
                     "{} bytes of items, {size} items need {}",
-                    body.len() - HEADER,
+                    body.len() - header,
                     size as usize * per_item
                 ),
             ));
@@ -262,13 +302,14 @@ impl ReplayTable {
 
 /// The file's body, once its size, magic and CRC are right.
 fn checked_body<'a>(path: &Path, buf: &'a [u8]) -> Result<&'a [u8], ReplayError> {
-    if buf.len() < HEADER + 4 {
+    // The shorter, version-1 header; the version's own length is checked after the CRC.
+    if buf.len() < HEADER {
         return Err(refuse(
             path,
             format!(
                 "truncated: {} bytes, the header alone is {}",
                 buf.len(),
-                HEADER + 4
+                HEADER
             ),
         ));
     }

@@ -73,12 +73,17 @@ impl Default for ReplayServerConfig {
 
 impl ReplayServerConfig {
     /// The table this server holds: observations of `self.obs_dim` or else `env_obs_dim`
-    /// values, `num_actions` actions.
-    pub fn table_config(&self, env_obs_dim: usize, num_actions: u32) -> TableConfig {
+    /// values, actions of `actions`' kind (the environment's action space).
+    pub fn table_config(&self, env_obs_dim: usize, actions: buoy_proto::ActionSpec) -> TableConfig {
+        let (num_actions, action_dim) = match actions {
+            buoy_proto::ActionSpec::Discrete(n) => (n, 0),
+            buoy_proto::ActionSpec::Continuous(d) => (TableConfig::default().num_actions, d),
+        };
         TableConfig {
             capacity: self.capacity,
             obs_dim: self.obs_dim.unwrap_or(env_obs_dim),
             num_actions,
+            action_dim,
             max_batch_rows: self.max_batch_rows,
             sampler: self.sampler,
             rate_limiter: self.rate_limiter,
@@ -111,6 +116,7 @@ impl ReplayServerConfig {
         if self.tls_client_ca.is_some() && self.tls_cert.is_none() {
             return InvalidSetting::err("tls_client_ca", "needs tls_cert and tls_key");
         }
-        self.table_config(1, 1).validate()
+        self.table_config(1, buoy_proto::ActionSpec::Discrete(1))
+            .validate()
     }
 }

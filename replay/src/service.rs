@@ -375,6 +375,14 @@ impl wire::replay_server::Replay for ReplayService {
             rejected_batches: i.rejected_batches,
             next_key: i.next_key,
             table_epoch: t.epoch(),
+            action_dim: match i.actions {
+                buoy_proto::ActionSpec::Discrete(_) => 0,
+                buoy_proto::ActionSpec::Continuous(d) => d as u32,
+            },
+            num_actions: match i.actions {
+                buoy_proto::ActionSpec::Discrete(n) => n,
+                buoy_proto::ActionSpec::Continuous(_) => 0,
+            },
             rate_limiter: Some(wire::RateLimiterInfo {
                 samples_per_insert: rl.samples_per_insert.unwrap_or(0.0),
                 min_size: rl.min_size,

@@ -2,12 +2,13 @@
 //!
 //! Storage is columnar and fixed-size: slot `key % capacity` holds the item with that key, so
 //! the live keys are always the contiguous range `next_key − size .. next_key` and a key lookup
-//! is O(1). Bytes per item: 8·obs_dim (obs and next_obs, f32) + 4 (action) + 4 (reward) + 1
-//! (flags: terminated, truncated, n-step count) + 8 (policy version), plus 16 for the
-//! prioritized sampler's sum tree.
+//! is O(1). Bytes per item: 8·obs_dim (obs and next_obs, f32) + 4 (a discrete action's index,
+//! or 4·action_dim for a continuous action's values) + 4 (reward) + 1 (flags: terminated,
+//! truncated, n-step count) + 8 (policy version), plus 16 for the prioritized sampler's sum
+//! tree.
 
 use buoy_base::InvalidSetting;
-use buoy_proto::{BatchLimits, Transitions};
+use buoy_proto::{ActionSpec, BatchLimits, Transitions};
 use rand_core::SeedableRng;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
@@ -58,8 +59,10 @@ pub struct TableConfig {
     pub capacity: usize,
     /// Observation length of every item.
     pub obs_dim: usize,
-    /// Actions are in 0..num_actions.
+    /// Discrete actions are in 0..num_actions.
     pub num_actions: u32,
+    /// Values of a continuous action (points of the unit ball); 0: the actions are discrete.
+    pub action_dim: usize,
     /// Most rows accepted in one inserted batch.
     pub max_batch_rows: usize,
     /// How items are drawn.
@@ -76,6 +79,7 @@ impl Default for TableConfig {
             capacity: 1_000_000,
             obs_dim: 11,
             num_actions: 5,
+            action_dim: 0,
             max_batch_rows: 65_536,
             sampler: SamplerConfig::Uniform,
             rate_limiter: RateLimiterConfig::default(),
@@ -101,6 +105,12 @@ impl TableConfig {
         }
         if self.num_actions == 0 {
             return InvalidSetting::err("num_actions", "must be at least 1");
+        }
+        if self.action_dim > 64 {
+            return InvalidSetting::err(
+                "action_dim",
+                format!("must be in 0..=64, got {}", self.action_dim),
+            );
         }
         if self.max_batch_rows == 0 {
             return InvalidSetting::err("max_batch_rows", "must be at least 1");
@@ -134,11 +144,19 @@ impl TableConfig {
         self.rate_limiter.validate()
     }
 
+    /// The actions the table stores.
+    pub fn actions(&self) -> ActionSpec {
+        match self.action_dim {
+            0 => ActionSpec::Discrete(self.num_actions),
+            d => ActionSpec::Continuous(d),
+        }
+    }
+
     /// The batch limits inserted batches are checked against.
     pub fn batch_limits(&self) -> BatchLimits {
         BatchLimits {
             obs_dim: self.obs_dim,
-            num_actions: self.num_actions,
+            actions: self.actions(),
             max_rows: self.max_batch_rows,
         }
     }
@@ -177,6 +195,8 @@ pub struct TableInfo {
     pub capacity: u64,
     /// Observation length.
     pub obs_dim: u32,
+    /// The actions stored.
+    pub actions: ActionSpec,
     /// Sampler name.
     pub sampler: &'static str,
     /// Items ever inserted.
@@ -206,7 +226,10 @@ pub struct ReplayTable {
     pub(crate) cfg: TableConfig,
     pub(crate) obs: Vec<f32>,
     pub(crate) next_obs: Vec<f32>,
+    /// Discrete actions (empty for a continuous table).
     pub(crate) action: Vec<u32>,
+    /// Continuous actions, `[capacity, action_dim]` (empty for a discrete table).
+    pub(crate) continuous_action: Vec<f32>,
     pub(crate) reward: Vec<f32>,
     /// Bit 0: terminated, bit 1: truncated, bits 2–7: the row's step count − 1 (an n-step
     /// return's n, at most `MAX_RETURN_STEPS` = 64; 0 for one-step rows, so checkpoints of
@@ -247,7 +270,8 @@ impl ReplayTable {
         Ok(Self {
             obs: vec![0.0; c * cfg.obs_dim],
             next_obs: vec![0.0; c * cfg.obs_dim],
-            action: vec![0; c],
+            action: vec![0; if cfg.action_dim == 0 { c } else { 0 }],
+            continuous_action: vec![0.0; c * cfg.action_dim],
             reward: vec![0.0; c],
             flags: vec![0; c],
             policy_version: vec![0; c],
@@ -327,6 +351,7 @@ impl ReplayTable {
             return Err(e.into());
         }
         let d = self.cfg.obs_dim;
+        let ad = self.cfg.action_dim;
         let first_key = self.next_key;
         let leaf = self.cfg.sampler_leaf(self.max_priority);
         for row in 0..t.rows() {
@@ -334,7 +359,12 @@ impl ReplayTable {
             self.obs[slot * d..(slot + 1) * d].copy_from_slice(&t.obs[row * d..(row + 1) * d]);
             self.next_obs[slot * d..(slot + 1) * d]
                 .copy_from_slice(&t.next_obs[row * d..(row + 1) * d]);
-            self.action[slot] = t.action[row];
+            if ad == 0 {
+                self.action[slot] = t.action[row];
+            } else {
+                self.continuous_action[slot * ad..(slot + 1) * ad]
+                    .copy_from_slice(&t.continuous_action[row * ad..(row + 1) * ad]);
+            }
             self.reward[slot] = t.reward[row];
             self.flags[slot] = flags(t.terminated[row], t.truncated[row], t.steps_of(row));
             self.policy_version[slot] = t.policy_version;
@@ -372,9 +402,10 @@ impl ReplayTable {
             return Err(ReplayError::CannotSample("the table is empty".into()));
         }
         let d = self.cfg.obs_dim;
+        let ad = self.cfg.action_dim;
         let n = self.size;
         let oldest = self.next_key - n;
-        let mut out = Transitions::with_obs_dim(d);
+        let mut out = Transitions::new(d, self.cfg.actions());
         out.obs.reserve(batch * d);
         out.next_obs.reserve(batch * d);
         let mut keys = Vec::with_capacity(batch);
@@ -398,7 +429,12 @@ impl ReplayTable {
                 .extend_from_slice(&self.obs[slot * d..(slot + 1) * d]);
             out.next_obs
                 .extend_from_slice(&self.next_obs[slot * d..(slot + 1) * d]);
-            out.action.push(self.action[slot]);
+            if ad == 0 {
+                out.action.push(self.action[slot]);
+            } else {
+                out.continuous_action
+                    .extend_from_slice(&self.continuous_action[slot * ad..(slot + 1) * ad]);
+            }
             out.reward.push(self.reward[slot]);
             let f = self.flags[slot];
             out.terminated.push(f & 1 != 0);
@@ -406,7 +442,7 @@ impl ReplayTable {
             let steps = u32::from(f >> 2) + 1;
             if steps != 1 || !out.steps.is_empty() {
                 // The first multi-step row gives the rows before it their count of 1.
-                out.steps.resize(out.action.len() - 1, 1);
+                out.steps.resize(out.reward.len() - 1, 1);
                 out.steps.push(steps);
             }
             out.policy_version = out.policy_version.max(self.policy_version[slot]);
@@ -491,6 +527,7 @@ impl ReplayTable {
             size: self.size,
             capacity: self.cfg.capacity as u64,
             obs_dim: self.cfg.obs_dim as u32,
+            actions: self.cfg.actions(),
             sampler: self.cfg.sampler.name(),
             inserted_total,
             sampled_total,

@@ -10,6 +10,7 @@ fn cfg(capacity: usize, sampler: SamplerConfig) -> TableConfig {
         capacity,
         obs_dim: 4,
         num_actions: 5,
+        action_dim: 0,
         max_batch_rows: 1024,
         sampler,
         rate_limiter: RateLimiterConfig {

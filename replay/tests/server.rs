@@ -22,6 +22,7 @@ fn table_cfg() -> TableConfig {
         capacity: 10_000,
         obs_dim: D,
         num_actions: 5,
+        action_dim: 0,
         max_batch_rows: 512,
         sampler: SamplerConfig::Uniform,
         rate_limiter: RateLimiterConfig {

@@ -32,6 +32,7 @@ async fn serve(min_size: u64) -> (ReplayClient<tonic::transport::Channel>, Repla
         capacity: 1000,
         obs_dim: D,
         num_actions: 5,
+        action_dim: 0,
         max_batch_rows: 100,
         sampler: SamplerConfig::Uniform,
         rate_limiter: RateLimiterConfig {

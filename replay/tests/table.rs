@@ -30,6 +30,7 @@ fn table(capacity: usize, sampler: SamplerConfig) -> ReplayTable {
         capacity,
         obs_dim: D,
         num_actions: 5,
+        action_dim: 0,
         max_batch_rows: 64,
         sampler,
         rate_limiter: RateLimiterConfig {

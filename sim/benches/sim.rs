@@ -6,9 +6,11 @@ use std::hint::black_box;
 use buoy_sim::{Env, EnvConfig, Mode, VecEnv};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 
-fn actions(n: usize) -> Vec<u32> {
+fn actions(n: usize) -> Vec<buoy_sim::Action> {
     // A fixed pseudo-random action pattern (no RNG in the timed loop).
-    (0..n).map(|i| ((i * 7 + i / 3) % 5) as u32).collect()
+    (0..n)
+        .map(|i| buoy_sim::Action::Discrete(((i * 7 + i / 3) % 5) as u32))
+        .collect()
 }
 
 fn single_env(c: &mut Criterion) {

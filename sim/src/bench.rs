@@ -115,16 +115,20 @@ fn vec_rate(
 ) -> Result<f64, SimError> {
     let mut venv = VecEnv::new(cfg.clone(), mode, n, seed, threads)?;
     let mut acts = Actions(seed | 1);
-    let mut actions = vec![0u32; n];
+    let mut actions = vec![crate::Action::Discrete(0); n];
     // Warm-up: one full episode.
     for _ in 0..cfg.horizon {
-        actions.iter_mut().for_each(|a| *a = acts.next());
+        actions
+            .iter_mut()
+            .for_each(|a| *a = crate::Action::Discrete(acts.next()));
         venv.step(&actions)?;
     }
     let start = Instant::now();
     let mut steps = 0u64;
     loop {
-        actions.iter_mut().for_each(|a| *a = acts.next());
+        actions
+            .iter_mut()
+            .for_each(|a| *a = crate::Action::Discrete(acts.next()));
         std::hint::black_box(venv.step(&actions)?);
         steps += n as u64;
         let el = start.elapsed().as_secs_f64();

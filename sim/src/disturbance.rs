@@ -42,7 +42,8 @@ pub(crate) struct Disturbance {
     ou: [f64; 2],
     depth_offset: f64,
     depth_scale: f64,
-    queue: VecDeque<u8>,
+    /// The pushes chosen but not yet applied (stay before the first).
+    queue: VecDeque<[f64; 2]>,
 }
 
 impl Disturbance {
@@ -95,8 +96,10 @@ impl Disturbance {
             [0.0; 2]
         };
         self.queue.clear();
-        self.queue
-            .extend(std::iter::repeat_n(0, self.cfg.action_delay_steps as usize));
+        self.queue.extend(std::iter::repeat_n(
+            [0.0; 2],
+            self.cfg.action_delay_steps as usize,
+        ));
     }
 
     /// Whether the water moves this episode.
@@ -127,13 +130,13 @@ impl Disturbance {
         }
     }
 
-    /// The action applied now when `chosen` is chosen.
-    pub(crate) fn delay(&mut self, chosen: u8) -> u8 {
+    /// The push applied now when the push `chosen` is chosen.
+    pub(crate) fn delay(&mut self, chosen: [f64; 2]) -> [f64; 2] {
         if self.cfg.action_delay_steps == 0 {
             return chosen;
         }
         self.queue.push_back(chosen);
-        self.queue.pop_front().unwrap_or(0)
+        self.queue.pop_front().unwrap_or([0.0; 2])
     }
 
     /// The depth law varied: `centre + offset + scale · (depth − centre)`.

@@ -23,8 +23,9 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use crate::SimError;
+use crate::action::Action;
 use crate::cable::{CableBlock, CableEnds, CableLengths};
-use crate::config::{EnvConfig, HeadingFeature, NUM_ACTIONS, OBS_DIM, WINCH_INPUT_DIM};
+use crate::config::{EnvConfig, HeadingFeature, OBS_DIM, WINCH_INPUT_DIM};
 use crate::disturbance::Disturbance;
 use crate::particle::{ACTION_DIRS, Particle, ParticleParams};
 use crate::paths::{PathKind, PathTrack};
@@ -96,7 +97,7 @@ pub struct Step {
     /// Step index t = 1..=T that produced this state.
     pub t: u32,
     /// The action taken.
-    pub action: u8,
+    pub action: Action,
     /// The post-step observation s_t.
     pub obs: Observation,
     /// Reward components.
@@ -220,7 +221,7 @@ pub(crate) struct EnvCore {
     /// The disturbances, when any is on.
     dist: Option<Disturbance>,
     /// The action chosen at the previous step of this episode.
-    last_action: Option<u8>,
+    last_action: Option<Action>,
     /// The centre the depth law is scaled about (depth variation only).
     depth_centre: f64,
 }
@@ -346,36 +347,30 @@ impl EnvCore {
         observe(cfg, &self.buoy, &self.robot, None)
     }
 
-    pub(crate) fn check_action(&self, cfg: &EnvConfig, action: u32) -> Result<u8, SimError> {
+    pub(crate) fn check_action(&self, cfg: &EnvConfig, action: Action) -> Result<Action, SimError> {
         if self.t >= cfg.horizon {
             return Err(SimError::EpisodeOver {
                 horizon: cfg.horizon,
             });
         }
-        if action as usize >= NUM_ACTIONS {
-            return Err(SimError::InvalidAction { action });
-        }
-        Ok(action as u8)
+        action.check(cfg.action_space)
     }
 
     /// Moves the buoy and the robot (steps 1–2); returns the buoy's heading before the move.
     /// The action must have passed `check_action`.
-    pub(crate) fn advance(&mut self, cfg: &EnvConfig, action: u8) -> Option<f64> {
+    pub(crate) fn advance(&mut self, cfg: &EnvConfig, action: Action) -> Option<f64> {
         let prev_heading = heading_angle(self.buoy.v, self.buoy.speed(), cfg.heading_eps);
+        let push = action.push();
         match &mut self.dist {
-            None => self
-                .buoy
-                .integrate(ACTION_DIRS[action as usize], &self.buoy_k),
+            None => self.buoy.integrate(push, &self.buoy_k),
             Some(d) => {
-                let applied = d.delay(action);
+                let applied = d.delay(push);
                 if d.has_current() {
                     // The water of this step (the cables see the same).
                     d.advance_current(cfg.dt_s);
-                    self.buoy
-                        .integrate_in(ACTION_DIRS[applied as usize], &self.buoy_k, d.water());
+                    self.buoy.integrate_in(applied, &self.buoy_k, d.water());
                 } else {
-                    self.buoy
-                        .integrate(ACTION_DIRS[applied as usize], &self.buoy_k);
+                    self.buoy.integrate(applied, &self.buoy_k);
                 }
             }
         }
@@ -418,14 +413,14 @@ impl EnvCore {
     pub(crate) fn finish(
         &mut self,
         cfg: &EnvConfig,
-        action: u8,
+        action: Action,
         prev_heading: Option<f64>,
         lengths: CableLengths,
     ) -> Step {
         let mut obs = observe(cfg, &self.buoy, &self.robot, prev_heading);
         let mut reward = Reward::compute(cfg, &obs, &lengths, &mut self.streak);
-        if self.last_action.is_some_and(|a| a != action) {
-            reward.charge_switch(cfg);
+        if let Some(last) = self.last_action {
+            reward.charge_switch(cfg, action_change(last, action));
         }
         self.last_action = Some(action);
         // The reward has seen the true state; the controllers see the sensors.
@@ -444,6 +439,18 @@ impl EnvCore {
             depth: self.depth_now(),
             lengths,
             streak: self.streak,
+        }
+    }
+}
+
+/// How much `now` differs from `before`: 1 or 0 for discrete actions (changed or not), the
+/// distance ‖a_t − a_{t−1}‖ between continuous commands on the disc.
+pub(crate) fn action_change(before: Action, now: Action) -> f64 {
+    match (before, now) {
+        (Action::Discrete(a), Action::Discrete(b)) => f64::from(u8::from(a != b)),
+        _ => {
+            let (p, q) = (before.push(), now.push());
+            (q[0] - p[0]).hypot(q[1] - p[1])
         }
     }
 }
@@ -499,9 +506,10 @@ impl Env {
         self.core.observation(&self.cfg)
     }
 
-    /// Advances one step. Fails, changing nothing, on an invalid action or after truncation.
-    pub fn step(&mut self, action: u32) -> Result<Step, SimError> {
-        let action = self.core.check_action(&self.cfg, action)?;
+    /// Advances one step with an action of the config's action space (a plain index is a
+    /// discrete action). Fails, changing nothing, on an invalid action or after truncation.
+    pub fn step(&mut self, action: impl Into<Action>) -> Result<Step, SimError> {
+        let action = self.core.check_action(&self.cfg, action.into())?;
         let from = self.core.ends();
         let prev_heading = self.core.advance(&self.cfg, action);
         let to = self.core.ends();

@@ -15,6 +15,28 @@ pub enum SimError {
         /// The rejected action.
         action: u32,
     },
+    /// A continuous action with a NaN or infinite value.
+    #[error("a continuous action must be finite, got {command:?}")]
+    NonFiniteAction {
+        /// The rejected command.
+        command: [f64; 2],
+    },
+    /// An action of the other action space.
+    #[error("the environment takes {expected} actions, got a {got} one")]
+    WrongActionSpace {
+        /// The environment's action space (`discrete` or `continuous`).
+        expected: &'static str,
+        /// The action's.
+        got: &'static str,
+    },
+    /// A scripted controller that cannot act in the environment's action space.
+    #[error("controller `{controller}` needs a continuous action space, the config's is {space}")]
+    ControllerSpace {
+        /// The controller.
+        controller: &'static str,
+        /// The environment's action space.
+        space: &'static str,
+    },
     /// `step` after the episode was truncated, without a `reset` in between.
     #[error("episode is over after {horizon} steps; call reset()")]
     EpisodeOver {

@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::action::Action;
 use crate::config::EnvConfig;
 
 /// Tracking figures of one episode, from its per-step errors e_t (t = 1..=T).
@@ -25,22 +26,40 @@ pub struct EpisodeMetrics {
     /// are known).
     #[serde(default)]
     pub mean_speed_change: f64,
+    /// Mean ‖a_t − a_{t−1}‖ over steps t ≥ 2, a the push on the unit disc (a full push is 1,
+    /// so a discrete switch counts 1 or √2); 0 when only the errors are known.
+    #[serde(default)]
+    pub mean_action_change: f64,
 }
 
-/// How smoothly a controller drove: its action switches and the buoy's velocity changes.
+/// How smoothly a controller drove: its action switches and changes and the buoy's velocity
+/// changes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Smoothness {
-    /// Fraction of steps t ≥ 2 with a_t ≠ a_{t−1}.
+    /// Fraction of steps t ≥ 2 whose push differs from the previous step's.
     pub action_switch_rate: f64,
     /// Mean ‖v_t − v_{t−1}‖ over the steps, v_0 the velocity before the first.
     pub mean_speed_change: f64,
+    /// Mean ‖a_t − a_{t−1}‖ of the pushes on the unit disc over steps t ≥ 2.
+    #[serde(default)]
+    pub mean_action_change: f64,
 }
 
 impl Smoothness {
     /// From the actions a_1, a_2, … and the buoy's velocity before the first step and after
     /// each (`velocities` one longer than `actions`).
-    pub fn of(actions: &[u8], velocities: &[[f64; 2]]) -> Self {
-        let switches = actions.windows(2).filter(|w| w[0] != w[1]).count();
+    pub fn of(actions: &[Action], velocities: &[[f64; 2]]) -> Self {
+        let switches = actions
+            .windows(2)
+            .filter(|w| w[0].push() != w[1].push())
+            .count();
+        let action_changes: Vec<f64> = actions
+            .windows(2)
+            .map(|w| {
+                let (p, q) = (w[0].push(), w[1].push());
+                (q[0] - p[0]).hypot(q[1] - p[1])
+            })
+            .collect();
         let changes: Vec<f64> = velocities
             .windows(2)
             .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
@@ -55,6 +74,11 @@ impl Smoothness {
                 0.0
             } else {
                 mean(&changes)
+            },
+            mean_action_change: if action_changes.is_empty() {
+                0.0
+            } else {
+                mean(&action_changes)
             },
         }
     }
@@ -83,6 +107,7 @@ impl EpisodeMetrics {
                 .map(|i| i as u32 + 1),
             action_switch_rate: 0.0,
             mean_speed_change: 0.0,
+            mean_action_change: 0.0,
         }
     }
 
@@ -91,6 +116,7 @@ impl EpisodeMetrics {
         Self {
             action_switch_rate: s.action_switch_rate,
             mean_speed_change: s.mean_speed_change,
+            mean_action_change: s.mean_action_change,
             ..self
         }
     }
@@ -103,7 +129,7 @@ mod tests {
     #[test]
     fn smoothness_counts_switches_after_the_first_step_and_averages_velocity_changes() {
         // 3 switches among 6 consecutive pairs; |Δv| 0.3, 0.4 (a 3-4-5 step), 0, 0.5.
-        let actions = [0, 1, 1, 3, 3, 3, 0];
+        let actions = [0, 1, 1, 3, 3, 3, 0].map(Action::Discrete);
         let v = [
             [0.0, 0.0],
             [0.3, 0.0],
@@ -117,9 +143,21 @@ mod tests {
         let s = Smoothness::of(&actions, &v);
         assert_eq!(s.action_switch_rate, 0.5);
         assert!((s.mean_speed_change - (0.3 + 0.4 + 0.5) / 7.0).abs() < 1e-15);
+        // Stay → north 1, north → east √2, east → stay 1, over 6 pairs.
+        let want = (1.0 + 2f64.sqrt() + 1.0) / 6.0;
+        assert!((s.mean_action_change - want).abs() < 1e-15);
         assert_eq!(
-            Smoothness::of(&[2], &[[0.0; 2], [0.1, 0.0]]).action_switch_rate,
+            Smoothness::of(&[Action::Discrete(2)], &[[0.0; 2], [0.1, 0.0]]).action_switch_rate,
             0.0
         );
+    }
+
+    #[test]
+    fn continuous_action_changes_are_distances_between_pushes_on_the_disc() {
+        // [3, 4] is taken onto the disc as [0.6, 0.8]: |[0.6, 0.8] − [0, 0]| = 1, then 0.
+        let actions = [[0.0, 0.0], [3.0, 4.0], [0.6, 0.8]].map(Action::Continuous);
+        let s = Smoothness::of(&actions, &[[0.0; 2]; 4]);
+        assert!((s.mean_action_change - 0.5).abs() < 1e-15);
+        assert_eq!(s.action_switch_rate, 0.5, "the same push is no switch");
     }
 }

@@ -9,15 +9,16 @@
 
 use std::collections::VecDeque;
 
+use crate::action::Action;
 use crate::config::policy_input::{PolicyInputConfig, RELATIVE_DIM, RELATIVE_POSITION_SCALE};
-use crate::config::{EnvConfig, NUM_ACTIONS, Observation};
+use crate::config::{ActionSpace, EnvConfig, Observation};
 use crate::env::write_observation;
 
 /// One environment's recent past.
 #[derive(Clone, Debug, Default)]
 struct Past {
     /// Newest first.
-    actions: VecDeque<u32>,
+    actions: VecDeque<Action>,
     /// Newest first; each `observation_dim` values.
     observations: VecDeque<Vec<f32>>,
 }
@@ -27,6 +28,7 @@ struct Past {
 #[derive(Clone, Debug)]
 pub struct PolicyInputs {
     cfg: PolicyInputConfig,
+    space: ActionSpace,
     obs_dim: usize,
     dim: usize,
     past: Vec<Past>,
@@ -37,6 +39,7 @@ impl PolicyInputs {
     pub fn new(env: &EnvConfig, envs: usize) -> Self {
         Self {
             cfg: env.policy_input,
+            space: env.action_space,
             obs_dim: env.observation_dim(),
             dim: env.policy_obs_dim(),
             past: vec![Past::default(); envs],
@@ -75,11 +78,22 @@ impl PolicyInputs {
             rest
         };
         let past = &self.past[env];
-        let (actions, observations) =
-            rest.split_at_mut(self.cfg.previous_actions as usize * NUM_ACTIONS);
+        let width = self.space.history_width();
+        let (actions, observations) = rest.split_at_mut(self.cfg.previous_actions as usize * width);
         actions.fill(0.0);
-        for (slot, &a) in actions.chunks_exact_mut(NUM_ACTIONS).zip(&past.actions) {
-            slot[a as usize] = 1.0;
+        for (slot, &a) in actions.chunks_exact_mut(width).zip(&past.actions) {
+            match a {
+                Action::Discrete(i) => {
+                    if let Some(hot) = slot.get_mut(i as usize) {
+                        *hot = 1.0;
+                    }
+                }
+                Action::Continuous(_) => {
+                    for (v, p) in slot.iter_mut().zip(a.push()) {
+                        *v = p as f32;
+                    }
+                }
+            }
         }
         for (j, slot) in observations.chunks_exact_mut(self.obs_dim).enumerate() {
             // Before the episode began: its first observation (the oldest kept, or this one).
@@ -94,13 +108,13 @@ impl PolicyInputs {
 
     /// Environment `env` took `action` on the input `acted_on` (a row `write` produced):
     /// both become its most recent past. O(policy_obs_dim).
-    pub fn advance(&mut self, env: usize, acted_on: &[f32], action: u32) {
+    pub fn advance(&mut self, env: usize, acted_on: &[f32], action: Action) {
         let past = &mut self.past[env];
         if self.cfg.previous_actions > 0 {
             if past.actions.len() == self.cfg.previous_actions as usize {
                 past.actions.pop_back();
             }
-            past.actions.push_front(action.min(NUM_ACTIONS as u32 - 1));
+            past.actions.push_front(action);
         }
         if self.cfg.previous_observations > 0 {
             let mut row = if past.observations.len() == self.cfg.previous_observations as usize {
@@ -151,18 +165,18 @@ mod tests {
         p.write(&cfg, 0, &obs(1.0), 0, &mut row);
         assert_eq!(&row[11..21], &[0.0; 10]);
         assert_eq!((first(&row, 0), first(&row, 1)), (1.0, 1.0));
-        p.advance(0, &row.clone(), 3);
+        p.advance(0, &row.clone(), Action::Discrete(3));
         // t = 1: action 3 newest; the past is s_0, then s_0 again (before the start).
         p.write(&cfg, 0, &obs(2.0), 0, &mut row);
         assert_eq!(row[0], 2.0);
         assert_eq!(&row[11..21], &[0., 0., 0., 1., 0., 0., 0., 0., 0., 0.]);
         assert_eq!((first(&row, 0), first(&row, 1)), (1.0, 1.0));
-        p.advance(0, &row.clone(), 1);
+        p.advance(0, &row.clone(), Action::Discrete(1));
         // t = 2: actions 1, 3; observations s_1, s_0.
         p.write(&cfg, 0, &obs(3.0), 0, &mut row);
         assert_eq!(&row[11..21], &[0., 1., 0., 0., 0., 0., 0., 0., 1., 0.]);
         assert_eq!((first(&row, 0), first(&row, 1)), (2.0, 1.0));
-        p.advance(0, &row.clone(), 4);
+        p.advance(0, &row.clone(), Action::Discrete(4));
         // t = 3: the oldest fell out.
         p.write(&cfg, 0, &obs(4.0), 0, &mut row);
         assert_eq!(&row[11..21], &[0., 0., 0., 0., 1., 0., 1., 0., 0., 0.]);
@@ -196,6 +210,31 @@ mod tests {
             assert!((got - want).abs() < 1e-6, "{:?}", &row[11..15]);
         }
         assert_eq!(&row[15..20], &[0.0; 5], "then the (empty) past");
+    }
+
+    #[test]
+    fn continuous_actions_enter_the_past_as_their_push_on_the_disc() {
+        let cfg = EnvConfig {
+            action_space: ActionSpace::Continuous,
+            policy_input: PolicyInputConfig {
+                previous_actions: 2,
+                ..PolicyInputConfig::default()
+            },
+            ..EnvConfig::default()
+        };
+        assert_eq!(cfg.policy_obs_dim(), 11 + 2 * 2);
+        let mut p = PolicyInputs::new(&cfg, 1);
+        let mut row = vec![0f32; p.dim()];
+        p.write(&cfg, 0, &obs(1.0), 0, &mut row);
+        assert_eq!(&row[11..], &[0.0; 4]);
+        p.advance(0, &row.clone(), Action::Continuous([0.25, -0.5]));
+        p.advance(0, &row.clone(), Action::Continuous([3.0, 4.0]));
+        p.write(&cfg, 0, &obs(2.0), 0, &mut row);
+        assert_eq!(
+            &row[11..],
+            &[0.6, 0.8, 0.25, -0.5],
+            "newest first, on the disc"
+        );
     }
 
     #[test]

@@ -58,10 +58,11 @@ impl Reward {
         }
     }
 
-    /// Charges the switching cost for an action that differs from the previous step's.
-    pub fn charge_switch(&mut self, cfg: &EnvConfig) {
-        if cfg.switch_penalty > 0.0 {
-            self.switch = -cfg.switch_penalty;
+    /// Charges the switching cost for an action that differs from the previous step's by
+    /// `change` (1 for a discrete change, ‖a_t − a_{t−1}‖ for a continuous one).
+    pub fn charge_switch(&mut self, cfg: &EnvConfig, change: f64) {
+        if cfg.switch_penalty > 0.0 && change > 0.0 {
+            self.switch = -cfg.switch_penalty * change;
             self.total += cfg.reward_scale * self.switch;
         }
     }

@@ -10,7 +10,9 @@ use serde::Serialize;
 
 use std::path::Path;
 
-use crate::controllers::{Controller, ControllerKind, MpcController};
+use crate::action::Action;
+use crate::config::ActionSpace;
+use crate::controllers::{Controller, ControllerKind};
 use crate::runner::{Acting, Agent, EpisodeRunner, Transition};
 use crate::{EnvConfig, Mode, SimError, Step, VecEnv};
 
@@ -48,46 +50,35 @@ pub enum Driver {
     /// A scripted controller, on each step's observation.
     Controller(Box<dyn Controller>),
     /// A recorded action sequence, replayed as it is.
-    Actions(Vec<u32>),
+    Actions(Vec<Action>),
 }
 
 impl Driver {
-    /// A scripted controller (`kind`; the MPC with a planning horizon of `mpc_horizon`
-    /// steps) and its name in reports (`mpc-h<H>` for a non-default horizon).
+    /// A scripted controller (`kind`; a planner with a horizon of `horizon` steps, none: its
+    /// default) for `cfg`'s action space, and its name in reports
+    /// ([`ControllerKind::label`]).
     pub fn scripted(
         kind: ControllerKind,
         cfg: &EnvConfig,
         seed: u64,
-        mpc_horizon: usize,
-    ) -> (Self, String) {
-        match kind {
-            ControllerKind::Mpc => {
-                let name = if mpc_horizon == 8 {
-                    "mpc".to_string()
-                } else {
-                    format!("mpc-h{mpc_horizon}")
-                };
-                (
-                    Self::Controller(Box::new(MpcController::new(cfg, mpc_horizon))),
-                    name,
-                )
-            }
-            other => (
-                Self::Controller(other.build(cfg, seed)),
-                other.name().to_string(),
-            ),
-        }
+        horizon: Option<usize>,
+    ) -> Result<(Self, String), SimError> {
+        let h = horizon.unwrap_or(kind.default_horizon());
+        Ok((
+            Self::Controller(kind.build(cfg, seed, Some(h))?),
+            kind.label(h),
+        ))
     }
 
     /// A recorded action file replayed (see [`read_actions`]); errors name the file and line.
-    pub fn actions_file(path: &Path, horizon: u32) -> Result<Self, RolloutError> {
+    pub fn actions_file(path: &Path, cfg: &EnvConfig) -> Result<Self, RolloutError> {
         let in_file = |line, problem| RolloutError::ActionsFile {
             path: path.to_path_buf(),
             line,
             problem,
         };
         let text = std::fs::read_to_string(path).map_err(|e| in_file(0, e.to_string()))?;
-        read_actions(&text, horizon)
+        read_actions(&text, cfg.horizon, cfg.action_space)
             .map(Self::Actions)
             .map_err(|e| match e {
                 RolloutError::Actions { line, problem } => in_file(line, problem),
@@ -96,9 +87,14 @@ impl Driver {
     }
 }
 
-/// Parses an action file: one integer in 0..=4 per line; blank lines and `#` comments
-/// skipped; at most `horizon` actions.
-pub fn read_actions(text: &str, horizon: u32) -> Result<Vec<u32>, RolloutError> {
+/// Parses an action file for `space`: one action per line — an integer in 0..=4 (discrete),
+/// or a pair `x y` (or `x,y`) of finite numbers (continuous; the environment takes it onto
+/// the disc); blank lines and `#` comments skipped; at most `horizon` actions.
+pub fn read_actions(
+    text: &str,
+    horizon: u32,
+    space: ActionSpace,
+) -> Result<Vec<Action>, RolloutError> {
     let mut actions = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.split('#').next().unwrap_or("").trim();
@@ -109,10 +105,33 @@ pub fn read_actions(text: &str, horizon: u32) -> Result<Vec<u32>, RolloutError> 
             line: i + 1,
             problem,
         };
-        let a: u32 = line
-            .parse()
-            .map_err(|_| bad(format!("`{line}` is not an action (0..=4)")))?;
-        crate::controllers::check_action(a).map_err(|e| bad(e.to_string()))?;
+        let a = match space {
+            ActionSpace::Discrete => {
+                let a: u32 = line
+                    .parse()
+                    .map_err(|_| bad(format!("`{line}` is not an action (0..=4)")))?;
+                crate::controllers::check_action(a).map_err(|e| bad(e.to_string()))?;
+                Action::Discrete(a)
+            }
+            ActionSpace::Continuous => {
+                let values: Vec<&str> = line
+                    .split(|c: char| c == ',' || c.is_whitespace())
+                    .filter(|v| !v.is_empty())
+                    .collect();
+                let pair = match values.as_slice() {
+                    [x, y] => x.parse::<f64>().ok().zip(y.parse::<f64>().ok()),
+                    _ => None,
+                };
+                let (x, y) = pair.ok_or_else(|| {
+                    bad(format!(
+                        "`{line}` is not a continuous action (two numbers `x y`)"
+                    ))
+                })?;
+                Action::Continuous([x, y])
+                    .check(space)
+                    .map_err(|e| bad(e.to_string()))?
+            }
+        };
         actions.push(a);
     }
     if actions.is_empty() {
@@ -160,6 +179,10 @@ pub struct RolloutSummary {
     pub action_switch_rate: f64,
     /// Mean ‖Δv‖ of the buoy per step.
     pub mean_speed_change: f64,
+    /// Mean ‖a_t − a_{t−1}‖ of the pushes on the unit disc.
+    pub mean_action_change: f64,
+    /// The action space (`discrete` or `continuous`).
+    pub action_space: &'static str,
     #[serde(rename = "return")]
     /// Σ reward.
     pub return_total: f64,
@@ -203,8 +226,10 @@ impl std::fmt::Display for RolloutSummary {
         )?;
         writeln!(
             f,
-            "  action switches {:.1} % of steps   mean |Δv| {:.4} per step",
+            "  {} actions: switches {:.1} % of steps   mean |Δa| {:.4}   mean |Δv| {:.4} per step",
+            self.action_space,
             100.0 * self.action_switch_rate,
+            self.mean_action_change,
             self.mean_speed_change
         )?;
         writeln!(
@@ -220,14 +245,27 @@ impl std::fmt::Display for RolloutSummary {
     }
 }
 
-/// The CSV header of a trajectory (`buoy sim rollout --csv`).
+/// The CSV header of a trajectory (`buoy sim rollout --csv`) of discrete actions; a
+/// continuous one has `action_x,action_y` for `action` ([`csv_header`]).
 pub const CSV_HEADER: &str = "step,action,obs_0,obs_1,obs_2,obs_3,obs_4,obs_5,obs_6,obs_7,obs_8,obs_9,obs_10,\
 l_ab,l_bc_a,l_bc_l,r_bc_len,r_base,r_bonus,r_rope,reward,buoy_x,buoy_y,buoy_vx,buoy_vy,\
 robot_x,robot_y,robot_vx,robot_vy,depth,winch_tension,streak";
 
-/// One trajectory row: the values after the step, floats in shortest round-trip form.
+/// The CSV header of a trajectory in `space`.
+pub fn csv_header(space: ActionSpace) -> String {
+    match space {
+        ActionSpace::Discrete => CSV_HEADER.to_string(),
+        ActionSpace::Continuous => CSV_HEADER.replacen(",action,", ",action_x,action_y,", 1),
+    }
+}
+
+/// One trajectory row: the values after the step, floats in shortest round-trip form (a
+/// continuous action as the command given, before the environment takes it onto the disc).
 pub fn csv_row(w: &mut impl Write, s: &Step) -> std::io::Result<()> {
-    write!(w, "{},{}", s.t, s.action)?;
+    match s.action {
+        Action::Discrete(a) => write!(w, "{},{a}", s.t)?,
+        Action::Continuous([x, y]) => write!(w, "{},{x},{y}", s.t)?,
+    }
     for v in s.obs {
         write!(w, ",{v}")?;
     }
@@ -269,7 +307,7 @@ struct Rollout<'a> {
 impl Agent for Rollout<'_> {
     type Error = RolloutError;
 
-    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), RolloutError> {
+    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<Action>) -> Result<(), RolloutError> {
         actions.push(match &mut self.driver {
             Driver::Actions(a) => a[self.t],
             Driver::Controller(c) => c.act(&acting.raw[0].0),
@@ -313,7 +351,7 @@ pub fn rollout(
     let wall_ms = started.elapsed().as_secs_f64() * 1e3;
     let steps = r.steps;
     let errors: Vec<f64> = steps.iter().map(Step::error).collect();
-    let actions: Vec<u8> = steps.iter().map(|s| s.action).collect();
+    let actions: Vec<Action> = steps.iter().map(|s| s.action).collect();
     let velocities: Vec<[f64; 2]> = std::iter::once([0.0; 2])
         .chain(steps.iter().map(|s| s.buoy.v))
         .collect();
@@ -335,6 +373,8 @@ pub fn rollout(
         steps_to_first_hit: m.steps_to_first_hit,
         action_switch_rate: smooth.action_switch_rate,
         mean_speed_change: smooth.mean_speed_change,
+        mean_action_change: smooth.mean_action_change,
+        action_space: cfg.action_space.name(),
         return_total: sum(|s| s.reward.total),
         return_base: sum(|s| s.reward.base),
         return_bonus: sum(|s| s.reward.bonus),

@@ -9,6 +9,7 @@
 //! an agent with no adder.
 
 use crate::SimError;
+use crate::action::Action;
 use crate::config::EnvConfig;
 use crate::env::{Observation, Step};
 use crate::metrics::{EpisodeMetrics, Smoothness};
@@ -39,7 +40,7 @@ pub struct Transition<'a> {
     /// The policy input the action was chosen on.
     pub obs: &'a [f32],
     /// The action.
-    pub action: u32,
+    pub action: Action,
     /// What the step did (reward parts, lengths, positions, flags).
     pub step: &'a Step,
     /// The policy input after the step (the final observation at a truncation).
@@ -56,7 +57,7 @@ pub struct Episode {
     /// The tracking error e_t of every step.
     pub errors: Vec<f64>,
     /// The action of every step.
-    pub actions: Vec<u8>,
+    pub actions: Vec<Action>,
     /// The buoy's velocity before the first step and after every step.
     pub velocities: Vec<[f64; 2]>,
 }
@@ -93,8 +94,9 @@ pub trait Agent {
     /// simulator's, convert into it).
     type Error: From<SimError>;
 
-    /// Writes one action per environment into `actions` (cleared, with capacity).
-    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), Self::Error>;
+    /// Writes one action per environment, of the environments' action space, into `actions`
+    /// (cleared, with capacity).
+    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<Action>) -> Result<(), Self::Error>;
 
     /// Environment `env` made `t` (called in ascending order of `env` after every step).
     fn observe(&mut self, _env: usize, _t: &Transition<'_>) -> Result<(), Self::Error> {
@@ -115,7 +117,7 @@ pub struct EpisodeRunner {
     inputs: PolicyInputs,
     obs: Vec<f32>,
     next: Vec<f32>,
-    actions: Vec<u32>,
+    actions: Vec<Action>,
     episodes: Vec<Episode>,
 }
 
@@ -223,15 +225,15 @@ mod tests {
     #[derive(Default)]
     struct Recorder {
         t: u32,
-        seen: Vec<(usize, u32, Step)>,
+        seen: Vec<(usize, Action, Step)>,
         ended: Vec<(usize, Episode)>,
     }
 
     impl Agent for Recorder {
         type Error = SimError;
-        fn act(&mut self, a: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), SimError> {
+        fn act(&mut self, a: &Acting<'_>, actions: &mut Vec<Action>) -> Result<(), SimError> {
             self.t += 1;
-            actions.extend((0..a.envs()).map(|i| (self.t + i as u32) % 5));
+            actions.extend((0..a.envs()).map(|i| Action::Discrete((self.t + i as u32) % 5)));
             Ok(())
         }
         fn observe(&mut self, env: usize, t: &Transition<'_>) -> Result<(), SimError> {
@@ -260,7 +262,7 @@ mod tests {
         assert_eq!(rec.ended.len(), specs.len(), "every episode ended once");
         for (i, &(mode, seed)) in specs.iter().enumerate() {
             let mut env = Env::new(cfg.clone(), mode, seed).expect("env");
-            let mine: Vec<&(usize, u32, Step)> = rec.seen.iter().filter(|s| s.0 == i).collect();
+            let mine: Vec<&(usize, Action, Step)> = rec.seen.iter().filter(|s| s.0 == i).collect();
             let mut ret = 0.0;
             for (_, a, st) in mine {
                 let single = env.step(*a).expect("step");
@@ -283,15 +285,17 @@ mod tests {
 
     impl Agent for InputRecorder {
         type Error = SimError;
-        fn act(&mut self, a: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), SimError> {
+        fn act(&mut self, a: &Acting<'_>, actions: &mut Vec<Action>) -> Result<(), SimError> {
             self.t += 1;
             self.acting.push(a.obs.to_vec());
-            actions.extend((0..a.envs()).map(|i| (self.t * 7 + i as u32 * 3) % 5));
+            actions
+                .extend((0..a.envs()).map(|i| Action::Discrete((self.t * 7 + i as u32 * 3) % 5)));
             Ok(())
         }
         fn observe(&mut self, env: usize, t: &Transition<'_>) -> Result<(), SimError> {
+            let index = t.action.index().unwrap_or(u32::MAX);
             self.seen
-                .push((env, t.obs.to_vec(), t.action, t.next_obs.to_vec()));
+                .push((env, t.obs.to_vec(), index, t.next_obs.to_vec()));
             Ok(())
         }
     }
@@ -370,8 +374,8 @@ mod tests {
         struct Short;
         impl Agent for Short {
             type Error = SimError;
-            fn act(&mut self, _: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), SimError> {
-                actions.push(0);
+            fn act(&mut self, _: &Acting<'_>, actions: &mut Vec<Action>) -> Result<(), SimError> {
+                actions.push(Action::Discrete(0));
                 Ok(())
             }
         }

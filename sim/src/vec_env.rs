@@ -16,9 +16,10 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use crate::SimError;
+use crate::action::Action;
 use crate::cable::CableLengths;
 use crate::cable::{CableBlock, CableEnds};
-use crate::config::{EnvConfig, NUM_ACTIONS, WINCH_INPUT_DIM};
+use crate::config::{EnvConfig, WINCH_INPUT_DIM};
 use crate::env::{EnvCore, Mode, Observation, Step, path_for, winch_input, write_observation};
 
 /// Environments per cable block (two AVX2 registers of f64 per row).
@@ -50,7 +51,7 @@ impl Block {
     fn step(
         &mut self,
         cfg: &EnvConfig,
-        actions: &[u8],
+        actions: &[Action],
         out: &mut [VecStep],
         acting: &mut [(Observation, u32)],
     ) {
@@ -97,7 +98,7 @@ pub struct VecEnv {
     blocks: Vec<Block>,
     out: Vec<VecStep>,
     acting: Vec<(Observation, u32)>,
-    actions: Vec<u8>,
+    actions: Vec<Action>,
     pool: Option<rayon::ThreadPool>,
     threads: usize,
 }
@@ -190,12 +191,13 @@ impl VecEnv {
                 Block { cores, cables }
             })
             .collect();
+        let stay = Action::stay(cfg.action_space);
         Ok(Self {
             cfg,
             blocks,
             out: vec![VecStep::default(); n],
             acting,
-            actions: vec![0; n],
+            actions: vec![stay; n],
             pool,
             threads,
         })
@@ -221,20 +223,19 @@ impl VecEnv {
         &self.cfg
     }
 
-    /// Steps every environment with its action (`actions.len() == len()`); truncated ones are
-    /// reset (see the module docs). On a wrong length or an action outside 0..5 nothing moves.
-    pub fn step(&mut self, actions: &[u32]) -> Result<&[VecStep], SimError> {
+    /// Steps every environment with its action (`actions.len() == len()`), each of the
+    /// config's action space; truncated ones are reset (see the module docs). On a wrong length
+    /// or an invalid action nothing moves.
+    pub fn step(&mut self, actions: &[Action]) -> Result<&[VecStep], SimError> {
         if actions.len() != self.len() {
             return Err(SimError::WrongBatch {
                 expected: self.len(),
                 got: actions.len(),
             });
         }
+        let space = self.cfg.action_space;
         for (slot, &a) in self.actions.iter_mut().zip(actions) {
-            if a as usize >= NUM_ACTIONS {
-                return Err(SimError::InvalidAction { action: a });
-            }
-            *slot = a as u8;
+            *slot = a.check(space)?;
         }
         let cfg = &*self.cfg;
         let (blocks, actions) = (&mut self.blocks, &self.actions);

@@ -1,7 +1,7 @@
 //! Cable behaviour (section 6): lengths bound below by the straight distances, relaxation to
 //! the analytic equilibrium at rest, and no NaN/Inf over a million random Env2 steps.
 
-use buoy_sim::{Env, EnvConfig, Mode, Step, VecEnv};
+use buoy_sim::{Action, Env, EnvConfig, Mode, Step, VecEnv};
 
 fn hypot3(a: [f64; 3]) -> f64 {
     (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
@@ -24,8 +24,8 @@ fn every_length_is_at_least_the_straight_distance() {
     let cfg = EnvConfig::default();
     let mut venv = VecEnv::new(cfg.clone(), Mode::Env2, 32, 4, 1).expect("valid");
     for t in 0..1000 {
-        let acts: Vec<u32> = (0..32)
-            .map(|i| ((i * 3 + t * 7 + t / 5) % 5) as u32)
+        let acts: Vec<Action> = (0..32)
+            .map(|i| Action::Discrete(((i * 3 + t * 7 + t / 5) % 5) as u32))
             .collect();
         for s in venv.step(&acts).expect("valid") {
             let l = s.step.lengths;
@@ -138,13 +138,13 @@ fn winch_tension_is_k_times_the_first_surface_segment() {
 fn no_nan_or_inf_over_a_million_random_env2_steps() {
     let mut venv = VecEnv::new(EnvConfig::default(), Mode::Env2, 1000, 5, 2).expect("valid");
     let mut state = 0x2545_F491_4F6C_DD1Du64;
-    let mut acts = vec![0u32; 1000];
+    let mut acts = vec![Action::Discrete(0); 1000];
     for _ in 0..1000 {
         for a in acts.iter_mut() {
             state ^= state << 13;
             state ^= state >> 7;
             state ^= state << 17;
-            *a = (state % 5) as u32;
+            *a = Action::Discrete((state % 5) as u32);
         }
         for s in venv.step(&acts).expect("valid") {
             let st = &s.step;

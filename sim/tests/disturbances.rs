@@ -6,7 +6,7 @@
 
 use buoy_sim::cable::{CableBlock, CableEnds};
 use buoy_sim::particle::Particle;
-use buoy_sim::{DisturbanceConfig, Env, EnvConfig, Mode, VecEnv};
+use buoy_sim::{Action, DisturbanceConfig, Env, EnvConfig, Mode, VecEnv};
 
 fn with(d: DisturbanceConfig) -> EnvConfig {
     EnvConfig {
@@ -142,7 +142,11 @@ fn a_delay_of_k_applies_action_t_at_step_t_plus_k() {
         let sa = a.step(c).expect("a");
         let sb = b.step(late[t]).expect("b");
         assert_eq!(sa.buoy, sb.buoy, "step {t}");
-        assert_eq!(sa.action, c as u8, "the step reports the action chosen");
+        assert_eq!(
+            sa.action,
+            Action::Discrete(c),
+            "the step reports the action chosen"
+        );
     }
 }
 
@@ -220,7 +224,7 @@ fn same_in_vec_and_env(cfg: &EnvConfig) {
         .map(|&(m, s)| Env::new(cfg.clone(), m, s).expect("env"))
         .collect();
     for t in 0..150u32 {
-        let actions: Vec<u32> = (0..10).map(|i| (t + i) % 5).collect();
+        let actions: Vec<Action> = (0..10).map(|i| Action::Discrete((t + i) % 5)).collect();
         let out = v.step(&actions).expect("vec step");
         for (i, e) in envs.iter_mut().enumerate() {
             let s = e.step(actions[i]).expect("env step");

@@ -1,7 +1,7 @@
 //! Paths, determinism, `VecEnv` equivalence and auto-reset, and config validation.
 
 use buoy_sim::controllers::ControllerKind;
-use buoy_sim::{Env, EnvConfig, EpisodeMetrics, Mode, SimError, VecEnv};
+use buoy_sim::{Action, Env, EnvConfig, EpisodeMetrics, Mode, SimError, VecEnv};
 
 fn roll(mode: Mode, seed: u64) -> Vec<[f64; 11]> {
     let mut env = Env::new(EnvConfig::default(), mode, seed).expect("valid");
@@ -105,7 +105,9 @@ fn vec_env_matches_single_envs_bit_for_bit_on_any_thread_count() {
             assert_eq!(venv.acting_obs(i), Some(&e.observation()));
         }
         for t in 0..250usize {
-            let acts: Vec<u32> = (0..n).map(|i| ((i * 3 + t) % 5) as u32).collect();
+            let acts: Vec<Action> = (0..n)
+                .map(|i| Action::Discrete(((i * 3 + t) % 5) as u32))
+                .collect();
             let steps = venv.step(&acts).expect("valid").to_vec();
             for (i, (e, vs)) in envs.iter_mut().zip(&steps).enumerate() {
                 let s = e.step(acts[i]).expect("valid");
@@ -128,7 +130,10 @@ fn vec_env_auto_resets_with_the_final_observation_kept_for_learning() {
     let mut venv = VecEnv::new(EnvConfig::default(), Mode::Env1, 3, 1, 1).expect("valid");
     let mut last = Vec::new();
     for t in 1..=100 {
-        last = venv.step(&[1, 2, 3]).expect("valid").to_vec();
+        last = venv
+            .step(&[1, 2, 3].map(Action::Discrete))
+            .expect("valid")
+            .to_vec();
         assert!(last.iter().all(|s| s.step.truncated == (t == 100)));
     }
     for s in &last {
@@ -139,7 +144,10 @@ fn vec_env_auto_resets_with_the_final_observation_kept_for_learning() {
         );
         assert_eq!(reset[5..7], [0.0, 0.0], "the new episode starts at rest");
     }
-    let next = venv.step(&[0, 0, 0]).expect("valid").to_vec();
+    let next = venv
+        .step(&[0, 0, 0].map(Action::Discrete))
+        .expect("valid")
+        .to_vec();
     assert!(
         next.iter().all(|s| s.step.t == 1),
         "the next step is the new episode's first"
@@ -155,18 +163,24 @@ fn vec_env_refuses_bad_batches_without_moving() {
     let mut venv = VecEnv::new(EnvConfig::default(), Mode::Env2, 4, 1, 1).expect("valid");
     let before = *venv.acting_obs(0).expect("exists");
     assert_eq!(
-        venv.step(&[0, 1]).err(),
+        venv.step(&[0, 1].map(Action::Discrete)).err(),
         Some(SimError::WrongBatch {
             expected: 4,
             got: 2
         })
     );
     assert_eq!(
-        venv.step(&[0, 1, 2, 9]).err(),
+        venv.step(&[0, 1, 2, 9].map(Action::Discrete)).err(),
         Some(SimError::InvalidAction { action: 9 })
     );
     assert_eq!(venv.acting_obs(0), Some(&before));
-    assert_eq!(venv.step(&[0, 0, 0, 0]).expect("valid")[0].step.t, 1);
+    assert_eq!(
+        venv.step(&[0, 0, 0, 0].map(Action::Discrete))
+            .expect("valid")[0]
+            .step
+            .t,
+        1
+    );
 }
 
 #[test]
@@ -180,7 +194,9 @@ fn streak_in_observation_switch_extends_the_policy_observation() {
     let mut buf = [0f32; 12];
     venv.write_observations(&mut buf).expect("size");
     assert_eq!(buf[11], 0.0);
-    let mut mpc = ControllerKind::Mpc.build(&EnvConfig::default(), 0);
+    let mut mpc = ControllerKind::Mpc
+        .build(&EnvConfig::default(), 0, None)
+        .expect("discrete");
     let mut streak = 0;
     for _ in 0..100 {
         let a = mpc.act(venv.acting_obs(0).expect("exists"));
@@ -198,7 +214,7 @@ fn streak_in_observation_switch_extends_the_policy_observation() {
 fn path_error(kind: ControllerKind, mode: Mode) -> f64 {
     let cfg = EnvConfig::default();
     let mut env = Env::new(cfg.clone(), mode, 0).expect("valid");
-    let mut c = kind.build(&cfg, 0);
+    let mut c = kind.build(&cfg, 0, None).expect("discrete");
     let mut obs = env.observation();
     let mut errors = vec![];
     for _ in 0..100 {

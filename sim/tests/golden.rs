@@ -157,7 +157,8 @@ fn mpc_reproduces_the_exhaustive_search_actions() {
         let mut obs = env.observation();
         for (t, &w) in want.iter().enumerate() {
             let a = mpc.act(&obs);
-            assert_eq!(u64::from(a), w, "{name}: action at step {}", t + 1);
+            let index = a.index().map(u64::from);
+            assert_eq!(index, Some(w), "{name}: action at step {}", t + 1);
             obs = env.step(a).expect("valid").obs;
         }
     }

@@ -1,7 +1,7 @@
 //! Closed-form checks of the particle dynamics, the walls and the Env2 robot (sections 2–4).
 
 use buoy_sim::particle::{ACTION_DIRS, Particle, ParticleParams};
-use buoy_sim::{Env, EnvConfig, Mode, SimError, VecEnv};
+use buoy_sim::{Action, Env, EnvConfig, Mode, SimError, VecEnv};
 
 const EAST: u32 = 3;
 
@@ -114,7 +114,9 @@ fn env2_robot_stays_in_its_box_below_its_speed_limit() {
     let mut redraws = 0usize;
     let mut prev_v: Vec<[f64; 2]> = vec![[0.0; 2]; 64];
     for t in 0..2000 {
-        let acts: Vec<u32> = (0..64).map(|i| ((i + t) % 5) as u32).collect();
+        let acts: Vec<Action> = (0..64)
+            .map(|i| Action::Discrete(((i + t) % 5) as u32))
+            .collect();
         for (i, s) in venv.step(&acts).expect("valid").iter().enumerate() {
             let r = s.step.robot;
             max_speed = max_speed.max(r.speed());

@@ -13,7 +13,7 @@ use std::sync::Arc;
 use buoy_dataset::{L_DIM, TOKEN_DIM};
 use buoy_model::PolicyRunner;
 use buoy_plot::{self as plot, Series};
-use buoy_sim::{Acting, Agent, EnvConfig, EpisodeRunner, Mode, Transition, VecEnv};
+use buoy_sim::{Acting, Action, Agent, EnvConfig, EpisodeRunner, Mode, Transition, VecEnv};
 use serde::{Deserialize, Serialize};
 
 use crate::closed_loop::{ControllerScore, Course, Loop, TensionGains, WinchController};
@@ -146,7 +146,7 @@ struct Collaborative<'a> {
 impl Agent for Collaborative<'_> {
     type Error = WinchError;
 
-    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), WinchError> {
+    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<Action>) -> Result<(), WinchError> {
         let ahead = self.winch.predict_ahead(&self.history)?;
         self.trace.predicted.push(ahead[0].map(f64::from));
         self.course

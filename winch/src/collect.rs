@@ -8,13 +8,13 @@ use std::sync::Arc;
 use buoy_artifacts::saved::SavedPolicy;
 use buoy_dataset::{Meta, Rollouts};
 use buoy_model::PolicyRunner;
-use buoy_sim::{Acting, Agent, EnvConfig, EpisodeRunner, Mode, Transition, VecEnv};
+use buoy_sim::{Acting, Action, Agent, EnvConfig, EpisodeRunner, Mode, Transition, VecEnv};
 use serde::Serialize;
 
 use crate::{WinchError, io};
 
-/// One recorded state: u_t, l_t and the action that led to it.
-type Row = ([f64; 12], [f64; 3], i32);
+/// One recorded state: u_t, l_t and the action that led to it (none at t = 0).
+type Row = ([f64; 12], [f64; 3], Option<Action>);
 
 /// Environments stepped together (one batched forward pass per step).
 const BATCH: usize = 256;
@@ -29,14 +29,14 @@ struct Recorder<'a> {
 impl Agent for Recorder<'_> {
     type Error = WinchError;
 
-    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<u32>) -> Result<(), WinchError> {
+    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<Action>) -> Result<(), WinchError> {
         actions.extend(self.runner.greedy(acting.obs, acting.envs())?);
         Ok(())
     }
 
     fn observe(&mut self, env: usize, t: &Transition<'_>) -> Result<(), WinchError> {
         self.error_sum += t.step.error();
-        self.rows[env].push((t.step.winch_input(), t.step.l(), t.action as i32));
+        self.rows[env].push((t.step.winch_input(), t.step.l(), Some(t.action)));
         Ok(())
     }
 }
@@ -63,7 +63,7 @@ pub fn rollouts(
         let rows = (0..envs.len())
             .map(|i| {
                 let (u, l) = envs.state(i).unwrap_or_default();
-                vec![(u, l.l(), -1)]
+                vec![(u, l.l(), None)]
             })
             .collect();
         let mut rec = Recorder {

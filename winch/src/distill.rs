@@ -8,7 +8,9 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use buoy_artifacts::metrics::{Gauges, ScalarLog};
-use buoy_dataset::{L_DIM, Rollouts, Standardizer, TOKEN_DIM, U_DIM, Windows, split_episodes};
+use buoy_dataset::{
+    COMMAND_DIM, L_DIM, Rollouts, Standardizer, TOKEN_DIM, U_DIM, Windows, split_episodes,
+};
 use buoy_plot::{self as plot, Series};
 use serde::{Deserialize, Serialize};
 
@@ -305,6 +307,8 @@ fn merge(sets: &[Rollouts]) -> Result<Rollouts, WinchError> {
                 all.u.extend_from_slice(&s.u[r * U_DIM..(r + 1) * U_DIM]);
                 all.l.extend_from_slice(&s.l[r * L_DIM..(r + 1) * L_DIM]);
                 all.action.push(s.action[r]);
+                all.command
+                    .extend_from_slice(&s.command[r * COMMAND_DIM..(r + 1) * COMMAND_DIM]);
                 all.episode.push(base + k as i32);
                 all.step.push(s.step[r]);
             }
@@ -357,7 +361,8 @@ mod tests {
                 let drive = ((e * 7 + t * 3) as f64 * 0.7).sin();
                 let u: [f64; 12] =
                     std::array::from_fn(|i| if i == 0 { drive } else { 0.1 * i as f64 });
-                r.push(&u, &l, if t == 0 { -1 } else { 1 }, e as i32, t as i32);
+                let a = (t > 0).then_some(buoy_sim::Action::Discrete(1));
+                r.push(&u, &l, a, e as i32, t as i32);
                 for v in &mut l {
                     *v += 0.05 * drive;
                 }

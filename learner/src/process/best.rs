@@ -46,7 +46,7 @@ impl EvalRecord {
     }
 
     /// The evaluation's scalars for the metrics log.
-    pub fn scalars(&self) -> [(&'static str, f64); 14] {
+    pub fn scalars(&self) -> [(&'static str, f64); 16] {
         let r = &self.report;
         [
             ("eval/path1_error", r.path1_error),
@@ -63,6 +63,8 @@ impl EvalRecord {
             ("eval/env2_return_bonus", r.env2.return_bonus),
             ("eval/env1_return_rope", r.env1.return_rope),
             ("eval/env2_return_rope", r.env2.return_rope),
+            ("eval/path1_mean_action_change", r.path1.mean_action_change),
+            ("eval/path2_mean_action_change", r.path2.mean_action_change),
         ]
     }
 }

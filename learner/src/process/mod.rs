@@ -23,7 +23,7 @@ use buoy_base::StopReason;
 use buoy_net::channel::ChannelOptions;
 use buoy_net::stop::Stop;
 use buoy_replay_client::{ClientOptions, ReplayClient, ReplayClientError};
-use buoy_sim::{EnvConfig, NUM_ACTIONS};
+use buoy_sim::EnvConfig;
 use serde::{Deserialize, Serialize};
 use tokio::net::TcpListener;
 use tokio::sync::mpsc;
@@ -199,11 +199,12 @@ fn start_or_resume(
     run: &LearnerRun,
     obs_dim: usize,
 ) -> Result<(SacAgent, LearnerState), LearnerError> {
+    let head = buoy_model::PolicyHead::for_space(run.env.action_space);
     Ok(match &run.resume {
         Some(path) => {
             let (dir, ck) = checkpoint::load(path)?;
-            let agent = SacAgent::restore(run.sac.clone(), obs_dim, NUM_ACTIONS, &ck.agent)
-                .map_err(|e| {
+            let agent =
+                SacAgent::restore(run.sac.clone(), obs_dim, head, &ck.agent).map_err(|e| {
                     LearnerError::Checkpoint(CheckpointError::Invalid {
                         path: dir.clone(),
                         reason: buoy_base::Chain(&e).to_string(),
@@ -219,7 +220,7 @@ fn start_or_resume(
             (agent, state)
         }
         None => {
-            let agent = SacAgent::new(run.sac.clone(), obs_dim, NUM_ACTIONS)?;
+            let agent = SacAgent::new(run.sac.clone(), obs_dim, head)?;
             let state = LearnerState {
                 updates: 0,
                 policy_version: 0,

@@ -125,9 +125,11 @@ impl Trainer {
         let dev = self.agent.device().clone();
         let dim = self.obs_dim;
         let policy = self.agent.evaluation_policy().clone();
+        let head = self.agent.head();
         let report = evaluate(&self.env, &self.cfg.eval, |obs, rows| {
             let x = Tensor::from_slice(obs, (rows, dim), &dev)?;
-            policy.greedy(&x)
+            let out = policy.logits(&x)?.flatten_all()?.to_vec1::<f32>()?;
+            Ok::<_, buoy_model::ModelError>(head.greedy(&out))
         })?;
         let u = self.state.updates;
         let record = EvalRecord {
@@ -226,6 +228,7 @@ impl Trainer {
             ("loss/alpha", f64::from(stats.alpha_loss)),
             ("alpha", f64::from(stats.alpha)),
             ("entropy", f64::from(stats.entropy)),
+            ("loss/smoothness", f64::from(stats.smoothness)),
             ("perf/updates_per_s", (u - last_log.1) as f64 / dt),
             (
                 "perf/env_steps_per_s",

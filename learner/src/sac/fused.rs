@@ -10,6 +10,8 @@
 //! matrix products. Parameters stay candle `Var`s in their `VarMap`s, so publication,
 //! checkpoints and evaluation see them as before.
 
+pub mod continuous;
+
 use buoy_model::linalg::matmul;
 use candle_core::{Result, Var};
 use candle_nn::VarMap;
@@ -195,6 +197,56 @@ impl Net {
     }
 }
 
+impl Net {
+    /// ∂loss/∂x of the last [`Net::forward`]'s input x (before the input scale), from `d_out`
+    /// (∂loss/∂output, `[rows, outputs]`), into `out` (`[rows, inputs]`); no weight gradient is
+    /// formed. `grads` lends its scratch. O(rows · weights).
+    pub(crate) fn input_gradient(
+        &self,
+        acts: &Acts,
+        d_out: &[f32],
+        grads: &mut Grads,
+        out: &mut Vec<f32>,
+    ) -> Result<()> {
+        let rows = acts.rows;
+        grads.delta.clear();
+        grads.delta.extend_from_slice(d_out);
+        for (i, layer) in self.layers.iter().enumerate().rev() {
+            let (k, n) = (layer.inputs, layer.outputs);
+            grads.back.clear();
+            grads.back.resize(rows * k, 0.0);
+            // ∂/∂input[rows×k] = delta[rows×n] · W[n×k].
+            with_values(layer.w.as_tensor(), |w| {
+                matmul(
+                    (rows, k, n),
+                    &mut grads.back,
+                    k,
+                    false,
+                    &grads.delta,
+                    (n, 1),
+                    w,
+                    (k, 1),
+                );
+            })?;
+            if i > 0 {
+                for (g, &a) in grads.back.iter_mut().zip(acts.outs[i - 1].iter()) {
+                    if a <= 0.0 {
+                        *g = 0.0;
+                    }
+                }
+            }
+            std::mem::swap(&mut grads.delta, &mut grads.back);
+        }
+        out.clear();
+        with_values(self.scale.as_tensor(), |scale| {
+            for row in grads.delta.chunks_exact(self.layers[0].inputs) {
+                out.extend(row.iter().zip(scale).map(|(g, s)| g * s));
+            }
+        })?;
+        Ok(())
+    }
+}
+
 /// Where each of an optimiser's variables finds its gradient: (network, layer, is bias).
 pub(crate) struct GradOrder(Vec<Option<(usize, usize, bool)>>);
 
@@ -257,7 +309,10 @@ pub(crate) struct HostBatch {
     pub(crate) rows: usize,
     pub(crate) obs: Vec<f32>,
     pub(crate) next_obs: Vec<f32>,
+    /// Discrete actions (empty for continuous ones).
     pub(crate) actions: Vec<u32>,
+    /// Continuous actions, `[rows, d]` (empty for discrete ones).
+    pub(crate) continuous: Vec<f32>,
     pub(crate) rewards: Vec<f32>,
     pub(crate) discount: Vec<f32>,
     /// Importance weights (all 1 without).
@@ -268,8 +323,11 @@ impl HostBatch {
     /// The columns of `b`.
     pub(crate) fn of(b: &crate::SacBatch) -> Result<Self> {
         let flat = |t: &candle_core::Tensor| t.flatten_all()?.to_vec1::<f32>();
-        let actions = b.actions.to_vec1::<u32>()?;
-        let rows = actions.len();
+        let rows = b.rewards.dim(0)?;
+        let (actions, continuous) = match b.actions.dtype() {
+            candle_core::DType::U32 => (b.actions.to_vec1::<u32>()?, Vec::new()),
+            _ => (Vec::new(), flat(&b.actions)?),
+        };
         Ok(Self {
             rows,
             obs: flat(&b.obs)?,
@@ -281,6 +339,7 @@ impl HostBatch {
                 None => vec![1.0; rows],
             },
             actions,
+            continuous,
         })
     }
 }
@@ -484,6 +543,7 @@ impl FusedUpdate {
                 alpha_loss,
                 alpha: alpha_now,
                 entropy,
+                smoothness: 0.0,
             },
             td,
         ))

@@ -1,11 +1,16 @@
-//! The discrete-SAC agent: networks, optimisers, and one update that reads top to bottom.
+//! The SAC agent: networks, optimisers, and one update that reads top to bottom — discrete
+//! SAC over the paper's five actions (here), or continuous SAC over the disc ([`continuous`]),
+//! as the policy's head says.
 
+pub mod continuous;
 pub mod fused;
 
 use std::collections::HashMap;
 
 use buoy_model::weights::{decode_tensors, encode_tensors, from_safetensors, load_into};
-use buoy_model::{MlpConfig, PolicyNet, TwinQ, default_input_scale, is_trainable, set_input_scale};
+use buoy_model::{
+    MlpConfig, PolicyHead, PolicyNet, TwinQ, default_input_scale, is_trainable, set_input_scale,
+};
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
@@ -38,8 +43,18 @@ pub struct SacConfig {
     pub adam_eps: f64,
     /// Transitions per update (paper: 64).
     pub batch_size: usize,
-    /// Target entropy as a fraction of the uniform policy's, log 5.
+    /// Discrete actions: the target entropy as a fraction of the uniform policy's, log 5.
     pub target_entropy_ratio: f64,
+    /// The target entropy H̄ in nats, when set; none: `target_entropy_ratio` × log 5 for
+    /// discrete actions, −dim A (−2) for continuous ones.
+    pub target_entropy: Option<f64>,
+    /// Continuous actions: the weight λ of the temporal smoothness term on the actor,
+    /// λ · mean ‖ā(s) − ā(s′)‖² with ā the greedy action (CAPS' temporal term, squared); 0:
+    /// off.
+    pub smooth_temporal: f64,
+    /// Seed of the networks' initial weights and of the update's draws (the continuous
+    /// actor's noise): one seed, one run.
+    pub seed: u64,
     /// Polyak factor of the target critics per update (1 = hard copy).
     pub tau: f64,
     /// Initial temperature α.
@@ -130,6 +145,17 @@ impl SacConfig {
                 format!("must be in [0, 1], got {}", self.target_entropy_ratio),
             );
         }
+        if let Some(h) = self.target_entropy
+            && !h.is_finite()
+        {
+            return bad("sac.target_entropy", format!("must be finite, got {h}"));
+        }
+        if !(self.smooth_temporal >= 0.0 && self.smooth_temporal.is_finite()) {
+            return bad(
+                "sac.smooth_temporal",
+                format!("must be finite and >= 0, got {}", self.smooth_temporal),
+            );
+        }
         if !(self.tau > 0.0 && self.tau <= 1.0) {
             return bad("sac.tau", format!("must be in (0, 1], got {}", self.tau));
         }
@@ -171,6 +197,9 @@ impl Default for SacConfig {
             adam_eps: 1e-8,
             batch_size: 64,
             target_entropy_ratio: 0.3,
+            target_entropy: None,
+            smooth_temporal: 0.0,
+            seed: 0,
             tau: 0.005,
             initial_alpha: 0.2,
             autotune_alpha: true,
@@ -184,8 +213,8 @@ impl Default for SacConfig {
     }
 }
 
-/// A batch for one update. `obs`/`next_obs`: `[B, obs_dim]` f32; `actions`: `[B]` u32;
-/// `rewards`, `discount`: `[B]` f32.
+/// A batch for one update. `obs`/`next_obs`: `[B, obs_dim]` f32; `actions`: `[B]` u32
+/// (discrete) or `[B, d]` f32 (continuous); `rewards`, `discount`: `[B]` f32.
 #[derive(Clone, Debug)]
 pub struct SacBatch {
     /// Observations.
@@ -213,9 +242,13 @@ impl SacBatch {
     ) -> candle_core::Result<Self> {
         let rows = t.rows();
         let discount = losses::bootstrap_discounts(gamma, &t.terminated, &t.steps);
+        let actions = match t.action_dim {
+            0 => Tensor::from_slice(&t.action, rows, device)?,
+            d => Tensor::from_slice(&t.continuous_action, (rows, d), device)?,
+        };
         Ok(Self {
             obs: Tensor::from_slice(&t.obs, (rows, t.obs_dim), device)?,
-            actions: Tensor::from_slice(&t.action, rows, device)?,
+            actions,
             rewards: Tensor::from_slice(&t.reward, rows, device)?,
             next_obs: Tensor::from_slice(&t.next_obs, (rows, t.obs_dim), device)?,
             discount: Tensor::from_vec(discount, rows, device)?,
@@ -247,13 +280,17 @@ pub struct UpdateStats {
     pub alpha_loss: f32,
     /// α after the update.
     pub alpha: f32,
-    /// Mean policy entropy on the batch.
+    /// Mean policy entropy on the batch (continuous: −mean log π of the drawn actions).
     pub entropy: f32,
+    /// The smoothness term's value (0 when off or discrete).
+    #[serde(default)]
+    pub smoothness: f32,
 }
 
 /// The agent. One `VarMap` per optimiser group; the target critics have their own.
 pub struct SacAgent {
     cfg: SacConfig,
+    head: PolicyHead,
     device: Device,
     actor_vars: VarMap,
     critic_vars: VarMap,
@@ -269,8 +306,10 @@ pub struct SacAgent {
     updates: u64,
     /// The second thread of an update (`threads` 2).
     pool: Option<rayon::ThreadPool>,
-    /// The fused update's networks and buffers (`engine = "fused"`).
+    /// The fused update's networks and buffers (`engine = "fused"`, discrete).
     fused: Option<Box<fused::FusedUpdate>>,
+    /// The fused continuous update's (`engine = "fused"`, continuous).
+    fused_continuous: Option<Box<fused::continuous::FusedContinuous>>,
     /// The averaged policy (`policy_average`): its weights, under the policy's names.
     average: Option<(VarMap, PolicyNet)>,
 }
@@ -279,46 +318,26 @@ impl std::fmt::Debug for SacAgent {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("SacAgent")
             .field("cfg", &self.cfg)
+            .field("head", &self.head)
             .field("updates", &self.updates)
             .finish()
     }
 }
 
 impl SacAgent {
-    /// A fresh agent for observations of `obs_dim` and `actions` actions, on the CPU.
-    pub fn new(cfg: SacConfig, obs_dim: usize, actions: usize) -> candle_core::Result<Self> {
-        // candle's CPU device cannot be seeded: initial weights differ from run to run.
+    /// A fresh agent for observations of `obs_dim` and a policy with `head` (the paper's five
+    /// actions, or a Gaussian over the continuous command), on the CPU; its initial weights are
+    /// drawn from `cfg.seed` ([`buoy_model::init`]).
+    pub fn new(cfg: SacConfig, obs_dim: usize, head: PolicyHead) -> candle_core::Result<Self> {
         let device = Device::Cpu;
-        let net = MlpConfig {
-            input: obs_dim,
-            hidden: cfg.hidden.clone(),
-            output: actions,
-        };
-        let to_candle = |e: buoy_model::ModelError| candle_core::Error::Msg(e.to_string());
-        let actor_vars = VarMap::new();
-        let critic_vars = VarMap::new();
-        let target_vars = VarMap::new();
-        let policy = PolicyNet::new(
-            &net,
-            VarBuilder::from_varmap(&actor_vars, DType::F32, &device),
-        )
-        .map_err(to_candle)?;
-        let critics = TwinQ::new(
-            &net,
-            VarBuilder::from_varmap(&critic_vars, DType::F32, &device),
-        )
-        .map_err(to_candle)?;
-        let targets = TwinQ::new(
-            &net,
-            VarBuilder::from_varmap(&target_vars, DType::F32, &device),
-        )
-        .map_err(to_candle)?;
-        if cfg.scale_inputs {
-            let scale = default_input_scale(obs_dim);
-            for vars in [&actor_vars, &critic_vars, &target_vars] {
-                set_input_scale(vars, &scale).map_err(to_candle)?;
-            }
-        }
+        let Networks {
+            actor_vars,
+            critic_vars,
+            target_vars,
+            policy,
+            critics,
+            targets,
+        } = Networks::new(&cfg, obs_dim, head, &device)?;
         let log_alpha = Var::new(cfg.initial_alpha.ln() as f32, &device)?;
         let params = AdamParams {
             lr: cfg.lr,
@@ -336,7 +355,10 @@ impl SacAgent {
                 ..params
             },
         );
-        let target_entropy = cfg.target_entropy_ratio * (actions as f64).ln();
+        let target_entropy = cfg.target_entropy.unwrap_or(match head {
+            PolicyHead::Categorical(n) => cfg.target_entropy_ratio * (n as f64).ln(),
+            PolicyHead::Gaussian(d) => -(d as f64),
+        });
         let pool = if cfg.threads >= 2 {
             Some(
                 rayon::ThreadPoolBuilder::new()
@@ -349,21 +371,24 @@ impl SacAgent {
         } else {
             None
         };
-        let fused = match cfg.engine {
-            UpdateEngine::Fused => Some(Box::new(fused::FusedUpdate::new(
-                &actor_vars,
-                &critic_vars,
-                &target_vars,
-                &actor_opt,
-                &critic_opt,
-            )?)),
-            UpdateEngine::Autograd => None,
-        };
+        let (fused, fused_continuous) = engines(
+            &cfg,
+            head,
+            [&actor_vars, &critic_vars, &target_vars],
+            &actor_opt,
+            &critic_opt,
+        )?;
         let average = match cfg.policy_average {
             Some(_) => {
                 let vars = VarMap::new();
-                let net = PolicyNet::new(&net, VarBuilder::from_varmap(&vars, DType::F32, &device))
-                    .map_err(to_candle)?;
+                let sizes = MlpConfig {
+                    input: obs_dim,
+                    hidden: cfg.hidden.clone(),
+                    output: head.outputs(),
+                };
+                let net =
+                    PolicyNet::new(&sizes, VarBuilder::from_varmap(&vars, DType::F32, &device))
+                        .map_err(m)?;
                 polyak(&actor_vars, &vars, 1.0)?;
                 Some((vars, net))
             }
@@ -371,6 +396,7 @@ impl SacAgent {
         };
         let agent = Self {
             cfg,
+            head,
             device,
             actor_vars,
             critic_vars,
@@ -386,10 +412,16 @@ impl SacAgent {
             updates: 0,
             pool,
             fused,
+            fused_continuous,
             average,
         };
         polyak(&agent.critic_vars, &agent.target_vars, 1.0)?;
         Ok(agent)
+    }
+
+    /// What the policy's outputs mean (and so which update runs).
+    pub fn head(&self) -> PolicyHead {
+        self.head
     }
 
     /// The device tensors live on.
@@ -438,7 +470,7 @@ impl SacAgent {
     /// [`Self::evaluation_policy`]'s weights as safetensors bytes tagged with `version`.
     pub fn evaluation_safetensors(&self, version: u64) -> Result<Vec<u8>, buoy_model::ModelError> {
         let vars = self.average.as_ref().map_or(&self.actor_vars, |(v, _)| v);
-        buoy_model::weights::to_safetensors(vars, "policy.", version)
+        buoy_model::weights::policy_safetensors(vars, version, self.head)
     }
 
     /// Sets the learning rate for how far the run is (`progress` 0 to 1): `lr` falling
@@ -480,6 +512,12 @@ impl SacAgent {
     /// The actor's step uses the critics from before their step, held constant: one Adam
     /// step earlier than re-evaluating them, which saves two of the eight forward passes.
     pub fn update_with_td(&mut self, b: &SacBatch) -> candle_core::Result<(UpdateStats, Vec<f32>)> {
+        if let PolicyHead::Gaussian(_) = self.head {
+            let out = self.continuous_update(b)?;
+            self.updates += 1;
+            self.average_policy()?;
+            return Ok(out);
+        }
         let alpha = self.alpha()?;
         if let Some(fused) = self.fused.as_mut() {
             let host = fused::HostBatch::of(b)?;
@@ -577,9 +615,107 @@ impl SacAgent {
             alpha_loss,
             alpha: self.alpha()? as f32,
             entropy,
+            smoothness: 0.0,
         };
         Ok((stats, td))
     }
+}
+
+/// An agent's networks and the variable maps they live in (one per optimiser group; the
+/// target critics have their own).
+struct Networks {
+    actor_vars: VarMap,
+    critic_vars: VarMap,
+    target_vars: VarMap,
+    policy: PolicyNet,
+    critics: TwinQ,
+    targets: TwinQ,
+}
+
+impl Networks {
+    /// The policy (`head.outputs()` wide) and the twin critics and their targets for `head`,
+    /// initial weights drawn from `cfg.seed`, input scales set when `cfg.scale_inputs`.
+    fn new(
+        cfg: &SacConfig,
+        obs_dim: usize,
+        head: PolicyHead,
+        device: &Device,
+    ) -> candle_core::Result<Self> {
+        let net = MlpConfig {
+            input: obs_dim,
+            hidden: cfg.hidden.clone(),
+            output: head.outputs(),
+        };
+        let critic_net = MlpConfig {
+            input: head.critic_input(obs_dim),
+            hidden: cfg.hidden.clone(),
+            output: head.critic_output(),
+        };
+        let to_candle = |e: buoy_model::ModelError| candle_core::Error::Msg(e.to_string());
+        let (actor_vars, critic_vars, target_vars) = (VarMap::new(), VarMap::new(), VarMap::new());
+        let vb = |vars: &VarMap| VarBuilder::from_varmap(vars, DType::F32, device);
+        let policy = PolicyNet::new(&net, vb(&actor_vars)).map_err(to_candle)?;
+        let critics = TwinQ::new(&critic_net, vb(&critic_vars)).map_err(to_candle)?;
+        let targets = TwinQ::new(&critic_net, vb(&target_vars)).map_err(to_candle)?;
+        for vars in [&actor_vars, &critic_vars] {
+            buoy_model::init::seed_weights(vars, cfg.seed).map_err(to_candle)?;
+        }
+        if cfg.scale_inputs {
+            let scale = default_input_scale(obs_dim);
+            let critic_scale = default_input_scale(head.critic_input(obs_dim));
+            set_input_scale(&actor_vars, &scale).map_err(to_candle)?;
+            for vars in [&critic_vars, &target_vars] {
+                set_input_scale(vars, &critic_scale).map_err(to_candle)?;
+            }
+        }
+        Ok(Self {
+            actor_vars,
+            critic_vars,
+            target_vars,
+            policy,
+            critics,
+            targets,
+        })
+    }
+}
+
+/// The fused engine for `head` when `cfg.engine` asks for it: the discrete one or the
+/// continuous one, over the actor, critic and target maps.
+#[allow(clippy::type_complexity)]
+fn engines(
+    cfg: &SacConfig,
+    head: PolicyHead,
+    [actor_vars, critic_vars, target_vars]: [&VarMap; 3],
+    actor_opt: &Adam,
+    critic_opt: &Adam,
+) -> candle_core::Result<(
+    Option<Box<fused::FusedUpdate>>,
+    Option<Box<fused::continuous::FusedContinuous>>,
+)> {
+    Ok(match (cfg.engine, head) {
+        (UpdateEngine::Fused, PolicyHead::Categorical(_)) => (
+            Some(Box::new(fused::FusedUpdate::new(
+                actor_vars,
+                critic_vars,
+                target_vars,
+                actor_opt,
+                critic_opt,
+            )?)),
+            None,
+        ),
+        (UpdateEngine::Fused, PolicyHead::Gaussian(d)) => (
+            None,
+            Some(Box::new(fused::continuous::FusedContinuous::new(
+                d,
+                actor_vars,
+                critic_vars,
+                target_vars,
+                actor_opt,
+                critic_opt,
+            )?)),
+        ),
+        (UpdateEngine::Autograd, _) => (None, None),
+    })
 }
 
 /// Everything needed to continue training exactly: the four networks' weights, the three
@@ -599,9 +735,10 @@ pub struct AgentState {
 const OPT_GROUPS: [&str; 3] = ["actor", "critic", "alpha"];
 
 impl SacAgent {
-    /// The policy's weights as safetensors bytes tagged with `version` (what actors load).
+    /// The policy's weights as safetensors bytes tagged with `version` and its head (what
+    /// actors load).
     pub fn policy_safetensors(&self, version: u64) -> Result<Vec<u8>, buoy_model::ModelError> {
-        buoy_model::weights::to_safetensors(&self.actor_vars, "policy.", version)
+        buoy_model::weights::policy_safetensors(&self.actor_vars, version, self.head)
     }
 
     /// The state to checkpoint; `version` tags the policy weights.
@@ -651,16 +788,16 @@ impl SacAgent {
         })
     }
 
-    /// An agent continuing from `state` (saved with the same `cfg` sizes). Any missing,
-    /// mis-shaped or non-finite tensor is an error.
+    /// An agent continuing from `state` (saved with the same `cfg` sizes and head). Any
+    /// missing, mis-shaped or non-finite tensor is an error.
     pub fn restore(
         cfg: SacConfig,
         obs_dim: usize,
-        actions: usize,
+        head: PolicyHead,
         state: &AgentState,
     ) -> Result<Self, buoy_model::ModelError> {
         let bad = |m: String| buoy_model::ModelError::Weights(m);
-        let mut agent = Self::new(cfg, obs_dim, actions)?;
+        let mut agent = Self::new(cfg, obs_dim, head)?;
         let dev = agent.device.clone();
         load_into(
             &agent.actor_vars,
@@ -837,7 +974,7 @@ mod tests {
             hidden: vec![8],
             ..SacConfig::default()
         };
-        let mut agent = SacAgent::new(cfg, 3, 5).expect("agent");
+        let mut agent = SacAgent::new(cfg, 3, PolicyHead::Categorical(5)).expect("agent");
         agent.schedule(0.5);
         for opt in [&agent.actor_opt, &agent.critic_opt, &agent.alpha_opt] {
             assert!((opt.lr() - 5.5e-4).abs() < 1e-12, "{}", opt.lr());
@@ -851,7 +988,7 @@ mod tests {
                 ..SacConfig::default()
             },
             3,
-            5,
+            PolicyHead::Categorical(5),
         )
         .expect("agent");
         constant.schedule(0.5);
@@ -865,7 +1002,7 @@ mod tests {
             policy_average: Some(0.25),
             ..SacConfig::default()
         };
-        let mut agent = SacAgent::new(cfg.clone(), 3, 5).expect("agent");
+        let mut agent = SacAgent::new(cfg.clone(), 3, PolicyHead::Categorical(5)).expect("agent");
         let avg = |a: &SacAgent| values(&a.average.as_ref().expect("averaged").0);
         assert_eq!(
             avg(&agent),
@@ -892,7 +1029,8 @@ mod tests {
             "the averaged weights are exported"
         );
         let state = agent.state(3).expect("state");
-        let restored = SacAgent::restore(cfg, 3, 5, &state).expect("restore");
+        let restored =
+            SacAgent::restore(cfg, 3, PolicyHead::Categorical(5), &state).expect("restore");
         assert_eq!(avg(&restored), avg(&agent));
     }
 
@@ -902,7 +1040,7 @@ mod tests {
             hidden: vec![32, 32],
             ..SacConfig::default()
         };
-        let agent = SacAgent::new(cfg, 3, 5).expect("agent");
+        let agent = SacAgent::new(cfg, 3, PolicyHead::Categorical(5)).expect("agent");
         let obs = Tensor::from_vec(
             (0..30).map(|i| (i as f32 * 0.37).sin()).collect::<Vec<_>>(),
             (10, 3),

@@ -46,6 +46,52 @@ pub enum HeadingFeature {
     Rate,
 }
 
+/// Which actions the buoy takes (`docs/environment.md` section 2).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionSpace {
+    /// The paper's five: stay and a full push north, south, east or west (the default).
+    #[default]
+    Discrete,
+    /// A 2-D acceleration command taken onto the unit disc (`crate::Action`).
+    Continuous,
+}
+
+impl ActionSpace {
+    /// The name used in config files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Discrete => "discrete",
+            Self::Continuous => "continuous",
+        }
+    }
+
+    /// Values one action takes in a policy input's history: 5 (one-hot) or 2 (the command on
+    /// the disc).
+    pub fn history_width(self) -> usize {
+        match self {
+            Self::Discrete => NUM_ACTIONS,
+            Self::Continuous => ACTION_DIM,
+        }
+    }
+}
+
+impl std::fmt::Display for ActionSpace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for ActionSpace {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [Self::Discrete, Self::Continuous]
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| format!("unknown action space `{s}` (expected discrete or continuous)"))
+    }
+}
+
 /// Order of the MPE particle update.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -138,6 +184,9 @@ pub struct EnvConfig {
     pub damping: f64,
     /// Particle mass (buoy and robot).
     pub mass: f64,
+    /// Which actions the buoy takes: the paper's five (`discrete`) or a command on the unit
+    /// disc (`continuous`).
+    pub action_space: ActionSpace,
     /// Buoy acceleration per unit action.
     pub buoy_accel: f64,
     /// Buoy speed limit (world units per s).
@@ -192,7 +241,9 @@ pub struct EnvConfig {
     pub bonus_cap: Option<u32>,
     /// r_rope = −rope_coef · (L_AB + ‖R_BC‖).
     pub rope_coef: f64,
-    /// Reward charged for changing the action from the previous step's (0: off, the spec).
+    /// Reward charged for changing the action from the previous step's (0: off, the spec):
+    /// this much per change of a discrete action, this much times ‖a_t − a_{t−1}‖ (the
+    /// commands on the disc) for a continuous one.
     pub switch_penalty: f64,
     /// Multiplies the total reward handed to learning (1 in the faithful spec).
     pub reward_scale: f64,
@@ -227,6 +278,7 @@ impl Default for EnvConfig {
             dt_s: 0.1,
             damping: 0.25,
             mass: 1.0,
+            action_space: ActionSpace::Discrete,
             buoy_accel: 2.0,
             buoy_vmax: 0.5,
             buoy_box: 1.0,
@@ -279,8 +331,10 @@ pub const OBS_DIM: usize = 11;
 pub type Observation = [f64; OBS_DIM];
 /// Length of the winch input u_t: s_t followed by h_r.
 pub const WINCH_INPUT_DIM: usize = 12;
-/// Number of buoy actions.
+/// Number of discrete buoy actions.
 pub const NUM_ACTIONS: usize = 5;
+/// Values of one continuous buoy action (east, north).
+pub const ACTION_DIM: usize = 2;
 
 impl EnvConfig {
     /// Parses a TOML document (unknown keys are errors) and validates it.
@@ -309,6 +363,7 @@ impl EnvConfig {
     /// Whether `other` builds policy inputs as this config does (same length and meaning).
     pub fn same_policy_input(&self, other: &Self) -> bool {
         self.policy_input == other.policy_input
+            && self.action_space == other.action_space
             && self.obs_include_streak == other.obs_include_streak
             && self.heading == other.heading
             && self.heading_eps == other.heading_eps
@@ -320,11 +375,13 @@ impl EnvConfig {
     }
 
     /// Length of the policy input handed to learning: the observation part, then
-    /// `[env.policy_input]`'s past (5 per previous action, `observation_dim` per previous
-    /// observation).
+    /// `[env.policy_input]`'s past (5 per previous discrete action, 2 per continuous one,
+    /// `observation_dim` per previous observation).
     pub fn policy_obs_dim(&self) -> usize {
         let obs = self.observation_dim();
-        obs + self.policy_input.extra_dim(obs)
+        obs + self
+            .policy_input
+            .extra_dim(obs, self.action_space.history_width())
     }
 
     /// Cable substep h (s).

@@ -3,14 +3,15 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{EnvConfig, NUM_ACTIONS, OBS_DIM};
+use super::{EnvConfig, OBS_DIM};
 
 /// `[env.policy_input]`: how much of the recent past the policy input carries.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PolicyInputConfig {
-    /// The last m actions, one-hot (5 values each, newest first; all zero before the episode's
-    /// first action). 0: none (the specification).
+    /// The last m actions, newest first: one-hot (5 values each) for discrete actions, the
+    /// command on the disc (2 values) for continuous ones; all zero before the episode's first
+    /// action. 0: none (the specification).
     pub previous_actions: u32,
     /// The last k observations (each as the current one is written, newest first; the
     /// episode's first observation repeated before it began). 0: none (the specification).
@@ -31,10 +32,11 @@ impl PolicyInputConfig {
     /// The largest count accepted for either field.
     pub const MAX: u32 = 16;
 
-    /// Values the past adds to an input whose observation part has `observation_dim` values.
-    pub fn extra_dim(&self, observation_dim: usize) -> usize {
+    /// Values the past adds to an input whose observation part has `observation_dim` values
+    /// and whose actions take `action_width` values each.
+    pub fn extra_dim(&self, observation_dim: usize, action_width: usize) -> usize {
         usize::from(self.relative) * RELATIVE_DIM
-            + self.previous_actions as usize * NUM_ACTIONS
+            + self.previous_actions as usize * action_width
             + self.previous_observations as usize * observation_dim
     }
 
