@@ -43,6 +43,11 @@ pub fn run(command: &BenchCommand) -> anyhow::Result<()> {
         }
         BenchCommand::Learner(a) => learner(a)?,
         BenchCommand::Transformer(a) => transformer(a)?,
+        BenchCommand::Replay(a) if a.checkpoint => {
+            let exe = std::env::current_exe().context("cannot find the buoy binary")?;
+            let out = buoy_cluster::replay_bench::checkpoint::run(&exe, a.capacity, a.obs_dim)?;
+            print(a.json, serde_json::to_string(&out)?, out.to_string());
+        }
         BenchCommand::Replay(a) => {
             check_seconds(a.seconds)?;
             let out =

@@ -506,8 +506,12 @@ pub struct BenchReplayArgs {
     #[arg(long, default_value_t = 1_000_000)]
     pub capacity: usize,
     /// Drive this running server instead of starting one (its memory is then not measured).
-    #[arg(long, value_name = "URL")]
+    #[arg(long, value_name = "URL", conflicts_with = "checkpoint")]
     pub target: Option<String>,
+    /// Measure a checkpoint instead: fill a started server to --capacity, checkpoint it while
+    /// one-row inserts and samples go on, restore it in a second server.
+    #[arg(long)]
+    pub checkpoint: bool,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,

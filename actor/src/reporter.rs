@@ -48,6 +48,12 @@ pub(crate) async fn report_episodes(
                     shared.stop.trigger();
                 }
             }
+            Ok(Err(s)) if s.code() == tonic::Code::InvalidArgument => {
+                // The learner refuses what this report says (this actor's own fault): sending
+                // it again would be refused again, so it is dropped.
+                tracing::warn!(status = %s, steps, episodes = episodes.len(), "episode report refused; dropped");
+                shared.rpc_errors.fetch_add(1, Ordering::Relaxed);
+            }
             failed => {
                 // Keep what was not delivered for the next report.
                 if let Ok(Err(s)) = &failed {

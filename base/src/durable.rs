@@ -56,6 +56,25 @@ pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     sync_dir(path.parent().unwrap_or(Path::new(".")))
 }
 
+/// Replaces `path` with what `write` writes into the open file (a stream too large to hold in
+/// memory): written to `<path>.tmp`, synced, renamed over `path`, parent synced. When `write`
+/// fails the temporary file is removed and `path` is untouched. Cost: the write plus two fsyncs.
+pub fn write_file_with(
+    path: &Path,
+    write: impl FnOnce(&mut File) -> std::io::Result<()>,
+) -> Result<(), WriteError> {
+    let tmp = with_suffix(path, ".tmp");
+    let result = File::create(&tmp)
+        .and_then(|mut f| write(&mut f).and_then(|()| f.sync_all()))
+        .map_err(at(&tmp));
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
+    std::fs::rename(&tmp, path).map_err(at(path))?;
+    sync_dir(path.parent().unwrap_or(Path::new(".")))
+}
+
 /// Replaces the folder `dir` with one holding `files` (name, bytes): written into `<dir>.tmp`,
 /// every file synced, the folder synced, then renamed into place and the parent synced. An
 /// existing `dir` is moved aside first and removed only after the new one is in place, so a
@@ -106,6 +125,22 @@ mod tests {
         assert_eq!(std::fs::read(&p).expect("read"), b"second");
         let names: Vec<_> = std::fs::read_dir(&d).expect("ls").flatten().collect();
         assert_eq!(names.len(), 1);
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_streamed_write_that_fails_leaves_the_old_file_and_no_temporary() {
+        let d = scratch("stream");
+        let p = d.join("a.bin");
+        write_file_with(&p, |f| f.write_all(b"first")).expect("write");
+        let e = write_file_with(&p, |f| {
+            f.write_all(b"half")?;
+            Err(std::io::Error::other("the writer gave up"))
+        })
+        .expect_err("refused");
+        assert!(e.path.ends_with("a.bin.tmp"), "{}", e.path.display());
+        assert_eq!(std::fs::read(&p).expect("read"), b"first");
+        assert_eq!(std::fs::read_dir(&d).expect("ls").count(), 1);
         let _ = std::fs::remove_dir_all(&d);
     }
 

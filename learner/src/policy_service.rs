@@ -44,6 +44,40 @@ pub struct StaleVersion {
     pub current: u64,
 }
 
+/// What the service accepts from its clients: each bound a report or a call must keep, or it is
+/// refused whole (`INVALID_ARGUMENT` naming the field, `RESOURCE_EXHAUSTED` for the tables) and
+/// nothing of it is recorded.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ServiceLimits {
+    /// Actors in the table at most; a new actor beyond it is refused until one falls silent.
+    pub max_actors: usize,
+    /// An actor silent this long is forgotten (its totals stay in the learner's counters).
+    pub actor_timeout: Duration,
+    /// The fastest an actor can step: a report may carry at most this rate times the time since
+    /// its previous report (since the learner started, for its first), plus `step_grace` of it.
+    pub max_steps_per_s: u64,
+    /// The allowance of steps beyond the rate, as time at that rate (an actor's backlog while
+    /// the learner was away).
+    pub step_grace: Duration,
+    /// Open `Watch` streams at most.
+    pub max_watchers: usize,
+    /// The longest a `Get` waits, whatever the request asks.
+    pub max_get_wait: Duration,
+}
+
+impl Default for ServiceLimits {
+    fn default() -> Self {
+        Self {
+            max_actors: 256,
+            actor_timeout: Duration::from_secs(600),
+            max_steps_per_s: 10_000_000,
+            step_grace: Duration::from_secs(10),
+            max_watchers: 1024,
+            max_get_wait: Duration::from_secs(60),
+        }
+    }
+}
+
 /// What the hub keeps per actor.
 #[derive(Clone, Debug)]
 struct ActorSeen {
@@ -55,6 +89,10 @@ struct ActorSeen {
 
 /// Adoption latencies kept for the percentiles.
 const LATENCIES: usize = 10_000;
+/// Adoption latencies accepted in one report at most (an actor adopts a version at most once).
+pub const MAX_REPORT_LATENCIES: usize = 10_000;
+/// Steps one reported episode may have at most.
+pub const MAX_EPISODE_STEPS: u32 = 1_000_000;
 
 /// One episode an actor reported.
 #[derive(Clone, Debug, PartialEq)]
@@ -92,6 +130,10 @@ pub struct PolicyHub {
     adoptions: AtomicU64,
     /// The version a resumed run had published, reported until it publishes again.
     base_version: AtomicU64,
+    limits: ServiceLimits,
+    started: std::time::Instant,
+    /// `Watch` streams open now.
+    watchers: Arc<std::sync::atomic::AtomicUsize>,
 }
 
 /// Episodes kept for the status view.
@@ -101,8 +143,14 @@ const RECENT_EPISODES: usize = 1000;
 const PENDING_EPISODES: usize = 100_000;
 
 impl PolicyHub {
-    /// A hub with nothing published; `env_steps` and `episodes` continue a resumed run's counts.
+    /// A hub with nothing published and the default limits; `env_steps` and `episodes`
+    /// continue a resumed run's counts.
     pub fn new(env_steps: u64, episodes: u64) -> Arc<Self> {
+        Self::with_limits(env_steps, episodes, ServiceLimits::default())
+    }
+
+    /// [`PolicyHub::new`] whose service keeps `limits`.
+    pub fn with_limits(env_steps: u64, episodes: u64, limits: ServiceLimits) -> Arc<Self> {
         Arc::new(Self {
             current: watch::channel(None).0,
             recent: Mutex::new(VecDeque::new()),
@@ -116,7 +164,101 @@ impl PolicyHub {
             latencies: Mutex::new(VecDeque::new()),
             adoptions: AtomicU64::new(0),
             base_version: AtomicU64::new(0),
+            limits,
+            started: std::time::Instant::now(),
+            watchers: Arc::new(std::sync::atomic::AtomicUsize::new(0)),
         })
+    }
+
+    /// The newest version published (the resumed run's until this one publishes).
+    fn version(&self) -> u64 {
+        self.current()
+            .map_or(self.base_version.load(Ordering::Relaxed), |p| p.version)
+    }
+
+    /// Checks `report` against the limits and, when it passes, records it whole; a refused
+    /// report changes nothing. O(episodes + latencies + actors when the table is full).
+    fn admit(&self, report: wire::EpisodeReport) -> Result<(), Status> {
+        let invalid = |m: String| Err(Status::invalid_argument(m));
+        let limits = &self.limits;
+        if report.episodes.len() > MAX_REPORT_EPISODES {
+            return invalid(format!(
+                "episodes: at most {MAX_REPORT_EPISODES} per report, got {}",
+                report.episodes.len()
+            ));
+        }
+        let version = self.version();
+        for s in &report.episodes {
+            check_stats(s, version)?;
+        }
+        if report.policy_version > version {
+            return invalid(format!(
+                "policy_version {} is newer than the newest published, {version}",
+                report.policy_version
+            ));
+        }
+        if report.adoption_latency_us.len() > MAX_REPORT_LATENCIES {
+            return invalid(format!(
+                "adoption_latency_us: at most {MAX_REPORT_LATENCIES} per report, got {}",
+                report.adoption_latency_us.len()
+            ));
+        }
+        let run_us = self.started.elapsed().as_micros() as u64 + 1_000_000;
+        if let Some(l) = report.adoption_latency_us.iter().find(|&&l| l > run_us) {
+            return invalid(format!(
+                "adoption_latency_us {l} is longer than the learner has run ({run_us} µs)"
+            ));
+        }
+        let mut actors = self
+            .actors
+            .lock()
+            .map_err(|_| Status::internal("actor table lock poisoned"))?;
+        let now = std::time::Instant::now();
+        let since = actors.get(&report.actor_id).map_or(self.started, |a| a.at);
+        let allowed = (now.duration_since(since) + limits.step_grace).as_secs_f64()
+            * limits.max_steps_per_s as f64;
+        if report.env_steps as f64 > allowed {
+            return invalid(format!(
+                "env_steps {} is more than one actor can have stepped since its last report                  ({allowed:.0} at {} steps/s)",
+                report.env_steps, limits.max_steps_per_s
+            ));
+        }
+        let seen_steps = actors.get(&report.actor_id).map_or(0, |a| a.env_steps);
+        let (Some(total), Some(per_actor)) = (
+            self.env_steps().checked_add(report.env_steps),
+            seen_steps.checked_add(report.env_steps),
+        ) else {
+            return invalid(format!(
+                "env_steps {} would overflow the step counters",
+                report.env_steps
+            ));
+        };
+        if !actors.contains_key(&report.actor_id) && actors.len() >= limits.max_actors {
+            let timeout = limits.actor_timeout;
+            actors.retain(|_, a| now.duration_since(a.at) < timeout);
+            if actors.len() >= limits.max_actors {
+                return Err(Status::resource_exhausted(format!(
+                    "the learner follows at most {} actors (learner.max_actors); actor {} is refused                      until one has been silent for {} s",
+                    limits.max_actors,
+                    report.actor_id,
+                    timeout.as_secs()
+                )));
+            }
+        }
+        let seen = actors.entry(report.actor_id).or_insert(ActorSeen {
+            policy_version: 0,
+            env_steps: 0,
+            episodes: 0,
+            at: now,
+        });
+        seen.policy_version = report.policy_version;
+        seen.env_steps = per_actor;
+        seen.episodes = seen.episodes.saturating_add(report.episodes.len() as u64);
+        seen.at = now;
+        drop(actors);
+        self.env_steps.store(total, Ordering::Relaxed);
+        self.record(report);
+        Ok(())
     }
 
     /// Starts the status of a resumed run at its checkpoint: `updates` done and `version`
@@ -200,21 +342,9 @@ impl PolicyHub {
         self.finished.load(Ordering::SeqCst)
     }
 
+    /// Keeps an admitted report's latencies and episodes (its steps and actor are counted by
+    /// [`PolicyHub::admit`]).
     fn record(&self, report: wire::EpisodeReport) {
-        self.env_steps
-            .fetch_add(report.env_steps, Ordering::Relaxed);
-        if let Ok(mut a) = self.actors.lock() {
-            let seen = a.entry(report.actor_id).or_insert(ActorSeen {
-                policy_version: 0,
-                env_steps: 0,
-                episodes: 0,
-                at: std::time::Instant::now(),
-            });
-            seen.policy_version = report.policy_version;
-            seen.env_steps += report.env_steps;
-            seen.episodes += report.episodes.len() as u64;
-            seen.at = std::time::Instant::now();
-        }
         if !report.adoption_latency_us.is_empty() {
             self.adoptions
                 .fetch_add(report.adoption_latency_us.len() as u64, Ordering::Relaxed);
@@ -265,7 +395,8 @@ pub struct PolicyService {
 }
 
 impl PolicyService {
-    /// A service over `hub`; `Get` waits at most `default_timeout` unless the request says.
+    /// A service over `hub`; `Get` waits `default_timeout` unless the request says (never more
+    /// than the hub's `max_get_wait`).
     pub fn new(hub: Arc<PolicyHub>, default_timeout: Duration) -> Self {
         Self {
             hub,
@@ -274,13 +405,47 @@ impl PolicyService {
     }
 }
 
+/// Holds one of the hub's `Watch` slots; gives it back when the stream's task ends.
+struct WatchSlot(Arc<std::sync::atomic::AtomicUsize>);
+
+impl WatchSlot {
+    /// A slot when fewer than `max` are held.
+    fn take(count: &Arc<std::sync::atomic::AtomicUsize>, max: usize) -> Option<Self> {
+        count
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
+                (n < max).then_some(n + 1)
+            })
+            .ok()
+            .map(|_| Self(count.clone()))
+    }
+}
+
+impl Drop for WatchSlot {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
 type WatchStream =
     Pin<Box<dyn tokio_stream::Stream<Item = Result<wire::PolicyWeights, Status>> + Send>>;
 
-/// Episodes accepted in one report at most.
-pub const MAX_REPORT_EPISODES: usize = 100_000;
+/// Episodes accepted in one report at most (as many as an actor keeps unreported).
+pub const MAX_REPORT_EPISODES: usize = 10_000;
 
-fn check_stats(s: &wire::EpisodeStats) -> Result<(), Status> {
+/// One episode's statistics: finite, in range, of a version that exists.
+fn check_stats(s: &wire::EpisodeStats, version: u64) -> Result<(), Status> {
+    if s.policy_version > version {
+        return Err(Status::invalid_argument(format!(
+            "episodes: policy_version {} is newer than the newest published, {version}",
+            s.policy_version
+        )));
+    }
+    if s.steps > MAX_EPISODE_STEPS {
+        return Err(Status::invalid_argument(format!(
+            "episodes: steps {} is more than {MAX_EPISODE_STEPS}",
+            s.steps
+        )));
+    }
     let vals = [
         s.episode_return,
         s.return_base,
@@ -314,7 +479,8 @@ impl wire::policy_server::Policy for PolicyService {
             self.default_timeout
         } else {
             Duration::from_millis(u64::from(req.timeout_ms))
-        };
+        }
+        .min(self.hub.limits.max_get_wait);
         let mut rx = self.hub.current.subscribe();
         let wait = rx.wait_for(|p| {
             p.as_ref()
@@ -341,10 +507,17 @@ impl wire::policy_server::Policy for PolicyService {
         req: Request<wire::WatchPolicyRequest>,
     ) -> Result<Response<Self::WatchStream>, Status> {
         let mut after = req.into_inner().after_version;
+        let max = self.hub.limits.max_watchers;
+        let Some(slot) = WatchSlot::take(&self.hub.watchers, max) else {
+            return Err(Status::resource_exhausted(format!(
+                "at most {max} Watch streams are served at once (learner.max_watchers)"
+            )));
+        };
         let mut rx = self.hub.current.subscribe();
         let mut closing = self.hub.closing.subscribe();
         let (tx, out) = tokio::sync::mpsc::channel(2);
         tokio::spawn(async move {
+            let _slot = slot;
             loop {
                 let next = rx.borrow_and_update().clone();
                 if let Some(p) = next
@@ -374,16 +547,7 @@ impl wire::policy_server::Policy for PolicyService {
         &self,
         req: Request<wire::EpisodeReport>,
     ) -> Result<Response<wire::EpisodeReportAck>, Status> {
-        let report = req.into_inner();
-        if report.episodes.len() > MAX_REPORT_EPISODES {
-            return Err(Status::invalid_argument(format!(
-                "at most {MAX_REPORT_EPISODES} episodes per report"
-            )));
-        }
-        for s in &report.episodes {
-            check_stats(s)?;
-        }
-        self.hub.record(report);
+        self.hub.admit(req.into_inner())?;
         Ok(Response::new(wire::EpisodeReportAck {
             env_steps_total: self.hub.env_steps(),
             stop: self.hub.is_finished(),
@@ -433,10 +597,7 @@ impl wire::policy_server::Policy for PolicyService {
             adoption_latency_p99_ms: p99,
             adoptions: self.hub.adoptions.load(Ordering::Relaxed),
             updates: s.updates,
-            policy_version: self
-                .hub
-                .current()
-                .map_or(self.hub.base_version.load(Ordering::Relaxed), |p| p.version),
+            policy_version: self.hub.version(),
             env_steps: self.hub.env_steps(),
             episodes: self.hub.episodes(),
             alpha: s.alpha,

@@ -16,7 +16,7 @@ pub mod service;
 mod sum_tree;
 mod table;
 
-pub use checkpoint::{CheckpointImage, CheckpointStats, write_atomically};
+pub use checkpoint::{CheckpointStats, write_streaming};
 pub use config::ReplayServerConfig;
 pub use rate_limiter::{RateLimiter, RateLimiterConfig, RateLimiterState};
 pub use sum_tree::SumTree;

@@ -69,6 +69,8 @@ struct Shared {
     sample_turn: tokio::sync::Mutex<()>,
     cfg: ServiceConfig,
     rpc: RpcMetrics,
+    /// One checkpoint at a time (the RPC, the periodic one and the one at shutdown).
+    checkpointing: Mutex<()>,
     /// Set once at shutdown: open streams end with `UNAVAILABLE` so that clients reconnect
     /// (and resend what was not acknowledged) instead of holding the server open.
     closing: watch::Sender<bool>,
@@ -169,6 +171,7 @@ impl ReplayService {
                 sample_turn: tokio::sync::Mutex::new(()),
                 cfg,
                 rpc: RpcMetrics::default(),
+                checkpointing: Mutex::new(()),
                 closing: watch::Sender::new(false),
             }),
         }
@@ -180,9 +183,13 @@ impl ReplayService {
             self.shared.cfg.checkpoint_path.clone().ok_or_else(|| {
                 Status::failed_precondition("the server has no checkpoint directory")
             })?;
-        // Only the encoding holds the table lock; the file is written after it is released.
-        let image = self.shared.lock()?.encode_checkpoint();
-        crate::checkpoint::write_atomically(&path, &image).map_err(Status::from)
+        let _one = self
+            .shared
+            .checkpointing
+            .lock()
+            .map_err(|_| Status::internal("checkpoint lock poisoned"))?;
+        // The table's lock is taken per chunk only: inserts and samples go on meanwhile.
+        crate::checkpoint::write_streaming(&self.shared.table, &path).map_err(Status::from)
     }
 
     /// Ends every open stream with `UNAVAILABLE` and refuses new work, so a graceful shutdown

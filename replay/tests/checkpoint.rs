@@ -180,3 +180,80 @@ fn n_step_counts_survive_a_checkpoint() {
         assert_eq!(s.transitions.truncated[row], key % 9 == 0);
     }
 }
+
+#[test]
+fn inserts_during_a_streamed_checkpoint_are_in_it_whole_or_not_at_all() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::{Arc, Mutex};
+    // Every value of a row names its key, so a torn row (parts of two) cannot go unnoticed.
+    let row = |k: u64| {
+        let mut t = Transitions::with_obs_dim(4);
+        let f = k as f32;
+        t.push(
+            &[f, f + 0.25, f + 0.5, f + 0.75],
+            (k % 5) as u32,
+            f,
+            &[-f; 4],
+            false,
+            false,
+        );
+        t.policy_version = k;
+        t
+    };
+    let capacity = 120_000;
+    let table = Arc::new(Mutex::new(
+        ReplayTable::new(TableConfig {
+            rate_limiter: RateLimiterConfig::default(),
+            ..cfg(capacity, SamplerConfig::Uniform)
+        })
+        .expect("valid"),
+    ));
+    for k in 0..capacity as u64 {
+        table.lock().expect("lock").insert(&row(k)).expect("valid");
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let writer = {
+        let (table, stop) = (table.clone(), stop.clone());
+        std::thread::spawn(move || {
+            let mut k = capacity as u64;
+            while !stop.load(Ordering::Relaxed) {
+                table.lock().expect("lock").insert(&row(k)).expect("valid");
+                k += 1;
+            }
+            k
+        })
+    };
+    for round in 0..4 {
+        let path = temp(&format!("streamed-{round}.ckpt"));
+        let before = table.lock().expect("lock").info().next_key;
+        let stats = buoy_replay::write_streaming(&table, &path).expect("written");
+        let after = table.lock().expect("lock").info().next_key;
+        let r =
+            ReplayTable::restore(cfg(capacity, SamplerConfig::Uniform), &path).expect("restores");
+        let next = r.info().next_key;
+        assert!(
+            (before..=after).contains(&next),
+            "the run ends where the write began"
+        );
+        assert_eq!(r.size(), stats.items);
+        let mut r = r;
+        let s = r.sample(20_000).expect("samples");
+        for (i, &k) in s.keys.iter().enumerate() {
+            let f = k as f32;
+            let t = &s.transitions;
+            assert_eq!(
+                &t.obs[4 * i..4 * i + 4],
+                &[f, f + 0.25, f + 0.5, f + 0.75],
+                "key {k}"
+            );
+            assert_eq!(&t.next_obs[4 * i..4 * i + 4], &[-f; 4], "key {k}");
+            assert_eq!((t.reward[i], t.action[i]), (f, (k % 5) as u32), "key {k}");
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    let inserted = writer.join().expect("writer");
+    assert!(
+        inserted > capacity as u64,
+        "inserts went on during the checkpoints"
+    );
+}

@@ -50,8 +50,36 @@ pub struct LearnerConfig {
     /// Batches of new priorities queued for sending at most; past it they are dropped (and
     /// counted) rather than slowing training.
     pub priority_queue: usize,
+    /// Actors the policy service follows at most (`Status` lists each); a new actor beyond it
+    /// is refused (`RESOURCE_EXHAUSTED`) until one has been silent for `actor_timeout_s`.
+    pub max_actors: usize,
+    /// An actor silent this long (s) is forgotten by the policy service.
+    pub actor_timeout_s: u64,
+    /// The fastest one actor can step (environment steps per second): a report claiming more
+    /// steps than this rate allows since the actor's previous report (plus 10 s of it, for a
+    /// backlog) is refused.
+    pub max_actor_steps_per_s: u64,
+    /// `Watch` streams served at once at most (`RESOURCE_EXHAUSTED` beyond).
+    pub max_watchers: usize,
+    /// The longest a `Get` call waits for a version (ms), whatever it asks.
+    pub max_get_wait_ms: u64,
     /// What the evaluator runs.
     pub eval: EvalConfig,
+}
+
+impl LearnerConfig {
+    /// The policy service's limits these settings give.
+    pub fn service_limits(&self) -> crate::policy_service::ServiceLimits {
+        use std::time::Duration;
+        crate::policy_service::ServiceLimits {
+            max_actors: self.max_actors,
+            actor_timeout: Duration::from_secs(self.actor_timeout_s),
+            max_steps_per_s: self.max_actor_steps_per_s,
+            step_grace: Duration::from_secs(10),
+            max_watchers: self.max_watchers,
+            max_get_wait: Duration::from_millis(self.max_get_wait_ms),
+        }
+    }
 }
 
 impl Default for LearnerConfig {
@@ -74,6 +102,11 @@ impl Default for LearnerConfig {
             stop_error: None,
             priority_beta: 0.4,
             priority_queue: 64,
+            max_actors: 256,
+            actor_timeout_s: 600,
+            max_actor_steps_per_s: 10_000_000,
+            max_watchers: 1024,
+            max_get_wait_ms: 60_000,
             eval: EvalConfig::default(),
         }
     }
@@ -94,6 +127,11 @@ impl LearnerConfig {
             ("learner.eval_every", self.eval_every),
             ("learner.checkpoint_every", self.checkpoint_every),
             ("learner.sample_timeout_ms", self.sample_timeout_ms),
+            ("learner.max_actors", self.max_actors as u64),
+            ("learner.actor_timeout_s", self.actor_timeout_s),
+            ("learner.max_actor_steps_per_s", self.max_actor_steps_per_s),
+            ("learner.max_watchers", self.max_watchers as u64),
+            ("learner.max_get_wait_ms", self.max_get_wait_ms),
         ] {
             if v == 0 {
                 return Err(InvalidSetting::new(name, "must be at least 1"));

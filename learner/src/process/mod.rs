@@ -255,7 +255,11 @@ pub async fn run(
         tls_domain: run.net.tls_domain.clone(),
         ..ClientOptions::default()
     })?;
-    let hub = PolicyHub::new(state.env_steps, state.episodes);
+    let hub = PolicyHub::with_limits(
+        state.env_steps,
+        state.episodes,
+        run.learner.service_limits(),
+    );
     hub.resume_at(state.updates, state.policy_version);
     let gauges = Arc::new(Gauges::default());
     let log = ScalarLog::open(&run.run_dir, gauges.clone()).map_err(io(&run.run_dir))?;

@@ -24,7 +24,7 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x14\x62uoy/v1/replay.proto\x12\x07\x62uoy.v1\"\xc1\x01\n\x0fTransitionBatch\x12\x0f\n\x07obs_dim\x18\x01 \x01(\r\x12\x0b\n\x03obs\x18\x02 \x01(\x0c\x12\x10\n\x08next_obs\x18\x03 \x01(\x0c\x12\x0e\n\x06\x61\x63tion\x18\x04 \x03(\r\x12\x0e\n\x06reward\x18\x05 \x03(\x02\x12\x12\n\nterminated\x18\x06 \x03(\x08\x12\x11\n\ttruncated\x18\x07 \x03(\x08\x12\x16\n\x0epolicy_version\x18\x08 \x01(\x04\x12\x10\n\x08\x61\x63tor_id\x18\t \x01(\x04\x12\r\n\x05steps\x18\n \x03(\r\"A\n\tInsertAck\x12\x11\n\tfirst_key\x18\x01 \x01(\x04\x12\r\n\x05items\x18\x02 \x01(\r\x12\x12\n\ntable_size\x18\x03 \x01(\x04\"L\n\rSampleRequest\x12\x12\n\nbatch_size\x18\x01 \x01(\r\x12\x13\n\x0bnum_batches\x18\x02 \x01(\r\x12\x12\n\ntimeout_ms\x18\x03 \x01(\r\"\xa8\x01\n\x0cSampledBatch\x12\'\n\x05\x62\x61tch\x18\x01 \x01(\x0b\x32\x18.buoy.v1.TransitionBatch\x12\x0c\n\x04keys\x18\x02 \x03(\x04\x12\x13\n\x0bprobability\x18\x03 \x03(\x01\x12\x0e\n\x06weight\x18\x04 \x03(\x02\x12\x12\n\ntable_size\x18\x05 \x01(\x04\x12\x13\n\x0btable_epoch\x18\x06 \x01(\x04\x12\x13\n\x0bprioritized\x18\x07 \x01(\x08\"P\n\x17UpdatePrioritiesRequest\x12\x0c\n\x04keys\x18\x01 \x03(\x04\x12\x12\n\npriorities\x18\x02 \x03(\x01\x12\x13\n\x0btable_epoch\x18\x03 \x01(\x04\"<\n\x18UpdatePrioritiesResponse\x12\x0f\n\x07updated\x18\x01 \x01(\r\x12\x0f\n\x07missing\x18\x02 \x01(\r\"\r\n\x0bInfoRequest\"\xc9\x01\n\x0fRateLimiterInfo\x12\x1a\n\x12samples_per_insert\x18\x01 \x01(\x01\x12\x10\n\x08min_size\x18\x02 \x01(\x04\x12\x14\n\x0c\x65rror_buffer\x18\x03 \x01(\x01\x12\x12\n\ncan_insert\x18\x04 \x01(\x08\x12\x12\n\ncan_sample\x18\x05 \x01(\x08\x12\x14\n\x0cinsert_waits\x18\x06 \x01(\x04\x12\x14\n\x0csample_waits\x18\x07 \x01(\x04\x12\x10\n\x08timeouts\x18\x08 \x01(\x04\x12\x0c\n\x04\x64iff\x18\t \x01(\x01\"\x87\x02\n\x0cInfoResponse\x12\x0c\n\x04size\x18\x01 \x01(\x04\x12\x10\n\x08\x63\x61pacity\x18\x02 \x01(\x04\x12\x0f\n\x07obs_dim\x18\x03 \x01(\r\x12\x0f\n\x07sampler\x18\x04 \x01(\t\x12\x16\n\x0einserted_total\x18\x05 \x01(\x04\x12\x15\n\rsampled_total\x18\x06 \x01(\x04\x12\x15\n\rremoved_total\x18\x07 \x01(\x04\x12\x18\n\x10rejected_batches\x18\x08 \x01(\x04\x12.\n\x0crate_limiter\x18\t \x01(\x0b\x32\x18.buoy.v1.RateLimiterInfo\x12\x10\n\x08next_key\x18\n \x01(\x04\x12\x13\n\x0btable_epoch\x18\x0b \x01(\x04\"\x13\n\x11\x43heckpointRequest\"@\n\x12\x43heckpointResponse\x12\x0c\n\x04path\x18\x01 \x01(\t\x12\r\n\x05items\x18\x02 \x01(\x04\x12\r\n\x05\x62ytes\x18\x03 \x01(\x04\x32\xd4\x02\n\x06Replay\x12:\n\x06Insert\x12\x18.buoy.v1.TransitionBatch\x1a\x12.buoy.v1.InsertAck(\x01\x30\x01\x12\x39\n\x06Sample\x12\x16.buoy.v1.SampleRequest\x1a\x15.buoy.v1.SampledBatch0\x01\x12W\n\x10UpdatePriorities\x12 .buoy.v1.UpdatePrioritiesRequest\x1a!.buoy.v1.UpdatePrioritiesResponse\x12\x33\n\x04Info\x12\x14.buoy.v1.InfoRequest\x1a\x15.buoy.v1.InfoResponse\x12\x45\n\nCheckpoint\x12\x1a.buoy.v1.CheckpointRequest\x1a\x1b.buoy.v1.CheckpointResponseb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x14\x62uoy/v1/replay.proto\x12\x07\x62uoy.v1\"\xf0\x01\n\x0fTransitionBatch\x12\x0f\n\x07obs_dim\x18\x01 \x01(\r\x12\x0b\n\x03obs\x18\x02 \x01(\x0c\x12\x10\n\x08next_obs\x18\x03 \x01(\x0c\x12\x0e\n\x06\x61\x63tion\x18\x04 \x03(\r\x12\x0e\n\x06reward\x18\x05 \x03(\x02\x12\x12\n\nterminated\x18\x06 \x03(\x08\x12\x11\n\ttruncated\x18\x07 \x03(\x08\x12\x16\n\x0epolicy_version\x18\x08 \x01(\x04\x12\x10\n\x08\x61\x63tor_id\x18\t \x01(\x04\x12\r\n\x05steps\x18\n \x03(\r\x12\x12\n\naction_dim\x18\x0b \x01(\r\x12\x19\n\x11\x63ontinuous_action\x18\x0c \x01(\x0c\"A\n\tInsertAck\x12\x11\n\tfirst_key\x18\x01 \x01(\x04\x12\r\n\x05items\x18\x02 \x01(\r\x12\x12\n\ntable_size\x18\x03 \x01(\x04\"L\n\rSampleRequest\x12\x12\n\nbatch_size\x18\x01 \x01(\r\x12\x13\n\x0bnum_batches\x18\x02 \x01(\r\x12\x12\n\ntimeout_ms\x18\x03 \x01(\r\"\xa8\x01\n\x0cSampledBatch\x12\'\n\x05\x62\x61tch\x18\x01 \x01(\x0b\x32\x18.buoy.v1.TransitionBatch\x12\x0c\n\x04keys\x18\x02 \x03(\x04\x12\x13\n\x0bprobability\x18\x03 \x03(\x01\x12\x0e\n\x06weight\x18\x04 \x03(\x02\x12\x12\n\ntable_size\x18\x05 \x01(\x04\x12\x13\n\x0btable_epoch\x18\x06 \x01(\x04\x12\x13\n\x0bprioritized\x18\x07 \x01(\x08\"P\n\x17UpdatePrioritiesRequest\x12\x0c\n\x04keys\x18\x01 \x03(\x04\x12\x12\n\npriorities\x18\x02 \x03(\x01\x12\x13\n\x0btable_epoch\x18\x03 \x01(\x04\"<\n\x18UpdatePrioritiesResponse\x12\x0f\n\x07updated\x18\x01 \x01(\r\x12\x0f\n\x07missing\x18\x02 \x01(\r\"\r\n\x0bInfoRequest\"\xc9\x01\n\x0fRateLimiterInfo\x12\x1a\n\x12samples_per_insert\x18\x01 \x01(\x01\x12\x10\n\x08min_size\x18\x02 \x01(\x04\x12\x14\n\x0c\x65rror_buffer\x18\x03 \x01(\x01\x12\x12\n\ncan_insert\x18\x04 \x01(\x08\x12\x12\n\ncan_sample\x18\x05 \x01(\x08\x12\x14\n\x0cinsert_waits\x18\x06 \x01(\x04\x12\x14\n\x0csample_waits\x18\x07 \x01(\x04\x12\x10\n\x08timeouts\x18\x08 \x01(\x04\x12\x0c\n\x04\x64iff\x18\t \x01(\x01\"\xb0\x02\n\x0cInfoResponse\x12\x0c\n\x04size\x18\x01 \x01(\x04\x12\x10\n\x08\x63\x61pacity\x18\x02 \x01(\x04\x12\x0f\n\x07obs_dim\x18\x03 \x01(\r\x12\x0f\n\x07sampler\x18\x04 \x01(\t\x12\x16\n\x0einserted_total\x18\x05 \x01(\x04\x12\x15\n\rsampled_total\x18\x06 \x01(\x04\x12\x15\n\rremoved_total\x18\x07 \x01(\x04\x12\x18\n\x10rejected_batches\x18\x08 \x01(\x04\x12.\n\x0crate_limiter\x18\t \x01(\x0b\x32\x18.buoy.v1.RateLimiterInfo\x12\x10\n\x08next_key\x18\n \x01(\x04\x12\x13\n\x0btable_epoch\x18\x0b \x01(\x04\x12\x12\n\naction_dim\x18\x0c \x01(\r\x12\x13\n\x0bnum_actions\x18\r \x01(\r\"\x13\n\x11\x43heckpointRequest\"@\n\x12\x43heckpointResponse\x12\x0c\n\x04path\x18\x01 \x01(\t\x12\r\n\x05items\x18\x02 \x01(\x04\x12\r\n\x05\x62ytes\x18\x03 \x01(\x04\x32\xd4\x02\n\x06Replay\x12:\n\x06Insert\x12\x18.buoy.v1.TransitionBatch\x1a\x12.buoy.v1.InsertAck(\x01\x30\x01\x12\x39\n\x06Sample\x12\x16.buoy.v1.SampleRequest\x1a\x15.buoy.v1.SampledBatch0\x01\x12W\n\x10UpdatePriorities\x12 .buoy.v1.UpdatePrioritiesRequest\x1a!.buoy.v1.UpdatePrioritiesResponse\x12\x33\n\x04Info\x12\x14.buoy.v1.InfoRequest\x1a\x15.buoy.v1.InfoResponse\x12\x45\n\nCheckpoint\x12\x1a.buoy.v1.CheckpointRequest\x1a\x1b.buoy.v1.CheckpointResponseb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -32,27 +32,27 @@ _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'buoy.v1.replay_pb2', _globa
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_TRANSITIONBATCH']._serialized_start=34
-  _globals['_TRANSITIONBATCH']._serialized_end=227
-  _globals['_INSERTACK']._serialized_start=229
-  _globals['_INSERTACK']._serialized_end=294
-  _globals['_SAMPLEREQUEST']._serialized_start=296
-  _globals['_SAMPLEREQUEST']._serialized_end=372
-  _globals['_SAMPLEDBATCH']._serialized_start=375
-  _globals['_SAMPLEDBATCH']._serialized_end=543
-  _globals['_UPDATEPRIORITIESREQUEST']._serialized_start=545
-  _globals['_UPDATEPRIORITIESREQUEST']._serialized_end=625
-  _globals['_UPDATEPRIORITIESRESPONSE']._serialized_start=627
-  _globals['_UPDATEPRIORITIESRESPONSE']._serialized_end=687
-  _globals['_INFOREQUEST']._serialized_start=689
-  _globals['_INFOREQUEST']._serialized_end=702
-  _globals['_RATELIMITERINFO']._serialized_start=705
-  _globals['_RATELIMITERINFO']._serialized_end=906
-  _globals['_INFORESPONSE']._serialized_start=909
-  _globals['_INFORESPONSE']._serialized_end=1172
-  _globals['_CHECKPOINTREQUEST']._serialized_start=1174
-  _globals['_CHECKPOINTREQUEST']._serialized_end=1193
-  _globals['_CHECKPOINTRESPONSE']._serialized_start=1195
-  _globals['_CHECKPOINTRESPONSE']._serialized_end=1259
-  _globals['_REPLAY']._serialized_start=1262
-  _globals['_REPLAY']._serialized_end=1602
+  _globals['_TRANSITIONBATCH']._serialized_end=274
+  _globals['_INSERTACK']._serialized_start=276
+  _globals['_INSERTACK']._serialized_end=341
+  _globals['_SAMPLEREQUEST']._serialized_start=343
+  _globals['_SAMPLEREQUEST']._serialized_end=419
+  _globals['_SAMPLEDBATCH']._serialized_start=422
+  _globals['_SAMPLEDBATCH']._serialized_end=590
+  _globals['_UPDATEPRIORITIESREQUEST']._serialized_start=592
+  _globals['_UPDATEPRIORITIESREQUEST']._serialized_end=672
+  _globals['_UPDATEPRIORITIESRESPONSE']._serialized_start=674
+  _globals['_UPDATEPRIORITIESRESPONSE']._serialized_end=734
+  _globals['_INFOREQUEST']._serialized_start=736
+  _globals['_INFOREQUEST']._serialized_end=749
+  _globals['_RATELIMITERINFO']._serialized_start=752
+  _globals['_RATELIMITERINFO']._serialized_end=953
+  _globals['_INFORESPONSE']._serialized_start=956
+  _globals['_INFORESPONSE']._serialized_end=1260
+  _globals['_CHECKPOINTREQUEST']._serialized_start=1262
+  _globals['_CHECKPOINTREQUEST']._serialized_end=1281
+  _globals['_CHECKPOINTRESPONSE']._serialized_start=1283
+  _globals['_CHECKPOINTRESPONSE']._serialized_end=1347
+  _globals['_REPLAY']._serialized_start=1350
+  _globals['_REPLAY']._serialized_end=1690
 # @@protoc_insertion_point(module_scope)

@@ -7,7 +7,7 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 DESCRIPTOR: _descriptor.FileDescriptor
 
 class TransitionBatch(_message.Message):
-    __slots__ = ("obs_dim", "obs", "next_obs", "action", "reward", "terminated", "truncated", "policy_version", "actor_id", "steps")
+    __slots__ = ("obs_dim", "obs", "next_obs", "action", "reward", "terminated", "truncated", "policy_version", "actor_id", "steps", "action_dim", "continuous_action")
     OBS_DIM_FIELD_NUMBER: _ClassVar[int]
     OBS_FIELD_NUMBER: _ClassVar[int]
     NEXT_OBS_FIELD_NUMBER: _ClassVar[int]
@@ -18,6 +18,8 @@ class TransitionBatch(_message.Message):
     POLICY_VERSION_FIELD_NUMBER: _ClassVar[int]
     ACTOR_ID_FIELD_NUMBER: _ClassVar[int]
     STEPS_FIELD_NUMBER: _ClassVar[int]
+    ACTION_DIM_FIELD_NUMBER: _ClassVar[int]
+    CONTINUOUS_ACTION_FIELD_NUMBER: _ClassVar[int]
     obs_dim: int
     obs: bytes
     next_obs: bytes
@@ -28,7 +30,9 @@ class TransitionBatch(_message.Message):
     policy_version: int
     actor_id: int
     steps: _containers.RepeatedScalarFieldContainer[int]
-    def __init__(self, obs_dim: _Optional[int] = ..., obs: _Optional[bytes] = ..., next_obs: _Optional[bytes] = ..., action: _Optional[_Iterable[int]] = ..., reward: _Optional[_Iterable[float]] = ..., terminated: _Optional[_Iterable[bool]] = ..., truncated: _Optional[_Iterable[bool]] = ..., policy_version: _Optional[int] = ..., actor_id: _Optional[int] = ..., steps: _Optional[_Iterable[int]] = ...) -> None: ...
+    action_dim: int
+    continuous_action: bytes
+    def __init__(self, obs_dim: _Optional[int] = ..., obs: _Optional[bytes] = ..., next_obs: _Optional[bytes] = ..., action: _Optional[_Iterable[int]] = ..., reward: _Optional[_Iterable[float]] = ..., terminated: _Optional[_Iterable[bool]] = ..., truncated: _Optional[_Iterable[bool]] = ..., policy_version: _Optional[int] = ..., actor_id: _Optional[int] = ..., steps: _Optional[_Iterable[int]] = ..., action_dim: _Optional[int] = ..., continuous_action: _Optional[bytes] = ...) -> None: ...
 
 class InsertAck(_message.Message):
     __slots__ = ("first_key", "items", "table_size")
@@ -113,7 +117,7 @@ class RateLimiterInfo(_message.Message):
     def __init__(self, samples_per_insert: _Optional[float] = ..., min_size: _Optional[int] = ..., error_buffer: _Optional[float] = ..., can_insert: _Optional[bool] = ..., can_sample: _Optional[bool] = ..., insert_waits: _Optional[int] = ..., sample_waits: _Optional[int] = ..., timeouts: _Optional[int] = ..., diff: _Optional[float] = ...) -> None: ...
 
 class InfoResponse(_message.Message):
-    __slots__ = ("size", "capacity", "obs_dim", "sampler", "inserted_total", "sampled_total", "removed_total", "rejected_batches", "rate_limiter", "next_key", "table_epoch")
+    __slots__ = ("size", "capacity", "obs_dim", "sampler", "inserted_total", "sampled_total", "removed_total", "rejected_batches", "rate_limiter", "next_key", "table_epoch", "action_dim", "num_actions")
     SIZE_FIELD_NUMBER: _ClassVar[int]
     CAPACITY_FIELD_NUMBER: _ClassVar[int]
     OBS_DIM_FIELD_NUMBER: _ClassVar[int]
@@ -125,6 +129,8 @@ class InfoResponse(_message.Message):
     RATE_LIMITER_FIELD_NUMBER: _ClassVar[int]
     NEXT_KEY_FIELD_NUMBER: _ClassVar[int]
     TABLE_EPOCH_FIELD_NUMBER: _ClassVar[int]
+    ACTION_DIM_FIELD_NUMBER: _ClassVar[int]
+    NUM_ACTIONS_FIELD_NUMBER: _ClassVar[int]
     size: int
     capacity: int
     obs_dim: int
@@ -136,7 +142,9 @@ class InfoResponse(_message.Message):
     rate_limiter: RateLimiterInfo
     next_key: int
     table_epoch: int
-    def __init__(self, size: _Optional[int] = ..., capacity: _Optional[int] = ..., obs_dim: _Optional[int] = ..., sampler: _Optional[str] = ..., inserted_total: _Optional[int] = ..., sampled_total: _Optional[int] = ..., removed_total: _Optional[int] = ..., rejected_batches: _Optional[int] = ..., rate_limiter: _Optional[_Union[RateLimiterInfo, _Mapping]] = ..., next_key: _Optional[int] = ..., table_epoch: _Optional[int] = ...) -> None: ...
+    action_dim: int
+    num_actions: int
+    def __init__(self, size: _Optional[int] = ..., capacity: _Optional[int] = ..., obs_dim: _Optional[int] = ..., sampler: _Optional[str] = ..., inserted_total: _Optional[int] = ..., sampled_total: _Optional[int] = ..., removed_total: _Optional[int] = ..., rejected_batches: _Optional[int] = ..., rate_limiter: _Optional[_Union[RateLimiterInfo, _Mapping]] = ..., next_key: _Optional[int] = ..., table_epoch: _Optional[int] = ..., action_dim: _Optional[int] = ..., num_actions: _Optional[int] = ...) -> None: ...
 
 class CheckpointRequest(_message.Message):
     __slots__ = ()

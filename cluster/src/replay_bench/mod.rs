@@ -1,7 +1,10 @@
 //! The replay server's speed, measured from outside (`buoy bench replay`): insert and sample
 //! throughput of concurrent clients, single-batch round-trip latencies and the server's
 //! memory per stored item. Without a target it starts `buoy replay` as a separate process on
-//! a loopback port, so the server's memory is its own.
+//! a loopback port, so the server's memory is its own. [`checkpoint`] measures the table's
+//! checkpoint at scale.
+
+pub mod checkpoint;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
