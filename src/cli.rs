@@ -628,6 +628,11 @@ pub struct TrainArgs {
     /// Evaluations stay in the config's own water.
     #[arg(long)]
     pub randomize: bool,
+    /// One actor in lockstep with the learner: every update at the environment-step count the
+    /// update rate makes it due, so two runs of a seed give the same figures (slower: the actor
+    /// waits for every update).
+    #[arg(long)]
+    pub deterministic: bool,
     /// TOML config file merged over the preset.
     #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
     pub config: Option<PathBuf>,

@@ -43,6 +43,10 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
     if args.randomize {
         cfg.env.randomize.enabled = true;
     }
+    if args.deterministic {
+        cfg.train.deterministic = true;
+        cfg.train.actors = 1;
+    }
     cfg.learner.max_env_steps = Some(cfg.train.env_steps);
     cfg.validate()?;
     Ok((cfg, run_dir))

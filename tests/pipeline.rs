@@ -93,6 +93,7 @@ fn learner_run(
         env: Arc::new(EnvConfig::default()),
         run_dir: run_dir.to_path_buf(),
         resume,
+        lockstep: None,
         config_toml: "# test\n".into(),
         net: ChannelOptions::default(),
         tls: None,

@@ -352,3 +352,120 @@ fn bad_training_config_exits_64_before_anything_starts() {
     assert_eq!(out.status.code(), Some(64));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// What two runs of a seed must agree on: every figure but the wall-clock ones and the paths
+/// the run folders differ in.
+fn figures(summary: &Value) -> Value {
+    let mut v = summary.clone();
+    if let Some(m) = v.as_object_mut() {
+        for k in [
+            "wall_s",
+            "time_to_target_s",
+            "updates_per_s",
+            "env_steps_per_s",
+            "run_dir",
+            "best_policy",
+            "checkpoint",
+            "actors",
+        ] {
+            m.remove(k);
+        }
+    }
+    v
+}
+
+/// `metrics.csv` without its wall-clock column and the timing scalars (`perf/*`).
+fn metric_values(run: &Path) -> Vec<(String, String, String)> {
+    let text = std::fs::read_to_string(run.join("metrics.csv")).expect("metrics.csv");
+    text.lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f.len() == 4 && !f[2].starts_with("perf/"))
+                .then(|| (f[0].to_string(), f[2].to_string(), f[3].to_string()))
+        })
+        .collect()
+}
+
+#[test]
+fn two_deterministic_runs_of_a_seed_give_the_same_figures() {
+    let dir = temp_dir("deterministic");
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(&cfg, TINY).expect("config");
+    let run = |name: &str, seed: &str| {
+        let run = dir.join(name);
+        let summary = stdout_json(&buoy(&[
+            "train",
+            "--config",
+            s(&cfg),
+            "--deterministic",
+            "--seed",
+            seed,
+            "--steps",
+            "1600",
+            "--run-dir",
+            s(&run),
+            "--json",
+        ]));
+        (summary, metric_values(&run))
+    };
+    let (a, ma) = run("a", "7");
+    let (b, mb) = run("b", "7");
+    assert_eq!(figures(&a), figures(&b));
+    assert!(ma.len() > 50, "{} scalars", ma.len());
+    assert_eq!(ma, mb, "metrics.csv, wall-clock aside");
+    // (1600 − 100 learning starts) · 0.5 updates per step, exactly.
+    assert_eq!(a["updates"], 750);
+    let (c, _) = run("c", "8");
+    assert_ne!(figures(&a), figures(&c), "another seed, another run");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_short_deterministic_run_learns_to_track_better_than_the_greedy_controller() {
+    let dir = temp_dir("learns");
+    let cfg = dir.join("learn.toml");
+    std::fs::write(
+        &cfg,
+        "[learner]\neval_every = 500\ncheckpoint_every = 100000\n",
+    )
+    .expect("config");
+    let greedy = stdout_json(&buoy(&[
+        "sim",
+        "rollout",
+        "--env",
+        "path1",
+        "--controller",
+        "greedy",
+        "--json",
+    ]))["tracking_error"]
+        .as_f64()
+        .expect("greedy's error");
+    let summary = stdout_json(&buoy(&[
+        "train",
+        "--preset",
+        "continuous",
+        "--config",
+        s(&cfg),
+        "--deterministic",
+        "--seed",
+        "3",
+        "--steps",
+        "40000",
+        "--run-dir",
+        s(&dir.join("run")),
+        "--json",
+    ]));
+    let path1 = summary["path1_error"].as_f64().expect("path1");
+    // 2375 updates of the continuous preset: the policy chosen on the validation episodes tracks
+    // the held-out path1 better than the coast-predicting controller over the paper's actions
+    // (0.0259; seeds 1–3 gave 0.014–0.015 here).
+    // The discrete default's policies sit at 0.019–0.025 after as many updates, too close to
+    // it for a test that must not depend on the machine's rounding.
+    assert!(path1 < greedy, "selected policy {path1}, greedy {greedy}");
+    assert!(
+        path1 < 0.9 * greedy,
+        "selected policy {path1}, greedy {greedy}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

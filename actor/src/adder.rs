@@ -151,11 +151,11 @@ pub(crate) fn hand_over(
 }
 
 /// Moves batches from the stepping thread into the replay, retrying through outages and
-/// rate-limiter waits. After a stop it tries for `DRAIN` to get the rest acknowledged.
+/// rate-limiter waits. After a stop it tries for `DRAIN` to get the rest acknowledged. With
+/// `settle` (lockstep) every batch is acknowledged before the next is taken.
 pub(crate) async fn insert_loop(
     client: ReplayClient,
-    actor_id: u64,
-    max_in_flight: usize,
+    (actor_id, max_in_flight, settle): (u64, usize, bool),
     mut rx: mpsc::Receiver<Transitions>,
     shared: Arc<Shared>,
 ) -> Result<(), ActorError> {
@@ -172,6 +172,10 @@ pub(crate) async fn insert_loop(
             match sent {
                 Ok(acks) => {
                     count(&acks, &shared);
+                    if settle && w.in_flight() > 0 {
+                        sent = w.flush().await;
+                        continue;
+                    }
                     break;
                 }
                 Err(e) if e.code() == Some(tonic::Code::InvalidArgument) => {

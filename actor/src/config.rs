@@ -42,6 +42,12 @@ pub struct ActorConfig {
     /// `[actor]`: it comes from `[sac]` (`n_step`, `gamma`), so actor and learner agree.
     #[serde(skip)]
     pub returns: crate::adder::Returns,
+    /// Lockstep with the learner (`buoy train --deterministic`): after every step the actor
+    /// waits until its transitions are acknowledged, reports them, and acts next with the
+    /// policy the learner publishes once the updates this schedule makes due are done. Not a
+    /// key of `[actor]`: the embedded job sets it.
+    #[serde(skip)]
+    pub lockstep: Option<buoy_base::schedule::UpdateSchedule>,
 }
 
 impl Default for ActorConfig {
@@ -62,6 +68,7 @@ impl Default for ActorConfig {
             greedy: false,
             max_env_steps: None,
             returns: crate::adder::Returns::default(),
+            lockstep: None,
         }
     }
 }
@@ -69,6 +76,14 @@ impl Default for ActorConfig {
 /// Errors that end an actor.
 #[derive(Debug, thiserror::Error)]
 pub enum ActorError {
+    /// In lockstep, the learner published a policy of other updates than were due.
+    #[error("lockstep broken: {due} updates were due, the learner published the policy of {got}")]
+    Lockstep {
+        /// Updates due.
+        due: u64,
+        /// Updates of the policy published.
+        got: u64,
+    },
     /// Bad settings.
     #[error(transparent)]
     InvalidSetting(#[from] InvalidSetting),

@@ -113,6 +113,17 @@ impl Follower {
         let Some(w) = weights.borrow_and_update().clone() else {
             return Ok(());
         };
+        self.load(&w, dim, actor_id, shared)
+    }
+
+    /// Adopts `w` (see [`Follower::adopt`]).
+    pub(crate) fn load(
+        &mut self,
+        w: &wire::PolicyWeights,
+        dim: usize,
+        actor_id: u64,
+        shared: &Shared,
+    ) -> Result<(), ActorError> {
         // The first weights a (re)started actor gets may be old: only updates count towards
         // the adoption latency.
         let update = self.policy.is_some();

@@ -93,16 +93,29 @@ pub async fn run(
         replay_opts.backoff,
         cfg.actor_id,
     ));
-    let reporter = tokio::spawn(reporter::report_episodes(
-        policy,
-        cfg.actor_id,
-        shared.clone(),
-        Duration::from_millis(cfg.report_every_ms),
-    ));
+    // In lockstep the stepping thread reports after every step itself; a timed report in
+    // between would tell the learner of steps whose transitions are not yet in the replay.
+    let lockstep = cfg.lockstep.map(|schedule| stepping::Lockstep {
+        schedule,
+        client: policy.clone(),
+        runtime: tokio::runtime::Handle::current(),
+    });
+    let reporter = tokio::spawn({
+        let (shared, every, id) = (
+            shared.clone(),
+            Duration::from_millis(cfg.report_every_ms),
+            cfg.actor_id,
+        );
+        let periodic = lockstep.is_none();
+        async move {
+            if periodic {
+                reporter::report_episodes(policy, id, shared, every).await;
+            }
+        }
+    });
     let inserter = tokio::spawn(adder::insert_loop(
         replay,
-        cfg.actor_id,
-        cfg.max_in_flight,
+        (cfg.actor_id, cfg.max_in_flight, cfg.lockstep.is_some()),
         brx,
         shared.clone(),
     ));
@@ -115,7 +128,9 @@ pub async fn run(
     });
     let stepping = {
         let (cfg, env_cfg, shared) = (cfg.clone(), env_cfg.clone(), shared.clone());
-        tokio::task::spawn_blocking(move || stepping::step_loop(cfg, env_cfg, wrx, btx, shared))
+        tokio::task::spawn_blocking(move || {
+            stepping::step_loop(cfg, env_cfg, wrx, btx, shared, lockstep)
+        })
     };
     let reason = stepping.await.map_err(ActorError::SteppingThread)?;
     shared.stop.trigger();

@@ -23,6 +23,17 @@ pub(crate) async fn report_episodes(
     loop {
         tick.tick().await;
         let last = shared.stop.is_triggered();
+        report_once(&mut client, actor_id, &shared).await;
+        if last {
+            return;
+        }
+    }
+}
+
+/// One report of what is pending; true when the learner took it. What a failed report held
+/// is kept for the next one (unless the learner refused it as invalid).
+pub(crate) async fn report_once(client: &mut PolicyGrpc, actor_id: u64, shared: &Shared) -> bool {
+    {
         let episodes = shared
             .finished
             .lock()
@@ -47,12 +58,14 @@ pub(crate) async fn report_episodes(
                     shared.learner_done.store(true, Ordering::Relaxed);
                     shared.stop.trigger();
                 }
+                true
             }
             Ok(Err(s)) if s.code() == tonic::Code::InvalidArgument => {
                 // The learner refuses what this report says (this actor's own fault): sending
                 // it again would be refused again, so it is dropped.
                 tracing::warn!(status = %s, steps, episodes = episodes.len(), "episode report refused; dropped");
                 shared.rpc_errors.fetch_add(1, Ordering::Relaxed);
+                false
             }
             failed => {
                 // Keep what was not delivered for the next report.
@@ -75,10 +88,8 @@ pub(crate) async fn report_episodes(
                     back.drain(..over);
                     *f = back;
                 }
+                false
             }
-        }
-        if last {
-            return;
         }
     }
 }

@@ -134,14 +134,92 @@ pub fn wire_actions(space: ActionSpace) -> ActionSpec {
     }
 }
 
+/// What lockstep with the learner needs (`ActorConfig::lockstep`).
+pub(crate) struct Lockstep {
+    /// When updates fall due.
+    pub(crate) schedule: buoy_base::schedule::UpdateSchedule,
+    /// The learner, for the reports the stepping thread sends itself.
+    pub(crate) client: crate::follower::PolicyGrpc,
+    /// The runtime those calls run on.
+    pub(crate) runtime: tokio::runtime::Handle,
+}
+
+impl Lockstep {
+    /// Waits until every row handed to the insert task (`handed` in all) is acknowledged,
+    /// then reports it to the learner, retrying until the learner takes it. False on a stop.
+    fn settle(&mut self, handed: u64, id: u64, shared: &Shared) -> bool {
+        while shared.inserted.load(Ordering::Relaxed) < handed {
+            if shared.stop.is_triggered() {
+                return false;
+            }
+            std::thread::sleep(std::time::Duration::from_micros(100));
+        }
+        while !self
+            .runtime
+            .block_on(crate::reporter::report_once(&mut self.client, id, shared))
+        {
+            if shared.stop.is_triggered() {
+                return false;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        true
+    }
+
+    /// Waits for the policy of exactly the updates due after `steps` steps and adopts it.
+    /// Ok(false) on a stop.
+    fn adopt_due(
+        &self,
+        steps: u64,
+        weights: &mut watch::Receiver<Option<Arc<wire::PolicyWeights>>>,
+        agent: &mut ActorAgent,
+        (dim, id): (usize, u64),
+        shared: &Shared,
+    ) -> Result<bool, ActorError> {
+        let due = self.schedule.updates_due(steps);
+        if due == 0 {
+            agent.follower.adopt(weights, dim, id, shared)?;
+            return Ok(true);
+        }
+        loop {
+            let w = self.runtime.block_on(async {
+                tokio::time::timeout(
+                    std::time::Duration::from_millis(100),
+                    weights.wait_for(|w| w.as_ref().is_some_and(|w| w.updates >= due)),
+                )
+                .await
+                .ok()
+                .and_then(Result::ok)
+                .and_then(|w| w.clone())
+            });
+            match w {
+                Some(w) if w.updates == due => {
+                    agent.follower.load(&w, dim, id, shared)?;
+                    return Ok(true);
+                }
+                Some(w) => {
+                    return Err(ActorError::Lockstep {
+                        due,
+                        got: w.updates,
+                    });
+                }
+                None if shared.stop.is_triggered() => return Ok(false),
+                None => {}
+            }
+        }
+    }
+}
+
 /// The stepping loop (runs on its own thread) until a stop, the step budget, or the insert
-/// task ending; returns why it stopped.
+/// task ending; returns why it stopped. With `lockstep`, every step waits for the learner as
+/// [`Lockstep`] says.
 pub(crate) fn step_loop(
     cfg: ActorConfig,
     env_cfg: Arc<EnvConfig>,
     mut weights: watch::Receiver<Option<Arc<wire::PolicyWeights>>>,
     out: mpsc::Sender<Transitions>,
     shared: Arc<Shared>,
+    mut lockstep: Option<Lockstep>,
 ) -> Result<StopReason, ActorError> {
     buoy_model::flush_denormals_to_zero();
     let envs = VecEnv::new(
@@ -176,24 +254,45 @@ pub(crate) fn step_loop(
         cfg.max_env_steps
             .is_some_and(|m| shared.env_steps.load(Ordering::Relaxed) >= m)
     };
+    let mut handed = 0u64;
     while !shared.stop.is_triggered() {
         if budget_spent() {
             shared.stop.trigger();
             break;
         }
-        agent
-            .follower
-            .adopt(&mut weights, dim, cfg.actor_id, &shared)?;
+        match &lockstep {
+            Some(l) => {
+                let steps = shared.env_steps.load(Ordering::Relaxed);
+                if !l.adopt_due(
+                    steps,
+                    &mut weights,
+                    &mut agent,
+                    (dim, cfg.actor_id),
+                    &shared,
+                )? {
+                    break;
+                }
+            }
+            None => agent
+                .follower
+                .adopt(&mut weights, dim, cfg.actor_id, &shared)?,
+        }
         agent.version = shared.policy_version.load(Ordering::Relaxed);
         runner.step(&mut agent)?;
         shared.env_steps.fetch_add(n, Ordering::Relaxed);
         shared.unreported_steps.fetch_add(n, Ordering::Relaxed);
-        if agent.batch.rows() >= cfg.insert_rows {
+        if lockstep.is_some() || agent.batch.rows() >= cfg.insert_rows {
             let mut full = std::mem::replace(&mut agent.batch, new_batch());
             full.policy_version = agent.version;
-            if !hand_over(&out, full, &shared) {
+            handed += full.rows() as u64;
+            if full.rows() > 0 && !hand_over(&out, full, &shared) {
                 return Ok(StopReason::InsertStreamEnded);
             }
+        }
+        if let Some(l) = lockstep.as_mut()
+            && !l.settle(handed, cfg.actor_id, &shared)
+        {
+            break;
         }
     }
     if agent.batch.rows() > 0 {

@@ -1,7 +1,7 @@
 //! `buoy-base`: the few primitives every buoy crate shares, each defined once: the uniform and
 //! normal draws ([`draw`]), the Adam kernel ([`adam`]), the mean and the percentile
 //! ([`stats`]), writes that survive a crash ([`durable`]), the wall clock ([`clock`]), a
-//! process's memory ([`procfs`]), why a role stopped ([`StopReason`]) and what is wrong with a
+//! process's memory ([`procfs`]), when updates are due ([`schedule`]), why a role stopped ([`StopReason`]) and what is wrong with a
 //! setting ([`InvalidSetting`]). No network, no tensors, no physics.
 
 pub mod adam;
@@ -9,6 +9,7 @@ pub mod clock;
 pub mod draw;
 pub mod durable;
 pub mod procfs;
+pub mod schedule;
 mod setting;
 pub mod stats;
 mod stop_reason;

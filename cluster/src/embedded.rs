@@ -18,12 +18,13 @@ use buoy_replay::{RateLimiterConfig, ReplayTable};
 
 use crate::{ClusterError, io};
 
-/// The replay rate limiter that holds training to `updates_per_step`.
+/// The replay rate limiter that holds training to `updates_per_step` (in a deterministic run
+/// the learner's lockstep does, and the limiter only keeps the first batch back).
 pub fn train_rate_limiter(cfg: &Config) -> RateLimiterConfig {
     let spi = cfg.train.updates_per_step * cfg.sac.batch_size as f64;
     RateLimiterConfig {
         min_size: cfg.train.learning_starts.max(cfg.sac.batch_size as u64),
-        samples_per_insert: Some(spi),
+        samples_per_insert: (!cfg.train.deterministic).then_some(spi),
         error_buffer: (spi * cfg.train.ratio_slack as f64).max(spi.max(1.0)),
     }
 }
@@ -145,6 +146,15 @@ pub async fn train(
     let learner_stop = Stop::new();
     let mut learner_cfg = cfg.learner.clone();
     learner_cfg.replay = vec![replay_url.clone()];
+    let lockstep = cfg.train.deterministic.then(|| cfg.train.schedule());
+    if let Some(schedule) = lockstep {
+        // The actor's last step ends on a multiple of its environments; the learner does
+        // exactly the updates due then, however late the last report arrives.
+        let envs = cfg.train.envs_per_actor as u64;
+        let last = (done + per_actor).div_ceil(envs) * envs;
+        learner_cfg.max_updates = Some(schedule.updates_due(last));
+        learner_cfg.max_env_steps = None;
+    }
     let learner = tokio::spawn(buoy_learner::run(
         LearnerRun {
             learner: learner_cfg,
@@ -155,6 +165,7 @@ pub async fn train(
             config_toml,
             net: ChannelOptions::default(),
             tls: None,
+            lockstep,
         },
         learner_l,
         None,
@@ -219,6 +230,7 @@ fn spawn_actors(
             a.replay = vec![replay_url.to_string()];
             a.learner = learner_url.to_string();
             a.max_env_steps = Some(per_actor);
+            a.lockstep = cfg.train.deterministic.then(|| cfg.train.schedule());
             tokio::spawn(buoy_actor::run(
                 a,
                 env.clone(),

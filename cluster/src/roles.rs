@@ -209,6 +209,7 @@ pub fn learner(
             ..ChannelOptions::default()
         },
         tls,
+        lockstep: None,
     };
     let l = &cfg.learner;
     runtime("buoy-learner", 2)?.block_on(async move {

@@ -74,6 +74,11 @@ pub struct TrainConfig {
     pub learning_starts: u64,
     /// How far actors may run ahead of the update ratio, in transitions.
     pub ratio_slack: u64,
+    /// Lockstep (`buoy train --deterministic`): one actor, each update sampled at the
+    /// environment-step count `updates_per_step` makes it due and not by the rate limiter's
+    /// timing, every update published and acted on at a fixed step, so that a seed fixes every
+    /// figure of the run (wall-clock times aside).
+    pub deterministic: bool,
     /// Folder that run folders are created in.
     pub runs_dir: PathBuf,
     /// The run's seed: the actors' environments and exploration, and (`buoy train` sets them
@@ -91,6 +96,7 @@ impl Default for TrainConfig {
             updates_per_step: 0.0625,
             learning_starts: 2000,
             ratio_slack: 4096,
+            deterministic: false,
             runs_dir: PathBuf::from("runs"),
             seed: 1,
         }
@@ -116,7 +122,21 @@ impl TrainConfig {
                 "and train.ratio_slack must be at least 1",
             );
         }
+        if self.deterministic && self.actors != 1 {
+            return bad(
+                "train.deterministic",
+                "runs one actor: set train.actors = 1",
+            );
+        }
         Ok(())
+    }
+
+    /// When updates fall due (what a deterministic run's actor and learner keep to).
+    pub fn schedule(&self) -> buoy_base::schedule::UpdateSchedule {
+        buoy_base::schedule::UpdateSchedule {
+            learning_starts: self.learning_starts,
+            updates_per_step: self.updates_per_step,
+        }
     }
 }
 
@@ -188,6 +208,11 @@ impl Preset {
                 c.learner.eval_every = 500;
                 if self == Preset::Continuous {
                     c.env.action_space = buoy_sim::ActionSpace::Continuous;
+                    // The continuous study's pick (docs/experiments/continuous/report.md): a
+                    // shorter horizon and the evaluated policy a Polyak average of the trained
+                    // one, the only changes better on both paths over three seeds.
+                    c.sac.gamma = 0.95;
+                    c.sac.policy_average = Some(0.01);
                 }
             }
         }
@@ -346,6 +371,21 @@ impl Config {
         check("learner", self.learner.validate())?;
         check("actor", self.actor.validate())?;
         check("train", self.train.validate())?;
+        if self.train.deterministic
+            && matches!(
+                self.replay.sampler,
+                buoy_replay::SamplerConfig::Prioritized { .. }
+            )
+        {
+            return Err(ConfigError::Invalid {
+                section: "train",
+                setting: InvalidSetting::new(
+                    "train.deterministic",
+                    "needs the uniform sampler: prioritized replay's priorities arrive when they \
+                     arrive",
+                ),
+            });
+        }
         check("distill", self.distill.validate())
     }
 }

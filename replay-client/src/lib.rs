@@ -296,6 +296,44 @@ impl ReplayClient {
         Ok(s)
     }
 
+    /// One batch of `batch_size` from shard `shard` (one `Sample` call, waiting at most
+    /// `timeout` for the rate limiter): what a caller that must choose the moment of every draw
+    /// uses (a deterministic learner) instead of a prefetching stream.
+    pub async fn sample_once(
+        &self,
+        shard: usize,
+        batch_size: u32,
+        timeout: Duration,
+    ) -> Result<SampledBatch, ReplayClientError> {
+        let s = self.shards.get(shard).ok_or_else(|| {
+            self.rpc_error(
+                0,
+                tonic::Status::invalid_argument(format!("no shard {shard}")),
+            )
+        })?;
+        let req = wire::SampleRequest {
+            batch_size,
+            num_batches: 1,
+            timeout_ms: timeout.as_millis().clamp(1, u128::from(u32::MAX)) as u32,
+        };
+        let status = match s.grpc.clone().sample(req).await {
+            Ok(resp) => match resp.into_inner().message().await {
+                Ok(Some(b)) => {
+                    return SampledBatch::from_wire(shard, b).map_err(|reason| {
+                        ReplayClientError::Malformed {
+                            endpoint: s.endpoint.clone(),
+                            reason,
+                        }
+                    });
+                }
+                Ok(None) => tonic::Status::unavailable("sample stream ended"),
+                Err(st) => st,
+            },
+            Err(st) => st,
+        };
+        Err(self.rpc_error(shard, status))
+    }
+
     /// Keeps one shard's batches coming, `chunk` per `Sample` call, reconnecting on
     /// `UNAVAILABLE`, until the consumer goes away or a non-retryable error is delivered.
     async fn feed_shard(

@@ -143,6 +143,10 @@ pub struct LearnerRun {
     pub net: ChannelOptions,
     /// Serve the policy service over TLS with this configuration.
     pub tls: Option<tonic::transport::ServerTlsConfig>,
+    /// Lockstep with one actor (`buoy train --deterministic`): update u is sampled only once
+    /// the actors have reported the environment steps after which it falls due, one batch at a
+    /// time, and every update is published; see `buoy_actor::ActorConfig::lockstep`.
+    pub lockstep: Option<buoy_base::schedule::UpdateSchedule>,
 }
 
 /// When the target was first reached.
@@ -287,13 +291,23 @@ pub async fn run(
         prio_rx,
         prio.counters().clone(),
     ));
+    let gate = run.lockstep.map(|schedule| prefetch::Gate {
+        schedule,
+        hub: hub.clone(),
+        next_update: state.updates + 1,
+    });
     let fetch = tokio::spawn(prefetch(
         client,
         run.sac.batch_size as u32,
-        run.learner.prefetch,
+        if gate.is_some() {
+            1
+        } else {
+            run.learner.prefetch
+        },
         Duration::from_millis(run.learner.sample_timeout_ms),
         tx,
         stop.clone(),
+        gate,
     ));
     let interrupted = Stop::new();
     tokio::spawn({

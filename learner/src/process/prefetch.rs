@@ -18,7 +18,69 @@ pub(crate) enum Fetched {
     Failed(ReplayClientError),
 }
 
-/// Streams sampled batches into `tx` until `stop`, reconnecting through replay outages.
+/// In lockstep, when the next batch may be drawn: once the actors have reported the steps
+/// after which its update falls due (they wait for that update, so the table holds exactly
+/// those steps' transitions while it is drawn).
+pub(crate) struct Gate {
+    pub(crate) schedule: buoy_base::schedule::UpdateSchedule,
+    pub(crate) hub: std::sync::Arc<crate::policy_service::PolicyHub>,
+    /// The update the next batch is for.
+    pub(crate) next_update: u64,
+}
+
+impl Gate {
+    /// Waits until the next batch may be drawn; false on a stop.
+    async fn open(&self, stop: &Stop) -> bool {
+        let needed = self.schedule.steps_needed(self.next_update);
+        while self.hub.env_steps() < needed {
+            tokio::select! {
+                _ = tokio::time::sleep(Duration::from_micros(200)) => {}
+                _ = stop.wait() => return false,
+            }
+        }
+        true
+    }
+}
+
+/// Draws one batch when `gate` opens, for every update in turn, until `stop` (lockstep: the
+/// first shard's, one `Sample` call each).
+async fn gated(
+    client: ReplayClient,
+    batch_size: u32,
+    timeout: Duration,
+    tx: mpsc::Sender<Fetched>,
+    stop: Stop,
+    mut gate: Gate,
+) {
+    while gate.open(&stop).await {
+        let drawn = tokio::select! {
+            b = client.sample_once(0, batch_size, timeout) => b,
+            _ = stop.wait() => return,
+        };
+        match drawn {
+            Ok(b) => {
+                gate.next_update += 1;
+                if tx.send(Fetched::Batch(Box::new(b))).await.is_err() {
+                    return;
+                }
+            }
+            Err(e) if e.code() == Some(tonic::Code::DeadlineExceeded) => {
+                let _ = tx.try_send(Fetched::Idle);
+            }
+            Err(e) if e.code() == Some(tonic::Code::Unavailable) => {
+                tracing::warn!(error = %buoy_base::Chain(&e), "replay unavailable; retrying");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
+            Err(e) => {
+                let _ = tx.send(Fetched::Failed(e)).await;
+                return;
+            }
+        }
+    }
+}
+
+/// Streams sampled batches into `tx` until `stop`, reconnecting through replay outages; with a
+/// `gate`, one batch at a time, each when the gate opens.
 pub(crate) async fn prefetch(
     client: ReplayClient,
     batch_size: u32,
@@ -26,7 +88,11 @@ pub(crate) async fn prefetch(
     timeout: Duration,
     tx: mpsc::Sender<Fetched>,
     stop: Stop,
+    gate: Option<Gate>,
 ) {
+    if let Some(gate) = gate {
+        return gated(client, batch_size, timeout, tx, stop, gate).await;
+    }
     loop {
         let mut stream = tokio::select! {
             s = client.sample_stream(batch_size, per_shard, timeout) => match s {

@@ -47,6 +47,8 @@ pub(crate) struct Trainer {
     priorities: Priorities,
     /// Whether any batch came from a prioritized shard.
     prioritized: bool,
+    /// Lockstep with one actor: publish after every update.
+    lockstep: bool,
 }
 
 impl Trainer {
@@ -78,6 +80,7 @@ impl Trainer {
             published_at: None,
             priorities,
             prioritized: false,
+            lockstep: run.lockstep.is_some(),
         }
     }
 
@@ -381,7 +384,8 @@ impl Trainer {
             };
             let stats = self.update(*b, &dev)?;
             let u = self.state.updates;
-            if u.is_multiple_of(self.cfg.publish_every) {
+            // In lockstep the actor waits for the policy of every update that falls due.
+            if self.lockstep || u.is_multiple_of(self.cfg.publish_every) {
                 self.publish()?;
             }
             if u.is_multiple_of(self.cfg.log_every) {
