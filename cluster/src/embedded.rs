@@ -12,22 +12,11 @@ use buoy_learner::LearnerRun;
 use buoy_net::channel::ChannelOptions;
 use buoy_net::stop::Stop;
 use buoy_proto::wire;
+use buoy_replay::ReplayTable;
 use buoy_replay::server::{ServerOptions, serve};
 use buoy_replay::service::{ReplayService, ServiceConfig};
-use buoy_replay::{RateLimiterConfig, ReplayTable};
 
 use crate::{ClusterError, io};
-
-/// The replay rate limiter that holds training to `updates_per_step` (in a deterministic run
-/// the learner's lockstep does, and the limiter only keeps the first batch back).
-pub fn train_rate_limiter(cfg: &Config) -> RateLimiterConfig {
-    let spi = cfg.train.updates_per_step * cfg.sac.batch_size as f64;
-    RateLimiterConfig {
-        min_size: cfg.train.learning_starts.max(cfg.sac.batch_size as u64),
-        samples_per_insert: (!cfg.train.deterministic).then_some(spi),
-        error_buffer: (spi * cfg.train.ratio_slack as f64).max(spi.max(1.0)),
-    }
-}
 
 fn fmt_err(v: f64) -> String {
     if v.is_finite() {
@@ -128,7 +117,7 @@ pub async fn train(
     let learner_url = format!("http://{}", learner_l.local_addr().map_err(io(loopback))?);
 
     let mut replay_cfg = cfg.replay.clone();
-    replay_cfg.rate_limiter = train_rate_limiter(&cfg);
+    replay_cfg.rate_limiter = cfg.train_rate_limiter();
     replay_cfg.capacity = replay_cfg.capacity.max(cfg.sac.batch_size);
     let table = ReplayTable::new(replay_cfg.table_config(
         env.policy_obs_dim(),
@@ -153,7 +142,7 @@ pub async fn train(
         let envs = cfg.train.envs_per_actor as u64;
         let last = (done + per_actor).div_ceil(envs) * envs;
         learner_cfg.max_updates = Some(schedule.updates_due(last));
-        learner_cfg.max_env_steps = None;
+        learner_cfg.max_env_steps = Some(last);
     }
     let learner = tokio::spawn(buoy_learner::run(
         LearnerRun {

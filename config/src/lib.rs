@@ -238,6 +238,22 @@ fn merge(base: &mut toml::Value, top: toml::Value) {
 }
 
 impl Config {
+    /// The replay's rate limiter that holds training to `[train] updates_per_step`, derived
+    /// from `[train]` and `[sac]` (the one place it is: `buoy train` sets it, and the
+    /// deployment's `deploy/config/buoy.toml` writes it out, checked by a test): learning
+    /// starts after `max(learning_starts, batch)` transitions; `updates_per_step × batch`
+    /// samples per inserted transition; a slack of `ratio_slack` inserted transitions' worth.
+    /// In a deterministic run the learner's lockstep holds the ratio and the limiter only keeps
+    /// the first batch back.
+    pub fn train_rate_limiter(&self) -> buoy_replay::RateLimiterConfig {
+        let spi = self.train.updates_per_step * self.sac.batch_size as f64;
+        buoy_replay::RateLimiterConfig {
+            min_size: self.train.learning_starts.max(self.sac.batch_size as u64),
+            samples_per_insert: (!self.train.deterministic).then_some(spi),
+            error_buffer: (spi * self.train.ratio_slack as f64).max(spi.max(1.0)),
+        }
+    }
+
     /// `[actor]` with the returns its adder writes taken from `[sac]` (`n_step`, `gamma`),
     /// so that every actor writes what the learner bootstraps.
     pub fn actor_settings(&self) -> ActorConfig {

@@ -65,11 +65,6 @@ impl Adam {
         }
     }
 
-    /// Steps taken.
-    pub fn step_count(&self) -> u64 {
-        self.step
-    }
-
     /// The learning rate of the next step.
     pub fn lr(&self) -> f64 {
         self.params.lr

@@ -12,7 +12,7 @@ use serde::Serialize;
 
 use buoy_model::PolicyHead;
 
-use crate::{SacAgent, SacBatch, SacConfig, UpdateEngine};
+use crate::{Sac, SacBatch, SacConfig, UpdateEngine};
 
 /// What the benchmark measured.
 #[derive(Debug, Serialize)]
@@ -187,7 +187,7 @@ pub fn run(
     cfg.validate()
         .map_err(|e| buoy_model::ModelError::Weights(e.to_string()))?;
     let hidden = cfg.hidden.clone();
-    let mut agent = SacAgent::new(cfg, d, head)?;
+    let mut agent = Sac::new(cfg, d, head)?;
     let dev = agent.device().clone();
     let obs = Tensor::randn(0f32, 1.0, (b, d), &dev)?;
     let actions = match head {

@@ -2,7 +2,7 @@
 //!
 //! - [`losses`]: the losses as pure functions of tensors, each checked against hand-computed
 //!   values.
-//! - [`SacAgent`]: networks, optimisers and the update; [`SacConfig`] documents every
+//! - [`Sac`]: networks, optimisers and the update; [`SacConfig`] documents every
 //!   hyperparameter.
 //! - [`process`]: the learner process (prefetch, training thread, publication, evaluation,
 //!   metrics, checkpoints); [`policy_service`] is its gRPC face, [`checkpoint`] its files,
@@ -26,4 +26,4 @@ pub mod sac;
 pub use process::{LearnerConfig, LearnerError, LearnerRun, LearnerSummary, run};
 
 pub use buoy_artifacts::{metrics, saved, tfevents};
-pub use sac::{AgentState, SacAgent, SacBatch, SacConfig, UpdateEngine, UpdateStats};
+pub use sac::{AgentState, Sac, SacBatch, SacConfig, UpdateEngine, UpdateStats};

@@ -1,7 +1,7 @@
 //! Continuous SAC on problems whose answers are known: the fused update is candle autograd's,
 //! a bandit over the disc is learned, a seed fixes the run, a checkpoint continues it exactly.
 
-use buoy_learner::{SacAgent, SacBatch, SacConfig, UpdateEngine};
+use buoy_learner::{Sac, SacBatch, SacConfig, UpdateEngine};
 use buoy_model::PolicyHead;
 use candle_core::{Device, Tensor};
 
@@ -73,8 +73,8 @@ fn the_fused_continuous_update_is_candle_autograds_update() {
             seed: 5,
             ..SacConfig::default()
         };
-        let mut fused = SacAgent::new(cfg(UpdateEngine::Fused), 11, HEAD).expect("agent");
-        let mut reference = SacAgent::new(cfg(UpdateEngine::Autograd), 11, HEAD).expect("agent");
+        let mut fused = Sac::new(cfg(UpdateEngine::Fused), 11, HEAD).expect("agent");
+        let mut reference = Sac::new(cfg(UpdateEngine::Autograd), 11, HEAD).expect("agent");
         assert_eq!(
             params(fused.actor_vars()),
             params(reference.actor_vars()),
@@ -146,7 +146,7 @@ fn continuous_sac_learns_the_best_point_of_the_disc_in_each_state() {
         seed: 11,
         ..SacConfig::default()
     };
-    let mut agent = SacAgent::new(cfg, 3, HEAD).expect("agent");
+    let mut agent = Sac::new(cfg, 3, HEAD).expect("agent");
     for step in 0..400 {
         agent.update(&bandit(64, step)).expect("update");
     }
@@ -170,9 +170,9 @@ fn a_seed_fixes_the_networks_and_the_updates() {
         seed,
         ..SacConfig::default()
     };
-    let mut a = SacAgent::new(cfg(3), 11, HEAD).expect("agent");
-    let mut b = SacAgent::new(cfg(3), 11, HEAD).expect("agent");
-    let c = SacAgent::new(cfg(4), 11, HEAD).expect("agent");
+    let mut a = Sac::new(cfg(3), 11, HEAD).expect("agent");
+    let mut b = Sac::new(cfg(3), 11, HEAD).expect("agent");
+    let c = Sac::new(cfg(4), 11, HEAD).expect("agent");
     assert_eq!(params(a.critic_vars()), params(b.critic_vars()));
     assert_ne!(params(a.actor_vars()), params(c.actor_vars()));
     for step in 0..3 {
@@ -192,10 +192,10 @@ fn a_restored_checkpoint_continues_exactly_and_a_discrete_one_is_refused() {
         seed: 9,
         ..SacConfig::default()
     };
-    let mut a = SacAgent::new(cfg.clone(), 11, HEAD).expect("agent");
+    let mut a = Sac::new(cfg.clone(), 11, HEAD).expect("agent");
     a.update(&varied_batch(32, 0)).expect("update");
     let state = a.state(1).expect("state");
-    let mut r = SacAgent::restore(cfg.clone(), 11, HEAD, &state).expect("restore");
+    let mut r = Sac::restore(cfg.clone(), 11, HEAD, &state).expect("restore");
     let (sa, sr) = (
         a.update(&varied_batch(32, 1)).expect("a"),
         r.update(&varied_batch(32, 1)).expect("r"),
@@ -211,7 +211,7 @@ fn a_restored_checkpoint_continues_exactly_and_a_discrete_one_is_refused() {
             .all(|a| matches!(a, buoy_sim::Action::Continuous(_)))
     );
     assert!(
-        SacAgent::restore(cfg, 11, PolicyHead::Categorical(5), &state).is_err(),
+        Sac::restore(cfg, 11, PolicyHead::Categorical(5), &state).is_err(),
         "the networks' shapes differ"
     );
 }

@@ -1,6 +1,6 @@
 //! The SAC update on tiny problems whose answers are known.
 
-use buoy_learner::{SacAgent, SacBatch, SacConfig};
+use buoy_learner::{Sac, SacBatch, SacConfig};
 use buoy_model::PolicyHead;
 use candle_core::{Device, Tensor};
 
@@ -48,7 +48,7 @@ fn flat(t: &Tensor) -> Vec<f32> {
 
 #[test]
 fn one_update_moves_every_policy_and_critic_parameter() {
-    let mut agent = SacAgent::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
+    let mut agent = Sac::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
     let snapshot = |vars: &candle_nn::VarMap| -> Vec<(String, Vec<f32>)> {
         let mut v: Vec<_> = vars
             .data()
@@ -71,7 +71,7 @@ fn one_update_moves_every_policy_and_critic_parameter() {
 
 #[test]
 fn updates_learn_the_rewards_and_the_best_actions() {
-    let mut agent = SacAgent::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
+    let mut agent = Sac::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
     let b = bandit_batch();
     let first = agent.update(&b).expect("update");
     let mut last = first;
@@ -115,7 +115,7 @@ fn the_input_scale_is_fixed_and_saved_with_the_policy() {
         scale_inputs: true,
         ..small()
     };
-    let mut agent = SacAgent::new(cfg, 3, PolicyHead::Categorical(5)).expect("agent");
+    let mut agent = Sac::new(cfg, 3, PolicyHead::Categorical(5)).expect("agent");
     agent.update(&bandit_batch()).expect("update");
     let bytes = agent.policy_safetensors(7).expect("bytes");
     let w = buoy_model::weights::from_safetensors(&bytes, &Device::Cpu).expect("decode");
@@ -141,12 +141,12 @@ fn the_input_scale_is_fixed_and_saved_with_the_policy() {
 #[test]
 fn a_restored_agent_continues_exactly() {
     let b = bandit_batch();
-    let mut a = SacAgent::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
+    let mut a = Sac::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
     for _ in 0..5 {
         a.update(&b).expect("update");
     }
     let state = a.state(3).expect("state");
-    let mut r = SacAgent::restore(small(), 3, PolicyHead::Categorical(5), &state).expect("restore");
+    let mut r = Sac::restore(small(), 3, PolicyHead::Categorical(5), &state).expect("restore");
     assert_eq!(r.updates(), 5);
     assert_eq!(r.alpha().expect("alpha"), a.alpha().expect("alpha"));
     // Same state, same batch: the next update must give identical results.
@@ -169,10 +169,10 @@ fn two_update_threads_give_the_same_update_as_one() {
         threads: 2,
         ..small()
     };
-    let mut a = SacAgent::new(one.clone(), 3, PolicyHead::Categorical(5)).expect("agent");
+    let mut a = Sac::new(one.clone(), 3, PolicyHead::Categorical(5)).expect("agent");
     a.update(&b).expect("update");
     let state = a.state(1).expect("state");
-    let mut p = SacAgent::restore(two, 3, PolicyHead::Categorical(5), &state).expect("restore");
+    let mut p = Sac::restore(two, 3, PolicyHead::Categorical(5), &state).expect("restore");
     for _ in 0..3 {
         assert_eq!(a.update(&b).expect("update"), p.update(&b).expect("update"));
     }
@@ -194,21 +194,20 @@ fn two_update_threads_give_the_same_update_as_one() {
 
 #[test]
 fn a_corrupt_optimiser_state_is_refused() {
-    let a = SacAgent::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
+    let a = Sac::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
     let mut state = a.state(1).expect("state");
     let n = state.optim.len();
     state.optim.truncate(n / 2);
-    let err =
-        SacAgent::restore(small(), 3, PolicyHead::Categorical(5), &state).expect_err("refused");
+    let err = Sac::restore(small(), 3, PolicyHead::Categorical(5), &state).expect_err("refused");
     assert!(err.to_string().contains("weights"), "{err}");
     let mut state = a.state(1).expect("state");
     state.critics = a.state(1).expect("state").policy;
-    assert!(SacAgent::restore(small(), 3, PolicyHead::Categorical(5), &state).is_err());
+    assert!(Sac::restore(small(), 3, PolicyHead::Categorical(5), &state).is_err());
 }
 
 #[test]
 fn importance_weights_reach_the_critic_loss() {
-    let critics = |agent: &SacAgent| -> Vec<Vec<f32>> {
+    let critics = |agent: &Sac| -> Vec<Vec<f32>> {
         let mut v: Vec<_> = agent
             .critic_vars()
             .data()
@@ -220,9 +219,9 @@ fn importance_weights_reach_the_critic_loss() {
         v.sort_by(|a, b| a.0.cmp(&b.0));
         v.into_iter().map(|(_, x)| x).collect()
     };
-    let agent = SacAgent::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
-    let copy = |a: &SacAgent| {
-        SacAgent::restore(
+    let agent = Sac::new(small(), 3, PolicyHead::Categorical(5)).expect("agent");
+    let copy = |a: &Sac| {
+        Sac::restore(
             small(),
             3,
             PolicyHead::Categorical(5),
@@ -333,9 +332,9 @@ fn the_fused_update_is_candle_autograds_update() {
             ..SacConfig::default()
         };
         let mut fused =
-            SacAgent::new(cfg(UpdateEngine::Fused), 11, PolicyHead::Categorical(5)).expect("agent");
+            Sac::new(cfg(UpdateEngine::Fused), 11, PolicyHead::Categorical(5)).expect("agent");
         let state = fused.state(1).expect("state");
-        let mut reference = SacAgent::restore(
+        let mut reference = Sac::restore(
             cfg(UpdateEngine::Autograd),
             11,
             PolicyHead::Categorical(5),

@@ -61,11 +61,6 @@ impl Mode {
         }
     }
 
-    /// True for the scripted evaluation paths.
-    pub fn is_path(self) -> bool {
-        matches!(self, Mode::Path1 | Mode::Path2)
-    }
-
     fn path_kind(self) -> Option<PathKind> {
         match self {
             Mode::Path1 => Some(PathKind::Path1),

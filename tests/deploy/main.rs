@@ -54,3 +54,18 @@ fn parses(args: &[String], what: &str) {
         panic!("{what}: `{}` is refused by the CLI:\n{e}", argv.join(" "));
     }
 }
+
+#[test]
+fn the_deployed_rate_limiter_is_the_one_buoy_train_derives() {
+    // Every deployed role starts from the default preset and reads deploy/config/buoy.toml.
+    let cfg = buoy_config::Config::load_over(
+        buoy_config::Preset::Default.config(),
+        Some(&deploy().join("config/buoy.toml")),
+    )
+    .expect("the deployment's config");
+    assert_eq!(
+        cfg.replay.rate_limiter,
+        cfg.train_rate_limiter(),
+        "[replay.rate_limiter] must say what [train] and [sac] imply"
+    );
+}

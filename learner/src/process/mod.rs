@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! replay shards ──Sample streams──► prefetch task ──bounded channel──► training thread
-//!                                                                      │ SacAgent::update
+//!                                                                      │ Sac::update
 //!                       actors ◄──Watch── policy service ◄── PolicyHub ◄┘ publish / status
 //! ```
 //!
@@ -45,7 +45,7 @@ use crate::policy_service::PolicyHub;
 use buoy_base::InvalidSetting;
 
 use crate::priorities::{self, Priorities};
-use crate::sac::{SacAgent, SacConfig};
+use crate::sac::{Sac, SacConfig};
 
 /// Errors that end a learner run.
 #[derive(Debug, thiserror::Error)]
@@ -199,21 +199,17 @@ pub struct LearnerSummary {
 
 /// A fresh agent, or the checkpointed one of `run.resume` with its counters; a resumed run
 /// skips past every version number the interrupted one could have published.
-fn start_or_resume(
-    run: &LearnerRun,
-    obs_dim: usize,
-) -> Result<(SacAgent, LearnerState), LearnerError> {
+fn start_or_resume(run: &LearnerRun, obs_dim: usize) -> Result<(Sac, LearnerState), LearnerError> {
     let head = buoy_model::PolicyHead::for_space(run.env.action_space);
     Ok(match &run.resume {
         Some(path) => {
             let (dir, ck) = checkpoint::load(path)?;
-            let agent =
-                SacAgent::restore(run.sac.clone(), obs_dim, head, &ck.agent).map_err(|e| {
-                    LearnerError::Checkpoint(CheckpointError::Invalid {
-                        path: dir.clone(),
-                        reason: buoy_base::Chain(&e).to_string(),
-                    })
-                })?;
+            let agent = Sac::restore(run.sac.clone(), obs_dim, head, &ck.agent).map_err(|e| {
+                LearnerError::Checkpoint(CheckpointError::Invalid {
+                    path: dir.clone(),
+                    reason: buoy_base::Chain(&e).to_string(),
+                })
+            })?;
             tracing::info!(checkpoint = %dir.display(), updates = ck.state.updates, policy_version = ck.state.policy_version, "resuming");
             let mut state = ck.state;
             // A learner killed between checkpoints may have published versions after this
@@ -224,7 +220,7 @@ fn start_or_resume(
             (agent, state)
         }
         None => {
-            let agent = SacAgent::new(run.sac.clone(), obs_dim, head)?;
+            let agent = Sac::new(run.sac.clone(), obs_dim, head)?;
             let state = LearnerState {
                 updates: 0,
                 policy_version: 0,

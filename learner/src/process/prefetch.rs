@@ -29,13 +29,19 @@ pub(crate) struct Gate {
 }
 
 impl Gate {
-    /// Waits until the next batch may be drawn; false on a stop.
-    async fn open(&self, stop: &Stop) -> bool {
+    /// Waits until the next batch may be drawn, telling the training thread every 20 ms that
+    /// none is coming yet (so it re-checks its stop conditions); false on a stop.
+    async fn open(&self, stop: &Stop, tx: &mpsc::Sender<Fetched>) -> bool {
         let needed = self.schedule.steps_needed(self.next_update);
+        let mut idle = tokio::time::Instant::now();
         while self.hub.env_steps() < needed {
             tokio::select! {
                 _ = tokio::time::sleep(Duration::from_micros(200)) => {}
                 _ = stop.wait() => return false,
+            }
+            if idle.elapsed() >= Duration::from_millis(20) {
+                let _ = tx.try_send(Fetched::Idle);
+                idle = tokio::time::Instant::now();
             }
         }
         true
@@ -52,7 +58,7 @@ async fn gated(
     stop: Stop,
     mut gate: Gate,
 ) {
-    while gate.open(&stop).await {
+    while gate.open(&stop, &tx).await {
         let drawn = tokio::select! {
             b = client.sample_once(0, batch_size, timeout) => b,
             _ = stop.wait() => return,

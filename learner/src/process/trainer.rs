@@ -21,11 +21,11 @@ use crate::eval::{EvalReport, evaluate};
 use crate::metrics::ScalarLog;
 use crate::policy_service::{PolicyHub, Published, StatusView};
 use crate::priorities::{Priorities, PriorityUpdate, beta_at, importance_weights};
-use crate::sac::{SacAgent, SacBatch, UpdateStats};
+use crate::sac::{Sac, SacBatch, UpdateStats};
 
 /// The training thread's state: the agent, its counters and everything it writes.
 pub(crate) struct Trainer {
-    agent: SacAgent,
+    agent: Sac,
     state: LearnerState,
     hub: Arc<PolicyHub>,
     log: ScalarLog,
@@ -56,7 +56,7 @@ impl Trainer {
     /// sending new priorities to `priorities`, stopping on `stop`.
     pub(crate) fn new(
         run: &LearnerRun,
-        (agent, state): (SacAgent, LearnerState),
+        (agent, state): (Sac, LearnerState),
         hub: Arc<PolicyHub>,
         log: ScalarLog,
         priorities: Priorities,
@@ -198,17 +198,25 @@ impl Trainer {
         if self.stop.is_triggered() {
             return Some(StopReason::Shutdown);
         }
-        if let Some(m) = self.cfg.max_updates
-            && self.state.updates >= m
-        {
+        let updates_spent = self.cfg.max_updates.filter(|&m| self.state.updates >= m);
+        let steps_spent = self
+            .cfg
+            .max_env_steps
+            .filter(|&m| self.hub.env_steps() >= m);
+        if self.lockstep {
+            // Lockstep ends when both are spent: the updates due, and the actor's last report
+            // (which a last step that made no update due may deliver after the last update).
+            return match (updates_spent, steps_spent, self.cfg.max_env_steps) {
+                (Some(m), Some(_), _) | (Some(m), None, None) => {
+                    Some(StopReason::MaxUpdates { limit: m })
+                }
+                _ => None,
+            };
+        }
+        if let Some(m) = updates_spent {
             return Some(StopReason::MaxUpdates { limit: m });
         }
-        if let Some(m) = self.cfg.max_env_steps
-            && self.hub.env_steps() >= m
-        {
-            return Some(StopReason::MaxEnvSteps { limit: m });
-        }
-        None
+        steps_spent.map(|m| StopReason::MaxEnvSteps { limit: m })
     }
 
     /// Logs the update's statistics, the rates since the last log and the actors' finished
@@ -384,8 +392,10 @@ impl Trainer {
             };
             let stats = self.update(*b, &dev)?;
             let u = self.state.updates;
-            // In lockstep the actor waits for the policy of every update that falls due.
-            if self.lockstep || u.is_multiple_of(self.cfg.publish_every) {
+            // In lockstep the actor waits for the policy of every update that falls due, and
+            // steps on as soon as it has it: published last, once this update's logs,
+            // evaluation and checkpoint have read the counters it leaves alone until then.
+            if !self.lockstep && u.is_multiple_of(self.cfg.publish_every) {
                 self.publish()?;
             }
             if u.is_multiple_of(self.cfg.log_every) {
@@ -403,6 +413,9 @@ impl Trainer {
                 self.state.episodes = self.hub.episodes();
                 self.state.wall_s = self.wall_s(start, base_wall);
                 self.checkpoint()?;
+            }
+            if self.lockstep {
+                self.publish()?;
             }
         };
         self.finish(stop_reason, start, base_wall)

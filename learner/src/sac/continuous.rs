@@ -15,7 +15,7 @@ use candle_core::Tensor;
 use rand_core::SeedableRng;
 use rand_pcg::Pcg64;
 
-use super::{SacAgent, SacBatch, UpdateStats, fused, m, polyak};
+use super::{Sac, SacBatch, UpdateStats, fused, m, polyak};
 use crate::losses::{self, continuous as cl};
 
 /// The standard normal draws of update number `update` of an agent seeded with `seed`:
@@ -30,7 +30,7 @@ pub fn update_noise(seed: u64, update: u64, rows: usize, d: usize) -> Vec<f32> {
         .collect()
 }
 
-impl SacAgent {
+impl Sac {
     /// One continuous update (fused or autograd as configured).
     pub(super) fn continuous_update(
         &mut self,

@@ -429,7 +429,7 @@ impl FusedUpdate {
         })
     }
 
-    /// One update (the two phases of [`crate::SacAgent::update_with_td`], side by side on
+    /// One update (the two phases of [`crate::Sac::update_with_td`], side by side on
     /// `pool` when given); returns its statistics and each row's TD error.
     pub(crate) fn run(
         &mut self,

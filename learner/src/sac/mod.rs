@@ -287,8 +287,10 @@ pub struct UpdateStats {
     pub smoothness: f32,
 }
 
-/// The agent. One `VarMap` per optimiser group; the target critics have their own.
-pub struct SacAgent {
+/// Soft actor-critic: the networks, their optimisers and the update (the learner process
+/// trains one; "agent" names only the simulator's acting trait, `buoy_sim::Agent`). One `VarMap`
+/// per optimiser group; the target critics have their own.
+pub struct Sac {
     cfg: SacConfig,
     head: PolicyHead,
     device: Device,
@@ -314,9 +316,9 @@ pub struct SacAgent {
     average: Option<(VarMap, PolicyNet)>,
 }
 
-impl std::fmt::Debug for SacAgent {
+impl std::fmt::Debug for Sac {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SacAgent")
+        f.debug_struct("Sac")
             .field("cfg", &self.cfg)
             .field("head", &self.head)
             .field("updates", &self.updates)
@@ -324,7 +326,7 @@ impl std::fmt::Debug for SacAgent {
     }
 }
 
-impl SacAgent {
+impl Sac {
     /// A fresh agent for observations of `obs_dim` and a policy with `head` (the paper's five
     /// actions, or a Gaussian over the continuous command), on the CPU; its initial weights are
     /// drawn from `cfg.seed` ([`buoy_model::init`]).
@@ -734,7 +736,7 @@ pub struct AgentState {
 
 const OPT_GROUPS: [&str; 3] = ["actor", "critic", "alpha"];
 
-impl SacAgent {
+impl Sac {
     /// The policy's weights as safetensors bytes tagged with `version` and its head (what
     /// actors load).
     pub fn policy_safetensors(&self, version: u64) -> Result<Vec<u8>, buoy_model::ModelError> {
@@ -974,14 +976,14 @@ mod tests {
             hidden: vec![8],
             ..SacConfig::default()
         };
-        let mut agent = SacAgent::new(cfg, 3, PolicyHead::Categorical(5)).expect("agent");
+        let mut agent = Sac::new(cfg, 3, PolicyHead::Categorical(5)).expect("agent");
         agent.schedule(0.5);
         for opt in [&agent.actor_opt, &agent.critic_opt, &agent.alpha_opt] {
             assert!((opt.lr() - 5.5e-4).abs() < 1e-12, "{}", opt.lr());
         }
         agent.schedule(2.0);
         assert!((agent.actor_opt.lr() - 1e-4).abs() < 1e-12);
-        let mut constant = SacAgent::new(
+        let mut constant = Sac::new(
             SacConfig {
                 lr: 1e-3,
                 hidden: vec![8],
@@ -1002,8 +1004,8 @@ mod tests {
             policy_average: Some(0.25),
             ..SacConfig::default()
         };
-        let mut agent = SacAgent::new(cfg.clone(), 3, PolicyHead::Categorical(5)).expect("agent");
-        let avg = |a: &SacAgent| values(&a.average.as_ref().expect("averaged").0);
+        let mut agent = Sac::new(cfg.clone(), 3, PolicyHead::Categorical(5)).expect("agent");
+        let avg = |a: &Sac| values(&a.average.as_ref().expect("averaged").0);
         assert_eq!(
             avg(&agent),
             values(&agent.actor_vars),
@@ -1029,8 +1031,7 @@ mod tests {
             "the averaged weights are exported"
         );
         let state = agent.state(3).expect("state");
-        let restored =
-            SacAgent::restore(cfg, 3, PolicyHead::Categorical(5), &state).expect("restore");
+        let restored = Sac::restore(cfg, 3, PolicyHead::Categorical(5), &state).expect("restore");
         assert_eq!(avg(&restored), avg(&agent));
     }
 
@@ -1040,7 +1041,7 @@ mod tests {
             hidden: vec![32, 32],
             ..SacConfig::default()
         };
-        let agent = SacAgent::new(cfg, 3, PolicyHead::Categorical(5)).expect("agent");
+        let agent = Sac::new(cfg, 3, PolicyHead::Categorical(5)).expect("agent");
         let obs = Tensor::from_vec(
             (0..30).map(|i| (i as f32 * 0.37).sin()).collect::<Vec<_>>(),
             (10, 3),

@@ -344,16 +344,6 @@ impl EnvConfig {
         Ok(cfg)
     }
 
-    /// Reads, parses and validates a TOML file.
-    pub fn from_toml_file(path: &std::path::Path) -> Result<Self, SimError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| SimError::ConfigParse(format!("{}: {e}", path.display())))?;
-        Self::from_toml_str(&text).map_err(|e| match e {
-            SimError::ConfigParse(m) => SimError::ConfigParse(format!("{}: {m}", path.display())),
-            other => other,
-        })
-    }
-
     /// The config as a TOML document (round-trips through `from_toml_str`).
     pub fn to_toml_string(&self) -> String {
         // Serialising plain data with only string-keyed tables cannot fail.

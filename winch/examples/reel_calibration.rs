@@ -1,5 +1,5 @@
 //! How `[env.reel]`'s defaults were chosen (`docs/reel.md`), rerun with
-//! `cargo test -p buoy-winch --release --test reel_calibration -- --ignored --nocapture`:
+//! `cargo run -p buoy-winch --release --example reel_calibration` (about a minute):
 //! the scripted greedy buoy on path1, path2 and seeded Env1/Env2 episodes, every winch
 //! controller on the reel, an ideal predictor (the true L_AB ahead) in the predictive
 //! controller's and the next-step transformer's place, the tension controllers tuned on other
@@ -35,9 +35,7 @@ fn course(env: &EnvConfig, mode: Mode, seed: u64, horizon: usize) -> Course {
     }
 }
 
-#[test]
-#[ignore = "prints the calibration table; a minute in release builds"]
-fn reel_calibration_table() {
+fn main() {
     let horizon = 5;
     println!(
         "tau_s max_accel | mode controller peak_cable above_band slack_beyond travel | tuned gains"
