@@ -122,7 +122,7 @@ fn the_smoke_budget_writes_every_figure_table_and_claim_and_a_rerun_redoes_only_
         }
     }
     let tracking = lines(&out.join("data/tracking.csv"));
-    for c in ["π₁", "π₂", "mpc", "greedy"] {
+    for c in ["π₁", "π₂", "continuous π₂", "mpc", "greedy", "cem"] {
         for path in ["path1", "path2"] {
             let n = tracking
                 .iter()
@@ -177,7 +177,8 @@ fn the_smoke_budget_writes_every_figure_table_and_claim_and_a_rerun_redoes_only_
     }
 
     // Lose one training run's result and the collaborative run: the rerun resumes that run
-    // from its checkpoint, redoes the collaborative run, and reuses the other ten stages.
+    // from its checkpoint, redoes the collaborative run, and reuses the other eleven stages (the
+    // continuous π₂'s run among them).
     std::fs::remove_file(out.join("runs/env2-mu3-s1/summary.json")).expect("rm");
     std::fs::remove_file(out.join("winch/collab.json")).expect("rm");
     std::fs::remove_file(out.join("report.md")).expect("rm");
@@ -185,7 +186,7 @@ fn the_smoke_budget_writes_every_figure_table_and_claim_and_a_rerun_redoes_only_
     assert_eq!(code, Some(0), "{stderr}");
     assert_eq!(
         stderr.matches("done before, reused").count(),
-        10,
+        11,
         "{stderr}"
     );
     assert!(

@@ -1,4 +1,4 @@
-//! `buoy experiment robustness` end to end at the smoke budget: the five training runs as the
+//! `buoy experiment robustness` end to end at the smoke budget: the seven training runs as the
 //! user runs them, every controller under every condition of the grid, the report, figures,
 //! data and claims; a rerun reuses the training runs.
 
@@ -34,9 +34,10 @@ fn the_smoke_budget_scores_every_controller_under_every_disturbance_and_reruns_f
     let conditions = v["conditions"].as_array().expect("conditions");
     assert_eq!(conditions.len(), 22);
     let scores = v["scores"].as_array().expect("scores");
-    // Two learned policies (one seed each at smoke) and the three scripted controllers (MPC
-    // planning in still water, MPC told the current, greedy).
-    assert_eq!(scores.len(), 5 * 22, "{}", scores.len());
+    // Four learned policies (five actions and continuous, each in still water and randomised;
+    // one seed each at smoke) and the four scripted controllers (MPC planning in still water,
+    // MPC told the current, greedy, CEM over the disc).
+    assert_eq!(scores.len(), 8 * 22, "{}", scores.len());
     // In still water, MPC told the current (none) is the still-water MPC.
     let still = |c: &str| {
         scores
@@ -45,6 +46,15 @@ fn the_smoke_budget_scores_every_controller_under_every_disturbance_and_reruns_f
             .map(|s| s["error"].clone())
     };
     assert_eq!(still("mpc"), still("mpc told the current"));
+    // The continuous policies and CEM are scored, each with figures of its own.
+    for c in [
+        "still-water continuous π₂",
+        "randomised continuous π₂",
+        "cem",
+    ] {
+        assert!(still(c).is_some(), "{c} scored");
+        assert_ne!(still(c), still("mpc"), "{c}");
+    }
     for s in scores {
         for k in ["path1", "path2", "env2", "error", "switch_rate"] {
             let x = s[k].as_f64().unwrap_or(f64::NAN);
@@ -73,7 +83,7 @@ fn the_smoke_budget_scores_every_controller_under_every_disturbance_and_reruns_f
         "cost 0, three costs, mpc, greedy"
     );
     let claims = v["claims"].as_array().expect("claims");
-    assert_eq!(claims.len(), 4);
+    assert_eq!(claims.len(), 5);
     for c in claims {
         assert_ne!(c["verdict"], "not_measured", "{c}");
     }
@@ -94,12 +104,12 @@ fn the_smoke_budget_scores_every_controller_under_every_disturbance_and_reruns_f
             .expect("csv")
             .lines()
             .count(),
-        1 + 5 * 22
+        1 + 8 * 22
     );
     // Again: the runs are reused, the grid is scored the same.
     let (code, stdout2, stderr) = robustness(&dir, &out);
     assert_eq!(code, Some(0), "{stderr}");
-    assert_eq!(stderr.matches("done before, reused").count(), 5, "{stderr}");
+    assert_eq!(stderr.matches("done before, reused").count(), 7, "{stderr}");
     let v2: Value = serde_json::from_str(stdout2.trim()).expect("json");
     assert_eq!(v2["scores"], v["scores"]);
     let _ = std::fs::remove_dir_all(&dir);

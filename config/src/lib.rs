@@ -207,17 +207,22 @@ impl Preset {
                 c.env.bonus_cap = Some(10);
                 c.learner.eval_every = 500;
                 if self == Preset::Continuous {
-                    c.env.action_space = buoy_sim::ActionSpace::Continuous;
-                    // The continuous study's pick (docs/experiments/continuous/report.md): a
-                    // shorter horizon and the evaluated policy a Polyak average of the trained
-                    // one, the only changes better on both paths over three seeds.
-                    c.sac.gamma = 0.95;
-                    c.sac.policy_average = Some(0.01);
+                    with_continuous_actions(&mut c);
                 }
             }
         }
         c
     }
+}
+
+/// What the `continuous` preset changes over `default`, for any config: continuous actions and
+/// the continuous study's picks (docs/experiments/continuous/report.md) — a shorter horizon and
+/// the evaluated policy a Polyak average of the trained one, the only changes better on both
+/// paths over three seeds.
+pub fn with_continuous_actions(c: &mut Config) {
+    c.env.action_space = buoy_sim::ActionSpace::Continuous;
+    c.sac.gamma = 0.95;
+    c.sac.policy_average = Some(0.01);
 }
 
 /// Overlays `top` on `base`, table by table.

@@ -10,14 +10,15 @@ use buoy_base::stats::{mean, quantile_sorted as quantile};
 use buoy_learner::metrics::MetricsCsv as Metrics;
 use buoy_learner::saved::SavedPolicy;
 use buoy_plot::{self as plot, BoxGroup, Series};
-use buoy_sim::controllers::{Controller, GreedyController, MpcController};
+use buoy_sim::controllers::{CemController, Controller, GreedyController, MpcController};
 use buoy_sim::{
-    Acting, Action, Agent, EnvConfig, EpisodeRunner, Mode, Observation, Transition, VecEnv,
+    Acting, Action, ActionSpace, Agent, EnvConfig, EpisodeRunner, Mode, Observation, Transition,
+    VecEnv,
 };
 use buoy_winch::collab::CollabPath;
 
 use crate::ExperimentError;
-use crate::plan::{ENVS, PI1, PI2, Plan, run_dir, winch_dir};
+use crate::plan::{ENVS, PI1, PI2, Plan, continuous_run_dir, run_dir, winch_dir};
 use crate::results::*;
 
 /// The mean of the first (`tail = false`) or last `frac` of `pts`' values (at least one).
@@ -469,7 +470,26 @@ fn components(
     Ok(components)
 }
 
-/// Figs. 12–13: π₁, π₂, MPC and greedy on path1 and path2; to `data/tracking.csv`.
+/// Each seed's π₁, π₂ and continuous π₂, loaded once for both paths.
+fn tracked_policies(
+    plan: &Plan,
+    out: &Path,
+) -> Result<BTreeMap<(&'static str, u64), SavedPolicy>, ExperimentError> {
+    let mut policies = BTreeMap::new();
+    for &seed in &plan.seeds {
+        for (policy, dir) in [
+            ("π₁", run_dir(out, PI1.0, PI1.1, seed)),
+            ("π₂", run_dir(out, PI2.0, PI2.1, seed)),
+            ("continuous π₂", continuous_run_dir(out, seed)),
+        ] {
+            policies.insert((policy, seed), SavedPolicy::load(&dir)?);
+        }
+    }
+    Ok(policies)
+}
+
+/// Figs. 12–13: π₁, π₂, the continuous π₂, MPC, greedy and CEM over the disc on path1 and
+/// path2; to `data/tracking.csv`.
 fn tracking(
     plan: &Plan,
     out: &Path,
@@ -481,20 +501,14 @@ fn tracking(
     let env_cfg = Arc::new(env.clone());
     let mut tracking = Vec::new();
     let mut csv = String::from("path,controller,seed,t,buoy_x,buoy_y,robot_x,robot_y\n");
-    // Each seed's π₁ and π₂, loaded once for both paths.
-    let mut policies = BTreeMap::new();
-    for (policy, (env, mu)) in [("π₁", PI1), ("π₂", PI2)] {
-        for &seed in &plan.seeds {
-            policies.insert(
-                (policy, seed),
-                SavedPolicy::load(&run_dir(out, env, mu, seed))?,
-            );
-        }
-    }
+    let policies = tracked_policies(plan, out)?;
+    let mut disc = env.clone();
+    disc.action_space = ActionSpace::Continuous;
+    let disc = Arc::new(disc);
     for mode in [Mode::Path1, Mode::Path2] {
         let path = mode.name();
         let mut shown: Vec<(String, Vec<[f64; 4]>)> = Vec::new();
-        for policy in ["π₁", "π₂"] {
+        for policy in ["π₁", "π₂", "continuous π₂"] {
             let mut errs = Vec::new();
             for &seed in &plan.seeds {
                 let (e, trace) = policy_drive(&policies[&(policy, seed)], mode)?;
@@ -521,15 +535,25 @@ fn tracking(
                 per_seed: errs,
             });
         }
-        let scripted: [(&str, Box<dyn Controller>); 2] = [
+        let scripted: [(&str, &Arc<EnvConfig>, Box<dyn Controller>); 3] = [
             (
                 "mpc",
+                &env_cfg,
                 Box::new(MpcController::new(&env_cfg, MpcController::DEFAULT_HORIZON)),
             ),
-            ("greedy", Box::new(GreedyController::new(&env_cfg))),
+            (
+                "greedy",
+                &env_cfg,
+                Box::new(GreedyController::new(&env_cfg)),
+            ),
+            (
+                "cem",
+                &disc,
+                Box::new(CemController::new(&disc, CemController::DEFAULT_HORIZON, 1)),
+            ),
         ];
-        for (name, mut c) in scripted {
-            let (e, trace) = drive(&env_cfg, mode, |_, obs| Ok(c.act(obs)))?;
+        for (name, cfg, mut c) in scripted {
+            let (e, trace) = drive(cfg, mode, |_, obs| Ok(c.act(obs)))?;
             for (t, r) in trace.iter().enumerate() {
                 let _ = writeln!(
                     csv,

@@ -17,8 +17,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::plan::{
-    CLOSED_LOOP_CURRENT, ENVS, PI2, PaperOptions, Plan, closed_loop_current_toml, run_dir,
-    winch_dir,
+    CLOSED_LOOP_CURRENT, ENVS, PI2, PaperOptions, Plan, closed_loop_current_toml,
+    continuous_run_dir, run_dir, winch_dir,
 };
 use crate::results::Results;
 use crate::stages::{Job, os, run_jobs, stage_seconds};
@@ -90,6 +90,34 @@ pub(crate) fn train_job_at(
         stdout: None,
         done: Box::new(move || train_done(&d)),
     }
+}
+
+/// π₂ over continuous actions, one run per seed, for the tracking section beside the discrete
+/// π₂: the plan's config with the `continuous` preset's changes, in `train-continuous.toml`.
+fn continuous_jobs(plan: &Plan, out: &Path) -> Result<Vec<Job>, ExperimentError> {
+    let mut cfg = plan.config()?;
+    buoy_config::with_continuous_actions(&mut cfg);
+    let cfg_file = out.join("train-continuous.toml");
+    write(&cfg_file, cfg.to_toml().as_bytes())?;
+    Ok(plan
+        .seeds
+        .iter()
+        .map(|&seed| {
+            let log = out
+                .join("logs")
+                .join(format!("train-continuous-s{seed}.log"));
+            train_job_at(
+                &continuous_run_dir(out, seed),
+                format!("train continuous π₂ seed {seed}"),
+                log,
+                &cfg_file,
+                plan.steps,
+                PI2.0,
+                PI2.1,
+                seed,
+            )
+        })
+        .collect())
 }
 
 /// The winch stages: collect from π₂ (the first seed's), distill, the collaborative run, and
@@ -242,10 +270,10 @@ pub fn paper(opts: &PaperOptions) -> Result<(Results, PathBuf), ExperimentError>
 
     let settings = ENVS.len() * plan.mus.len();
     eprintln!(
-        "experiment paper ({} budget) in {}: {} training runs ({settings} settings × {} seeds, {} env steps each, {parallel} at a time), then the winch",
+        "experiment paper ({} budget) in {}: {} training runs ({settings} settings × {} seeds and a continuous π₂ per seed, {} env steps each, {parallel} at a time), then the winch",
         plan.budget,
         out.display(),
-        settings * plan.seeds.len(),
+        (settings + 1) * plan.seeds.len(),
         plan.seeds.len(),
         plan.steps
     );
@@ -258,6 +286,7 @@ pub fn paper(opts: &PaperOptions) -> Result<(Results, PathBuf), ExperimentError>
             }
         }
     }
+    trains.extend(continuous_jobs(&plan, &out)?);
     run_jobs(&exe, &out, trains, parallel, &stop, started)?;
 
     let winch_jobs = winch_jobs(&plan, &out, &cfg_file)?;

@@ -130,6 +130,13 @@ pub fn run_dir(out: &Path, env: &str, mu: f64, seed: u64) -> PathBuf {
     out.join("runs").join(format!("{env}-mu{mu}-s{seed}"))
 }
 
+/// The run folder of π₂ over continuous actions (Env2, μ = 5, the `continuous` preset's
+/// changes over the plan's config), trained beside the sweep for the tracking section.
+pub fn continuous_run_dir(out: &Path, seed: u64) -> PathBuf {
+    out.join("runs")
+        .join(format!("continuous-{}-mu{}-s{seed}", PI2.0, PI2.1))
+}
+
 /// The folder the winch stages write.
 pub fn winch_dir(out: &Path) -> PathBuf {
     out.join("winch")

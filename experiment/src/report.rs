@@ -249,7 +249,7 @@ fn tracking_section(s: &mut String, r: &Results) {
         s,
         "| controller | path1 | path2 | per seed (path1; path2) |\n| --- | --- | --- | --- |"
     );
-    for c in ["π₁", "π₂", "mpc", "greedy"] {
+    for c in ["π₁", "π₂", "continuous π₂", "mpc", "greedy", "cem"] {
         let (a, b) = (r.track("path1", c), r.track("path2", c));
         let f = |t: Option<&TrackingRow>| t.map_or("–".into(), |t| t.error.pm(4));
         let seeds = |t: Option<&TrackingRow>| {
@@ -264,6 +264,8 @@ fn tracking_section(s: &mut String, r: &Results) {
         let name = match c {
             "mpc" => "MPC (scripted, 8-step exhaustive search)",
             "greedy" => "greedy (scripted bang-bang)",
+            "continuous π₂" => "continuous π₂ (Env2, μ = 5, any push on the unit disc)",
+            "cem" => "CEM over the disc (scripted, horizon 2)",
             other => other,
         };
         let _ = writeln!(
@@ -277,7 +279,10 @@ fn tracking_section(s: &mut String, r: &Results) {
     }
     let _ = writeln!(
         s,
-        "\nMean horizontal buoy–robot distance over the 100 steps. The figures show seed {}'s policies. Data: `data/tracking.csv`.\n",
+        "\nMean horizontal buoy–robot distance over the 100 steps. The figures show seed {}'s policies. Data: `data/tracking.csv`. \
+         The continuous π₂ and CEM go beyond the paper (its future work): the same reward and training, the buoy acting with \
+         any push on the unit disc (`docs/experiments/continuous/report.md`); CEM is the strongest scripted controller over \
+         that disc, as MPC is over the five actions.\n",
         plan.seeds[0]
     );
     let _ = writeln!(

@@ -132,6 +132,37 @@ fn cost_smooths(switching: &[SwitchPoint]) -> Claim {
     }
 }
 
+/// Continuous actions against the five-action MPC under the largest current: the better of the
+/// two continuous policies, with every other controller beside them.
+fn continuous_beats_mpc(scores: &[Score]) -> Claim {
+    let top = SPEEDS[SPEEDS.len() - 1];
+    let at = |g: Group| mean_of(scores, g, Factor::Current, top);
+    let best = [Group::ContinuousStillPi2, Group::ContinuousRandomisedPi2]
+        .into_iter()
+        .filter_map(at)
+        .reduce(f64::min);
+    let measured: Vec<String> = [
+        Group::ContinuousStillPi2,
+        Group::ContinuousRandomisedPi2,
+        Group::StillPi2,
+        Group::RandomisedPi2,
+        Group::Mpc,
+        Group::Cem,
+    ]
+    .into_iter()
+    .map(|g| format!("{} {}", g.label(), or_dash(at(g), 4, false)))
+    .collect();
+    Claim {
+        id: "continuous-vs-mpc",
+        source: "this project",
+        claim: format!(
+            "Under the largest current ({top} units/s, mean over four headings), a π₂ over continuous actions tracks better than MPC over the five actions planning with the still-water model."
+        ),
+        measured: format!("current {top}: {}", measured.join(", ")),
+        verdict: Verdict::of(best.zip(at(Group::Mpc)).map(|(c, m)| c < m)),
+    }
+}
+
 /// Every claim, in report order.
 pub fn claims(scores: &[Score], switching: &[SwitchPoint]) -> Vec<Claim> {
     vec![
@@ -139,6 +170,7 @@ pub fn claims(scores: &[Score], switching: &[SwitchPoint]) -> Vec<Claim> {
         beats_mpc(scores),
         keeps_still_water(scores),
         cost_smooths(switching),
+        continuous_beats_mpc(scores),
     ]
 }
 
@@ -180,12 +212,21 @@ mod tests {
             score(Mpc, Current, 0.3, 0.085),
             score(RandomisedPi2, Delay, 2.0, 0.090),
             score(Mpc, Delay, 2.0, 0.120),
+            score(ContinuousStillPi2, Current, 0.3, 0.070),
+            score(ContinuousRandomisedPi2, Current, 0.3, 0.095),
         ];
         let falling = [point(0.0, 0.8), point(0.5, 0.6), point(2.0, 0.6)];
         let c = claims(&scores, &falling);
         let verdicts: Vec<Verdict> = c.iter().map(|c| c.verdict).collect();
-        // +0.026 against +0.040; 0.080 < 0.085 and 0.090 < 0.120; 0.054 ≤ 1.1 × 0.050; falls.
-        assert_eq!(verdicts, [Verdict::Held; 4]);
+        // +0.026 against +0.040; 0.080 < 0.085 and 0.090 < 0.120; 0.054 ≤ 1.1 × 0.050; falls;
+        // the better continuous policy 0.070 < 0.085.
+        assert_eq!(verdicts, [Verdict::Held; 5]);
+        assert!(
+            c[4].measured.contains("still-water continuous π₂ 0.0700")
+                && c[4].measured.contains("cem —"),
+            "{}",
+            c[4].measured
+        );
         assert!(
             c[0].measured.contains("+0.0400") && c[0].measured.contains("+0.0260"),
             "{}",
@@ -194,11 +235,13 @@ mod tests {
 
         scores[4].error = 0.075; // MPC better under the current
         scores[2].error = 0.056; // 12 % worse in still water
+        scores[7].error = 0.076; // and than both continuous policies
         let rising = [point(0.0, 0.5), point(0.5, 0.6)];
         let c = claims(&scores, &rising);
         assert_eq!(c[1].verdict, Verdict::NotHeld);
         assert_eq!(c[2].verdict, Verdict::NotHeld);
         assert_eq!(c[3].verdict, Verdict::NotHeld);
+        assert_eq!(c[4].verdict, Verdict::NotHeld);
 
         let c = claims(&scores[..2], &[]);
         assert!(c.iter().all(|c| c.verdict == Verdict::NotMeasured), "{c:?}");

@@ -5,6 +5,8 @@
 use buoy_sim::DisturbanceConfig;
 use serde::Serialize;
 
+use super::plan::Variant;
+
 /// The current speeds of the grid (units per s; 0 is still water).
 pub const SPEEDS: [f64; 5] = [0.0, 0.05, 0.1, 0.2, 0.3];
 /// The current headings of the grid (rad: east, north, west, south).
@@ -60,22 +62,43 @@ pub enum Group {
     StillPi2,
     /// π₂ trained with domain randomisation.
     RandomisedPi2,
+    /// π₂ over continuous actions (the `continuous` preset's changes), trained in still water.
+    ContinuousStillPi2,
+    /// π₂ over continuous actions, trained with domain randomisation.
+    ContinuousRandomisedPi2,
     /// MPC planning with the still-water model.
     Mpc,
     /// MPC planning with the current it is told (the bound on what adapting to it can buy).
     MpcTold,
     /// The coast-predicting bang-bang controller.
     Greedy,
+    /// CEM over the unit disc planning with the still-water model (the strongest scripted
+    /// controller over continuous actions).
+    Cem,
 }
 
 impl Group {
     /// Every group, in report order.
-    pub const ALL: [Group; 5] = [
+    pub const ALL: [Group; 8] = [
         Group::StillPi2,
         Group::RandomisedPi2,
+        Group::ContinuousStillPi2,
+        Group::ContinuousRandomisedPi2,
         Group::Mpc,
         Group::MpcTold,
         Group::Greedy,
+        Group::Cem,
+    ];
+
+    /// The learned groups, each with the variant it is trained as.
+    pub const LEARNED: [(Group, Variant); 4] = [
+        (Group::StillPi2, Variant::Still),
+        (Group::RandomisedPi2, Variant::Randomised),
+        (Group::ContinuousStillPi2, Variant::ContinuousStill),
+        (
+            Group::ContinuousRandomisedPi2,
+            Variant::ContinuousRandomised,
+        ),
     ];
 
     /// Its name in the tables, files and `results.json`.
@@ -83,9 +106,12 @@ impl Group {
         match self {
             Group::StillPi2 => "still-water π₂",
             Group::RandomisedPi2 => "randomised π₂",
+            Group::ContinuousStillPi2 => "still-water continuous π₂",
+            Group::ContinuousRandomisedPi2 => "randomised continuous π₂",
             Group::Mpc => "mpc",
             Group::MpcTold => "mpc told the current",
             Group::Greedy => "greedy",
+            Group::Cem => "cem",
         }
     }
 }

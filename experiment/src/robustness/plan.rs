@@ -1,5 +1,6 @@
 //! What `experiment robustness` trains: π₂ in still water, with domain randomisation and with
-//! three switching costs, each as a config file and one `buoy train` job per seed.
+//! three switching costs, and π₂ over continuous actions in still water and randomised, each as
+//! a config file and one `buoy train` job per seed.
 
 use std::path::{Path, PathBuf};
 
@@ -26,6 +27,10 @@ pub enum Variant {
     Randomised,
     /// Trained in still water with this switching cost.
     Switch(f64),
+    /// Continuous actions (`buoy_config::with_continuous_actions`), trained in still water.
+    ContinuousStill,
+    /// Continuous actions, trained with `[env.randomize]` on.
+    ContinuousRandomised,
 }
 
 impl Variant {
@@ -33,15 +38,19 @@ impl Variant {
     pub fn all() -> Vec<Variant> {
         let mut v = vec![Variant::Still, Variant::Randomised];
         v.extend(PENALTIES.map(Variant::Switch));
+        v.extend([Variant::ContinuousStill, Variant::ContinuousRandomised]);
         v
     }
 
-    /// The name of its config file and run folders (`still`, `randomised`, `switch-<cost>`).
+    /// The name of its config file and run folders (`still`, `randomised`, `switch-<cost>`,
+    /// `continuous-still`, `continuous-randomised`).
     pub fn name(self) -> String {
         match self {
             Variant::Still => "still".into(),
             Variant::Randomised => "randomised".into(),
             Variant::Switch(p) => format!("switch-{p}"),
+            Variant::ContinuousStill => "continuous-still".into(),
+            Variant::ContinuousRandomised => "continuous-randomised".into(),
         }
     }
 
@@ -52,6 +61,11 @@ impl Variant {
             Variant::Still => {}
             Variant::Randomised => c.env.randomize.enabled = true,
             Variant::Switch(p) => c.env.switch_penalty = p,
+            Variant::ContinuousStill => buoy_config::with_continuous_actions(&mut c),
+            Variant::ContinuousRandomised => {
+                buoy_config::with_continuous_actions(&mut c);
+                c.env.randomize.enabled = true;
+            }
         }
         c
     }
@@ -59,7 +73,7 @@ impl Variant {
     /// Environment steps per run.
     pub fn steps(self, plan: &Plan) -> u64 {
         match self {
-            Variant::Randomised => RANDOMISED_STEPS * plan.steps,
+            Variant::Randomised | Variant::ContinuousRandomised => RANDOMISED_STEPS * plan.steps,
             _ => plan.steps,
         }
     }
@@ -104,12 +118,27 @@ mod tests {
         let names: Vec<String> = Variant::all().into_iter().map(Variant::name).collect();
         assert_eq!(
             names,
-            ["still", "randomised", "switch-0.5", "switch-2", "switch-8"]
+            [
+                "still",
+                "randomised",
+                "switch-0.5",
+                "switch-2",
+                "switch-8",
+                "continuous-still",
+                "continuous-randomised"
+            ]
         );
         assert_eq!(Variant::Still.config(&base), base);
         let r = Variant::Randomised.config(&base);
         assert!(r.env.randomize.enabled && !base.env.randomize.enabled);
         assert_eq!(Variant::Switch(2.0).config(&base).env.switch_penalty, 2.0);
+        let cs = Variant::ContinuousStill.config(&base);
+        assert_eq!(cs.env.action_space, buoy_sim::ActionSpace::Continuous);
+        assert!(!cs.env.randomize.enabled);
+        let cr = Variant::ContinuousRandomised.config(&base);
+        assert!(cr.env.randomize.enabled);
+        assert_eq!(cr.env.action_space, buoy_sim::ActionSpace::Continuous);
+        assert_eq!(cr.sac, cs.sac);
         assert_eq!(
             Variant::Switch(8.0).run_dir(Path::new("x"), 3),
             Path::new("x/runs/switch-8-s3")

@@ -68,6 +68,11 @@ pub fn draw(r: &RobustnessResults, out: &Path) -> Result<Vec<String>, Experiment
     for (g, file) in [
         (Group::StillPi2, "heading_still.png"),
         (Group::RandomisedPi2, "heading_randomised.png"),
+        (Group::ContinuousStillPi2, "heading_continuous_still.png"),
+        (
+            Group::ContinuousRandomisedPi2,
+            "heading_continuous_randomised.png",
+        ),
     ] {
         let series: Vec<Series> = HEADINGS
             .iter()
@@ -146,10 +151,12 @@ pub fn report(r: &RobustnessResults, figures: &[String], wall_s: f64) -> String 
         s,
         "# Robustness — `{}` budget\n\nWritten by `buoy experiment robustness --budget {}` on 2 cores: this invocation took {}, the stages' own wall times add up to {} (every invocation that worked on this folder). \
          π₂ (Env2, μ = 5, the `{}` preset) trained for {} environment steps per run in still water and with switching costs, \
-         and {} with domain randomisation (`[env.randomize]`'s defaults), seeds {:?}; each evaluation is \
+         and {} with domain randomisation (`[env.randomize]`'s defaults), seeds {:?}, over the paper's five actions and \
+         over continuous actions on the unit disc (the `continuous` preset's changes: continuous SAC, γ 0.95, the evaluated \
+         policy averaged); each evaluation is \
          path1, path2 and {} seeded Env2 episodes, one disturbance at a time; the error is the mean of the three tracking \
-         errors. MPC plans with the still-water model; \"MPC told the current\" plans with the true mean current (the bound \
-         on what inferring the current can buy). {}\n",
+         errors. MPC plans over the five actions with the still-water model; \"MPC told the current\" plans with the true mean current (the bound \
+         on what inferring the current can buy); CEM plans over the disc (horizon 2) with the still-water model. {}\n",
         r.budget,
         r.budget,
         clock(wall_s),
@@ -196,7 +203,7 @@ pub fn report(r: &RobustnessResults, figures: &[String], wall_s: f64) -> String 
         s,
         "\nDepth variation moves the robot up and down only: it changes the cables and r_rope, not the horizontal tracking error, so its row equals still water's."
     );
-    for g in [Group::StillPi2, Group::RandomisedPi2] {
+    for (g, _) in Group::LEARNED {
         let _ = writeln!(
             s,
             "\n**{}: heading × current speed** (mean tracking error)\n\n| heading | {} |\n| --- | {} |",

@@ -7,8 +7,8 @@ use std::sync::Arc;
 
 use buoy_learner::eval::{EvalConfig, EvalReport, evaluate, evaluate_controller};
 use buoy_learner::saved::SavedPolicy;
-use buoy_sim::EnvConfig;
-use buoy_sim::controllers::{GreedyController, MpcController};
+use buoy_sim::controllers::{CemController, GreedyController, MpcController};
+use buoy_sim::{ActionSpace, EnvConfig};
 
 use super::grid::{Condition, Factor, Group, conditions};
 use super::plan::{PENALTIES, Variant};
@@ -27,9 +27,11 @@ pub struct Scorer<'a> {
 }
 
 impl Scorer<'_> {
-    fn env(&self, c: &Condition) -> Arc<EnvConfig> {
+    /// The base environment under `c`, acting with `actions`.
+    fn env(&self, c: &Condition, actions: ActionSpace) -> Arc<EnvConfig> {
         let mut e = self.base.clone();
         e.disturbance = c.disturbance;
+        e.action_space = actions;
         Arc::new(e)
     }
 
@@ -40,14 +42,14 @@ impl Scorer<'_> {
         }
     }
 
-    /// A saved policy under `c`.
+    /// A saved policy under `c`, acting in its own action space.
     fn policy(
         &self,
         p: &SavedPolicy,
         what: &str,
         c: &Condition,
     ) -> Result<EvalReport, ExperimentError> {
-        evaluate(&self.env(c), &self.eval, |obs, rows| {
+        evaluate(&self.env(c, p.env.action_space), &self.eval, |obs, rows| {
             p.runner.greedy(obs, rows)
         })
         .map_err(|e| Self::failed(what.into(), c, &e))
@@ -55,9 +57,9 @@ impl Scorer<'_> {
 
     /// Every scripted controller under `c`.
     fn scripted(&self, c: &Condition) -> Result<Vec<Score>, ExperimentError> {
-        let env = self.env(c);
+        let env = self.env(c, ActionSpace::Discrete);
         let mut out = Vec::new();
-        for group in [Group::Mpc, Group::MpcTold, Group::Greedy] {
+        for group in [Group::Mpc, Group::MpcTold, Group::Greedy, Group::Cem] {
             let r = match group {
                 Group::Mpc => {
                     let mut mpc = MpcController::new(&env, self.horizon);
@@ -67,6 +69,11 @@ impl Scorer<'_> {
                     let current = c.disturbance.mean_current();
                     let mut mpc = MpcController::with_current(&env, self.horizon, current);
                     evaluate_controller(&env, &self.eval, &mut mpc)
+                }
+                Group::Cem => {
+                    let env = self.env(c, ActionSpace::Continuous);
+                    let mut cem = CemController::new(&env, CemController::DEFAULT_HORIZON, 1);
+                    evaluate_controller(&env, &self.eval, &mut cem)
                 }
                 _ => evaluate_controller(&env, &self.eval, &mut GreedyController::new(&env)),
             }
@@ -85,10 +92,7 @@ impl Scorer<'_> {
         grid: &[Condition],
     ) -> Result<Vec<Score>, ExperimentError> {
         let mut scores = Vec::new();
-        for (group, variant) in [
-            (Group::StillPi2, Variant::Still),
-            (Group::RandomisedPi2, Variant::Randomised),
-        ] {
+        for (group, variant) in Group::LEARNED {
             for &seed in seeds {
                 let p = SavedPolicy::load(&variant.run_dir(out, seed))?;
                 let what = format!("{} seed {seed}", group.label());
@@ -167,10 +171,15 @@ mod tests {
         let still = scorer.scripted(&g[0]).expect("still");
         let current = scorer.scripted(&g[16]).expect("current");
         let groups: Vec<Group> = still.iter().map(|s| s.controller).collect();
-        assert_eq!(groups, [Group::Mpc, Group::MpcTold, Group::Greedy]);
+        assert_eq!(
+            groups,
+            [Group::Mpc, Group::MpcTold, Group::Greedy, Group::Cem]
+        );
         // In still water MPC told the current (none) is MPC; in a current, they differ.
         assert_eq!(still[0].error, still[1].error);
         assert_ne!(current[0].error, current[1].error);
         assert!(current[2].error > still[2].error, "{current:?} {still:?}");
+        // CEM acts on the disc and tracks better than greedy on the five actions.
+        assert!(still[3].error < still[2].error, "{still:?}");
     }
 }
