@@ -162,7 +162,8 @@ class BuoyVectorEnv(VectorEnv):
 
     def step(self, actions):
         if self.continuous:
-            actions = np.ascontiguousarray(actions, dtype=np.float64).reshape(self.num_envs, -1)
+            # Shape and values are checked by the native VecEnv ([n, 2], finite).
+            actions = np.ascontiguousarray(actions, dtype=np.float64)
         else:
             actions = np.ascontiguousarray(actions, dtype=np.int64).reshape(-1)
         obs, rewards, terminated, truncated, final_obs, raw_obs, fields = self._sim.step(actions)

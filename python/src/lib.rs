@@ -55,7 +55,7 @@ fn check_action(a: i64) -> PyResult<u32> {
 fn check_command(values: &[f64]) -> PyResult<Action> {
     let command: [f64; ACTION_DIM] = values.try_into().map_err(|_| {
         value_error(format!(
-            "a continuous action has {ACTION_DIM} values, got {}",
+            "a continuous action is two numbers (x, y), got {}",
             values.len()
         ))
     })?;

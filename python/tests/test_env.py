@@ -239,7 +239,7 @@ def test_bad_input_is_refused_with_a_clear_error_and_the_environment_keeps_worki
 def rollout_csv_continuous(tmp_path, mode, seed, commands):
     """`buoy sim rollout --action-space continuous` replaying `commands` (pairs)."""
     acts = tmp_path / "commands.txt"
-    acts.write_text("".join(f"{x!r} {y!r}\n" for x, y in commands))
+    acts.write_text("".join(f"{float(x)!r} {float(y)!r}\n" for x, y in commands))
     out = tmp_path / "trajectory.csv"
     cmd = [buoy_bin(), "sim", "rollout", "--env", mode, "--seed", str(seed),
            "--action-space", "continuous", "--actions", str(acts), "--csv", str(out), "--json"]
