@@ -27,7 +27,7 @@ fn options(args: &ExperimentArgs) -> anyhow::Result<PaperOptions> {
 fn print(
     args: &ExperimentArgs,
     results: &impl serde::Serialize,
-    claims: &[buoy_experiment::results::Claim],
+    claims: &[buoy_experiment::paper::results::Claim],
     out: &std::path::Path,
 ) -> anyhow::Result<()> {
     if args.json {

@@ -1,30 +1,22 @@
-//! `buoy-experiment`: the paper's section 5 as one resumable pipeline. Every stage is a child
+//! `buoy-experiment`: the paper's section 5 and the robustness study as resumable pipelines. Every stage is a child
 //! `buoy` process (`train`, `collect`, `distill`, `eval`), so the experiment runs exactly what
 //! a user runs; a stage that finished is reused on a rerun and an interrupted training run
 //! resumes from its checkpoint. Then the analysis reads the runs, drives the policies and the
 //! scripted controllers, draws the figures and writes the report with the paper's claims.
 //!
-//! - [`plan`]: what an experiment runs (budget, seeds, settings) and where its files go;
-//! - [`stages`]: running child processes, several at a time, with progress;
-//! - [`pipeline`]: `experiment paper` itself ([`paper`]);
-//! - [`analysis`]: runs → tables, figures and data files ([`results`] holds them);
-//! - [`claims`] and [`report`]: the claims checked and the markdown report;
+//! - [`paper`](mod@paper): `experiment paper`, the paper's section 5 (its plan, pipeline,
+//!   analysis, claims and report);
 //! - [`robustness`](mod@robustness): `experiment robustness`, the disturbances the paper leaves
-//!   out.
+//!   out;
+//! - [`stages`]: running child processes, several at a time, with progress; both use it.
 
-pub mod analysis;
-pub mod claims;
-pub mod pipeline;
-pub mod plan;
-pub mod report;
-pub mod results;
+pub mod paper;
 pub mod robustness;
 pub mod stages;
 
 use std::path::{Path, PathBuf};
 
-pub use pipeline::paper;
-pub use plan::{Budget, PaperOptions};
+pub use paper::{Budget, PaperOptions, paper};
 pub use robustness::robustness;
 
 /// Everything an experiment can fail with.

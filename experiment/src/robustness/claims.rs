@@ -3,7 +3,7 @@
 
 use super::grid::{DELAYS, Factor, Group, NOISE, SPEEDS};
 use super::results::{Score, SwitchPoint, mean_of};
-use crate::results::{Claim, Verdict};
+use crate::paper::results::{Claim, Verdict};
 
 fn or_dash(v: Option<f64>, digits: usize, signed: bool) -> String {
     match v {

@@ -33,7 +33,7 @@ use buoy_sim::controllers::MpcController;
 
 pub use results::RobustnessResults;
 
-use crate::plan::{Budget, PaperOptions, Plan};
+use crate::paper::plan::{Budget, PaperOptions, Plan};
 use crate::stages::{run_jobs, stage_seconds};
 use crate::{ExperimentError, io, write_report};
 

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use buoy_config::Config;
 
 use crate::ExperimentError;
-use crate::pipeline::train_job_at;
-use crate::plan::{PI2, Plan};
+use crate::paper::pipeline::train_job_at;
+use crate::paper::plan::{PI2, Plan};
 use crate::stages::Job;
 use crate::write;
 

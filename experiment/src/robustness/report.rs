@@ -174,7 +174,7 @@ pub fn report(r: &RobustnessResults, figures: &[String], wall_s: f64) -> String 
         r.episodes,
         policy_input_sentence(&r.policy_input)
     );
-    crate::report::claims_table(&mut s, "## Claims", &r.claims);
+    crate::paper::report::claims_table(&mut s, "## Claims", &r.claims);
     let _ = writeln!(
         s,
         "\n## Each disturbance at each level\n\nMean tracking error (over headings for currents, over seeds for the learned policies):\n"

@@ -9,7 +9,7 @@ use buoy_learner::eval::EvalReport;
 use serde::Serialize;
 
 use super::grid::{Condition, Factor, Group};
-use crate::results::Claim;
+use crate::paper::results::Claim;
 use crate::{ExperimentError, io, write};
 
 /// One controller under one condition.

@@ -16,13 +16,14 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::plan::{
+use super::plan::{
     CLOSED_LOOP_CURRENT, ENVS, PI2, PaperOptions, Plan, closed_loop_current_toml,
     continuous_run_dir, run_dir, winch_dir,
 };
-use crate::results::Results;
+use super::results::Results;
+use super::{analysis, report};
 use crate::stages::{Job, os, run_jobs, stage_seconds};
-use crate::{ExperimentError, analysis, io, report, write, write_report};
+use crate::{ExperimentError, io, write, write_report};
 
 /// Whether a training run finished its budget (a run stopped by a signal did not).
 fn train_done(dir: &Path) -> bool {
@@ -295,7 +296,7 @@ pub fn paper(opts: &PaperOptions) -> Result<(Results, PathBuf), ExperimentError>
     eprintln!("analysing the runs and drawing the figures");
     let t0 = Instant::now();
     let mut results = analysis::analyse(&plan, &out)?;
-    results.claims = crate::claims::claims(&results);
+    results.claims = super::claims::claims(&results);
     results.stage_seconds = stage_seconds(&out);
     results
         .stage_seconds

@@ -7,7 +7,7 @@ use buoy_winch::Scores;
 use buoy_winch::collab::CollabPath;
 use serde::{Deserialize, Serialize};
 
-use crate::plan::Plan;
+use super::plan::Plan;
 
 /// Mean and sample standard deviation over seeds.
 #[derive(Clone, Copy, Debug, Default, Serialize)]

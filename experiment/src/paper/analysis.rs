@@ -17,9 +17,9 @@ use buoy_sim::{
 };
 use buoy_winch::collab::CollabPath;
 
+use super::plan::{ENVS, PI1, PI2, Plan, continuous_run_dir, run_dir, winch_dir};
+use super::results::*;
 use crate::ExperimentError;
-use crate::plan::{ENVS, PI1, PI2, Plan, continuous_run_dir, run_dir, winch_dir};
-use crate::results::*;
 
 /// The mean of the first (`tail = false`) or last `frac` of `pts`' values (at least one).
 fn part_mean(pts: &[(u64, f64)], frac: f64, tail: bool) -> f64 {
@@ -653,7 +653,7 @@ fn winch(
         rows: rows_by_source,
         distill,
         collab,
-        current_speed: crate::plan::CLOSED_LOOP_CURRENT,
+        current_speed: super::plan::CLOSED_LOOP_CURRENT,
         collab_current,
     })
 }

@@ -1,7 +1,7 @@
 //! The paper's claims checked against the results, each held, not held or not measured, with
 //! the numbers and the rule stated.
 
-use crate::results::{Claim, Results, SweepRow, Verdict};
+use super::results::{Claim, Results, SweepRow, Verdict};
 
 fn finite(xs: &[f64]) -> Option<()> {
     xs.iter().all(|x| x.is_finite()).then_some(())

@@ -3,8 +3,8 @@
 
 use std::fmt::Write as _;
 
-use crate::plan::{PI1, PI2};
-use crate::results::{Claim, DistillView, Results, TrackingRow, Verdict};
+use super::plan::{PI1, PI2};
+use super::results::{Claim, DistillView, Results, TrackingRow, Verdict};
 
 fn img(s: &mut String, file: &str, alt: &str) {
     let _ = writeln!(s, "![{alt}]({file})\n");
