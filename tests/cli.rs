@@ -212,6 +212,38 @@ fn help_exits_zero_on_every_subcommand() {
 }
 
 #[test]
+fn bench_replay_checkpoint_restores_every_item_it_wrote() {
+    let v = stdout_json(&buoy(&[
+        "bench",
+        "replay",
+        "--checkpoint",
+        "--capacity",
+        "20000",
+        "--json",
+    ]));
+    assert_eq!(v["items"], 20000);
+    // The ring is full: every insert made while the checkpoint streams evicts an oldest item
+    // not yet written, and is itself newer than the checkpoint, so each costs one item.
+    let (restored, probes) = (
+        v["restored_items"].as_u64().expect("count"),
+        v["probes_during"].as_u64().expect("count"),
+    );
+    assert!(restored <= 20000 && restored + probes >= 20000, "{v}");
+    assert!(
+        v["checkpoint_bytes"].as_u64().expect("bytes") > 20000 * 100,
+        "{v}"
+    );
+    for key in [
+        "checkpoint_s",
+        "restore_s",
+        "disk_mb_per_s",
+        "fill_items_per_s",
+    ] {
+        assert!(v[key].as_f64().expect("number") > 0.0, "{key}: {v}");
+    }
+}
+
+#[test]
 fn bench_sim_json_reports_both_rates() {
     let v = stdout_json(&buoy(&[
         "bench",

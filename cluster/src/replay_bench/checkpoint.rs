@@ -278,6 +278,8 @@ fn measure(
         .enable_all()
         .build()
         .map_err(io(dir))?;
+    // The client's channels are made lazily on this runtime.
+    let _rt = rt.enter();
     let client = ReplayClient::new(&ClientOptions {
         endpoints: vec![url.clone()],
         ..ClientOptions::default()
