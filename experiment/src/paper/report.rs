@@ -33,7 +33,8 @@ fn header(s: &mut String, r: &Results, wall_s: f64) {
     let _ = writeln!(
         s,
         "Time: this invocation took {:.1} min. The stages' own wall times add up to {:.1} min \
-         — {:.1} min for the {} training runs, {:.1} min for the winch and the analysis — over \
+         — {:.1} min for the {} training runs (and a continuous π₂ per seed), {:.1} min for the \
+         winch and the analysis — over \
          every invocation that worked on this folder; training runs that ran side by side \
          (`--jobs`) are each counted in full.\n",
         wall_s / 60.0,
@@ -61,6 +62,12 @@ fn setup(s: &mut String, r: &Results) {
             .collect::<Vec<_>>()
             .join(", "),
         p.seeds
+    );
+    let _ = writeln!(
+        s,
+        "| and beside them | a continuous π₂ per seed ({} μ = {}, the `continuous` preset's changes: continuous SAC, γ 0.95, the evaluated policy averaged), in the tracking section only |",
+        PI2.0.to_uppercase(),
+        PI2.1
     );
     let _ = writeln!(s, "| environment steps per run | {} |", p.steps);
     let _ = writeln!(
@@ -101,10 +108,12 @@ fn setup(s: &mut String, r: &Results) {
     );
     let _ = writeln!(
         s,
-        "\nThe learner's initial weights are not seeded (candle's CPU device has no seed), so a \
-         rerun differs from this one within the spread between seeds. The full config of every \
-         run is `train.toml`; each run's folder under `runs/` holds its metrics, evaluations and \
-         checkpoints.\n"
+        "\nEvery run is seeded (`buoy train --seed`: the networks' initial weights, the \
+         environments, exploration and replay sampling), but its actors and learner run \
+         asynchronously, so which transitions each update sees depends on timing: a rerun gives \
+         figures within the spread between seeds, not the same ones, and a verdict near its \
+         threshold can flip. The full config of every run is `train.toml`; each run's folder \
+         under `runs/` holds its metrics, evaluations and checkpoints.\n"
     );
 }
 
