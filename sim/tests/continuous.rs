@@ -216,16 +216,19 @@ fn greedy_and_random_act_in_the_continuous_world() {
 }
 
 /// The bound's figures (`docs/experiments/continuous/report.md`): every MPC variant on both
-/// paths. `cargo nextest run -p buoy-sim --run-ignored only --no-capture mpc_bound`.
+/// paths (deterministic; `--no-capture` prints the table), and the disc's worth to a planner.
 #[test]
-#[ignore]
 fn mpc_bound_table() {
     let cfg = continuous();
+    let best = |a: (f64, f64), b: (f64, f64)| (a.0.min(b.0), a.1.min(b.1));
+    let mut cem = (f64::INFINITY, f64::INFINITY);
     for h in 1..=10 {
         let p1 = path_error(&cfg, ControllerKind::Cem, Some(h), Mode::Path1);
         let p2 = path_error(&cfg, ControllerKind::Cem, Some(h), Mode::Path2);
         println!("cem h{h}: {p1:.5} / {p2:.5}");
+        cem = best(cem, (p1, p2));
     }
+    let mut five = (f64::INFINITY, f64::INFINITY);
     for kind in [
         ControllerKind::Mpc,
         ControllerKind::Grid(ActionGrid::NINE),
@@ -236,6 +239,14 @@ fn mpc_bound_table() {
             let p1 = path_error(&cfg, kind, Some(h), Mode::Path1);
             let p2 = path_error(&cfg, kind, Some(h), Mode::Path2);
             println!("{} h{h}: {p1:.5} / {p2:.5}", kind.name());
+            if kind == ControllerKind::Mpc {
+                five = best(five, (p1, p2));
+            }
         }
     }
+    // The report's bound: the disc is worth 35 % on path1 and 63 % on path2 to a planner.
+    assert!(
+        cem.0 < 0.7 * five.0 && cem.1 < 0.45 * five.1,
+        "cem {cem:?}, mpc {five:?}"
+    );
 }
