@@ -295,11 +295,7 @@ pub async fn run(
     let fetch = tokio::spawn(prefetch(
         client,
         run.sac.batch_size as u32,
-        if gate.is_some() {
-            1
-        } else {
-            run.learner.prefetch
-        },
+        run.learner.prefetch,
         Duration::from_millis(run.learner.sample_timeout_ms),
         tx,
         stop.clone(),
