@@ -369,7 +369,11 @@ pub struct RolloutArgs {
     /// 2 for `cem`; at most 12, 20 for `cem`).
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..=20))]
     pub mpc_horizon: Option<u16>,
-    /// TOML config file; its `[env]` section sets the environment.
+    /// Starting configuration, as `buoy train`'s: its `[env]` is the environment (`paper`:
+    /// the specification's, `docs/environment.md`; `continuous`: continuous actions).
+    #[arg(long, value_enum, default_value = "default")]
+    pub preset: PresetArg,
+    /// TOML config file merged over the preset; its `[env]` section sets the environment.
     #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
     pub config: Option<PathBuf>,
     /// Print one JSON object instead of a summary.

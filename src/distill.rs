@@ -11,7 +11,9 @@ use buoy::cli::DistillArgs;
 /// Runs `buoy distill`.
 pub fn run(args: &DistillArgs) -> anyhow::Result<()> {
     buoy_model::flush_denormals_to_zero();
-    let mut cfg = buoy_config::Config::load(args.config.as_deref())?.distill;
+    // Every preset distils alike: the default one's `[distill]` is theirs.
+    let base = buoy_config::Preset::Default.config();
+    let mut cfg = buoy_config::Config::load_over(base, args.config.as_deref())?.distill;
     if let Some(n) = args.epochs {
         cfg.max_epochs = n;
     }

@@ -13,7 +13,7 @@ use buoy::cli::RolloutArgs;
 
 /// Runs `buoy sim rollout`.
 pub fn run(args: &RolloutArgs) -> anyhow::Result<()> {
-    let mut cfg = Config::load(args.config.as_deref())?;
+    let mut cfg = Config::load_over(args.preset.config(), args.config.as_deref())?;
     set(&mut cfg.env.mu, args.mu);
     set(&mut cfg.env.action_space, args.action_space.map(Into::into));
     cfg.validate()?;

@@ -31,7 +31,7 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
     }
     set(&mut cfg.env.mu, args.mu);
     set(&mut cfg.train.actors, args.actors);
-    set(&mut cfg.train.env_steps, args.steps);
+    set_some(&mut cfg.learner.max_env_steps, args.steps);
     set(&mut cfg.train.seed, args.seed);
     // One seed for the run: the learner's networks and draws and the replay's sampler too.
     cfg.sac.seed = cfg.train.seed;
@@ -47,7 +47,9 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
         cfg.train.deterministic = true;
         cfg.train.actors = 1;
     }
-    cfg.learner.max_env_steps = Some(cfg.train.env_steps);
+    cfg.learner
+        .max_env_steps
+        .get_or_insert(buoy_config::TRAIN_BUDGET);
     cfg.validate()?;
     Ok((cfg, run_dir))
 }

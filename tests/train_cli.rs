@@ -392,32 +392,40 @@ fn two_deterministic_runs_of_a_seed_give_the_same_figures() {
     let dir = temp_dir("deterministic");
     let cfg = dir.join("tiny.toml");
     std::fs::write(&cfg, TINY).expect("config");
-    let run = |name: &str, seed: &str| {
+    // The same budget as the config's one key instead of the flag.
+    let budgeted = dir.join("budget.toml");
+    let text = TINY.replace("[learner]\n", "[learner]\nmax_env_steps = 1600\n");
+    std::fs::write(&budgeted, text).expect("config");
+    let run = |name: &str, seed: &str, budget: &[&str]| {
         let run = dir.join(name);
-        let summary = stdout_json(&buoy(&[
+        let mut args = vec![
             "train",
-            "--config",
-            s(&cfg),
             "--deterministic",
             "--seed",
             seed,
-            "--steps",
-            "1600",
             "--run-dir",
             s(&run),
-            "--json",
-        ]));
+        ];
+        args.extend_from_slice(budget);
+        args.push("--json");
+        let summary = stdout_json(&buoy(&args));
         (summary, metric_values(&run))
     };
-    let (a, ma) = run("a", "7");
-    let (b, mb) = run("b", "7");
+    let flag = ["--config", s(&cfg), "--steps", "1600"];
+    let (a, ma) = run("a", "7", &flag);
+    let (b, mb) = run("b", "7", &flag);
     assert_eq!(figures(&a), figures(&b));
     assert!(ma.len() > 50, "{} scalars", ma.len());
     assert_eq!(ma, mb, "metrics.csv, wall-clock aside");
     // (1600 − 100 learning starts) · 0.5 updates per step, exactly.
     assert_eq!(a["updates"], 750);
-    let (c, _) = run("c", "8");
+    let (c, _) = run("c", "8", &["--config", s(&budgeted)]);
     assert_ne!(figures(&a), figures(&c), "another seed, another run");
+    assert_eq!(
+        (c["updates"].clone(), c["env_steps"].clone()),
+        (a["updates"].clone(), a["env_steps"].clone()),
+        "[learner] max_env_steps is the budget --steps sets"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

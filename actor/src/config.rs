@@ -36,7 +36,10 @@ pub struct ActorConfig {
     pub report_every_ms: u64,
     /// Greedy actions instead of sampled ones (evaluation mode; still streams transitions).
     pub greedy: bool,
-    /// Stop after this many environment steps (all copies together).
+    /// Stop after this many environment steps (all copies together): one process's cap
+    /// (`buoy actor --max-env-steps`, `buoy train`'s share per actor), not a key of `[actor]`
+    /// — the run's budget is the learner's `[learner] max_env_steps`.
+    #[serde(skip)]
     pub max_env_steps: Option<u64>,
     /// The returns the adder writes: n-step, with the learner's discount. Not a key of
     /// `[actor]`: it comes from `[sac]` (`n_step`, `gamma`), so actor and learner agree.

@@ -103,8 +103,11 @@ pub async fn train(
         Some(dir) => buoy_learner::checkpoint::load(dir).map(|(_, c)| c.state.env_steps)?,
         None => 0,
     };
-    let remaining = cfg.train.env_steps.saturating_sub(done);
-    let per_actor = remaining.div_ceil(cfg.train.actors as u64);
+    let per_actor = (cfg.learner.max_env_steps).map(|budget| {
+        budget
+            .saturating_sub(done)
+            .div_ceil(cfg.train.actors as u64)
+    });
     let env = Arc::new(cfg.env.clone());
     let loopback = Path::new("127.0.0.1:0");
     let replay_l = tokio::net::TcpListener::bind("127.0.0.1:0")
@@ -136,7 +139,7 @@ pub async fn train(
     let mut learner_cfg = cfg.learner.clone();
     learner_cfg.replay = vec![replay_url.clone()];
     let lockstep = cfg.train.deterministic.then(|| cfg.train.schedule());
-    if let Some(schedule) = lockstep {
+    if let (Some(schedule), Some(per_actor)) = (lockstep, per_actor) {
         // The actor's last step ends on a multiple of its environments; the learner does
         // exactly the updates due then, however late the last report arrives.
         let envs = cfg.train.envs_per_actor as u64;
@@ -206,7 +209,7 @@ type ActorTask = tokio::task::JoinHandle<Result<buoy_actor::ActorSummary, buoy_a
 fn spawn_actors(
     cfg: &Config,
     env: &Arc<buoy_sim::EnvConfig>,
-    per_actor: u64,
+    per_actor: Option<u64>,
     (replay_url, learner_url): (&str, &str),
     stop: &Stop,
 ) -> Vec<ActorTask> {
@@ -218,7 +221,7 @@ fn spawn_actors(
             a.seed = cfg.train.seed;
             a.replay = vec![replay_url.to_string()];
             a.learner = learner_url.to_string();
-            a.max_env_steps = Some(per_actor);
+            a.max_env_steps = per_actor;
             a.lockstep = cfg.train.deterministic.then(|| cfg.train.schedule());
             tokio::spawn(buoy_actor::run(
                 a,
@@ -264,7 +267,7 @@ pub fn run(
         buoy_base::durable::write_file(&path, bytes).map_err(|e| io(&path)(e.source))
     };
     write("config.toml", config_toml.as_bytes())?;
-    tracing::info!(run_dir = %run_dir.display(), env = %cfg.actor.env, actors = cfg.train.actors, env_steps = cfg.train.env_steps, "training");
+    tracing::info!(run_dir = %run_dir.display(), env = %cfg.actor.env, actors = cfg.train.actors, budget = cfg.learner.max_env_steps, "training");
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .max_blocking_threads(cfg.train.actors + 8)

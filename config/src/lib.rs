@@ -65,8 +65,6 @@ pub struct TrainConfig {
     pub actors: usize,
     /// Environment copies per actor.
     pub envs_per_actor: usize,
-    /// Training budget: environment steps of all actors together.
-    pub env_steps: u64,
     /// SAC updates per environment step (sets the replay's samples-per-insert to
     /// `updates_per_step × batch_size`).
     pub updates_per_step: f64,
@@ -92,7 +90,6 @@ impl Default for TrainConfig {
         Self {
             actors: 2,
             envs_per_actor: 8,
-            env_steps: 400_000,
             updates_per_step: 0.0625,
             learning_starts: 2000,
             ratio_slack: 4096,
@@ -116,11 +113,8 @@ impl TrainConfig {
         if !(self.updates_per_step > 0.0 && self.updates_per_step.is_finite()) {
             return bad("train.updates_per_step", "must be positive");
         }
-        if self.env_steps == 0 || self.ratio_slack == 0 {
-            return bad(
-                "train.env_steps",
-                "and train.ratio_slack must be at least 1",
-            );
+        if self.ratio_slack == 0 {
+            return bad("train.ratio_slack", "must be at least 1");
         }
         if self.deterministic && self.actors != 1 {
             return bad(
@@ -139,6 +133,10 @@ impl TrainConfig {
         }
     }
 }
+
+/// `buoy train`'s budget when neither the config (`[learner] max_env_steps`, the run's one
+/// budget key) nor `--steps` sets one: environment steps of all actors together.
+pub const TRAIN_BUDGET: u64 = 400_000;
 
 /// The whole config file.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -225,6 +223,41 @@ pub fn with_continuous_actions(c: &mut Config) {
     c.sac.policy_average = Some(0.01);
 }
 
+/// Rewrites the keys of older config files (run folders' `config.toml` among them) to today's,
+/// and says whether it changed any: `[train] env_steps`, the budget before it became one key,
+/// is `[learner] max_env_steps` (and wins over it, as it did). `[actor] max_env_steps` is
+/// refused with where the budget is now.
+fn upgrade(top: &mut toml::Table) -> Result<bool, String> {
+    let actor_cap = top
+        .get("actor")
+        .and_then(toml::Value::as_table)
+        .is_some_and(|a| a.contains_key("max_env_steps"));
+    if actor_cap {
+        return Err(
+            "[actor] max_env_steps is not a key: the run's budget is [learner] \
+                    max_env_steps, and `buoy actor --max-env-steps` caps one actor process"
+                .into(),
+        );
+    }
+    let Some(steps) = top
+        .get_mut("train")
+        .and_then(toml::Value::as_table_mut)
+        .and_then(|t| t.remove("env_steps"))
+    else {
+        return Ok(false);
+    };
+    let learner = top
+        .entry("learner")
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    match learner.as_table_mut() {
+        Some(l) => {
+            l.insert("max_env_steps".into(), steps);
+            Ok(true)
+        }
+        None => Err("[learner] must be a table".into()),
+    }
+}
+
 /// Overlays `top` on `base`, table by table.
 fn merge(base: &mut toml::Value, top: toml::Value) {
     match (base, top) {
@@ -271,11 +304,6 @@ impl Config {
         }
     }
 
-    /// Loads `path` (or the defaults without one) and validates it.
-    pub fn load(path: Option<&Path>) -> Result<Self, ConfigError> {
-        Self::load_over(Self::default(), path)
-    }
-
     /// Loads `path` merged over `base` and validates the result.
     pub fn load_over(base: Self, path: Option<&Path>) -> Result<Self, ConfigError> {
         let Some(path) = path else {
@@ -315,18 +343,27 @@ impl Config {
     }
 
     /// Parses `text` (from `origin`, for messages) merged over `base`, without validation.
+    /// Older files' keys are read as today's ([`upgrade`]).
     pub fn from_toml_over(base: Self, text: &str, origin: &str) -> Result<Self, ConfigError> {
         let parse = |message: String| ConfigError::Parse {
             origin: origin.to_string(),
             message,
         };
-        // The text alone must already be a config (every field has a default): a syntax error,
-        // an unknown key or a wrong type is reported here with toml's line, column and
-        // snippet, which the merged value below no longer knows.
-        toml::from_str::<Self>(text).map_err(|e| parse(e.to_string()))?;
-        let top: toml::Value = toml::from_str(text).map_err(|e| parse(e.to_string()))?;
+        let mut top: toml::Table = toml::from_str(text).map_err(|e| parse(e.to_string()))?;
+        let upgraded = upgrade(&mut top).map_err(parse)?;
+        // The text alone must already be a config (every field has a default): an unknown key
+        // or a wrong type is reported here with toml's line, column and snippet, which the
+        // merged value below no longer knows (an upgraded file's, which no longer matches its
+        // text, without them).
+        if upgraded {
+            toml::Value::Table(top.clone())
+                .try_into::<Self>()
+                .map_err(|e| parse(e.to_string()))?;
+        } else {
+            toml::from_str::<Self>(text).map_err(|e| parse(e.to_string()))?;
+        }
         let mut merged = toml::Value::try_from(&base).map_err(|e| parse(e.to_string()))?;
-        merge(&mut merged, top);
+        merge(&mut merged, toml::Value::Table(top));
         merged
             .try_into()
             .map_err(|e: toml::de::Error| parse(e.to_string()))
@@ -392,6 +429,15 @@ impl Config {
         check("learner", self.learner.validate())?;
         check("actor", self.actor.validate())?;
         check("train", self.train.validate())?;
+        if self.train.deterministic && self.learner.max_env_steps.is_none() {
+            return Err(ConfigError::Invalid {
+                section: "train",
+                setting: InvalidSetting::new(
+                    "train.deterministic",
+                    "needs a budget: set learner.max_env_steps",
+                ),
+            });
+        }
         if self.train.deterministic
             && matches!(
                 self.replay.sampler,
@@ -459,5 +505,41 @@ mod tests {
         let cfg = Config::from_toml_over(base, "[sac]\nlr = 0.002\n", "c.toml").expect("valid");
         assert_eq!(cfg.sac.lr, 0.002);
         assert_eq!(cfg.sac.batch_size, 256, "the base's other keys stay");
+    }
+
+    #[test]
+    fn an_older_files_train_budget_is_read_as_the_learners() {
+        // A run folder's config.toml before the budget was one key held both.
+        let old = "[learner]\nmax_env_steps = 9000\n\n[train]\nactors = 1\nenv_steps = 12000\n";
+        let cfg = Config::from_toml_over(Config::default(), old, "config.toml").expect("valid");
+        assert_eq!(cfg.learner.max_env_steps, Some(12_000));
+        assert_eq!(cfg.train.actors, 1);
+        let only = Config::from_toml_over(Config::default(), "[train]\nenv_steps = 500\n", "c")
+            .expect("valid");
+        assert_eq!(only.learner.max_env_steps, Some(500));
+        assert!(
+            only.to_toml().contains("max_env_steps = 500")
+                && !only.to_toml().contains("env_steps = 500\n\n"),
+            "written back under its one key: {}",
+            only.to_toml()
+        );
+        // A mistake in an upgraded file is still reported.
+        let e = Config::from_toml_over(
+            Config::default(),
+            "[train]\nenv_steps = 5\nactorz = 1\n",
+            "c",
+        )
+        .expect_err("unknown key");
+        assert!(e.to_string().contains("actorz"), "{e}");
+    }
+
+    #[test]
+    fn an_actor_budget_key_is_refused_with_where_the_budget_is() {
+        let e = Config::from_toml_over(Config::default(), "[actor]\nmax_env_steps = 5\n", "c.toml")
+            .expect_err("not a key");
+        assert!(
+            e.to_string().contains("[learner] max_env_steps") && e.to_string().contains("c.toml"),
+            "{e}"
+        );
     }
 }

@@ -1,7 +1,7 @@
 """The buoy-winch environment of the buoy project, for Python.
 
 The simulator is the project's Rust one (``buoy._native``): the same seed and actions give the
-observations and rewards ``buoy sim rollout`` gives, to the last bit.
+observations and rewards ``buoy sim rollout --preset paper`` gives, to the last bit.
 
     import gymnasium as gym
     import buoy  # registers buoy/Buoy-v0

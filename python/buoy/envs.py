@@ -24,7 +24,7 @@ def env_config(config: str | os.PathLike | dict | None = None, **overrides: Any)
     config file or TOML text (its ``[env]`` table, or the whole document when it has none), or
     a dict of ``[env]`` keys; ``overrides`` (``mu=5.0``, ``policy_input={"relative": True}``)
     are merged over it key by key. Unknown keys are refused by the simulator. ``None`` and no
-    overrides: the specification's defaults, as ``buoy sim rollout`` without ``--config``."""
+    overrides: the specification's defaults, as ``buoy sim rollout --preset paper`` without ``--config``."""
     if config is None and not overrides:
         return None
     if config is None:
@@ -74,7 +74,7 @@ class BuoyEnv(gymnasium.Env):
 
     ``env`` is the mode (env1, env2, path1, path2); ``config`` a ``buoy`` config file, TOML text
     or a dict of ``[env]`` keys; other keyword arguments set ``[env]`` keys (``mu=5.0``).
-    ``reset(seed=s)`` starts exactly the episode ``buoy sim rollout --seed s`` runs; a reset
+    ``reset(seed=s)`` starts exactly the episode ``buoy sim rollout --preset paper --seed s`` runs; a reset
     without a seed continues the environment's random stream. ``info`` carries ``raw_obs``
     (Eq. (1), float64), the reward's parts, the tracking error, cable lengths, depth, streak
     and ``t``."""

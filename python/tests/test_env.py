@@ -21,8 +21,10 @@ from buoy import BuoyEnv, BuoyVectorEnv, Controller, env_seed
 
 ROOT = Path(__file__).resolve().parents[2]
 GOLDEN = ROOT / "sim" / "tests" / "golden"
-# The rollouts read no config but the one a test names.
+# The rollouts read no config but the one a test names, over the `paper` preset: its `[env]` is
+# the specification's, which the package starts from (`buoy sim rollout` starts from `default`).
 ENV = {k: v for k, v in os.environ.items() if k != "BUOY_CONFIG"}
+SPEC = ["--preset", "paper"]
 
 
 def buoy_bin() -> str:
@@ -37,7 +39,7 @@ def rollout_csv(tmp_path, mode, seed, actions, config=None):
     acts = tmp_path / "actions.txt"
     acts.write_text("".join(f"{a}\n" for a in actions))
     out = tmp_path / "trajectory.csv"
-    cmd = [buoy_bin(), "sim", "rollout", "--env", mode, "--seed", str(seed),
+    cmd = [buoy_bin(), "sim", "rollout", *SPEC, "--env", mode, "--seed", str(seed),
            "--actions", str(acts), "--csv", str(out), "--json"]
     if config is not None:
         cmd += ["--config", str(config)]
@@ -187,7 +189,7 @@ def test_the_reference_controllers_score_what_the_rust_rollout_scores(tmp_path):
             actions.append(a)
             _, _, _, truncated, info = env.step(a)
             errors.append(info["tracking_error"])
-        args = [buoy_bin(), "sim", "rollout", "--env", "path1", "--controller", kind,
+        args = [buoy_bin(), "sim", "rollout", *SPEC, "--env", "path1", "--controller", kind,
                 "--mpc-horizon", str(horizon), "--json"]
         out = subprocess.run(args, check=True, stdout=subprocess.PIPE, text=True,
                              env=ENV).stdout
@@ -241,7 +243,7 @@ def rollout_csv_continuous(tmp_path, mode, seed, commands):
     acts = tmp_path / "commands.txt"
     acts.write_text("".join(f"{float(x)!r} {float(y)!r}\n" for x, y in commands))
     out = tmp_path / "trajectory.csv"
-    cmd = [buoy_bin(), "sim", "rollout", "--env", mode, "--seed", str(seed),
+    cmd = [buoy_bin(), "sim", "rollout", *SPEC, "--env", mode, "--seed", str(seed),
            "--action-space", "continuous", "--actions", str(acts), "--csv", str(out), "--json"]
     subprocess.run(cmd, check=True, stdout=subprocess.PIPE, env=ENV)
     with open(out) as f:

@@ -100,7 +100,7 @@ impl Plan {
         };
         let steps = opts.steps.unwrap_or(steps);
         let seeds = opts.seeds.unwrap_or(seeds);
-        cfg.train.env_steps = steps;
+        cfg.learner.max_env_steps = Some(steps);
         cfg.validate()?;
         Ok(Self {
             budget: opts.budget.name().to_string(),

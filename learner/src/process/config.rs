@@ -36,7 +36,9 @@ pub struct LearnerConfig {
     pub keep_checkpoints: usize,
     /// Stop after this many updates.
     pub max_updates: Option<u64>,
-    /// Stop once actors have reported this many environment steps.
+    /// The run's budget, its one key: stop once actors have reported this many environment
+    /// steps, all of them together (`buoy train --steps`, `buoy learner --max-env-steps`; an older
+    /// file's `[train] env_steps` is read as this). Without it the learner runs until stopped.
     pub max_env_steps: Option<u64>,
     /// Both path errors at or below this count as "target reached" (time to target).
     pub target_error: f64,
@@ -165,6 +167,12 @@ impl LearnerConfig {
             return Err(InvalidSetting::new(
                 "learner.priority_queue",
                 "must be at least 1",
+            ));
+        }
+        if self.max_env_steps == Some(0) || self.max_updates == Some(0) {
+            return Err(InvalidSetting::new(
+                "learner.max_env_steps",
+                "and learner.max_updates must be at least 1 when set",
             ));
         }
         Ok(())
