@@ -2,10 +2,10 @@
 //! and a resumed run must continue with the same moments).
 //!
 //! The update runs on plain `f32` slices, one pass per variable through the one Adam kernel
-//! (`buoy_base::adam`), instead of the dozen tensor-sized temporaries a tensor-op formulation
+//! (`buoy_model::adam`), instead of the dozen tensor-sized temporaries a tensor-op formulation
 //! allocates per variable.
 
-use buoy_base::adam::AdamStep;
+use buoy_model::adam::AdamStep;
 use candle_core::{Result, Tensor, Var};
 
 /// Adam hyperparameters.

@@ -7,6 +7,9 @@
 //! - [`TwinQ`]: observation → 5 Q-values (or observation and action → Q(s, a)) for each of two
 //!   critics.
 //! - [`init`]: seeded initial weights.
+//! - [`linalg`] and [`adam`]: the hand-written numerics on flat `f32` buffers — matrix
+//!   products, linear layers forward and backward, softmax, the Adam kernel — that the winch
+//!   network and the learner's fused update both run on.
 //! - [`weights`]: a `VarMap` ↔ safetensors bytes carrying a policy version.
 //! - [`PolicyRunner`]: inference on plain slices for actors and evaluation.
 //! - [`WinchNet`]: the lightweight winch transformer that predicts the next cable lengths, with
@@ -16,6 +19,7 @@
 //! Parameter names mirror the struct tree (`policy.layers.0.weight`, `q1.layers.1.bias`, …)
 //! through `VarBuilder::pp`, so files are readable from Python's `safetensors` as they are.
 
+pub mod adam;
 mod denormals;
 pub mod gaussian;
 pub mod init;

@@ -3,15 +3,16 @@
 //! Same network, parameter names and shapes as [`crate::WinchTransformer`] (the candle
 //! version, kept as the autograd reference the gradients here are tested against), but one
 //! training step allocates nothing: every activation lives in a reused [`Workspace`], the
-//! matrix products go straight to `gemm` with strides instead of transposed copies, layer
-//! norm, softmax and the masks are single fused loops, and the attention only visits the
+//! linear layers, matrix products and softmax are [`crate::linalg`]'s (`gemm` with strides
+//! instead of transposed copies; the fused SAC update uses the same ones), layer norm and the
+//! masks are single fused loops, and the attention only visits the
 //! causal half of each score matrix. A decision ([`WinchNet::predict_last`]) computes keys and
 //! values for the whole context but everything else for the last position only.
 
 use rand_core::SeedableRng;
 
 use crate::ModelError;
-use crate::linalg::matmul as mm;
+use crate::linalg::{self, matmul as mm};
 use crate::winch::{WinchConfig, sinusoid_table};
 
 /// Offsets of a linear layer's weight `[out, in]` and bias `[out]` in the parameter vector.
@@ -209,31 +210,15 @@ fn causal_attention(
             );
             for i in 0..t {
                 let row = &mut probs[i * t..(i + 1) * t];
-                let mut max = f32::NEG_INFINITY;
                 for j in 0..=i {
-                    if keep[j] != 0.0 {
-                        max = max.max(row[j] * scale);
-                    }
-                }
-                if max == f32::NEG_INFINITY {
-                    // Nothing to attend to (a padding position): no context.
-                    row.fill(0.0);
-                    continue;
-                }
-                let mut sum = 0.0f32;
-                for j in 0..=i {
-                    let e = if keep[j] != 0.0 {
-                        (row[j] * scale - max).exp()
+                    row[j] = if keep[j] != 0.0 {
+                        row[j] * scale
                     } else {
-                        0.0
+                        f32::NEG_INFINITY
                     };
-                    row[j] = e;
-                    sum += e;
                 }
-                let inv = 1.0 / sum;
-                for v in &mut row[..=i] {
-                    *v *= inv;
-                }
+                // Nothing to attend to (a padding position) is no context: a row of zeros.
+                linalg::softmax_in_place(&mut row[..=i]);
                 row[i + 1..].fill(0.0);
             }
             mm(
@@ -383,22 +368,10 @@ fn layer_norm_backward(
     }
 }
 
-/// `y[rows, o] = x[rows, i] · Wᵀ + b`.
+/// `y[rows, o] = x[rows, i] · Wᵀ + b` for layer `l` of the parameters `p`.
 fn linear(x: &[f32], rows: usize, l: Lin, p: &[f32], y: &mut [f32]) {
-    let bias = &p[l.b..l.b + l.o];
-    for r in 0..rows {
-        y[r * l.o..(r + 1) * l.o].copy_from_slice(bias);
-    }
-    mm(
-        (rows, l.o, l.i),
-        y,
-        l.o,
-        true,
-        x,
-        (l.i, 1),
-        &p[l.w..],
-        (1, l.i),
-    );
+    let w = &p[l.w..l.w + l.o * l.i];
+    linalg::linear(x, rows, (l.i, l.o), w, &p[l.b..l.b + l.o], y);
 }
 
 /// Backward of [`linear`]: adds dW = dyᵀ·x and db = Σ dy to `grad`; writes (or adds) dx = dy·W.
@@ -412,33 +385,11 @@ fn linear_backward(
     grad: &mut [f32],
     dx: Option<(&mut [f32], bool)>,
 ) {
-    mm(
-        (l.o, l.i, rows),
-        &mut grad[l.w..],
-        l.i,
-        true,
-        dy,
-        (1, l.o),
-        x,
-        (l.i, 1),
-    );
-    let gb = &mut grad[l.b..l.b + l.o];
-    for r in 0..rows {
-        for (g, d) in gb.iter_mut().zip(&dy[r * l.o..(r + 1) * l.o]) {
-            *g += d;
-        }
-    }
+    let (gw, gb) = grad[l.w..].split_at_mut(l.b - l.w);
+    linalg::linear_backward(dy, x, rows, (l.i, l.o), gw, gb, true);
     if let Some((dx, accumulate)) = dx {
-        mm(
-            (rows, l.i, l.o),
-            dx,
-            l.i,
-            accumulate,
-            dy,
-            (l.o, 1),
-            &p[l.w..],
-            (l.i, 1),
-        );
+        let w = &p[l.w..l.w + l.o * l.i];
+        linalg::linear_input_gradient(dy, rows, (l.i, l.o), w, dx, accumulate);
     }
 }
 
@@ -831,22 +782,15 @@ impl WinchNet {
         let scale = 1.0 / (hd as f32).sqrt();
         for h in 0..heads {
             let q = &ws.q[h * hd..(h + 1) * hd];
-            let mut max = f32::NEG_INFINITY;
             for j in 0..t {
                 let kj = &ws.k[j * w + h * hd..j * w + (h + 1) * hd];
-                let s = q.iter().zip(kj).map(|(a, b)| a * b).sum::<f32>() * scale;
-                ws.dp[j] = s;
-                max = max.max(s);
+                ws.dp[j] = q.iter().zip(kj).map(|(a, b)| a * b).sum::<f32>() * scale;
             }
-            let mut sum = 0.0;
-            for s in &mut ws.dp[..t] {
-                *s = (*s - max).exp();
-                sum += *s;
-            }
+            linalg::softmax_in_place(&mut ws.dp[..t]);
             let c = &mut ws.ctx[h * hd..(h + 1) * hd];
             c.fill(0.0);
             for j in 0..t {
-                let a = ws.dp[j] / sum;
+                let a = ws.dp[j];
                 for (c, v) in c
                     .iter_mut()
                     .zip(&ws.v[j * w + h * hd..j * w + (h + 1) * hd])

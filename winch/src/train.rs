@@ -3,8 +3,8 @@
 //! persistence and linear-extrapolation baselines.
 
 use buoy_base::InvalidSetting;
-use buoy_base::adam::{AdamStep, DEFAULT_BETAS, DEFAULT_EPS};
 use buoy_dataset::{L_DIM, Rollouts, TOKEN_DIM, Windows};
+use buoy_model::adam::{AdamStep, DEFAULT_BETAS, DEFAULT_EPS};
 use serde::{Deserialize, Serialize};
 
 use crate::WinchError;

@@ -3,8 +3,8 @@
 //! backward passes written out over the parameters where candle stores them.
 //!
 //! Every activation, gradient and target lives in buffers reused from update to update; the
-//! matrix products go to `gemm` with strides (no transposed copies); softmax, log-probabilities,
-//! entropy, the soft value, the critic target and every loss gradient are one pass per row;
+//! linear layers and the log-softmax are `buoy_model::linalg`'s, which the winch network shares
+//! (matrix products to `gemm` with strides, no transposed copies); entropy, the soft value, the critic target and every loss gradient are one pass per row;
 //! the backward pass computes only the weight gradients it needs (none for the input); Adam and
 //! the Polyak average rewrite each parameter in place ([`crate::kernels`]). What remains is
 //! matrix products. Parameters stay candle `Var`s in their `VarMap`s, so publication,
@@ -12,7 +12,7 @@
 
 pub mod continuous;
 
-use buoy_model::linalg::matmul;
+use buoy_model::linalg::{linear, linear_backward, linear_input_gradient, log_softmax};
 use candle_core::{Result, Var};
 use candle_nn::VarMap;
 
@@ -115,17 +115,14 @@ impl Net {
             let (done, rest) = acts.outs.split_at_mut(i);
             let input = if i == 0 { &acts.input } else { &done[i - 1] };
             let out = &mut rest[0];
-            let (k, n) = (layer.inputs, layer.outputs);
             out.clear();
+            out.resize(rows * layer.outputs, 0.0);
+            let dims = (layer.inputs, layer.outputs);
             with_values(layer.b.as_tensor(), |b| {
-                for _ in 0..rows {
-                    out.extend_from_slice(b);
-                }
-            })?;
-            // out[rows×n] += input[rows×k] · Wᵀ (W is [n, k] row-major).
-            with_values(layer.w.as_tensor(), |w| {
-                matmul((rows, n, k), out, n, true, input, (k, 1), w, (1, k));
-            })?;
+                with_values(layer.w.as_tensor(), |w| {
+                    linear(input, rows, dims, w, b, out)
+                })
+            })??;
             if i < last {
                 out.iter_mut().for_each(|v| *v = v.max(0.0));
             }
@@ -150,41 +147,17 @@ impl Net {
             } else {
                 &acts.outs[i - 1]
             };
-            let dw = &mut grads.w[i];
+            let (dw, db) = (&mut grads.w[i], &mut grads.b[i]);
             dw.resize(n * k, 0.0);
-            // dW[n×k] = deltaᵀ[n×rows] · input[rows×k].
-            matmul(
-                (n, k, rows),
-                dw,
-                k,
-                false,
-                &grads.delta,
-                (1, n),
-                input,
-                (k, 1),
-            );
-            let db = &mut grads.b[i];
-            db.clear();
             db.resize(n, 0.0);
-            for row in grads.delta.chunks_exact(n) {
-                db.iter_mut().zip(row).for_each(|(s, d)| *s += d);
-            }
+            linear_backward(&grads.delta, input, rows, (k, n), dw, db, false);
             if i == 0 {
                 break;
             }
-            // ∂/∂input[rows×k] = delta[rows×n] · W[n×k], through the ReLU that made `input`.
+            // ∂/∂input = delta · W, through the ReLU that made `input`.
             grads.back.resize(rows * k, 0.0);
             with_values(layer.w.as_tensor(), |w| {
-                matmul(
-                    (rows, k, n),
-                    &mut grads.back,
-                    k,
-                    false,
-                    &grads.delta,
-                    (n, 1),
-                    w,
-                    (k, 1),
-                );
+                linear_input_gradient(&grads.delta, rows, (k, n), w, &mut grads.back, false);
             })?;
             for (g, &a) in grads.back.iter_mut().zip(input.iter()) {
                 if a <= 0.0 {
@@ -215,18 +188,8 @@ impl Net {
             let (k, n) = (layer.inputs, layer.outputs);
             grads.back.clear();
             grads.back.resize(rows * k, 0.0);
-            // ∂/∂input[rows×k] = delta[rows×n] · W[n×k].
             with_values(layer.w.as_tensor(), |w| {
-                matmul(
-                    (rows, k, n),
-                    &mut grads.back,
-                    k,
-                    false,
-                    &grads.delta,
-                    (n, 1),
-                    w,
-                    (k, 1),
-                );
+                linear_input_gradient(&grads.delta, rows, (k, n), w, &mut grads.back, false);
             })?;
             if i > 0 {
                 for (g, &a) in grads.back.iter_mut().zip(acts.outs[i - 1].iter()) {
@@ -279,28 +242,6 @@ impl GradOrder {
                 })
             })
             .collect()
-    }
-}
-
-/// `log π` of each row of `logits` (`[rows, A]`) into `log_probs` and `π` into `probs`: a
-/// stable log-softmax (the row's largest logit subtracted first).
-pub(crate) fn log_softmax(
-    logits: &[f32],
-    actions: usize,
-    probs: &mut Vec<f32>,
-    log_probs: &mut Vec<f32>,
-) {
-    probs.clear();
-    log_probs.clear();
-    for row in logits.chunks_exact(actions) {
-        let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let sum: f32 = row.iter().map(|z| (z - max).exp()).sum();
-        let log_sum = sum.ln();
-        for &z in row {
-            let lp = z - max - log_sum;
-            log_probs.push(lp);
-            probs.push(lp.exp());
-        }
     }
 }
 
@@ -707,17 +648,5 @@ mod tests {
                 close(mine, &want, 1e-4);
             }
         }
-    }
-
-    #[test]
-    fn log_softmax_is_stable_and_normalised() {
-        let (mut p, mut lp) = (Vec::new(), Vec::new());
-        log_softmax(&[1000.0, 1000.0, 0.0, -5.0, 2.0, 1.0], 3, &mut p, &mut lp);
-        assert!((p[0] - 0.5).abs() < 1e-6 && (p[1] - 0.5).abs() < 1e-6 && p[2] == 0.0);
-        let s: f32 = p[3..].iter().sum();
-        assert!((s - 1.0).abs() < 1e-6);
-        // Row [−5, 2, 1]: log π(2) = −ln(e⁻⁷ + 1 + e⁻¹).
-        let want = -(f32::exp(-7.0) + 1.0 + f32::exp(-1.0)).ln();
-        assert!((lp[4] - want).abs() < 1e-6, "{} vs {want}", lp[4]);
     }
 }
