@@ -25,7 +25,7 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
         args.episodes,
         args.seed,
         &out,
-        |source, done, of| {
+        &mut |source, done, of| {
             if tty {
                 if current != source && !current.is_empty() {
                     eprintln!();

@@ -28,7 +28,7 @@ pub fn run(args: &DistillArgs) -> anyhow::Result<()> {
         .clone()
         .unwrap_or_else(|| default_out(&args.dataset));
     let tty = std::io::stderr().is_terminal();
-    let report = distill(&cfg, &train, &heldout, &out, |p| match p.val_loss {
+    let report = distill(&cfg, &train, &heldout, &out, &mut |p| match p.val_loss {
         Some(v) => eprintln!(
             "{}epoch {:>3}  train loss {:.5}  validation loss {v:.5}",
             if tty { "\r\x1b[K" } else { "" },

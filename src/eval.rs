@@ -2,7 +2,7 @@
 //! collaborative run, open and closed loop (the work is `buoy_learner::eval` and `buoy_winch::collab`).
 
 use buoy::cli::EvalArgs;
-use buoy_learner::eval::evaluate;
+use buoy_learner::eval::evaluate_runner;
 use buoy_learner::saved::SavedPolicy;
 
 use crate::{set, usage};
@@ -22,7 +22,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     }
     let mut eval = p.eval.clone();
     set(&mut eval.episodes, args.episodes);
-    let r = evaluate(&p.env, &eval, |obs, rows| p.runner.greedy(obs, rows))?;
+    let r = evaluate_runner(&p.env, &eval, &p.runner)?;
     let collab = match &args.winch {
         None => None,
         Some(dir) => Some(buoy_winch::collab::run(

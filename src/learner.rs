@@ -35,7 +35,7 @@ pub fn run_learner(args: &LearnerArgs) -> anyhow::Result<()> {
         tls: args.tls_cert.clone().zip(args.tls_key.clone()),
         tls_ca: args.tls_ca.clone(),
     };
-    let summary = roles::learner(&cfg, &process, |ready| println!("{ready}"))?;
+    let summary = roles::learner(&cfg, &process, &mut |ready| println!("{ready}"))?;
     print_line(&serde_json::to_string(&summary)?);
     Ok(())
 }
@@ -60,7 +60,7 @@ pub fn run_actor(args: &ActorArgs) -> anyhow::Result<()> {
     set_some(&mut a.max_env_steps, args.max_env_steps);
     set_some(&mut a.auth_token_file, args.auth_token_file.clone());
     cfg.validate()?;
-    let s = roles::actor(&cfg, args.tls_ca.clone(), |ready| println!("{ready}"))?;
+    let s = roles::actor(&cfg, args.tls_ca.clone(), &mut |ready| println!("{ready}"))?;
     print_line(&serde_json::to_string(&s)?);
     Ok(())
 }

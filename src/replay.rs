@@ -41,5 +41,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         (false, true) => Restore::IfPresent,
         (false, false) => Restore::No,
     };
-    Ok(roles::replay(&cfg, restore, |ready| println!("{ready}"))?)
+    Ok(roles::replay(&cfg, restore, &mut |ready| {
+        println!("{ready}")
+    })?)
 }

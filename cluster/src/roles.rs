@@ -81,7 +81,7 @@ pub enum Restore {
 pub fn replay(
     cfg: &Config,
     restore: Restore,
-    ready: impl FnOnce(ReadyLine),
+    ready: &mut dyn FnMut(ReadyLine),
 ) -> Result<(), ClusterError> {
     let r = cfg.replay.clone();
     let table_cfg = r.table_config(
@@ -166,7 +166,7 @@ pub struct LearnerProcess {
 pub fn learner(
     cfg: &Config,
     p: &LearnerProcess,
-    ready: impl FnOnce(ReadyLine),
+    ready: &mut dyn FnMut(ReadyLine),
 ) -> Result<LearnerSummary, ClusterError> {
     let token = cfg
         .learner
@@ -225,7 +225,7 @@ pub fn learner(
 pub fn actor(
     cfg: &Config,
     tls_ca: Option<PathBuf>,
-    ready: impl FnOnce(ReadyLine),
+    ready: &mut dyn FnMut(ReadyLine),
 ) -> Result<ActorSummary, ClusterError> {
     let token = cfg
         .actor

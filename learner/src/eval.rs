@@ -193,6 +193,16 @@ pub fn evaluate<E: std::fmt::Display>(
     evaluate_with(env_cfg, cfg, |a| greedy(a.obs, a.envs()))
 }
 
+/// [`evaluate`] of a saved or loaded policy's greedy actions (what `buoy eval` and the
+/// robustness experiment score), compiled here once rather than in every caller.
+pub fn evaluate_runner(
+    env_cfg: &Arc<EnvConfig>,
+    cfg: &EvalConfig,
+    runner: &buoy_model::PolicyRunner,
+) -> Result<EvalReport, EvalError<buoy_model::ModelError>> {
+    evaluate(env_cfg, cfg, |obs, rows| runner.greedy(obs, rows))
+}
+
 /// The same evaluation of a scripted controller, which acts on each environment's own
 /// observation (the `f64` one, not the policy input).
 pub fn evaluate_controller(

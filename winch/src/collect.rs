@@ -140,7 +140,7 @@ pub fn collect(
     episodes: usize,
     seed: u64,
     out: &Path,
-    mut progress: impl FnMut(&str, usize, usize),
+    progress: &mut dyn FnMut(&str, usize, usize),
 ) -> Result<CollectReport, WinchError> {
     std::fs::create_dir_all(out).map_err(io(out))?;
     let mut report = CollectReport {

@@ -156,7 +156,7 @@ pub fn distill(
     train_sets: &[Rollouts],
     heldout: &[Rollouts],
     out: &Path,
-    mut progress: impl FnMut(Progress),
+    progress: &mut dyn FnMut(Progress),
 ) -> Result<DistillReport, WinchError> {
     cfg.validate()?;
     let data = merge(train_sets)?;
@@ -392,7 +392,7 @@ mod tests {
             &[synthetic(30, "env2")],
             &[synthetic(2, "path1")],
             &out,
-            |_| {},
+            &mut |_| {},
         )
         .expect("distill");
         let first = report.curve[0].1;

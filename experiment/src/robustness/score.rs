@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use buoy_learner::eval::{EvalConfig, EvalReport, evaluate, evaluate_controller};
+use buoy_learner::eval::{EvalConfig, EvalReport, evaluate_controller, evaluate_runner};
 use buoy_learner::saved::SavedPolicy;
 use buoy_sim::controllers::{CemController, GreedyController, MpcController};
 use buoy_sim::{ActionSpace, EnvConfig};
@@ -49,10 +49,8 @@ impl Scorer<'_> {
         what: &str,
         c: &Condition,
     ) -> Result<EvalReport, ExperimentError> {
-        evaluate(&self.env(c, p.env.action_space), &self.eval, |obs, rows| {
-            p.runner.greedy(obs, rows)
-        })
-        .map_err(|e| Self::failed(what.into(), c, &e))
+        evaluate_runner(&self.env(c, p.env.action_space), &self.eval, &p.runner)
+            .map_err(|e| Self::failed(what.into(), c, &e))
     }
 
     /// Every scripted controller under `c`.
