@@ -249,3 +249,45 @@ fn the_checks_see_a_missing_path_and_a_wrong_flag() {
     assert!(check_command(&cmd, "sim rollout --controller cem --mpc-horizon 2").is_ok());
     assert!(check_command(&cmd, "trian --seed 1").is_err());
 }
+
+/// Every `.toml` under `dir`, recursively.
+fn config_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    for entry in std::fs::read_dir(dir).expect("readable folder") {
+        let path = entry.expect("entry").path();
+        if path.is_dir() {
+            config_files(&path, out);
+        } else if path.extension().is_some_and(|e| e == "toml") {
+            out.push(path);
+        }
+    }
+}
+
+#[test]
+fn every_config_file_the_docs_and_the_deployment_keep_still_reads() {
+    // The experiments' configs include full dumps written before the budget became one key
+    // (`[train] env_steps`): they read as today's (`[learner] max_env_steps`).
+    let mut files = Vec::new();
+    config_files(&root().join("docs"), &mut files);
+    config_files(&root().join("deploy/config"), &mut files);
+    assert!(files.len() > 30, "{} config files", files.len());
+    for f in &files {
+        let text = std::fs::read_to_string(f).expect("readable");
+        let cfg =
+            buoy_config::Config::from_toml_over(buoy_config::Config::default(), &text, &rel(f));
+        assert!(
+            cfg.is_ok(),
+            "{}: {}",
+            rel(f),
+            cfg.err().map(|e| e.to_string()).unwrap_or_default()
+        );
+    }
+    let quick = std::fs::read_to_string(root().join("docs/experiments/quick/train.toml"))
+        .expect("the quick experiment's config");
+    let cfg = buoy_config::Config::from_toml_over(buoy_config::Config::default(), &quick, "quick")
+        .expect("reads");
+    assert_eq!(
+        cfg.learner.max_env_steps,
+        Some(150_000),
+        "its [train] env_steps"
+    );
+}
