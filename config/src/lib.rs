@@ -517,11 +517,14 @@ mod tests {
         let only = Config::from_toml_over(Config::default(), "[train]\nenv_steps = 500\n", "c")
             .expect("valid");
         assert_eq!(only.learner.max_env_steps, Some(500));
-        assert!(
-            only.to_toml().contains("max_env_steps = 500")
-                && !only.to_toml().contains("env_steps = 500\n\n"),
-            "written back under its one key: {}",
-            only.to_toml()
+        let written: toml::Table = toml::from_str(&only.to_toml()).expect("toml");
+        assert_eq!(
+            (
+                written["learner"].get("max_env_steps"),
+                written["train"].get("env_steps")
+            ),
+            (Some(&toml::Value::Integer(500)), None),
+            "written back under its one key"
         );
         // A mistake in an upgraded file is still reported.
         let e = Config::from_toml_over(
