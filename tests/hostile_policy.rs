@@ -270,6 +270,10 @@ fn a_hostile_client_records_nothing_and_a_real_actor_trains_the_learner_afterwar
             for h in held.drain(..100) {
                 h.abort();
             }
+            // A hundred calls cancelled at once are a hundred stream resets, which the server's
+            // HTTP/2 guard against rapid resets may answer by closing that connection (a real
+            // client reconnects): the rest runs on a new one.
+            let mut c = Client::connect(lurl.clone()).await.expect("connect");
 
             // Watch streams: max_watchers at once, RESOURCE_EXHAUSTED beyond; dropped ones
             // give their slots back.
@@ -298,6 +302,11 @@ fn a_hostile_client_records_nothing_and_a_real_actor_trains_the_learner_afterwar
                     Err(e) if e.code() == Code::ResourceExhausted => {
                         assert!(Instant::now() < deadline, "slots never came back");
                         tokio::time::sleep(Duration::from_millis(50)).await;
+                    }
+                    // The dropped streams' resets may close this connection too (as above).
+                    Err(e) if e.code() == Code::Unknown && e.message().contains("transport") => {
+                        assert!(Instant::now() < deadline, "{e}");
+                        c = Client::connect(lurl.clone()).await.expect("connect");
                     }
                     Err(e) => panic!("{e}"),
                 }
