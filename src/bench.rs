@@ -82,7 +82,7 @@ fn learner(a: &BenchLearnerArgs) -> anyhow::Result<()> {
             obs_dim: a.obs_dim as usize,
             threads: usize::from(a.threads),
             engine,
-            head: buoy_model::PolicyHead::for_space(a.action_space.into()),
+            actions: a.action_space,
         },
         a.reps,
         a.seconds,

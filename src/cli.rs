@@ -291,56 +291,20 @@ impl From<ModeArg> for buoy_sim::Mode {
     }
 }
 
-/// The action space on the command line.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum ActionSpaceArg {
-    /// The paper's five actions.
-    Discrete,
-    /// A command on the unit disc.
-    Continuous,
+/// `--action-space`: the names of [`buoy_sim::ActionSpace::all`], listed in `--help`.
+fn action_space_parser() -> impl clap::builder::TypedValueParser<Value = buoy_sim::ActionSpace> {
+    use clap::builder::TypedValueParser;
+    let names: Vec<&'static str> = buoy_sim::ActionSpace::all().map(|s| s.name()).collect();
+    clap::builder::PossibleValuesParser::new(names).try_map(|s| s.parse::<buoy_sim::ActionSpace>())
 }
 
-impl From<ActionSpaceArg> for buoy_sim::ActionSpace {
-    fn from(a: ActionSpaceArg) -> Self {
-        match a {
-            ActionSpaceArg::Discrete => Self::Discrete,
-            ActionSpaceArg::Continuous => Self::Continuous,
-        }
-    }
-}
-
-/// Scripted controller on the command line.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum ControllerArg {
-    /// Uniformly random actions (an index, or a point of the disc).
-    Random,
-    /// Coast-predicting: bang-bang over the five actions, the nearest point of the disc.
-    Greedy,
-    /// Exhaustive receding-horizon search over the five actions (branch and bound).
-    Mpc,
-    /// The search over stay and 8 full pushes (continuous action space only).
-    Mpc9,
-    /// The search over stay and 8 headings at half and full push (continuous only).
-    Mpc17,
-    /// The search over stay and 16 headings at half and full push (continuous only).
-    Mpc33,
-    /// Cross-entropy sampling MPC over the whole disc (continuous only).
-    Cem,
-}
-
-impl From<ControllerArg> for buoy_sim::controllers::ControllerKind {
-    fn from(c: ControllerArg) -> Self {
-        use buoy_sim::controllers::ActionGrid;
-        match c {
-            ControllerArg::Random => Self::Random,
-            ControllerArg::Greedy => Self::Greedy,
-            ControllerArg::Mpc => Self::Mpc,
-            ControllerArg::Mpc9 => Self::Grid(ActionGrid::NINE),
-            ControllerArg::Mpc17 => Self::Grid(ActionGrid::SEVENTEEN),
-            ControllerArg::Mpc33 => Self::Grid(ActionGrid::THIRTY_THREE),
-            ControllerArg::Cem => Self::Cem,
-        }
-    }
+/// `--controller`: the names of [`buoy_sim::controllers::ControllerKind::all`].
+fn controller_parser()
+-> impl clap::builder::TypedValueParser<Value = buoy_sim::controllers::ControllerKind> {
+    use buoy_sim::controllers::ControllerKind;
+    use clap::builder::TypedValueParser;
+    let names: Vec<&'static str> = ControllerKind::all().iter().map(|k| k.name()).collect();
+    clap::builder::PossibleValuesParser::new(names).try_map(|s| s.parse::<ControllerKind>())
 }
 
 /// Flags of `buoy sim rollout`.
@@ -349,16 +313,18 @@ pub struct RolloutArgs {
     /// Environment to run.
     #[arg(long, value_enum, default_value = "path1")]
     pub env: ModeArg,
-    /// Scripted controller (ignored with --actions).
-    #[arg(long, value_enum, default_value = "mpc")]
-    pub controller: ControllerArg,
-    /// Replay this action sequence instead of a controller: one integer 0..=4 per line, or with
-    /// continuous actions a pair `x y` per line; `#` starts a comment.
+    /// Scripted controller (ignored with --actions): `mpc` searches the environment's own
+    /// discrete set (the five as points of the disc when continuous), `mpc9`/`mpc17`/`mpc33`
+    /// a finer set's points, `cem` samples the disc (`docs/environment.md` section 9).
+    #[arg(long, default_value = "mpc", value_parser = controller_parser())]
+    pub controller: buoy_sim::controllers::ControllerKind,
+    /// Replay this action sequence instead of a controller: one index of the action set per
+    /// line, or with continuous actions a pair `x y` per line; `#` starts a comment.
     #[arg(long, value_name = "FILE")]
     pub actions: Option<PathBuf>,
     /// The action space (overrides the config's `env.action_space`).
-    #[arg(long, value_enum)]
-    pub action_space: Option<ActionSpaceArg>,
+    #[arg(long, value_parser = action_space_parser())]
+    pub action_space: Option<buoy_sim::ActionSpace>,
     /// Seed of the environment (start positions, Env2's walk) and of the random controller.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -538,9 +504,10 @@ pub struct BenchLearnerArgs {
     /// `autograd` (candle's tensor ops and autograd).
     #[arg(long, default_value = "fused", value_parser = ["fused", "autograd"])]
     pub engine: String,
-    /// The action space: the five discrete actions, or continuous SAC over the 2-D command.
-    #[arg(long, value_enum, default_value = "discrete")]
-    pub action_space: ActionSpaceArg,
+    /// The action space: discrete SAC over a set's logits, or continuous SAC over the 2-D
+    /// command.
+    #[arg(long, default_value = "discrete", value_parser = action_space_parser())]
+    pub action_space: buoy_sim::ActionSpace,
     /// Seconds per timed repetition.
     #[arg(long, default_value_t = 2.0)]
     pub seconds: f64,

@@ -15,7 +15,7 @@ use buoy::cli::RolloutArgs;
 pub fn run(args: &RolloutArgs) -> anyhow::Result<()> {
     let mut cfg = Config::load_over(args.preset.config(), args.config.as_deref())?;
     set(&mut cfg.env.mu, args.mu);
-    set(&mut cfg.env.action_space, args.action_space.map(Into::into));
+    set(&mut cfg.env.action_space, args.action_space);
     cfg.validate()?;
     let env_cfg = Arc::new(cfg.env);
     let (driver, name) = match &args.actions {
@@ -24,7 +24,7 @@ pub fn run(args: &RolloutArgs) -> anyhow::Result<()> {
             "actions".to_string(),
         ),
         None => Driver::scripted(
-            args.controller.into(),
+            args.controller,
             &env_cfg,
             args.seed,
             args.mpc_horizon.map(usize::from),

@@ -37,7 +37,6 @@ use tokio::sync::{mpsc, watch};
 
 pub use adder::{NStepAdder, Returns};
 pub use config::{ActorConfig, ActorError, ActorSummary};
-pub use stepping::wire_actions;
 
 /// Shared between the actor's thread and tasks.
 #[derive(Debug, Default)]

@@ -12,8 +12,7 @@ use buoy_model::PolicyHead;
 use buoy_model::runner::sample_categorical;
 use buoy_proto::{ActionSpec, Transitions, wire};
 use buoy_sim::{
-    Acting, Action, ActionSpace, Agent, EnvConfig, Episode, EpisodeRunner, NUM_ACTIONS, Transition,
-    VecEnv,
+    Acting, Action, ActionSpace, Agent, EnvConfig, Episode, EpisodeRunner, Transition, VecEnv,
 };
 use rand_core::SeedableRng;
 use tokio::sync::{mpsc, watch};
@@ -114,23 +113,11 @@ impl Agent for ActorAgent {
 /// disc rounded to f32 as the wire carries it.
 fn random_action(rng: &mut rand_pcg::Pcg64, space: ActionSpace) -> Action {
     match space {
-        ActionSpace::Discrete => {
-            let u = buoy_base::draw::uniform(rng);
-            Action::Discrete(((u * NUM_ACTIONS as f64) as u32).min(NUM_ACTIONS as u32 - 1))
-        }
+        ActionSpace::Discrete(_) => space.uniform(buoy_base::draw::uniform(rng), 0.0),
         ActionSpace::Continuous => {
             let p = buoy_sim::controllers::uniform_on_disc(rng);
             buoy_model::continuous_action(&p)
         }
-    }
-}
-
-/// The wire's actions for an environment's action space: five indices, or a point of the 2-D
-/// disc (what a replay table of that environment stores).
-pub fn wire_actions(space: ActionSpace) -> ActionSpec {
-    match space {
-        ActionSpace::Discrete => ActionSpec::Discrete(NUM_ACTIONS as u32),
-        ActionSpace::Continuous => ActionSpec::Continuous(buoy_sim::ACTION_DIM),
     }
 }
 
@@ -232,7 +219,7 @@ pub(crate) fn step_loop(
     let n = envs.len() as u64;
     let dim = env_cfg.policy_obs_dim();
     let mut runner = EpisodeRunner::new(envs);
-    let spec = wire_actions(env_cfg.action_space);
+    let spec = ActionSpec::from(env_cfg.action_space);
     let new_batch = || {
         let mut b = Transitions::new(dim, spec);
         b.actor_id = cfg.actor_id;

@@ -124,7 +124,7 @@ pub async fn train(
     replay_cfg.capacity = replay_cfg.capacity.max(cfg.sac.batch_size);
     let table = ReplayTable::new(replay_cfg.table_config(
         env.policy_obs_dim(),
-        buoy_actor::wire_actions(env.action_space),
+        buoy_proto::ActionSpec::from(env.action_space),
     ))?;
     let svc = ReplayService::new(table, ServiceConfig::default());
     let replay_stop = Stop::new();

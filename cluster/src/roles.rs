@@ -86,7 +86,7 @@ pub fn replay(
     let r = cfg.replay.clone();
     let table_cfg = r.table_config(
         cfg.env.policy_obs_dim(),
-        buoy_actor::wire_actions(cfg.env.action_space),
+        buoy_proto::ActionSpec::from(cfg.env.action_space),
     );
     let auth_token = r.auth_token_file.as_deref().map(read_token).transpose()?;
     let tls = match (&r.tls_cert, &r.tls_key) {

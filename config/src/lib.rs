@@ -421,7 +421,7 @@ impl Config {
             self.replay
                 .table_config(
                     self.env.policy_obs_dim(),
-                    buoy_actor::wire_actions(self.env.action_space),
+                    buoy_proto::ActionSpec::from(self.env.action_space),
                 )
                 .validate(),
         )?;

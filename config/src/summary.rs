@@ -169,7 +169,7 @@ pub struct TrainSummary {
 }
 
 fn discrete() -> String {
-    buoy_sim::ActionSpace::Discrete.name().into()
+    buoy_sim::ActionSpace::PAPER.name().into()
 }
 
 /// A `summary.json` that cannot be read.

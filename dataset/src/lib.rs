@@ -148,20 +148,21 @@ impl Rollouts {
         self.action.len()
     }
 
-    /// Appends one row: `action` is what led to it (none on an episode's first row).
+    /// Appends one row: `action` is what led to it with the push it made (none on an
+    /// episode's first row).
     pub fn push(
         &mut self,
         u: &[f64; U_DIM],
         l: &[f64; L_DIM],
-        action: Option<buoy_sim::Action>,
+        action: Option<(buoy_sim::Action, [f64; 2])>,
         episode: i32,
         step: i32,
     ) {
         self.u.extend(u.iter().map(|&v| v as f32));
         self.l.extend(l.iter().map(|&v| v as f32));
         self.action
-            .push(action.and_then(|a| a.index()).map_or(-1, |i| i as i32));
-        let push = action.map_or([0.0; 2], |a| a.push());
+            .push(action.and_then(|(a, _)| a.index()).map_or(-1, |i| i as i32));
+        let push = action.map_or([0.0; 2], |(_, push)| push);
         self.command.extend(push.iter().map(|&v| v as f32));
         self.episode.push(episode);
         self.step.push(step);
@@ -335,14 +336,17 @@ impl Rollouts {
         }
         let action = i32s(&a);
         // Files written before continuous actions have no `command`: their actions are
-        // discrete, and the push is the index's.
+        // indices into the paper's five, and the push is the index's.
         let command = match st.tensor("command") {
             Ok(v) if v.dtype() == safetensors::Dtype::F32 => f32s(v.data()),
             Ok(v) => return Err(bad(format!("`command` is {:?}, expected F32", v.dtype()))),
             Err(_) => action
                 .iter()
                 .flat_map(|&i| match u32::try_from(i) {
-                    Ok(i) => buoy_sim::Action::Discrete(i).push().map(|v| v as f32),
+                    Ok(i) => buoy_sim::action::PAPER
+                        .point(i as usize)
+                        .unwrap_or_default()
+                        .map(|v| v as f32),
                     Err(_) => [0.0; 2],
                 })
                 .collect(),

@@ -23,7 +23,13 @@ fn rollouts(lens: &[usize]) -> Rollouts {
             r.push(
                 &u,
                 &l,
-                (t > 0).then_some(buoy_sim::Action::Discrete((t % 5) as u32)),
+                (t > 0).then(|| {
+                    let i = t % 5;
+                    (
+                        buoy_sim::Action::Discrete(i as u32),
+                        buoy_sim::action::PAPER.point(i).expect("five points"),
+                    )
+                }),
                 e as i32,
                 t as i32,
             );

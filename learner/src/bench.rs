@@ -160,8 +160,8 @@ pub struct BenchSetup {
     pub threads: usize,
     /// The update engine.
     pub engine: UpdateEngine,
-    /// The policy's head: five logits or the 2-D Gaussian.
-    pub head: PolicyHead,
+    /// The action space: a discrete set (one logit per action) or the 2-D command.
+    pub actions: buoy_sim::ActionSpace,
 }
 
 /// Times `reps` repetitions of `seconds` of updates of `setup`, after a warm-up.
@@ -176,8 +176,9 @@ pub fn run(
         obs_dim: d,
         threads,
         engine,
-        head,
+        actions: space,
     } = setup;
+    let head = PolicyHead::for_space(space);
     let cfg = SacConfig {
         batch_size: b,
         threads,
@@ -263,7 +264,7 @@ pub fn run(
             UpdateEngine::Fused => "fused",
             UpdateEngine::Autograd => "autograd",
         },
-        action_space: head.space().name(),
+        action_space: space.name(),
         flops_per_update,
         gemm_gflops,
         bound_updates_per_s,

@@ -132,21 +132,18 @@ pub enum PolicyHead {
 }
 
 impl PolicyHead {
-    /// The head for an environment's action space: five logits, or a Gaussian over the 2-D
-    /// command.
+    /// The head for an environment's action space: one logit per action of a discrete set,
+    /// or a Gaussian over the 2-D command.
     pub fn for_space(space: buoy_sim::ActionSpace) -> Self {
         match space {
-            buoy_sim::ActionSpace::Discrete => Self::Categorical(buoy_sim::NUM_ACTIONS),
+            buoy_sim::ActionSpace::Discrete(set) => Self::Categorical(set.len()),
             buoy_sim::ActionSpace::Continuous => Self::Gaussian(buoy_sim::ACTION_DIM),
         }
     }
 
-    /// The action space it acts in.
-    pub fn space(self) -> buoy_sim::ActionSpace {
-        match self {
-            Self::Categorical(_) => buoy_sim::ActionSpace::Discrete,
-            Self::Gaussian(_) => buoy_sim::ActionSpace::Continuous,
-        }
+    /// Whether its actions are indices.
+    pub fn is_discrete(self) -> bool {
+        matches!(self, Self::Categorical(_))
     }
 
     /// Values of one output row.

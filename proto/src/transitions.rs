@@ -106,6 +106,17 @@ pub enum ActionSpec {
     Continuous(usize),
 }
 
+impl From<buoy_sim::ActionSpace> for ActionSpec {
+    /// What a replay table of an environment with `space` stores: the set's indices, or the
+    /// command's values.
+    fn from(space: buoy_sim::ActionSpace) -> Self {
+        match space {
+            buoy_sim::ActionSpace::Discrete(set) => Self::Discrete(set.len() as u32),
+            buoy_sim::ActionSpace::Continuous => Self::Continuous(buoy_sim::ACTION_DIM),
+        }
+    }
+}
+
 impl std::fmt::Display for ActionSpec {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {

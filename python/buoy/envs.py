@@ -57,17 +57,20 @@ def _info(raw_obs: np.ndarray, fields: np.ndarray) -> dict[str, Any]:
     return info
 
 
-def _action_space(kind: str) -> spaces.Space:
-    """``Discrete(5)``, or for ``action_space = "continuous"`` a ``float64`` ``Box`` of the 2-D
-    command in [−1, 1]² (the simulator takes any command onto the unit disc)."""
-    if kind == "continuous":
-        return spaces.Box(-1.0, 1.0, shape=(_native.ACTION_DIM,), dtype=np.float64)
-    return spaces.Discrete(_native.NUM_ACTIONS)
+def _action_space(sim) -> spaces.Space:
+    """``Discrete(n)`` over the config's action set (5 for the paper's, 9, 17 or 33 for the
+    finer sets of the disc), or for ``action_space = "continuous"`` a ``float32`` ``Box`` of the
+    2-D command in [−1, 1]², Gymnasium's convention (the simulator widens it exactly to f64 and
+    takes any command onto the unit disc)."""
+    if sim.action_space == "continuous":
+        return spaces.Box(-1.0, 1.0, shape=(_native.ACTION_DIM,), dtype=np.float32)
+    return spaces.Discrete(sim.num_actions)
 
 
 class BuoyEnv(gymnasium.Env):
-    """One buoy–winch environment: ``Discrete(5)`` buoy actions (stay, +y, −y, +x, −x) or, with
-    ``action_space="continuous"``, a ``Box`` of 2-D acceleration commands taken onto the unit
+    """One buoy–winch environment: ``Discrete(5)`` buoy actions (stay, +y, −y, +x, −x), a finer
+    discrete set of the disc (``action_space="discrete17"``: stay + 8 headings × 2 magnitudes;
+    ``discrete9``, ``discrete33``) or, with ``action_space="continuous"``, a ``Box`` of 2-D acceleration commands taken onto the unit
     disc; the policy input as a ``float32`` ``Box`` (11 values, more with
     ``[env.policy_input]``), the reward of Eq. (5). Episodes never terminate; they truncate at
     the horizon.
@@ -89,7 +92,7 @@ class BuoyEnv(gymnasium.Env):
         self._sim = _native.Env(env, seed, self._toml)
         dim = self._sim.obs_dim
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
-        self.action_space = _action_space(self._sim.action_space)
+        self.action_space = _action_space(self._sim)
         self.continuous = self._sim.action_space == "continuous"
         self.horizon = self._sim.horizon
 
@@ -102,7 +105,8 @@ class BuoyEnv(gymnasium.Env):
 
     def step(self, action):
         if self.continuous:
-            a = np.asarray(action, dtype=np.float64).reshape(-1)
+            # float32 or float64; either widens exactly to the simulator's f64.
+            a = np.asarray(action).reshape(-1)
             action = [float(v) for v in a]
         else:
             action = int(action)
@@ -141,7 +145,7 @@ class BuoyVectorEnv(VectorEnv):
         self._sim = _native.VecEnv(env, self.num_envs, seed, threads, self._toml)
         dim = self._sim.obs_dim
         self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
-        self.single_action_space = _action_space(self._sim.action_space)
+        self.single_action_space = _action_space(self._sim)
         self.continuous = self._sim.action_space == "continuous"
         self.observation_space = gymnasium.vector.utils.batch_space(
             self.single_observation_space, self.num_envs
@@ -162,8 +166,10 @@ class BuoyVectorEnv(VectorEnv):
 
     def step(self, actions):
         if self.continuous:
-            # Shape and values are checked by the native VecEnv ([n, 2], finite).
-            actions = np.ascontiguousarray(actions, dtype=np.float64)
+            # Shape and values are checked by the native VecEnv ([n, 2], finite); float32 (the
+            # Box's dtype) passes as it is.
+            a = np.asarray(actions)
+            actions = np.ascontiguousarray(a, dtype=a.dtype if a.dtype == np.float32 else np.float64)
         else:
             actions = np.ascontiguousarray(actions, dtype=np.int64).reshape(-1)
         obs, rewards, terminated, truncated, final_obs, raw_obs, fields = self._sim.step(actions)

@@ -215,7 +215,13 @@ def read_safetensors(data: bytes) -> tuple[dict[str, np.ndarray], dict[str, str]
 
 class Policy:
     """A published policy network: ``input_scale``, then linear layers with ReLU between them
-    (``policy.layers.{i}.weight`` ``[out, in]``, ``.bias``), five logits out."""
+    (``policy.layers.{i}.weight`` ``[out, in]``, ``.bias``). Its head (the weights'
+    ``policy_head`` metadata) says what the outputs are: ``categorical:<n>``, n logits over a
+    discrete action set; ``gaussian:<d>``, the mean μ and scale ρ of a squashed Gaussian over
+    d-dimensional commands. Weights without the key are the paper's five logits."""
+
+    #: Bounds of log σ, as ``model/src/gaussian.rs`` maps ρ onto them.
+    LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
     def __init__(self, tensors: dict[str, np.ndarray], version: int = 0, updates: int = 0,
                  metadata: dict[str, str] | None = None):
@@ -236,6 +242,17 @@ class Policy:
         if not self._layers:
             raise ValueError("not a policy: no policy.layers.0.weight tensor")
         self.obs_dim = self._scale.shape[0]
+        outputs = self._layers[-1][0].shape[0]
+        kind, _, n = self.metadata.get("policy_head", f"categorical:{outputs}").partition(":")
+        if kind not in ("categorical", "gaussian") or not n.isdigit():
+            raise ValueError(f"unknown policy head {self.metadata['policy_head']!r}")
+        #: ``"categorical"`` or ``"gaussian"``.
+        self.head = kind
+        #: Discrete actions (categorical) or command dimensions (gaussian).
+        self.size = int(n)
+        if outputs != (self.size if kind == "categorical" else 2 * self.size):
+            raise ValueError(f"a {kind}:{n} head with {outputs} outputs")
+        self.continuous = kind == "gaussian"
 
     @staticmethod
     def from_bytes(data: bytes, version: int = 0, updates: int = 0) -> "Policy":
@@ -249,7 +266,8 @@ class Policy:
             return Policy.from_bytes(f.read())
 
     def logits(self, obs: np.ndarray) -> np.ndarray:
-        """Logits ``[n, 5]`` (or ``[5]``) for policy inputs ``[n, obs_dim]`` (or ``[obs_dim]``)."""
+        """The network's outputs ``[n, k]`` (or ``[k]``) for policy inputs ``[n, obs_dim]`` (or
+        ``[obs_dim]``): logits for a categorical head, ``[μ, ρ]`` for a Gaussian one."""
         x = np.asarray(obs, dtype=np.float32)
         if x.shape[-1] != self.obs_dim:
             raise ValueError(f"the policy takes {self.obs_dim} inputs, got {x.shape[-1]}")
@@ -260,9 +278,28 @@ class Policy:
                 h = np.maximum(h, 0.0)
         return h
 
+    @staticmethod
+    def _squash(u: np.ndarray) -> np.ndarray:
+        """``u`` onto the open unit ball: tanh(‖u‖) u / ‖u‖ (u itself near 0)."""
+        r = np.linalg.norm(u, axis=-1, keepdims=True)
+        safe = np.where(r < 1e-3, 1.0, r)
+        return u * np.where(r < 1e-3, 1.0 - r * r / 3.0, np.tanh(safe) / safe)
+
     def act(self, obs: np.ndarray, greedy: bool = True, rng: np.random.Generator | None = None):
-        """Actions for ``obs``: the most likely, or drawn from the softmax."""
-        z = self.logits(obs)
+        """Actions for ``obs``. Categorical: the most likely index, or one drawn from the
+        softmax. Gaussian: the squashed mean, or a squashed draw; float32 commands ``[n, d]``
+        (or ``[d]``), as the environment's ``Box`` takes them."""
+        z = self.logits(obs).astype(np.float64)
+        if self.continuous:
+            d = self.size
+            mu = z[..., :d]
+            if not greedy:
+                rng = rng or np.random.default_rng()
+                rho = z[..., d:]
+                log_std = self.LOG_STD_MIN + 0.5 * (self.LOG_STD_MAX - self.LOG_STD_MIN) * (
+                    np.tanh(rho) + 1.0)
+                mu = mu + np.exp(log_std) * rng.standard_normal(mu.shape)
+            return self._squash(mu).astype(np.float32)
         if greedy:
             return z.argmax(axis=-1)
         rng = rng or np.random.default_rng()

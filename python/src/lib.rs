@@ -12,8 +12,8 @@ use std::sync::Mutex;
 
 use buoy_sim::controllers::ControllerKind;
 use buoy_sim::{
-    ACTION_DIM, Action, ActionSpace, EnvConfig, Mode, NUM_ACTIONS, OBS_DIM, Observation,
-    PolicyInputs, SimError, Step,
+    ACTION_DIM, Action, ActionSpace, EnvConfig, Mode, OBS_DIM, Observation, PolicyInputs, SimError,
+    Step,
 };
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
@@ -44,11 +44,14 @@ fn mode(name: &str) -> PyResult<Mode> {
     name.parse::<Mode>().map_err(value_error)
 }
 
-fn check_action(a: i64) -> PyResult<u32> {
+/// A discrete action of `space` from an integer, refused outside `0..space.num_actions()`.
+fn check_action(space: ActionSpace, a: i64) -> PyResult<Action> {
+    let n = space.num_actions().unwrap_or(0);
     u32::try_from(a)
         .ok()
-        .filter(|&a| (a as usize) < NUM_ACTIONS)
-        .ok_or_else(|| value_error(format!("action must be in 0..{NUM_ACTIONS}, got {a}")))
+        .filter(|&a| (a as usize) < n)
+        .map(Action::Discrete)
+        .ok_or_else(|| value_error(format!("action must be in 0..{n}, got {a}")))
 }
 
 /// A continuous action from two finite values.
@@ -68,11 +71,14 @@ fn check_command(values: &[f64]) -> PyResult<Action> {
 /// sequence or an array) for continuous ones.
 fn action_of(space: ActionSpace, action: &Bound<'_, PyAny>) -> PyResult<Action> {
     match space {
-        ActionSpace::Discrete => {
+        ActionSpace::Discrete(set) => {
             let a: i64 = action.extract().map_err(|_| {
-                value_error("the environment takes discrete actions: an integer in 0..5")
+                value_error(format!(
+                    "the environment takes discrete actions: an integer in 0..{}",
+                    set.len()
+                ))
             })?;
-            Ok(Action::Discrete(check_action(a)?))
+            check_action(space, a)
         }
         ActionSpace::Continuous => {
             let values: Vec<f64> = action.extract().map_err(|_| {
@@ -207,10 +213,17 @@ impl Env {
         self.inputs.dim()
     }
 
-    /// `discrete` or `continuous`.
+    /// The action space's name: `discrete` (the paper's five), `discrete9`, `discrete17`,
+    /// `discrete33` or `continuous`.
     #[getter]
     fn action_space(&self) -> &'static str {
         self.cfg.action_space.name()
+    }
+
+    /// Discrete actions the environments take (0 for continuous ones).
+    #[getter]
+    fn num_actions(&self) -> usize {
+        self.cfg.action_space.num_actions().unwrap_or(0)
     }
 
     /// Steps in an episode.
@@ -395,7 +408,7 @@ impl VecEnv {
         let inputs = PolicyInputs::new(&cfg, n);
         let mut me = Self {
             acting: vec![0.0; n * inputs.dim()],
-            actions: vec![Action::stay(cfg.action_space); n],
+            actions: vec![cfg.action_space.stay(); n],
             cfg,
             mode,
             threads: threads.max(1),
@@ -411,10 +424,16 @@ impl VecEnv {
         self.envs.len()
     }
 
-    /// `discrete` or `continuous`.
+    /// The action space's name (see `Env.action_space`).
     #[getter]
     fn action_space(&self) -> &'static str {
         self.cfg.action_space.name()
+    }
+
+    /// Discrete actions the environments take (0 for continuous ones).
+    #[getter]
+    fn num_actions(&self) -> usize {
+        self.cfg.action_space.num_actions().unwrap_or(0)
     }
 
     /// Values in a policy input.
@@ -448,7 +467,7 @@ impl VecEnv {
     }
 
     /// Steps all environments (the GIL released) with `actions`: `[n]` int64 for discrete
-    /// actions, `[n, 2]` float64 for continuous ones. Returns `(obs, rewards, terminated,
+    /// actions, `[n, 2]` float32 or float64 for continuous ones. Returns `(obs, rewards, terminated,
     /// truncated, final_obs, raw_obs, fields)`: `obs` the inputs to act on next (a truncated
     /// environment's new s_0), `final_obs` every environment's post-step input (the one to
     /// bootstrap from), `raw_obs` `[n, 11]` f64, `fields` `[n, len(STEP_FIELDS)]`.
@@ -460,7 +479,7 @@ impl VecEnv {
         let n = self.envs.len();
         let wrong = |got: usize| value_error(SimError::WrongBatch { expected: n, got });
         match self.cfg.action_space {
-            ActionSpace::Discrete => {
+            space @ ActionSpace::Discrete(_) => {
                 let a: PyReadonlyArray1<'py, i64> = actions
                     .extract()
                     .map_err(|_| value_error("discrete actions are a 1-D int64 array"))?;
@@ -469,14 +488,28 @@ impl VecEnv {
                     return Err(wrong(given.len()));
                 }
                 for (slot, &a) in self.actions.iter_mut().zip(given) {
-                    *slot = Action::Discrete(check_action(a)?);
+                    *slot = check_action(space, a)?;
                 }
             }
             ActionSpace::Continuous => {
-                let a: PyReadonlyArray2<'py, f64> = actions
-                    .extract()
-                    .map_err(|_| value_error("continuous actions are an [n, 2] float64 array"))?;
-                let shape = a.shape();
+                // float32 is Gymnasium's convention for a Box; each value widens exactly.
+                let (shape, given): (Vec<usize>, Vec<f64>) =
+                    if let Ok(a) = actions.extract::<PyReadonlyArray2<'py, f32>>() {
+                        let v = a.as_slice().map_err(value_error)?;
+                        (
+                            a.shape().to_vec(),
+                            v.iter().map(|&x| f64::from(x)).collect(),
+                        )
+                    } else if let Ok(a) = actions.extract::<PyReadonlyArray2<'py, f64>>() {
+                        (
+                            a.shape().to_vec(),
+                            a.as_slice().map_err(value_error)?.to_vec(),
+                        )
+                    } else {
+                        return Err(value_error(
+                            "continuous actions are an [n, 2] float32 or float64 array",
+                        ));
+                    };
                 if shape[1] != ACTION_DIM {
                     return Err(value_error(format!(
                         "continuous actions are [n, {ACTION_DIM}], got {shape:?}"
@@ -485,7 +518,6 @@ impl VecEnv {
                 if shape[0] != n {
                     return Err(wrong(shape[0]));
                 }
-                let given = a.as_slice().map_err(value_error)?;
                 for (slot, row) in self.actions.iter_mut().zip(given.chunks_exact(ACTION_DIM)) {
                     *slot = check_command(row)?;
                 }
@@ -583,7 +615,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Controller>()?;
     m.add_function(wrap_pyfunction!(env_seed, m)?)?;
     m.add("STEP_FIELDS", STEP_FIELDS.to_vec())?;
-    m.add("NUM_ACTIONS", NUM_ACTIONS)?;
+    m.add("NUM_ACTIONS", buoy_sim::action::PAPER.len())?;
     m.add("ACTION_DIM", ACTION_DIM)?;
     m.add("RAW_OBS_DIM", OBS_DIM)?;
     Ok(())

@@ -317,3 +317,32 @@ def test_the_package_says_what_it_is():
     assert buoy.NUM_ACTIONS == 5 and buoy.RAW_OBS_DIM == 11 and buoy.ACTION_DIM == 2
     assert "tracking_error" in buoy.STEP_FIELDS
     assert "horizon = 100" in BuoyEnv("env1").config_toml
+
+
+def test_the_continuous_box_is_float32_and_a_float32_command_is_the_same_command_widened():
+    env = BuoyEnv("path1", action_space="continuous")
+    assert env.action_space.dtype == np.float32
+    with_f32, with_f64 = BuoyEnv("path1", action_space="continuous"), BuoyEnv("path1", action_space="continuous")
+    with_f32.reset(seed=4)
+    with_f64.reset(seed=4)
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        a = rng.uniform(-1, 1, size=2).astype(np.float32)
+        got = with_f32.step(a)
+        want = with_f64.step(a.astype(np.float64))
+        assert got[0].tolist() == want[0].tolist() and got[1] == want[1]
+    vec = BuoyVectorEnv(3, env="env2", seed=1, action_space="continuous")
+    vec.reset(seed=1)
+    assert vec.single_action_space.dtype == np.float32
+    obs, *_ = vec.step(vec.action_space.sample())
+    assert obs.shape == (3, 11)
+
+
+def test_a_finer_discrete_set_is_a_wider_discrete_space():
+    env = BuoyEnv("path1", action_space="discrete17")
+    assert env.action_space == gymnasium.spaces.Discrete(17)
+    env.reset(seed=0)
+    env.step(16)
+    with pytest.raises(ValueError, match=r"0\.\.17"):
+        env.step(17)
+    check_env(env, skip_render_check=True)

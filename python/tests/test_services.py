@@ -13,6 +13,7 @@ import grpc
 import numpy as np
 import pytest
 
+import buoy
 from buoy.services import Policy, PolicyClient, ReplayClient, Transitions
 from test_env import ENV, buoy_bin
 
@@ -187,3 +188,45 @@ def test_bytes_that_are_not_a_policy_are_an_error():
         Policy.from_bytes((1000).to_bytes(8, "little") + b"{}")
     with pytest.raises(ValueError, match="not a policy"):
         Policy.from_bytes((2).to_bytes(8, "little") + b"{}")
+
+
+def _safetensors(tensors: dict[str, np.ndarray], metadata: dict[str, str]) -> bytes:
+    """The bytes of a safetensors file holding f32 `tensors` and `metadata`."""
+    header, data, offset = {"__metadata__": metadata}, b"", 0
+    for name, t in tensors.items():
+        raw = np.ascontiguousarray(t, dtype="<f4").tobytes()
+        header[name] = {"dtype": "F32", "shape": list(t.shape), "data_offsets": [offset, offset + len(raw)]}
+        data, offset = data + raw, offset + len(raw)
+    h = json.dumps(header).encode()
+    return len(h).to_bytes(8, "little") + h + data
+
+
+def test_a_continuous_policy_acts_with_commands_the_continuous_environment_takes():
+    # A gaussian:2 head's four outputs are [μ, ρ]: the greedy action is the squashed mean
+    # tanh(‖μ‖) μ / ‖μ‖, not an argmax over the four.
+    rng = np.random.default_rng(1)
+    w0, b0 = rng.normal(size=(8, 11)).astype(np.float32), rng.normal(size=8).astype(np.float32)
+    w1, b1 = rng.normal(size=(4, 8)).astype(np.float32), rng.normal(size=4).astype(np.float32)
+    tensors = {"policy.input_scale": np.ones(11, np.float32), "policy.layers.0.weight": w0,
+               "policy.layers.0.bias": b0, "policy.layers.1.weight": w1, "policy.layers.1.bias": b1}
+    p = Policy.from_bytes(_safetensors(tensors, {"policy_head": "gaussian:2"}))
+    assert p.continuous and p.size == 2
+    x = rng.normal(size=(5, 11)).astype(np.float32)
+    mu = (np.maximum(x @ w0.T + b0, 0) @ w1.T + b1)[:, :2].astype(np.float64)
+    r = np.linalg.norm(mu, axis=1, keepdims=True)
+    a = p.act(x)
+    assert a.shape == (5, 2) and a.dtype == np.float32
+    assert np.allclose(a, np.tanh(r) * mu / r, atol=1e-6)
+    assert (np.linalg.norm(p.act(x, greedy=False, rng=rng), axis=1) < 1).all()
+    env = buoy.BuoyEnv("path1", action_space="continuous")
+    obs, _ = env.reset(seed=0)
+    command = p.act(obs)
+    assert env.action_space.contains(command)
+    env.step(command)
+    # A categorical head over a finer set is as wide as its set.
+    w1 = rng.normal(size=(17, 8)).astype(np.float32)
+    tensors.update({"policy.layers.1.weight": w1, "policy.layers.1.bias": np.zeros(17, np.float32)})
+    p = Policy.from_bytes(_safetensors(tensors, {"policy_head": "categorical:17"}))
+    assert not p.continuous and p.act(x).max() < 17
+    with pytest.raises(ValueError, match="17 outputs"):
+        Policy.from_bytes(_safetensors(tensors, {"policy_head": "gaussian:2"}))

@@ -23,11 +23,12 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
 use crate::SimError;
-use crate::action::Action;
+use crate::action::ACTION_DIRS;
+use crate::action::{Action, ActionSpace};
 use crate::cable::{CableBlock, CableEnds, CableLengths};
 use crate::config::{EnvConfig, HeadingFeature, OBS_DIM, WINCH_INPUT_DIM};
 use crate::disturbance::Disturbance;
-use crate::particle::{ACTION_DIRS, Particle, ParticleParams};
+use crate::particle::{Particle, ParticleParams};
 use crate::paths::{PathKind, PathTrack};
 use crate::reward::Reward;
 
@@ -93,6 +94,9 @@ pub struct Step {
     pub t: u32,
     /// The action taken.
     pub action: Action,
+    /// The push on the unit disc it resolved to (`ActionSpace::push`), before any actuation
+    /// delay.
+    pub push: [f64; 2],
     /// The post-step observation s_t.
     pub obs: Observation,
     /// Reward components.
@@ -355,7 +359,7 @@ impl EnvCore {
     /// The action must have passed `check_action`.
     pub(crate) fn advance(&mut self, cfg: &EnvConfig, action: Action) -> Option<f64> {
         let prev_heading = heading_angle(self.buoy.v, self.buoy.speed(), cfg.heading_eps);
-        let push = action.push();
+        let push = cfg.action_space.push(action);
         match &mut self.dist {
             None => self.buoy.integrate(push, &self.buoy_k),
             Some(d) => {
@@ -415,7 +419,7 @@ impl EnvCore {
         let mut obs = observe(cfg, &self.buoy, &self.robot, prev_heading);
         let mut reward = Reward::compute(cfg, &obs, &lengths, &mut self.streak);
         if let Some(last) = self.last_action {
-            reward.charge_switch(cfg, action_change(last, action));
+            reward.charge_switch(cfg, action_change(cfg.action_space, last, action));
         }
         self.last_action = Some(action);
         // The reward has seen the true state; the controllers see the sensors.
@@ -425,6 +429,7 @@ impl EnvCore {
         Step {
             t: self.t,
             action,
+            push: cfg.action_space.push(action),
             obs,
             reward,
             terminated: false,
@@ -440,11 +445,11 @@ impl EnvCore {
 
 /// How much `now` differs from `before`: 1 or 0 for discrete actions (changed or not), the
 /// distance ‖a_t − a_{t−1}‖ between continuous commands on the disc.
-pub(crate) fn action_change(before: Action, now: Action) -> f64 {
+pub(crate) fn action_change(space: ActionSpace, before: Action, now: Action) -> f64 {
     match (before, now) {
         (Action::Discrete(a), Action::Discrete(b)) => f64::from(u8::from(a != b)),
         _ => {
-            let (p, q) = (before.push(), now.push());
+            let (p, q) = (space.push(before), space.push(now));
             (q[0] - p[0]).hypot(q[1] - p[1])
         }
     }

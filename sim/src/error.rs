@@ -9,11 +9,13 @@ pub enum SimError {
     /// The config text is not valid TOML for `EnvConfig`, or could not be read.
     #[error("cannot read config: {0}")]
     ConfigParse(String),
-    /// An action outside 0..5.
-    #[error("action must be in 0..5, got {action}")]
+    /// An index outside the discrete set.
+    #[error("action must be in 0..{num_actions}, got {action}")]
     InvalidAction {
         /// The rejected action.
         action: u32,
+        /// The set's size.
+        num_actions: u32,
     },
     /// A continuous action with a NaN or infinite value.
     #[error("a continuous action must be finite, got {command:?}")]
@@ -30,7 +32,7 @@ pub enum SimError {
         got: &'static str,
     },
     /// A scripted controller that cannot act in the environment's action space.
-    #[error("controller `{controller}` needs a continuous action space, the config's is {space}")]
+    #[error("controller `{controller}` cannot act in the config's action space, {space}")]
     ControllerSpace {
         /// The controller.
         controller: &'static str,

@@ -1,7 +1,7 @@
 //! `buoy-sim`: the buoy–winch environment of `docs/environment.md`.
 //!
 //! An MPE-style particle world: a winch A fixed on the shore, a buoy B on the surface driven by
-//! the agent's actions (the paper's five discrete ones, or a command on the unit disc: [`action`]), an underwater robot C (fixed in Env1, a sticky random walk
+//! the agent's actions (the paper's five discrete ones, a finer discrete grid, or a command on the unit disc: [`action`]), an underwater robot C (fixed in Env1, a sticky random walk
 //! in Env2, kinematic on the evaluation paths), and three simulated cables between them
 //! (zero-rest-length spring chains with implicit drag). Physics is `f64`; what learning sees is
 //! converted to `f32` at the edge.
@@ -39,14 +39,14 @@ pub mod rollout;
 pub mod runner;
 pub mod vec_env;
 
-pub use action::Action;
+pub use action::{Action, DiscreteSet};
 pub use cable::CableLengths;
 pub use config::disturbance::{DisturbanceConfig, RandomizeConfig};
 pub use config::policy_input::PolicyInputConfig;
 pub use config::reel::ReelConfig;
 pub use config::{
     ACTION_DIM, ActionSpace, BaseDistance, BonusCondition, EnvConfig, HeadingFeature,
-    IntegrationOrder, NUM_ACTIONS, OBS_DIM, WINCH_INPUT_DIM,
+    IntegrationOrder, OBS_DIM, WINCH_INPUT_DIM,
 };
 pub use env::{Env, Mode, Observation, Step};
 pub use error::SimError;

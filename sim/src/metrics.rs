@@ -2,7 +2,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::action::Action;
 use crate::config::EnvConfig;
 
 /// Tracking figures of one episode, from its per-step errors e_t (t = 1..=T).
@@ -46,17 +45,16 @@ pub struct Smoothness {
 }
 
 impl Smoothness {
-    /// From the actions a_1, a_2, … and the buoy's velocity before the first step and after
-    /// each (`velocities` one longer than `actions`).
-    pub fn of(actions: &[Action], velocities: &[[f64; 2]]) -> Self {
-        let switches = actions
-            .windows(2)
-            .filter(|w| w[0].push() != w[1].push())
-            .count();
+    /// From the pushes on the unit disc of the actions a_1, a_2, … (`ActionSpace::push`) and
+    /// the buoy's velocity before the first step and after each (`velocities` one longer than
+    /// `pushes`).
+    pub fn of(pushes: &[[f64; 2]], velocities: &[[f64; 2]]) -> Self {
+        let actions = pushes;
+        let switches = actions.windows(2).filter(|w| w[0] != w[1]).count();
         let action_changes: Vec<f64> = actions
             .windows(2)
             .map(|w| {
-                let (p, q) = (w[0].push(), w[1].push());
+                let (p, q) = (w[0], w[1]);
                 (q[0] - p[0]).hypot(q[1] - p[1])
             })
             .collect();
@@ -125,11 +123,13 @@ impl EpisodeMetrics {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::action::Action;
 
     #[test]
     fn smoothness_counts_switches_after_the_first_step_and_averages_velocity_changes() {
         // 3 switches among 6 consecutive pairs; |Δv| 0.3, 0.4 (a 3-4-5 step), 0, 0.5.
-        let actions = [0, 1, 1, 3, 3, 3, 0].map(Action::Discrete);
+        let paper = crate::ActionSpace::PAPER;
+        let actions = [0, 1, 1, 3, 3, 3, 0].map(|i| paper.push(Action::Discrete(i)));
         let v = [
             [0.0, 0.0],
             [0.3, 0.0],
@@ -147,7 +147,7 @@ mod tests {
         let want = (1.0 + 2f64.sqrt() + 1.0) / 6.0;
         assert!((s.mean_action_change - want).abs() < 1e-15);
         assert_eq!(
-            Smoothness::of(&[Action::Discrete(2)], &[[0.0; 2], [0.1, 0.0]]).action_switch_rate,
+            Smoothness::of(&[[0.0, -1.0]], &[[0.0; 2], [0.1, 0.0]]).action_switch_rate,
             0.0
         );
     }
@@ -155,7 +155,9 @@ mod tests {
     #[test]
     fn continuous_action_changes_are_distances_between_pushes_on_the_disc() {
         // [3, 4] is taken onto the disc as [0.6, 0.8]: |[0.6, 0.8] − [0, 0]| = 1, then 0.
-        let actions = [[0.0, 0.0], [3.0, 4.0], [0.6, 0.8]].map(Action::Continuous);
+        let disc = crate::ActionSpace::Continuous;
+        let actions =
+            [[0.0, 0.0], [3.0, 4.0], [0.6, 0.8]].map(|a| disc.push(Action::Continuous(a)));
         let s = Smoothness::of(&actions, &[[0.0; 2]; 4]);
         assert!((s.mean_action_change - 0.5).abs() < 1e-15);
         assert_eq!(s.action_switch_rate, 0.5, "the same push is no switch");

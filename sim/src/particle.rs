@@ -2,10 +2,6 @@
 
 use crate::config::{EnvConfig, IntegrationOrder};
 
-/// Action → unit direction: 0 stay, 1 north, 2 south, 3 east, 4 west (the paper's mapping).
-pub const ACTION_DIRS: [[f64; 2]; 5] =
-    [[0.0, 0.0], [0.0, 1.0], [0.0, -1.0], [1.0, 0.0], [-1.0, 0.0]];
-
 /// A point particle in the horizontal plane.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Particle {

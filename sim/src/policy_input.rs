@@ -89,7 +89,7 @@ impl PolicyInputs {
                     }
                 }
                 Action::Continuous(_) => {
-                    for (v, p) in slot.iter_mut().zip(a.push()) {
+                    for (v, p) in slot.iter_mut().zip(self.space.push(a)) {
                         *v = p as f32;
                     }
                 }

@@ -87,7 +87,7 @@ impl Driver {
     }
 }
 
-/// Parses an action file for `space`: one action per line — an integer in 0..=4 (discrete),
+/// Parses an action file for `space`: one action per line — an index of the set (discrete),
 /// or a pair `x y` (or `x,y`) of finite numbers (continuous; the environment takes it onto
 /// the disc); blank lines and `#` comments skipped; at most `horizon` actions.
 pub fn read_actions(
@@ -106,12 +106,13 @@ pub fn read_actions(
             problem,
         };
         let a = match space {
-            ActionSpace::Discrete => {
-                let a: u32 = line
-                    .parse()
-                    .map_err(|_| bad(format!("`{line}` is not an action (0..=4)")))?;
-                crate::controllers::check_action(a).map_err(|e| bad(e.to_string()))?;
+            ActionSpace::Discrete(set) => {
+                let a: u32 = line.parse().map_err(|_| {
+                    bad(format!("`{line}` is not an action (0..={})", set.len() - 1))
+                })?;
                 Action::Discrete(a)
+                    .check(space)
+                    .map_err(|e| bad(e.to_string()))?
             }
             ActionSpace::Continuous => {
                 let values: Vec<&str> = line
@@ -254,7 +255,7 @@ robot_x,robot_y,robot_vx,robot_vy,depth,winch_tension,streak";
 /// The CSV header of a trajectory in `space`.
 pub fn csv_header(space: ActionSpace) -> String {
     match space {
-        ActionSpace::Discrete => CSV_HEADER.to_string(),
+        ActionSpace::Discrete(_) => CSV_HEADER.to_string(),
         ActionSpace::Continuous => CSV_HEADER.replacen(",action,", ",action_x,action_y,", 1),
     }
 }
@@ -351,11 +352,11 @@ pub fn rollout(
     let wall_ms = started.elapsed().as_secs_f64() * 1e3;
     let steps = r.steps;
     let errors: Vec<f64> = steps.iter().map(Step::error).collect();
-    let actions: Vec<Action> = steps.iter().map(|s| s.action).collect();
+    let pushes: Vec<[f64; 2]> = steps.iter().map(|s| s.push).collect();
     let velocities: Vec<[f64; 2]> = std::iter::once([0.0; 2])
         .chain(steps.iter().map(|s| s.buoy.v))
         .collect();
-    let smooth = crate::Smoothness::of(&actions, &velocities);
+    let smooth = crate::Smoothness::of(&pushes, &velocities);
     let m = crate::EpisodeMetrics::from_errors(&errors, &cfg);
     let sum = |f: fn(&Step) -> f64| steps.iter().map(f).sum::<f64>();
     let mean =

@@ -56,8 +56,8 @@ pub struct Episode {
     pub parts: [f64; 3],
     /// The tracking error e_t of every step.
     pub errors: Vec<f64>,
-    /// The action of every step.
-    pub actions: Vec<Action>,
+    /// The push on the unit disc of every step's action.
+    pub pushes: Vec<[f64; 2]>,
     /// The buoy's velocity before the first step and after every step.
     pub velocities: Vec<[f64; 2]>,
 }
@@ -73,7 +73,7 @@ impl Episode {
             // Every start is at rest.
             self.velocities.push([0.0; 2]);
         }
-        self.actions.push(s.action);
+        self.pushes.push(s.push);
         self.velocities.push(s.buoy.v);
     }
 
@@ -84,7 +84,7 @@ impl Episode {
 
     /// How smoothly the episode was driven.
     pub fn smoothness(&self) -> Smoothness {
-        Smoothness::of(&self.actions, &self.velocities)
+        Smoothness::of(&self.pushes, &self.velocities)
     }
 }
 

@@ -191,7 +191,7 @@ impl VecEnv {
                 Block { cores, cables }
             })
             .collect();
-        let stay = Action::stay(cfg.action_space);
+        let stay = cfg.action_space.stay();
         Ok(Self {
             cfg,
             blocks,

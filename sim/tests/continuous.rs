@@ -1,8 +1,9 @@
 //! The continuous action space: the five discrete actions as points of the disc, the
 //! projection onto it, refusals, the vector environment, and the controllers that act in it.
 
-use buoy_sim::controllers::{ActionGrid, ControllerKind, MpcController};
-use buoy_sim::particle::ACTION_DIRS;
+use buoy_sim::action::ACTION_DIRS;
+use buoy_sim::action::{GRID9, GRID17, GRID33};
+use buoy_sim::controllers::{ControllerKind, MpcController};
 use buoy_sim::{Action, ActionSpace, Env, EnvConfig, EpisodeMetrics, Mode, SimError, VecEnv};
 
 fn continuous() -> EnvConfig {
@@ -162,12 +163,7 @@ fn the_sampling_mpc_over_the_disc_beats_the_five_action_search_on_both_paths() {
     for mode in [Mode::Path1, Mode::Path2] {
         let five = path_error(&EnvConfig::default(), ControllerKind::Mpc, Some(3), mode);
         let cem = path_error(&cfg, ControllerKind::Cem, None, mode);
-        let grid = path_error(
-            &cfg,
-            ControllerKind::Grid(ActionGrid::SEVENTEEN),
-            None,
-            mode,
-        );
+        let grid = path_error(&cfg, ControllerKind::Grid(&GRID17), None, mode);
         assert!(cem < 0.8 * five, "{mode}: cem {cem}, mpc-h3 {five}");
         assert!(grid < five, "{mode}: mpc17 {grid}, mpc-h3 {five}");
     }
@@ -184,9 +180,27 @@ fn the_five_action_search_in_a_continuous_world_scores_as_in_the_discrete_one() 
 }
 
 #[test]
+fn a_finer_discrete_set_moves_the_buoy_as_its_points_do_in_the_continuous_world() {
+    // The same search over the same 17 points, answering indices in the discrete17 world and
+    // the points themselves in the continuous one: the same errors, bit for bit.
+    let grid = EnvConfig {
+        action_space: ActionSpace::Discrete(&GRID17),
+        ..EnvConfig::default()
+    };
+    for mode in [Mode::Path1, Mode::Path2] {
+        let d = path_error(&grid, ControllerKind::Mpc, Some(2), mode);
+        let c = path_error(&continuous(), ControllerKind::Grid(&GRID17), Some(2), mode);
+        assert_eq!(d, c, "{mode}");
+        let own = path_error(&grid, ControllerKind::Grid(&GRID17), Some(2), mode);
+        assert_eq!(own, d, "{mode}: mpc17 in its own world is its mpc");
+    }
+    assert!(ControllerKind::Grid(&GRID9).build(&grid, 0, None).is_err());
+}
+
+#[test]
 fn continuous_only_controllers_are_refused_in_a_discrete_world() {
     let cfg = EnvConfig::default();
-    for kind in [ControllerKind::Cem, ControllerKind::Grid(ActionGrid::NINE)] {
+    for kind in [ControllerKind::Cem, ControllerKind::Grid(&GRID9)] {
         assert!(matches!(
             kind.build(&cfg, 0, None),
             Err(SimError::ControllerSpace { .. })
@@ -194,7 +208,7 @@ fn continuous_only_controllers_are_refused_in_a_discrete_world() {
     }
     assert_eq!(
         "mpc17".parse::<ControllerKind>(),
-        Ok(ControllerKind::Grid(ActionGrid::SEVENTEEN))
+        Ok(ControllerKind::Grid(&GRID17))
     );
     assert_eq!(ControllerKind::Cem.label(2), "cem");
     assert_eq!(ControllerKind::Cem.label(5), "cem-h5");
@@ -231,9 +245,9 @@ fn mpc_bound_table() {
     let mut five = (f64::INFINITY, f64::INFINITY);
     for kind in [
         ControllerKind::Mpc,
-        ControllerKind::Grid(ActionGrid::NINE),
-        ControllerKind::Grid(ActionGrid::SEVENTEEN),
-        ControllerKind::Grid(ActionGrid::THIRTY_THREE),
+        ControllerKind::Grid(&GRID9),
+        ControllerKind::Grid(&GRID17),
+        ControllerKind::Grid(&GRID33),
     ] {
         for h in 1..=5 {
             let p1 = path_error(&cfg, kind, Some(h), Mode::Path1);

@@ -171,7 +171,10 @@ fn vec_env_refuses_bad_batches_without_moving() {
     );
     assert_eq!(
         venv.step(&[0, 1, 2, 9].map(Action::Discrete)).err(),
-        Some(SimError::InvalidAction { action: 9 })
+        Some(SimError::InvalidAction {
+            action: 9,
+            num_actions: 5
+        })
     );
     assert_eq!(venv.acting_obs(0), Some(&before));
     assert_eq!(

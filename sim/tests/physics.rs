@@ -1,6 +1,7 @@
 //! Closed-form checks of the particle dynamics, the walls and the Env2 robot (sections 2–4).
 
-use buoy_sim::particle::{ACTION_DIRS, Particle, ParticleParams};
+use buoy_sim::action::ACTION_DIRS;
+use buoy_sim::particle::{Particle, ParticleParams};
 use buoy_sim::{Action, Env, EnvConfig, Mode, SimError, VecEnv};
 
 const EAST: u32 = 3;
@@ -164,7 +165,13 @@ fn env1_robot_and_depth_stay_put_and_episode_truncates_at_100() {
 fn invalid_action_is_refused_and_changes_nothing() {
     let mut env = Env::new(EnvConfig::default(), Mode::Env2, 3).expect("valid");
     let before = env.clone().step(1).expect("valid");
-    assert_eq!(env.step(5), Err(SimError::InvalidAction { action: 5 }));
+    assert_eq!(
+        env.step(5),
+        Err(SimError::InvalidAction {
+            action: 5,
+            num_actions: 5
+        })
+    );
     assert_eq!(env.t(), 0);
     assert_eq!(
         env.step(1).expect("valid"),

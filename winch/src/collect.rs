@@ -13,8 +13,8 @@ use serde::Serialize;
 
 use crate::{WinchError, io};
 
-/// One recorded state: u_t, l_t and the action that led to it (none at t = 0).
-type Row = ([f64; 12], [f64; 3], Option<Action>);
+/// One recorded state: u_t, l_t and the action that led to it with its push (none at t = 0).
+type Row = ([f64; 12], [f64; 3], Option<(Action, [f64; 2])>);
 
 /// Environments stepped together (one batched forward pass per step).
 const BATCH: usize = 256;
@@ -36,7 +36,11 @@ impl Agent for Recorder<'_> {
 
     fn observe(&mut self, env: usize, t: &Transition<'_>) -> Result<(), WinchError> {
         self.error_sum += t.step.error();
-        self.rows[env].push((t.step.winch_input(), t.step.l(), Some(t.action)));
+        self.rows[env].push((
+            t.step.winch_input(),
+            t.step.l(),
+            Some((t.action, t.step.push)),
+        ));
         Ok(())
     }
 }

@@ -361,7 +361,7 @@ mod tests {
                 let drive = ((e * 7 + t * 3) as f64 * 0.7).sin();
                 let u: [f64; 12] =
                     std::array::from_fn(|i| if i == 0 { drive } else { 0.1 * i as f64 });
-                let a = (t > 0).then_some(buoy_sim::Action::Discrete(1));
+                let a = (t > 0).then_some((buoy_sim::Action::Discrete(1), [0.0, 1.0]));
                 r.push(&u, &l, a, e as i32, t as i32);
                 for v in &mut l {
                     *v += 0.05 * drive;

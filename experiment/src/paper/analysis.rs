@@ -10,10 +10,9 @@ use buoy_base::stats::{mean, quantile_sorted as quantile};
 use buoy_learner::metrics::MetricsCsv as Metrics;
 use buoy_learner::saved::SavedPolicy;
 use buoy_plot::{self as plot, BoxGroup, Series};
-use buoy_sim::controllers::{CemController, Controller, GreedyController, MpcController};
+use buoy_sim::controllers::ControllerKind;
 use buoy_sim::{
-    Acting, Action, ActionSpace, Agent, EnvConfig, EpisodeRunner, Mode, Observation, Transition,
-    VecEnv,
+    Acting, Action, Agent, EnvConfig, EpisodeRunner, Mode, Observation, Transition, VecEnv,
 };
 use buoy_winch::collab::CollabPath;
 
@@ -488,6 +487,13 @@ fn tracked_policies(
     Ok(policies)
 }
 
+/// The scripted controllers beside the policies in Figs. 12–13 and their table.
+pub(crate) const SCRIPTED: [ControllerKind; 3] = [
+    ControllerKind::Mpc,
+    ControllerKind::Greedy,
+    ControllerKind::Cem,
+];
+
 /// Figs. 12–13: π₁, π₂, the continuous π₂, MPC, greedy and CEM over the disc on path1 and
 /// path2; to `data/tracking.csv`.
 fn tracking(
@@ -498,13 +504,9 @@ fn tracking(
     data: &Path,
     figures: &mut Vec<String>,
 ) -> Result<Vec<TrackingRow>, ExperimentError> {
-    let env_cfg = Arc::new(env.clone());
     let mut tracking = Vec::new();
     let mut csv = String::from("path,controller,seed,t,buoy_x,buoy_y,robot_x,robot_y\n");
     let policies = tracked_policies(plan, out)?;
-    let mut disc = env.clone();
-    disc.action_space = ActionSpace::Continuous;
-    let disc = Arc::new(disc);
     for mode in [Mode::Path1, Mode::Path2] {
         let path = mode.name();
         let mut shown: Vec<(String, Vec<[f64; 4]>)> = Vec::new();
@@ -535,25 +537,12 @@ fn tracking(
                 per_seed: errs,
             });
         }
-        let scripted: [(&str, &Arc<EnvConfig>, Box<dyn Controller>); 3] = [
-            (
-                "mpc",
-                &env_cfg,
-                Box::new(MpcController::new(&env_cfg, MpcController::DEFAULT_HORIZON)),
-            ),
-            (
-                "greedy",
-                &env_cfg,
-                Box::new(GreedyController::new(&env_cfg)),
-            ),
-            (
-                "cem",
-                &disc,
-                Box::new(CemController::new(&disc, CemController::DEFAULT_HORIZON, 1)),
-            ),
-        ];
-        for (name, cfg, mut c) in scripted {
-            let (e, trace) = drive(cfg, mode, |_, obs| Ok(c.act(obs)))?;
+        // The scripted controllers each in the action space they act in (CEM over the disc).
+        for kind in SCRIPTED {
+            let cfg = Arc::new(kind.config(env));
+            let mut c = kind.build(&cfg, 1, None)?;
+            let name = kind.name();
+            let (e, trace) = drive(&cfg, mode, |_, obs| Ok(c.act(obs)))?;
             for (t, r) in trace.iter().enumerate() {
                 let _ = writeln!(
                     csv,

@@ -3,6 +3,8 @@
 
 use std::fmt::Write as _;
 
+use buoy_sim::controllers::ControllerKind;
+
 use super::plan::{PI1, PI2};
 use super::results::{Claim, DistillView, Results, TrackingRow, Verdict};
 
@@ -258,7 +260,8 @@ fn tracking_section(s: &mut String, r: &Results) {
         s,
         "| controller | path1 | path2 | per seed (path1; path2) |\n| --- | --- | --- | --- |"
     );
-    for c in ["π₁", "π₂", "continuous π₂", "mpc", "greedy", "cem"] {
+    let scripted = super::analysis::SCRIPTED.map(ControllerKind::name);
+    for c in ["π₁", "π₂", "continuous π₂"].into_iter().chain(scripted) {
         let (a, b) = (r.track("path1", c), r.track("path2", c));
         let f = |t: Option<&TrackingRow>| t.map_or("–".into(), |t| t.error.pm(4));
         let seeds = |t: Option<&TrackingRow>| {
@@ -270,12 +273,12 @@ fn tracking_section(s: &mut String, r: &Results) {
                     .join(", ")
             })
         };
-        let name = match c {
-            "mpc" => "MPC (scripted, 8-step exhaustive search)",
-            "greedy" => "greedy (scripted bang-bang)",
-            "continuous π₂" => "continuous π₂ (Env2, μ = 5, any push on the unit disc)",
-            "cem" => "CEM over the disc (scripted, horizon 2)",
-            other => other,
+        let name = match c.parse::<ControllerKind>() {
+            Ok(kind) => kind.describe(kind.default_horizon()),
+            Err(_) if c == "continuous π₂" => {
+                "continuous π₂ (Env2, μ = 5, any push on the unit disc)".into()
+            }
+            Err(_) => c.to_string(),
         };
         let _ = writeln!(
             s,

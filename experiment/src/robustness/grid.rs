@@ -3,6 +3,7 @@
 //! scored under each.
 
 use buoy_sim::DisturbanceConfig;
+use buoy_sim::controllers::ControllerKind;
 use serde::Serialize;
 
 use super::plan::Variant;
@@ -108,10 +109,19 @@ impl Group {
             Group::RandomisedPi2 => "randomised π₂",
             Group::ContinuousStillPi2 => "still-water continuous π₂",
             Group::ContinuousRandomisedPi2 => "randomised continuous π₂",
-            Group::Mpc => "mpc",
             Group::MpcTold => "mpc told the current",
-            Group::Greedy => "greedy",
-            Group::Cem => "cem",
+            Group::Mpc | Group::Greedy | Group::Cem => self.kind().map_or("", ControllerKind::name),
+        }
+    }
+
+    /// The scripted controller a group is, built as every command builds it (the MPC told
+    /// the current is built from [`ControllerKind::Mpc`] with the current added).
+    pub fn kind(self) -> Option<ControllerKind> {
+        match self {
+            Group::Mpc | Group::MpcTold => Some(ControllerKind::Mpc),
+            Group::Greedy => Some(ControllerKind::Greedy),
+            Group::Cem => Some(ControllerKind::Cem),
+            _ => None,
         }
     }
 }

@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use buoy_learner::eval::{EvalConfig, EvalReport, evaluate_controller, evaluate_runner};
 use buoy_learner::saved::SavedPolicy;
-use buoy_sim::controllers::{CemController, GreedyController, MpcController};
+use buoy_sim::controllers::{ControllerKind, MpcController};
 use buoy_sim::{ActionSpace, EnvConfig};
 
 use super::grid::{Condition, Factor, Group, conditions};
@@ -53,29 +53,24 @@ impl Scorer<'_> {
             .map_err(|e| Self::failed(what.into(), c, &e))
     }
 
-    /// Every scripted controller under `c`.
+    /// Every scripted controller under `c`, each in the action space it acts in.
     fn scripted(&self, c: &Condition) -> Result<Vec<Score>, ExperimentError> {
-        let env = self.env(c, ActionSpace::Discrete);
         let mut out = Vec::new();
         for group in [Group::Mpc, Group::MpcTold, Group::Greedy, Group::Cem] {
-            let r = match group {
-                Group::Mpc => {
-                    let mut mpc = MpcController::new(&env, self.horizon);
-                    evaluate_controller(&env, &self.eval, &mut mpc)
-                }
-                Group::MpcTold => {
-                    let current = c.disturbance.mean_current();
-                    let mut mpc = MpcController::with_current(&env, self.horizon, current);
-                    evaluate_controller(&env, &self.eval, &mut mpc)
-                }
-                Group::Cem => {
-                    let env = self.env(c, ActionSpace::Continuous);
-                    let mut cem = CemController::new(&env, CemController::DEFAULT_HORIZON, 1);
-                    evaluate_controller(&env, &self.eval, &mut cem)
-                }
-                _ => evaluate_controller(&env, &self.eval, &mut GreedyController::new(&env)),
-            }
-            .map_err(|e| Self::failed(group.label().into(), c, &e))?;
+            let Some(kind) = group.kind() else { continue };
+            let env = self.env(c, kind.config(self.base).action_space);
+            let horizon = kind.plans().then_some(match kind {
+                ControllerKind::Mpc => self.horizon,
+                _ => kind.default_horizon(),
+            });
+            let failed = |e: &dyn std::error::Error| Self::failed(group.label().into(), c, e);
+            let mut ctl = if group == Group::MpcTold {
+                let current = c.disturbance.mean_current();
+                Box::new(MpcController::with_current(&env, self.horizon, current))
+            } else {
+                kind.build(&env, 1, horizon).map_err(|e| failed(&e))?
+            };
+            let r = evaluate_controller(&env, &self.eval, ctl.as_mut()).map_err(|e| failed(&e))?;
             out.push(Score::of(group, 0, c, &r));
         }
         Ok(out)

@@ -10,7 +10,6 @@
 //!    temperature's — the critics are only read in this phase;
 //! 3. the critics' step and the targets' Polyak step.
 
-use buoy_model::PolicyHead;
 use candle_core::Tensor;
 use rand_core::SeedableRng;
 use rand_pcg::Pcg64;
@@ -31,42 +30,10 @@ pub fn update_noise(seed: u64, update: u64, rows: usize, d: usize) -> Vec<f32> {
 }
 
 impl Sac {
-    /// One continuous update (fused or autograd as configured).
-    pub(super) fn continuous_update(
-        &mut self,
-        b: &SacBatch,
-    ) -> candle_core::Result<(UpdateStats, Vec<f32>)> {
-        let PolicyHead::Gaussian(d) = self.head else {
-            return Err(candle_core::Error::Msg(
-                "a continuous update of a discrete agent".into(),
-            ));
-        };
-        let rows = b.rewards.dim(0)?;
-        let noise = update_noise(self.cfg.seed, self.updates, rows, d);
-        let alpha = self.alpha()?;
-        if let Some(engine) = self.fused_continuous.as_mut() {
-            let host = fused::HostBatch::of(b)?;
-            return engine.run(
-                fused::continuous::Step {
-                    cfg: &self.cfg,
-                    critic_vars: &self.critic_vars,
-                    target_vars: &self.target_vars,
-                    critic_opt: &mut self.critic_opt,
-                    actor_opt: &mut self.actor_opt,
-                    alpha_opt: &mut self.alpha_opt,
-                    log_alpha: &self.log_alpha,
-                    alpha: alpha as f32,
-                    target_entropy: self.target_entropy as f32,
-                    pool: self.pool.as_ref(),
-                    noise: &noise,
-                },
-                &host,
-            );
-        }
-        self.autograd_continuous(b, d, &noise, alpha)
-    }
-
-    fn autograd_continuous(
+    /// One continuous update of a Gaussian head over `d` dimensions at temperature
+    /// `alpha`, with the update's draws `noise` ([`update_noise`]); returns its statistics and
+    /// each row's TD error.
+    pub(super) fn autograd_continuous(
         &mut self,
         b: &SacBatch,
         d: usize,

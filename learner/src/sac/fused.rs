@@ -303,6 +303,32 @@ struct CriticSide {
     d_out: [Vec<f32>; 2],
 }
 
+impl CriticSide {
+    /// Both critics' losses against `y` and their gradients (into `grads`), with each row's
+    /// TD error.
+    fn gradients(
+        &mut self,
+        critics: &[Net; 2],
+        b: &HostBatch,
+        actions: usize,
+        y: &[f32],
+    ) -> Result<([f32; 2], Vec<f32>)> {
+        let mut losses = [0f32; 2];
+        let mut td = vec![0f32; b.rows];
+        for ((loss, acts), d) in losses.iter_mut().zip(&self.acts).zip(&mut self.d_out) {
+            *loss = critic_loss(b, actions, acts.output(), y, d, &mut td);
+        }
+        for ((net, acts), (d, g)) in critics
+            .iter()
+            .zip(&self.acts)
+            .zip(self.d_out.iter().zip(&mut self.grads))
+        {
+            net.backward(acts, d, g)?;
+        }
+        Ok((losses, td))
+    }
+}
+
 /// The actor's side: the policy at s, its gradients, and the critics' values it maximises.
 #[derive(Default)]
 struct ActorSide {
@@ -314,38 +340,20 @@ struct ActorSide {
     q: Vec<f32>,
 }
 
-/// The fused update's networks, optimiser orders and reused buffers.
-pub(crate) struct FusedUpdate {
-    policy: Net,
-    critics: [Net; 2],
-    targets: [Net; 2],
-    critic_order: GradOrder,
-    actor_order: GradOrder,
-    target_side: TargetSide,
-    critic_side: CriticSide,
-    actor_side: ActorSide,
+/// The networks a fused update reads and writes, as views of the agent's maps, with the
+/// optimisers' orders of their gradients: the same for both fused engines.
+pub(crate) struct Nets {
+    pub(crate) policy: Net,
+    pub(crate) critics: [Net; 2],
+    pub(crate) targets: [Net; 2],
+    pub(crate) critic_order: GradOrder,
+    pub(crate) actor_order: GradOrder,
 }
 
-/// What one fused update changes and reads besides its own buffers.
-pub(crate) struct Step<'a> {
-    pub(crate) cfg: &'a crate::SacConfig,
-    pub(crate) critic_vars: &'a VarMap,
-    pub(crate) target_vars: &'a VarMap,
-    pub(crate) critic_opt: &'a mut Adam,
-    pub(crate) actor_opt: &'a mut Adam,
-    pub(crate) alpha_opt: &'a mut Adam,
-    pub(crate) log_alpha: &'a Var,
-    pub(crate) alpha: f32,
-    pub(crate) target_entropy: f32,
-    pub(crate) pool: Option<&'a rayon::ThreadPool>,
-}
-
-impl FusedUpdate {
-    /// The networks of an agent's maps, in the optimisers' orders.
+impl Nets {
+    /// The networks of an agent's actor, critic and target maps, in the optimisers' orders.
     pub(crate) fn new(
-        actor_vars: &VarMap,
-        critic_vars: &VarMap,
-        target_vars: &VarMap,
+        [actor_vars, critic_vars, target_vars]: [&VarMap; 3],
         actor_opt: &Adam,
         critic_opt: &Adam,
     ) -> Result<Self> {
@@ -364,10 +372,44 @@ impl FusedUpdate {
             policy,
             critics,
             targets,
+        })
+    }
+}
+
+/// The fused discrete update's networks and reused buffers.
+pub(crate) struct FusedUpdate {
+    nets: Nets,
+    target_side: TargetSide,
+    critic_side: CriticSide,
+    actor_side: ActorSide,
+}
+
+/// What one fused update (discrete or continuous) changes and reads besides its own buffers.
+pub(crate) struct Step<'a> {
+    pub(crate) cfg: &'a crate::SacConfig,
+    pub(crate) critic_vars: &'a VarMap,
+    pub(crate) target_vars: &'a VarMap,
+    pub(crate) critic_opt: &'a mut Adam,
+    pub(crate) actor_opt: &'a mut Adam,
+    pub(crate) alpha_opt: &'a mut Adam,
+    pub(crate) log_alpha: &'a Var,
+    pub(crate) alpha: f32,
+    pub(crate) target_entropy: f32,
+    pub(crate) pool: Option<&'a rayon::ThreadPool>,
+    /// The update's standard normal draws (continuous: `[rows, d]` for a′, then `[rows, d]`
+    /// for ã; discrete: none).
+    pub(crate) noise: &'a [f32],
+}
+
+impl FusedUpdate {
+    /// The engine over the networks `nets`.
+    pub(crate) fn new(nets: Nets) -> Self {
+        Self {
+            nets,
             target_side: TargetSide::default(),
             critic_side: CriticSide::default(),
             actor_side: ActorSide::default(),
-        })
+        }
     }
 
     /// One update (the two phases of [`crate::Sac::update_with_td`], side by side on
@@ -378,11 +420,14 @@ impl FusedUpdate {
         b: &HostBatch,
     ) -> Result<(crate::UpdateStats, Vec<f32>)> {
         let Self {
-            policy,
-            critics,
-            targets,
-            critic_order,
-            actor_order,
+            nets:
+                Nets {
+                    policy,
+                    critics,
+                    targets,
+                    critic_order,
+                    actor_order,
+                },
             target_side,
             critic_side,
             actor_side,
@@ -436,18 +481,7 @@ impl FusedUpdate {
             pool,
             || -> Result<(f32, f32, Vec<f32>)> {
                 let c = &mut *critic_side;
-                let mut losses = [0f32; 2];
-                let mut td = vec![0f32; rows];
-                for ((loss, acts), d) in losses.iter_mut().zip(&c.acts).zip(&mut c.d_out) {
-                    *loss = critic_loss(b, actions, acts.output(), y, d, &mut td);
-                }
-                for ((net, acts), (d, g)) in critics
-                    .iter()
-                    .zip(&c.acts)
-                    .zip(c.d_out.iter().zip(&mut c.grads))
-                {
-                    net.backward(acts, d, g)?;
-                }
+                let (losses, td) = c.gradients(critics, b, actions, y)?;
                 critic_opt.apply(&critic_order.views(&[&c.grads[0], &c.grads[1]]))?;
                 crate::sac::polyak(critic_vars, target_vars, cfg.tau)?;
                 Ok((losses[0], losses[1], td))

@@ -1,8 +1,9 @@
-//! The SAC agent: networks, optimisers, and one update that reads top to bottom — discrete
-//! SAC over the paper's five actions (here), or continuous SAC over the disc ([`continuous`]),
-//! as the policy's head says.
+//! The SAC agent: networks, optimisers, and one update — discrete SAC over a categorical head
+//! ([`discrete`]), or continuous SAC over the disc ([`continuous`]), as the policy's head
+//! says, computed by the fused engine ([`fused`]) or candle's autograd.
 
 pub mod continuous;
+pub mod discrete;
 pub mod fused;
 
 use std::collections::HashMap;
@@ -308,10 +309,8 @@ pub struct Sac {
     updates: u64,
     /// The second thread of an update (`threads` 2).
     pool: Option<rayon::ThreadPool>,
-    /// The fused update's networks and buffers (`engine = "fused"`, discrete).
-    fused: Option<Box<fused::FusedUpdate>>,
-    /// The fused continuous update's (`engine = "fused"`, continuous).
-    fused_continuous: Option<Box<fused::continuous::FusedContinuous>>,
+    /// What runs an update: the fused engine for the head, or candle's autograd.
+    engine: Engine,
     /// The averaged policy (`policy_average`): its weights, under the policy's names.
     average: Option<(VarMap, PolicyNet)>,
 }
@@ -373,7 +372,7 @@ impl Sac {
         } else {
             None
         };
-        let (fused, fused_continuous) = engines(
+        let engine = Engine::new(
             &cfg,
             head,
             [&actor_vars, &critic_vars, &target_vars],
@@ -413,8 +412,7 @@ impl Sac {
             target_entropy,
             updates: 0,
             pool,
-            fused,
-            fused_continuous,
+            engine,
             average,
         };
         polyak(&agent.critic_vars, &agent.target_vars, 1.0)?;
@@ -505,26 +503,24 @@ impl Sac {
     /// [`update`](Self::update), also returning each row's TD error before the step: the
     /// larger of the two critics' |Q(s, a) − y| (what prioritized replay's priorities are).
     ///
-    /// Two phases, each of two independent halves (side by side with `threads` 2):
-    /// 1. the online critics' Q(s, ·) | the critic target y from the policy and the target
-    ///    critics at s';
-    /// 2. the critics' loss and step, then the target critics' Polyak step | the actor's
-    ///    loss and step against the critics' values from phase 1, then the temperature's.
-    ///
-    /// The actor's step uses the critics from before their step, held constant: one Adam
-    /// step earlier than re-evaluating them, which saves two of the eight forward passes.
+    /// Every engine runs the same phases for its head ([`discrete`], [`continuous`]); the
+    /// continuous update's draws are a function of (seed, update number) alone.
     pub fn update_with_td(&mut self, b: &SacBatch) -> candle_core::Result<(UpdateStats, Vec<f32>)> {
-        if let PolicyHead::Gaussian(_) = self.head {
-            let out = self.continuous_update(b)?;
-            self.updates += 1;
-            self.average_policy()?;
-            return Ok(out);
-        }
         let alpha = self.alpha()?;
-        if let Some(fused) = self.fused.as_mut() {
-            let host = fused::HostBatch::of(b)?;
-            let out = fused.run(
-                fused::Step {
+        let noise = match self.head {
+            PolicyHead::Gaussian(d) => {
+                continuous::update_noise(self.cfg.seed, self.updates, b.rewards.dim(0)?, d)
+            }
+            PolicyHead::Categorical(_) => Vec::new(),
+        };
+        let out = match self.engine {
+            Engine::Autograd => match self.head {
+                PolicyHead::Categorical(_) => self.autograd_discrete(b, alpha)?,
+                PolicyHead::Gaussian(d) => self.autograd_continuous(b, d, &noise, alpha)?,
+            },
+            Engine::Fused(_) | Engine::FusedContinuous(_) => {
+                let host = fused::HostBatch::of(b)?;
+                let step = fused::Step {
                     cfg: &self.cfg,
                     critic_vars: &self.critic_vars,
                     target_vars: &self.target_vars,
@@ -535,91 +531,18 @@ impl Sac {
                     alpha: alpha as f32,
                     target_entropy: self.target_entropy as f32,
                     pool: self.pool.as_ref(),
-                },
-                &host,
-            )?;
-            self.updates += 1;
-            self.average_policy()?;
-            return Ok(out);
-        }
-        let Self {
-            cfg,
-            critic_vars,
-            target_vars,
-            policy,
-            critics,
-            targets,
-            log_alpha,
-            actor_opt,
-            critic_opt,
-            alpha_opt,
-            target_entropy,
-            pool,
-            ..
-        } = self;
-        let cfg = &*cfg;
-
-        let (q, y) = fused::join(
-            pool.as_ref(),
-            || critics.forward(&b.obs).map_err(m),
-            || -> candle_core::Result<Tensor> {
-                let (next_p, next_lp) =
-                    losses::policy_distribution(&policy.logits(&b.next_obs).map_err(m)?)?;
-                let (tq1, tq2) = targets.forward(&b.next_obs).map_err(m)?;
-                let next_v = losses::soft_value(&next_p, &next_lp, &tq1, &tq2, alpha)?;
-                Ok(losses::critic_target(&b.rewards, &b.discount, &next_v)?.detach())
-            },
-        );
-        let ((q1, q2), y) = (q?, y?);
-        let q_actor = if cfg.avg_q_actor {
-            ((&q1 + &q2)? * 0.5)?.detach()
-        } else {
-            q1.minimum(&q2)?.detach()
-        };
-
-        let (critic, actor) = fused::join(
-            pool.as_ref(),
-            || -> candle_core::Result<_> {
-                let w = b.weights.as_ref();
-                let q1_loss = losses::critic_loss(&q1, &b.actions, &y, w)?;
-                let q2_loss = losses::critic_loss(&q2, &b.actions, &y, w)?;
-                let td = losses::td_error(&q1.detach(), &b.actions, &y)?
-                    .maximum(&losses::td_error(&q2.detach(), &b.actions, &y)?)?
-                    .to_vec1::<f32>()?;
-                critic_opt.backward_step(&(&q1_loss + &q2_loss)?)?;
-                polyak(critic_vars, target_vars, cfg.tau)?;
-                Ok((q1_loss.to_scalar::<f32>()?, q2_loss.to_scalar::<f32>()?, td))
-            },
-            || -> candle_core::Result<_> {
-                let (p, lp) = losses::policy_distribution(&policy.logits(&b.obs).map_err(m)?)?;
-                let policy_loss = losses::actor_loss(&p, &lp, &q_actor, alpha)?;
-                actor_opt.backward_step(&policy_loss)?;
-                let (p, lp) = (p.detach(), lp.detach());
-                let alpha_loss =
-                    losses::alpha_loss(log_alpha.as_tensor(), &p, &lp, *target_entropy)?;
-                if cfg.autotune_alpha {
-                    alpha_opt.backward_step(&alpha_loss)?;
+                    noise: &noise,
+                };
+                match &mut self.engine {
+                    Engine::Fused(e) => e.run(step, &host)?,
+                    Engine::FusedContinuous(e) => e.run(step, &host)?,
+                    Engine::Autograd => unreachable!("matched above"),
                 }
-                Ok((
-                    policy_loss.to_scalar::<f32>()?,
-                    alpha_loss.to_scalar::<f32>()?,
-                    losses::entropy(&p, &lp)?.mean_all()?.to_scalar::<f32>()?,
-                ))
-            },
-        );
-        let ((q1_loss, q2_loss, td), (policy_loss, alpha_loss, entropy)) = (critic?, actor?);
+            }
+        };
         self.updates += 1;
         self.average_policy()?;
-        let stats = UpdateStats {
-            q1_loss,
-            q2_loss,
-            policy_loss,
-            alpha_loss,
-            alpha: self.alpha()? as f32,
-            entropy,
-            smoothness: 0.0,
-        };
-        Ok((stats, td))
+        Ok(out)
     }
 }
 
@@ -681,43 +604,38 @@ impl Networks {
     }
 }
 
-/// The fused engine for `head` when `cfg.engine` asks for it: the discrete one or the
-/// continuous one, over the actor, critic and target maps.
-#[allow(clippy::type_complexity)]
-fn engines(
-    cfg: &SacConfig,
-    head: PolicyHead,
-    [actor_vars, critic_vars, target_vars]: [&VarMap; 3],
-    actor_opt: &Adam,
-    critic_opt: &Adam,
-) -> candle_core::Result<(
-    Option<Box<fused::FusedUpdate>>,
-    Option<Box<fused::continuous::FusedContinuous>>,
-)> {
-    Ok(match (cfg.engine, head) {
-        (UpdateEngine::Fused, PolicyHead::Categorical(_)) => (
-            Some(Box::new(fused::FusedUpdate::new(
-                actor_vars,
-                critic_vars,
-                target_vars,
-                actor_opt,
-                critic_opt,
-            )?)),
-            None,
-        ),
-        (UpdateEngine::Fused, PolicyHead::Gaussian(d)) => (
-            None,
-            Some(Box::new(fused::continuous::FusedContinuous::new(
-                d,
-                actor_vars,
-                critic_vars,
-                target_vars,
-                actor_opt,
-                critic_opt,
-            )?)),
-        ),
-        (UpdateEngine::Autograd, _) => (None, None),
-    })
+/// What runs an agent's updates: one of the fused engines, which compute the gradients of the
+/// loss written out by hand ([`fused`]), or candle's autograd over the networks (the reference
+/// the fused engines are tested against, [`discrete`] and [`continuous`]).
+enum Engine {
+    /// candle's autograd (`engine = "autograd"`).
+    Autograd,
+    /// The fused discrete update (`engine = "fused"`, a categorical head).
+    Fused(Box<fused::FusedUpdate>),
+    /// The fused continuous update (`engine = "fused"`, a Gaussian head).
+    FusedContinuous(Box<fused::continuous::FusedContinuous>),
+}
+
+impl Engine {
+    /// The engine `cfg.engine` asks for, for `head`, over the actor, critic and target maps.
+    fn new(
+        cfg: &SacConfig,
+        head: PolicyHead,
+        vars: [&VarMap; 3],
+        actor_opt: &Adam,
+        critic_opt: &Adam,
+    ) -> candle_core::Result<Self> {
+        if cfg.engine == UpdateEngine::Autograd {
+            return Ok(Self::Autograd);
+        }
+        let nets = fused::Nets::new(vars, actor_opt, critic_opt)?;
+        Ok(match head {
+            PolicyHead::Categorical(_) => Self::Fused(Box::new(fused::FusedUpdate::new(nets))),
+            PolicyHead::Gaussian(d) => {
+                Self::FusedContinuous(Box::new(fused::continuous::FusedContinuous::new(d, nets)))
+            }
+        })
+    }
 }
 
 /// Everything needed to continue training exactly: the four networks' weights, the three

@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use buoy_base::InvalidSetting;
 
 use crate::SimError;
+pub use crate::action::{ACTION_DIM, ActionSpace};
 
 /// Which quantity gates the streak bonus of Eq. (3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -44,52 +45,6 @@ pub enum HeadingFeature {
     /// The heading's change over the step, wrapped to (−π, π] and divided by π; 0 when the
     /// buoy was (nearly) at rest before or after the step.
     Rate,
-}
-
-/// Which actions the buoy takes (`docs/environment.md` section 2).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ActionSpace {
-    /// The paper's five: stay and a full push north, south, east or west (the default).
-    #[default]
-    Discrete,
-    /// A 2-D acceleration command taken onto the unit disc (`crate::Action`).
-    Continuous,
-}
-
-impl ActionSpace {
-    /// The name used in config files and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Discrete => "discrete",
-            Self::Continuous => "continuous",
-        }
-    }
-
-    /// Values one action takes in a policy input's history: 5 (one-hot) or 2 (the command on
-    /// the disc).
-    pub fn history_width(self) -> usize {
-        match self {
-            Self::Discrete => NUM_ACTIONS,
-            Self::Continuous => ACTION_DIM,
-        }
-    }
-}
-
-impl std::fmt::Display for ActionSpace {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for ActionSpace {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        [Self::Discrete, Self::Continuous]
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| format!("unknown action space `{s}` (expected discrete or continuous)"))
-    }
 }
 
 /// Order of the MPE particle update.
@@ -184,8 +139,9 @@ pub struct EnvConfig {
     pub damping: f64,
     /// Particle mass (buoy and robot).
     pub mass: f64,
-    /// Which actions the buoy takes: the paper's five (`discrete`) or a command on the unit
-    /// disc (`continuous`).
+    /// Which actions the buoy takes: a discrete set (`discrete`, the paper's five;
+    /// `discrete9`, `discrete17`, `discrete33`, finer grids of the disc) or a command on the
+    /// unit disc (`continuous`).
     pub action_space: ActionSpace,
     /// Buoy acceleration per unit action.
     pub buoy_accel: f64,
@@ -278,7 +234,7 @@ impl Default for EnvConfig {
             dt_s: 0.1,
             damping: 0.25,
             mass: 1.0,
-            action_space: ActionSpace::Discrete,
+            action_space: ActionSpace::PAPER,
             buoy_accel: 2.0,
             buoy_vmax: 0.5,
             buoy_box: 1.0,
@@ -331,10 +287,6 @@ pub const OBS_DIM: usize = 11;
 pub type Observation = [f64; OBS_DIM];
 /// Length of the winch input u_t: s_t followed by h_r.
 pub const WINCH_INPUT_DIM: usize = 12;
-/// Number of discrete buoy actions.
-pub const NUM_ACTIONS: usize = 5;
-/// Values of one continuous buoy action (east, north).
-pub const ACTION_DIM: usize = 2;
 
 impl EnvConfig {
     /// Parses a TOML document (unknown keys are errors) and validates it.

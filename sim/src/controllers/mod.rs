@@ -1,15 +1,16 @@
-//! Scripted reference controllers: the yardstick for learned policies, in either action space.
+//! Scripted reference controllers: the yardstick for learned policies, in every action space.
 //!
 //! All see only the 11-value observation; `greedy` and the MPCs know the buoy's dynamics exactly
 //! (the environment's own particle model, walls included) and predict the robot at constant
-//! velocity.
+//! velocity. [`ControllerKind`] is the one list: the command line, the experiments and the
+//! Python package build them through it.
 //!
 //! | name | action space | what |
 //! | --- | --- | --- |
-//! | `random` | both | uniform actions (an index, or a point of the disc) |
-//! | `greedy` | both | coast-predicting: the action whose stopping point is nearest the robot |
-//! | `mpc` | both | exhaustive search over the five actions (as points of the disc when continuous) |
-//! | `mpc9`, `mpc17`, `mpc33` | continuous | the same search over finer grids of the disc |
+//! | `random` | every | uniform actions (an index, or a point of the disc) |
+//! | `greedy` | every | coast-predicting: the action whose stopping point is nearest the robot |
+//! | `mpc` | every | exhaustive search over the environment's discrete set (the five as points of the disc when continuous) |
+//! | `mpc9`, `mpc17`, `mpc33` | continuous, or that set | the same search over a finer set ([`DiscreteSet`]) |
 //! | `cem` | continuous | a sampling MPC over the whole disc (cross-entropy method) |
 
 mod cem;
@@ -22,13 +23,13 @@ use rand_core::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
 
 pub use cem::CemController;
-pub use mpc::{ActionGrid, MpcController};
+pub use mpc::MpcController;
 
 use crate::SimError;
-use crate::action::{Action, onto_disc};
-use crate::config::{ActionSpace, EnvConfig, NUM_ACTIONS};
+use crate::action::{Action, ActionSpace, DiscreteSet, onto_disc};
+use crate::config::EnvConfig;
 use crate::env::Observation;
-use crate::particle::{ACTION_DIRS, Particle, ParticleParams};
+use crate::particle::{Particle, ParticleParams};
 
 /// Chooses a buoy action from an observation.
 pub trait Controller: Send {
@@ -41,27 +42,44 @@ pub trait Controller: Send {
 pub enum ControllerKind {
     /// Uniformly random actions.
     Random,
-    /// Coast-predicting: bang-bang over the five actions, or the disc's nearest point.
+    /// Coast-predicting: bang-bang over a discrete set, or the disc's nearest point.
     Greedy,
-    /// Exhaustive receding-horizon search over the five actions.
+    /// Exhaustive receding-horizon search over the environment's discrete set (the paper's
+    /// five in a continuous environment).
     Mpc,
-    /// The search over a finer grid of the disc (continuous only).
-    Grid(ActionGrid),
+    /// The search over another discrete set's points (a continuous environment, or one whose
+    /// action set it is).
+    Grid(&'static DiscreteSet),
     /// Cross-entropy sampling MPC over the disc (continuous only).
     Cem,
 }
 
 impl ControllerKind {
-    /// Every kind, as the command line lists them.
-    pub const ALL: [Self; 7] = [
-        Self::Random,
-        Self::Greedy,
-        Self::Mpc,
-        Self::Grid(ActionGrid::NINE),
-        Self::Grid(ActionGrid::SEVENTEEN),
-        Self::Grid(ActionGrid::THIRTY_THREE),
-        Self::Cem,
-    ];
+    /// Every kind, as the command line lists them: one grid search per discrete set beyond
+    /// the paper's ([`DiscreteSet::ALL`]).
+    pub fn all() -> Vec<Self> {
+        let grids = DiscreteSet::ALL
+            .into_iter()
+            .filter(|s| s.layout() != crate::action::Layout::Paper)
+            .map(Self::Grid);
+        [Self::Random, Self::Greedy, Self::Mpc]
+            .into_iter()
+            .chain(grids)
+            .chain([Self::Cem])
+            .collect()
+    }
+
+    /// The strongest scripted controller over `space` at its best horizon on the held-out
+    /// paths (`docs/experiments/continuous/report.md` §1): CEM over the disc at horizon 2,
+    /// the exhaustive search over a discrete set at 3 (2 for `discrete17`). The fair bound a
+    /// learned policy over the same actions is reported beside.
+    pub fn strongest(space: ActionSpace) -> (Self, usize) {
+        match space {
+            ActionSpace::Continuous => (Self::Cem, CemController::DEFAULT_HORIZON),
+            ActionSpace::Discrete(set) if set.name() == "discrete17" => (Self::Mpc, 2),
+            ActionSpace::Discrete(_) => (Self::Mpc, 3),
+        }
+    }
 
     /// The name used on the command line.
     pub fn name(self) -> &'static str {
@@ -69,14 +87,15 @@ impl ControllerKind {
             Self::Random => "random",
             Self::Greedy => "greedy",
             Self::Mpc => "mpc",
-            Self::Grid(g) => g.name(),
+            Self::Grid(g) => g.planner_name(),
             Self::Cem => "cem",
         }
     }
 
-    /// Its planning horizon when none is given: 8 for the five-action search (the spec's
-    /// reference), 3 for the grids (their trees grow as 17^H), 2 for CEM (the best of the
-    /// horizons 1–10 on the paths); none for the others.
+    /// Its planning horizon when none is given: 8 for `mpc` (the spec's reference for the
+    /// five; in a finer discrete environment too, clamped by the search's cost only through
+    /// branch and bound, so pass a horizon there), 3 for the grids (their trees grow as 17^H),
+    /// 2 for CEM (the best of the horizons 1–10 on the paths); none for the others.
     pub fn default_horizon(self) -> usize {
         match self {
             Self::Mpc => MpcController::DEFAULT_HORIZON,
@@ -95,7 +114,10 @@ impl ControllerKind {
     pub fn supports(self, space: ActionSpace) -> bool {
         match self {
             Self::Random | Self::Greedy | Self::Mpc => true,
-            Self::Grid(_) | Self::Cem => space == ActionSpace::Continuous,
+            Self::Grid(set) => {
+                space == ActionSpace::Continuous || space == ActionSpace::Discrete(set)
+            }
+            Self::Cem => space == ActionSpace::Continuous,
         }
     }
 
@@ -109,9 +131,35 @@ impl ControllerKind {
         }
     }
 
+    /// `base` in the action space the controller acts in: `base` itself where it can act in
+    /// it, else the continuous one (CEM, or a grid over another set, answers with points of
+    /// the disc). Experiments build each controller's environment with it.
+    pub fn config(self, base: &EnvConfig) -> EnvConfig {
+        let mut cfg = base.clone();
+        if !self.supports(cfg.action_space) {
+            cfg.action_space = ActionSpace::Continuous;
+        }
+        cfg
+    }
+
+    /// What it is, for reports' tables: e.g. `MPC (exhaustive search over the paper's five
+    /// actions, horizon 8)`.
+    pub fn describe(self, horizon: usize) -> String {
+        match self {
+            Self::Random => "random (uniform over the actions)".into(),
+            Self::Greedy => "greedy (scripted bang-bang)".into(),
+            Self::Mpc => {
+                format!("MPC (exhaustive search over the discrete set, horizon {horizon})")
+            }
+            Self::Grid(set) => format!("MPC over {} (horizon {horizon})", set.summary()),
+            Self::Cem => format!("CEM over the disc (horizon {horizon})"),
+        }
+    }
+
     /// Builds the controller for `cfg`'s action space; `seed` feeds `random` and `cem`,
-    /// `horizon` the planners (none: [`ControllerKind::default_horizon`]). A grid or CEM asked
-    /// of a discrete environment is refused.
+    /// `horizon` the planners (none: [`ControllerKind::default_horizon`]). A controller that
+    /// cannot answer in the environment's actions (CEM, or a grid of another set, in a
+    /// discrete environment) is refused.
     pub fn build(
         self,
         cfg: &EnvConfig,
@@ -130,7 +178,7 @@ impl ControllerKind {
             Self::Random => Box::new(RandomController::new(space, seed)),
             Self::Greedy => Box::new(GreedyController::new(cfg)),
             Self::Mpc => Box::new(MpcController::new(cfg, horizon)),
-            Self::Grid(grid) => Box::new(MpcController::on_grid(cfg, horizon, grid)),
+            Self::Grid(set) => Box::new(MpcController::over(cfg, horizon, set)),
             Self::Cem => Box::new(CemController::new(cfg, horizon, seed)),
         })
     }
@@ -145,11 +193,11 @@ impl fmt::Display for ControllerKind {
 impl FromStr for ControllerKind {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Self::ALL
+        Self::all()
             .into_iter()
             .find(|k| k.name() == s)
             .ok_or_else(|| {
-                let names: Vec<&str> = Self::ALL.iter().map(|k| k.name()).collect();
+                let names: Vec<&str> = Self::all().iter().map(|k| k.name()).collect();
                 format!(
                     "unknown controller `{s}` (expected one of {})",
                     names.join(", ")
@@ -158,7 +206,7 @@ impl FromStr for ControllerKind {
     }
 }
 
-/// Uniformly random actions from its own seeded stream: an index of five, or a point drawn
+/// Uniformly random actions from its own seeded stream: an index of the set, or a point drawn
 /// uniformly from the unit disc.
 #[derive(Clone, Debug)]
 pub struct RandomController {
@@ -179,8 +227,8 @@ impl RandomController {
 impl Controller for RandomController {
     fn act(&mut self, _obs: &Observation) -> Action {
         match self.space {
-            ActionSpace::Discrete => {
-                Action::Discrete((self.rng.next_u64() % NUM_ACTIONS as u64) as u32)
+            ActionSpace::Discrete(set) => {
+                Action::Discrete((self.rng.next_u64() % set.len() as u64) as u32)
             }
             ActionSpace::Continuous => Action::Continuous(uniform_on_disc(&mut self.rng)),
         }
@@ -206,7 +254,7 @@ fn buoy_of(obs: &Observation) -> Particle {
 /// coasting). The robot is predicted at constant velocity over the same time (one step plus
 /// the coast), so a buoy already moving with the robot sees zero error.
 ///
-/// Discrete: the action whose stopping point is nearest wins; ties go to the lowest index.
+/// Discrete: the set's point whose stopping point is nearest wins; ties go to the lowest index.
 /// Continuous: the stopping point is affine in the command with an isotropic coefficient,
 /// S(a) = p + (k·v + c·a)(dt + coast) with k = 1 − d and c = accel·dt / mass, so the command
 /// that puts it on the target, taken onto the disc, is the nearest one (the speed limit and
@@ -214,6 +262,8 @@ fn buoy_of(obs: &Observation) -> Particle {
 #[derive(Clone, Debug)]
 pub struct GreedyController {
     space: ActionSpace,
+    /// The discrete set's points (empty when continuous).
+    pushes: Vec<[f64; 2]>,
     buoy: ParticleParams,
     coast_s: f64,
     dt_s: f64,
@@ -230,6 +280,11 @@ impl GreedyController {
         };
         Self {
             space: cfg.action_space,
+            pushes: cfg
+                .action_space
+                .discrete_set()
+                .map(DiscreteSet::points)
+                .unwrap_or_default(),
             buoy: ParticleParams::buoy(cfg),
             coast_s,
             dt_s: cfg.dt_s,
@@ -238,7 +293,7 @@ impl GreedyController {
 
     fn discrete(&self, obs: &Observation, target: [f64; 2]) -> Action {
         let mut best = (f64::INFINITY, 0);
-        for (a, dir) in ACTION_DIRS.iter().enumerate() {
+        for (a, dir) in self.pushes.iter().enumerate() {
             let mut b = buoy_of(obs);
             b.integrate(*dir, &self.buoy);
             let dx = b.p[0] + b.v[0] * self.coast_s - target[0];
@@ -269,17 +324,8 @@ impl Controller for GreedyController {
         let horizon = self.dt_s + self.coast_s;
         let target = [obs[2] + obs[7] * horizon, obs[3] + obs[8] * horizon];
         match self.space {
-            ActionSpace::Discrete => self.discrete(obs, target),
+            ActionSpace::Discrete(_) => self.discrete(obs, target),
             ActionSpace::Continuous => self.continuous(obs, target),
         }
-    }
-}
-
-/// Checks a discrete action coming from outside (a file, the network).
-pub fn check_action(action: u32) -> Result<u32, SimError> {
-    if (action as usize) < NUM_ACTIONS {
-        Ok(action)
-    } else {
-        Err(SimError::InvalidAction { action })
     }
 }

@@ -1,64 +1,12 @@
-//! [`MpcController`]: receding-horizon search over a finite set of pushes — the paper's five
-//! actions, or a finer [`ActionGrid`] of the unit disc — exact by branch and bound.
+//! [`MpcController`]: receding-horizon search over a finite set of pushes — a [`DiscreteSet`]
+//! (the paper's five, or a finer grid of the unit disc) — exact by branch and bound.
 
-use crate::action::Action;
-use crate::config::{ActionSpace, EnvConfig};
+use crate::action::{Action, ActionSpace, DiscreteSet};
+use crate::config::EnvConfig;
 use crate::env::Observation;
-use crate::particle::{ACTION_DIRS, Particle, ParticleParams};
+use crate::particle::{Particle, ParticleParams};
 
 use super::{Controller, buoy_of};
-
-/// A grid of pushes on the unit disc: stay, then `directions` headings evenly spaced from east
-/// (counter-clockwise), each at `magnitudes` evenly spaced strengths up to a full push —
-/// 1 + directions × magnitudes points.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct ActionGrid {
-    /// Headings.
-    pub directions: u32,
-    /// Strengths per heading (1: full pushes only).
-    pub magnitudes: u32,
-}
-
-impl ActionGrid {
-    /// Stay and eight full pushes (the four axes and the diagonals).
-    pub const NINE: Self = Self {
-        directions: 8,
-        magnitudes: 1,
-    };
-    /// Stay and eight headings at half and full push.
-    pub const SEVENTEEN: Self = Self {
-        directions: 8,
-        magnitudes: 2,
-    };
-    /// Stay and sixteen headings at half and full push.
-    pub const THIRTY_THREE: Self = Self {
-        directions: 16,
-        magnitudes: 2,
-    };
-
-    /// Its controller's name: `mpc<points>`.
-    pub fn name(self) -> &'static str {
-        match (self.directions, self.magnitudes) {
-            (8, 1) => "mpc9",
-            (8, 2) => "mpc17",
-            (16, 2) => "mpc33",
-            _ => "mpc-grid",
-        }
-    }
-
-    /// The points, stay first.
-    pub fn points(self) -> Vec<[f64; 2]> {
-        let mut out = vec![[0.0; 2]];
-        for m in 1..=self.magnitudes {
-            let r = f64::from(m) / f64::from(self.magnitudes);
-            for d in 0..self.directions {
-                let theta = std::f64::consts::TAU * f64::from(d) / f64::from(self.directions);
-                out.push([r * theta.cos(), r * theta.sin()]);
-            }
-        }
-        out
-    }
-}
 
 /// Receding-horizon search over all N^H sequences of its pushes: cost of a sequence =
 /// Σ_{k=1..H} of the distance between the predicted buoy and the robot extrapolated at constant
@@ -79,8 +27,9 @@ pub struct MpcController {
     water: [f64; 2],
     /// The pushes it chooses among.
     pushes: Vec<[f64; 2]>,
-    /// Answers with the push's index (the five discrete actions) or the push itself.
-    space: ActionSpace,
+    /// Answers with the push's index (the environment's own discrete set) or the push itself
+    /// (a continuous environment).
+    answers_index: bool,
 }
 
 struct Search {
@@ -95,26 +44,27 @@ impl MpcController {
     /// The spec's reference horizon (≈ 0.017 / 0.015 path tracking error).
     pub const DEFAULT_HORIZON: usize = 8;
 
-    /// The search over the five actions with the given horizon (clamped to 1..=12), planning
-    /// in still water; in a continuous environment it answers with the five as points of the
-    /// disc.
+    /// The search over the environment's own discrete set (over the paper's five when its
+    /// actions are continuous, answering with them as points of the disc) with the given
+    /// horizon (clamped to 1..=12), planning in still water.
     pub fn new(cfg: &EnvConfig, horizon: usize) -> Self {
+        let set = cfg
+            .action_space
+            .discrete_set()
+            .unwrap_or(&crate::action::PAPER);
+        Self::over(cfg, horizon, set)
+    }
+
+    /// The search over `set`'s points: answering with indices when `set` is the environment's
+    /// own action set, with the points as continuous commands otherwise.
+    pub fn over(cfg: &EnvConfig, horizon: usize, set: &'static DiscreteSet) -> Self {
         Self {
             buoy: ParticleParams::buoy(cfg),
             horizon: horizon.clamp(1, 12),
             dt_s: cfg.dt_s,
             water: [0.0; 2],
-            pushes: ACTION_DIRS.to_vec(),
-            space: cfg.action_space,
-        }
-    }
-
-    /// The search over `grid`'s points, answering with continuous commands.
-    pub fn on_grid(cfg: &EnvConfig, horizon: usize, grid: ActionGrid) -> Self {
-        Self {
-            pushes: grid.points(),
-            space: ActionSpace::Continuous,
-            ..Self::new(cfg, horizon)
+            pushes: set.points(),
+            answers_index: cfg.action_space == ActionSpace::Discrete(set),
         }
     }
 
@@ -177,9 +127,10 @@ impl Controller for MpcController {
             best_first: 0,
         };
         self.expand(&mut s, 1, buoy_of(obs), 0.0, 0);
-        match self.space {
-            ActionSpace::Discrete => Action::Discrete(s.best_first as u32),
-            ActionSpace::Continuous => Action::Continuous(self.pushes[s.best_first]),
+        if self.answers_index {
+            Action::Discrete(s.best_first as u32)
+        } else {
+            Action::Continuous(self.pushes[s.best_first])
         }
     }
 }
@@ -187,24 +138,6 @@ impl Controller for MpcController {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn grids_hold_stay_and_evenly_spaced_pushes_on_the_disc() {
-        let nine = ActionGrid::NINE.points();
-        assert_eq!(nine.len(), 9);
-        assert_eq!(nine[0], [0.0, 0.0]);
-        assert_eq!(nine[1], [1.0, 0.0]);
-        let h = std::f64::consts::FRAC_1_SQRT_2;
-        assert!((nine[2][0] - h).abs() < 1e-15 && (nine[2][1] - h).abs() < 1e-15);
-        let seventeen = ActionGrid::SEVENTEEN.points();
-        assert_eq!(seventeen.len(), 17);
-        assert_eq!(seventeen[1], [0.5, 0.0]);
-        assert_eq!(seventeen[9], [1.0, 0.0]);
-        assert_eq!(ActionGrid::THIRTY_THREE.points().len(), 33);
-        for p in ActionGrid::THIRTY_THREE.points() {
-            assert!(p[0].hypot(p[1]) <= 1.0 + 1e-12);
-        }
-    }
 
     #[test]
     fn in_a_continuous_world_the_five_action_search_answers_with_points_of_the_disc() {
@@ -219,5 +152,21 @@ mod tests {
         let b = MpcController::new(&continuous, 3).act(&obs);
         assert_eq!(a, Action::Discrete(3), "east");
         assert_eq!(b, Action::Continuous([1.0, 0.0]));
+    }
+
+    #[test]
+    fn over_its_own_finer_set_the_search_answers_with_the_index_of_the_point() {
+        let grid = EnvConfig {
+            action_space: ActionSpace::Discrete(&crate::action::GRID17),
+            ..EnvConfig::default()
+        };
+        // A robot 0.3 due north of a buoy at rest: a full push north, ring 2's heading 2.
+        let mut obs = [0.0; 11];
+        (obs[2], obs[3]) = (0.0, 0.3);
+        assert_eq!(MpcController::new(&grid, 2).act(&obs), Action::Discrete(11));
+        // 0.01 away, half a push (ring 1, heading 2) lands on it in one step; a full one
+        // overshoots to 0.02.
+        (obs[2], obs[3]) = (0.0, 0.01);
+        assert_eq!(MpcController::new(&grid, 1).act(&obs), Action::Discrete(3));
     }
 }

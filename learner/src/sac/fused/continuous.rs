@@ -11,11 +11,9 @@
 //!    temperature's — the critics are only read in this phase;
 //! 3. the critics' step, then the targets' Polyak step.
 
-use candle_core::{Result, Var};
-use candle_nn::VarMap;
+use candle_core::Result;
 
-use super::{Acts, GradOrder, Grads, HostBatch, Net, join};
-use crate::adam::Adam;
+use super::{Acts, Grads, HostBatch, Net, Nets, Step, join};
 use crate::losses::continuous::{RowDraw, actor_row_gradient, row_draw, smoothness_row_gradient};
 
 /// The target side of phase 1.
@@ -52,33 +50,13 @@ struct ActorSide {
     d_head: Vec<f32>,
 }
 
-/// The fused continuous update's networks, optimiser orders and reused buffers.
+/// The fused continuous update's networks and reused buffers.
 pub(crate) struct FusedContinuous {
     d: usize,
-    policy: Net,
-    critics: [Net; 2],
-    targets: [Net; 2],
-    critic_order: GradOrder,
-    actor_order: GradOrder,
+    nets: Nets,
     target_side: TargetSide,
     critic_side: CriticSide,
     actor_side: ActorSide,
-}
-
-/// What one update changes and reads besides its own buffers.
-pub(crate) struct Step<'a> {
-    pub(crate) cfg: &'a crate::SacConfig,
-    pub(crate) critic_vars: &'a VarMap,
-    pub(crate) target_vars: &'a VarMap,
-    pub(crate) critic_opt: &'a mut Adam,
-    pub(crate) actor_opt: &'a mut Adam,
-    pub(crate) alpha_opt: &'a mut Adam,
-    pub(crate) log_alpha: &'a Var,
-    pub(crate) alpha: f32,
-    pub(crate) target_entropy: f32,
-    pub(crate) pool: Option<&'a rayon::ThreadPool>,
-    /// The update's standard normal draws: `[rows, d]` for a′, then `[rows, d]` for ã.
-    pub(crate) noise: &'a [f32],
 }
 
 /// `[x_r, a_r]` rows: observations `[rows, obs_dim]` then actions `[rows, d]`.
@@ -91,35 +69,15 @@ fn concat_rows(obs: &[f32], obs_dim: usize, actions: &[f32], d: usize, out: &mut
 }
 
 impl FusedContinuous {
-    /// The networks of an agent's maps for actions of `d` values, in the optimisers' orders.
-    pub(crate) fn new(
-        d: usize,
-        actor_vars: &VarMap,
-        critic_vars: &VarMap,
-        target_vars: &VarMap,
-        actor_opt: &Adam,
-        critic_opt: &Adam,
-    ) -> Result<Self> {
-        let policy = Net::from_vars(actor_vars, "policy")?;
-        let critics = [
-            Net::from_vars(critic_vars, "q1")?,
-            Net::from_vars(critic_vars, "q2")?,
-        ];
-        let targets = [
-            Net::from_vars(target_vars, "q1")?,
-            Net::from_vars(target_vars, "q2")?,
-        ];
-        Ok(Self {
+    /// The engine over the networks `nets`, for actions of `d` values.
+    pub(crate) fn new(d: usize, nets: Nets) -> Self {
+        Self {
             d,
-            critic_order: GradOrder::new(critic_opt, &[&critics[0], &critics[1]]),
-            actor_order: GradOrder::new(actor_opt, &[&policy]),
-            policy,
-            critics,
-            targets,
+            nets,
             target_side: TargetSide::default(),
             critic_side: CriticSide::default(),
             actor_side: ActorSide::default(),
-        })
+        }
     }
 
     /// One update; returns its statistics and each row's TD error.
@@ -130,11 +88,14 @@ impl FusedContinuous {
     ) -> Result<(crate::UpdateStats, Vec<f32>)> {
         let Self {
             d,
-            policy,
-            critics,
-            targets,
-            critic_order,
-            actor_order,
+            nets:
+                Nets {
+                    policy,
+                    critics,
+                    targets,
+                    critic_order,
+                    actor_order,
+                },
             target_side,
             critic_side,
             actor_side,
