@@ -567,6 +567,13 @@ pub struct TrainArgs {
     /// Bonus weight μ.
     #[arg(long, allow_negative_numbers = true)]
     pub mu: Option<f64>,
+    /// The action set (overrides `env.action_space`): the paper's five (`discrete`), a finer
+    /// discrete set of the disc trained by discrete SAC (`discrete9`: stay and 8 headings;
+    /// `discrete17`, `discrete33`: stay and 8 or 16 headings at half and full push), or the disc
+    /// itself (`continuous`,
+    /// continuous SAC; `--preset continuous` adds that study's hyperparameters).
+    #[arg(long, value_parser = action_space_parser())]
+    pub action_space: Option<buoy_sim::ActionSpace>,
     /// Starting configuration: `paper` (the paper's reward and hyperparameters) or `default`
     /// (the fastest configuration found that meets the targets).
     #[arg(long, value_enum, default_value = "default")]

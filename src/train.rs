@@ -30,6 +30,16 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
         cfg.actor.env = e.name().into();
     }
     set(&mut cfg.env.mu, args.mu);
+    if let Some(space) = args.action_space {
+        if args.resume.is_some() && space != cfg.env.action_space {
+            anyhow::bail!(
+                "--action-space {} cannot resume a run trained over {}",
+                space.name(),
+                cfg.env.action_space.name()
+            );
+        }
+        cfg.env.action_space = space;
+    }
     set(&mut cfg.train.actors, args.actors);
     set_some(&mut cfg.learner.max_env_steps, args.steps);
     set(&mut cfg.train.seed, args.seed);

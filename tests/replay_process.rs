@@ -228,3 +228,66 @@ fn bad_replay_flags_exit_64() {
         );
     }
 }
+
+/// Rows of `dim` observation values whose actions are `actions`.
+fn rows_with(dim: usize, actions: &[u32]) -> Transitions {
+    let mut t = Transitions::with_obs_dim(dim);
+    for (i, &a) in actions.iter().enumerate() {
+        let f = i as f32;
+        t.push(&vec![f; dim], a, f, &vec![f + 1.0; dim], false, false);
+    }
+    t
+}
+
+#[test]
+fn a_replay_for_a_finer_action_set_stores_its_actions_and_refuses_one_past_it() {
+    let dir = temp_dir("discrete17");
+    let cfg = dir.join("discrete17.toml");
+    std::fs::write(&cfg, "[env]\naction_space = \"discrete17\"\n").expect("config");
+    let server = start(&[
+        "--listen",
+        "127.0.0.1:0",
+        "--min-size",
+        "1",
+        "--config",
+        s(&cfg),
+    ]);
+    assert_eq!(info(&server.addr).num_actions, 17);
+    let dim = buoy_config::Preset::Default.config().env.policy_obs_dim();
+    let refusal = rt().block_on(async {
+        let c = ReplayClient::new(&ClientOptions {
+            endpoints: vec![server.addr.clone()],
+            ..Default::default()
+        })
+        .expect("client");
+        let mut w = c.writer(0, 1);
+        w.send(&rows_with(dim, &[0, 5, 16])).await.expect("sent");
+        tokio::time::timeout(Duration::from_secs(20), w.flush())
+            .await
+            .expect("in time")
+            .expect("every index of the set is stored");
+        let mut w = c.writer(0, 1);
+        let sent = w.send(&rows_with(dim, &[3, 17])).await;
+        let flushed = tokio::time::timeout(Duration::from_secs(20), w.flush())
+            .await
+            .expect("in time");
+        sent.and(flushed).expect_err("index 17 is outside the set")
+    });
+    assert_eq!(
+        refusal.code(),
+        Some(tonic::Code::InvalidArgument),
+        "{refusal}"
+    );
+    assert!(
+        refusal
+            .to_string()
+            .contains("action 17 at row 1 is outside 0..17"),
+        "says why: {refusal}"
+    );
+    let after = info(&server.addr);
+    assert_eq!(
+        (after.size, after.rejected_batches),
+        (3, 1),
+        "nothing of the refused batch is stored"
+    );
+}

@@ -326,6 +326,57 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A finer discrete set end to end: `buoy train --action-space discrete17` trains through the
+/// real replay server, learner and actors; its checkpoint carries the 17-way head, and `buoy
+/// eval` reads the set back from the run and reproduces the summary's figures.
+#[test]
+fn a_finer_discrete_set_trains_through_the_service_and_evaluates() {
+    let dir = temp_dir("discrete17");
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(&cfg, TINY).expect("config");
+    let run = dir.join("run");
+    let summary = stdout_json(&buoy(&[
+        "train",
+        "--config",
+        s(&cfg),
+        "--action-space",
+        "discrete17",
+        "--steps",
+        "1200",
+        "--run-dir",
+        s(&run),
+        "--json",
+    ]));
+    assert_eq!(summary["action_space"], "discrete17", "{summary}");
+    assert!(
+        summary["updates"].as_u64().expect("updates") > 0,
+        "{summary}"
+    );
+    let weights = std::fs::read(run.join("checkpoints/best/policy.safetensors")).expect("best");
+    let header = String::from_utf8_lossy(&weights[..weights.len().min(4096)]).into_owned();
+    assert!(header.contains("categorical:17"), "head: {header}");
+    let eval = stdout_json(&buoy(&["eval", "--checkpoint", s(&run), "--json"]));
+    assert_eq!(eval["path1_error"], summary["path1_error"], "{eval}");
+    assert_eq!(eval["path2_error"], summary["path2_error"], "{eval}");
+    let resumed = buoy(&[
+        "train",
+        "--resume",
+        s(&run),
+        "--action-space",
+        "discrete",
+        "--steps",
+        "2400",
+    ]);
+    assert!(!resumed.status.success(), "resumed over another set");
+    assert!(
+        String::from_utf8_lossy(&resumed.stderr)
+            .contains("cannot resume a run trained over discrete17"),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn bad_training_config_exits_64_before_anything_starts() {
     let dir = temp_dir("bad");

@@ -2,7 +2,7 @@
 bit-identical to `buoy sim rollout`, the golden trajectories, the vector environment's
 autoreset, the policy inputs' history, the reference controllers, and refused input.
 
-`buoy sim rollout` is run from `$BUOY` (else target/debug/buoy or target/release/buoy of this
+`buoy sim rollout` is run from `$BUOY` (else target/release/buoy or target/debug/buoy of this
 checkout); without it the comparison fails rather than skips."""
 
 import csv
@@ -28,7 +28,7 @@ SPEC = ["--preset", "paper"]
 
 
 def buoy_bin() -> str:
-    for cand in (os.environ.get("BUOY"), ROOT / "target/debug/buoy", ROOT / "target/release/buoy"):
+    for cand in (os.environ.get("BUOY"), ROOT / "target/release/buoy", ROOT / "target/debug/buoy"):
         if cand and Path(cand).is_file():
             return str(cand)
     pytest.fail("no buoy binary: build it (cargo build) or set BUOY")
