@@ -24,6 +24,9 @@ pub enum PresetArg {
     /// `default` with continuous actions: a 2-D acceleration command on the unit disc, trained
     /// by continuous SAC.
     Continuous,
+    /// `default` over seventeen actions (stay and eight headings at half and full push), γ
+    /// 0.95 and the policy averaged: discrete SAC's best (docs/experiments/action-sets).
+    Fine,
 }
 
 impl PresetArg {
@@ -33,6 +36,7 @@ impl PresetArg {
             Self::Paper => buoy_config::Preset::Paper,
             Self::Default => buoy_config::Preset::Default,
             Self::Continuous => buoy_config::Preset::Continuous,
+            Self::Fine => buoy_config::Preset::Fine,
         }
     }
 
@@ -723,8 +727,12 @@ pub struct EvalArgs {
     /// collaborative system and report the winch's cable-length errors.
     #[arg(long, value_name = "DIR")]
     pub winch: Option<PathBuf>,
-    /// Folder for the collaborative run's figures (default: `plots/` in the winch folder).
-    #[arg(long, value_name = "DIR", requires = "winch")]
+    /// Draw the policy's figures into this folder (what `buoy train` writes to
+    /// `runs/<id>/plots/`: both paths beside the strongest scripted controller, the learning
+    /// curve when the run's `metrics.csv` is found, the pushes and the buoy's speed); with
+    /// `--winch` the collaborative run's figures too (default for those: `plots/` in the
+    /// winch folder).
+    #[arg(long, value_name = "DIR")]
     pub plots: Option<PathBuf>,
     /// A TOML file whose `[env]` table is merged over the policy's own environment (e.g. an
     /// `[env.disturbance]` current, noise or delay); the policy's inputs cannot change.

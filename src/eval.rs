@@ -1,5 +1,6 @@
 //! `buoy eval`: the learner's evaluation for any saved policy, and with `--winch` the
-//! collaborative run, open and closed loop (the work is `buoy_learner::eval` and `buoy_winch::collab`).
+//! collaborative run, open and closed loop, and with `--plots` the policy's figures (the work is
+//! `buoy_learner::eval`, `buoy_winch::collab` and `buoy_cluster::figures`).
 
 use buoy::cli::EvalArgs;
 use buoy_learner::eval::evaluate_runner;
@@ -23,6 +24,15 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let mut eval = p.eval.clone();
     set(&mut eval.episodes, args.episodes);
     let r = evaluate_runner(&p.env, &eval, &p.runner)?;
+    let plots = match &args.plots {
+        Some(dir) => buoy_cluster::figures::draw(
+            &p.env,
+            &p.runner,
+            buoy_cluster::figures::run_metrics(&p.files.dir).as_deref(),
+            dir,
+        )?,
+        None => Vec::new(),
+    };
     let collab = match &args.winch {
         None => None,
         Some(dir) => Some(buoy_winch::collab::run(
@@ -45,6 +55,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         if let Some(c) = &collab {
             v["collaborative"] = serde_json::to_value(c)?;
         }
+        v["plots"] = serde_json::to_value(&plots)?;
         println!("{v}");
         return Ok(());
     }
@@ -54,6 +65,13 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         println!("disturbance       {:?}", p.env.disturbance);
     }
     println!("{}", r.text(eval.episodes));
+    if let Some(dir) = &args.plots {
+        println!(
+            "figures           {} ({} files)",
+            dir.display(),
+            plots.len()
+        );
+    }
     if let Some(c) = &collab {
         println!("{c}");
     }

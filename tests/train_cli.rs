@@ -55,6 +55,39 @@ fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
 
+/// A PNG's width and height and how many distinct colours it holds.
+fn png_size_and_colours(path: &Path) -> ((u32, u32), usize) {
+    let file = std::fs::File::open(path).expect("a figure");
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .expect("a PNG");
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).expect("a frame");
+    let px = info.color_type.samples();
+    let colours: std::collections::HashSet<&[u8]> =
+        buf[..info.buffer_size()].chunks_exact(px).collect();
+    ((info.width, info.height), colours.len())
+}
+
+/// The stderr of a tiny run (its progress lines) into `run`.
+fn train_stderr(cfg: &Path, run: &Path) -> Vec<u8> {
+    let out = buoy(&[
+        "train",
+        "--config",
+        s(cfg),
+        "--steps",
+        "1200",
+        "--run-dir",
+        s(run),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stderr
+}
+
 #[test]
 fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
     let dir = temp_dir("run");
@@ -114,6 +147,41 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
         serde_json::from_slice(&std::fs::read(run.join("summary.json")).expect("read"))
             .expect("json");
     assert_eq!(saved["updates"], first["updates"]);
+
+    // The run's figures are named in the summary and are real pictures: each a PNG of the
+    // chart's size with more colours than a blank chart's background, grid and text.
+    let plots: Vec<String> = first["plots"]
+        .as_array()
+        .expect("plots")
+        .iter()
+        .map(|p| p.as_str().expect("a path").to_string())
+        .collect();
+    let names: Vec<&str> = plots
+        .iter()
+        .map(|p| p.rsplit('/').next().unwrap_or(p))
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "path1.png",
+            "path2.png",
+            "actions.png",
+            "learning.png",
+            "return.png",
+            "alpha.png"
+        ],
+        "{first}"
+    );
+    for p in &plots {
+        let (size, colours) = png_size_and_colours(Path::new(p));
+        assert_eq!(size, (800, 480), "{p}");
+        assert!(colours >= 6, "{p}: {colours} colours");
+    }
+    // Progress went to stderr as plain lines (not a terminal), numbers rounded, no NaN.
+    let stderr = String::from_utf8_lossy(&train_stderr(&cfg, &dir.join("progress"))).into_owned();
+    assert!(stderr.contains("/1200 steps ("), "{stderr}");
+    assert!(stderr.contains("steps/s |"), "{stderr}");
+    assert!(!stderr.contains("NaN"), "{stderr}");
 
     // The evaluation is deterministic: eval of the run's best policy reproduces the summary.
     let eval = stdout_json(&buoy(&["eval", "--checkpoint", s(&run), "--json"]));
@@ -355,9 +423,21 @@ fn a_finer_discrete_set_trains_through_the_service_and_evaluates() {
     let weights = std::fs::read(run.join("checkpoints/best/policy.safetensors")).expect("best");
     let header = String::from_utf8_lossy(&weights[..weights.len().min(4096)]).into_owned();
     assert!(header.contains("categorical:17"), "head: {header}");
-    let eval = stdout_json(&buoy(&["eval", "--checkpoint", s(&run), "--json"]));
+    let figures = dir.join("figures");
+    let eval = stdout_json(&buoy(&[
+        "eval",
+        "--checkpoint",
+        s(&run.join("checkpoints/best")),
+        "--plots",
+        s(&figures),
+        "--json",
+    ]));
     assert_eq!(eval["path1_error"], summary["path1_error"], "{eval}");
     assert_eq!(eval["path2_error"], summary["path2_error"], "{eval}");
+    // `--plots` draws an old run's figures, the learning curve from the run's metrics.csv.
+    assert_eq!(eval["plots"].as_array().map(Vec::len), Some(6), "{eval}");
+    let (size, colours) = png_size_and_colours(&figures.join("learning.png"));
+    assert!(size == (800, 480) && colours >= 6, "{size:?} {colours}");
     let resumed = buoy(&[
         "train",
         "--resume",
@@ -418,6 +498,7 @@ fn figures(summary: &Value) -> Value {
             "best_policy",
             "checkpoint",
             "actors",
+            "plots",
         ] {
             m.remove(k);
         }

@@ -1,6 +1,6 @@
 //! `buoy train`'s topology: a replay server, a learner and N actors inside one process, on
-//! ephemeral loopback ports, talking real gRPC exactly as separate processes would; a
-//! progress line from the learner's `Status`; the run's summary.
+//! ephemeral loopback ports, talking real gRPC exactly as separate processes would; its
+//! progress from the learner's `Status`; the run's summary.
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -18,69 +18,30 @@ use buoy_replay::service::{ReplayService, ServiceConfig};
 
 use crate::{ClusterError, io};
 
-fn fmt_err(v: f64) -> String {
-    if v.is_finite() {
-        format!("{v:.4}")
-    } else {
-        "-".into()
-    }
-}
-
-/// Prints progress from the learner's `Status` until `stop`.
-async fn progress(addr: String, stop: Stop, started: Instant) {
+/// Shows progress from the learner's `Status` until `stop` (`crate::progress`), then the
+/// last reading.
+async fn progress(addr: String, stop: Stop, pace: crate::progress::Pace) {
     let Ok(ch) = tonic::transport::Endpoint::from_shared(addr) else {
         return;
     };
     let mut client = wire::policy_client::PolicyClient::new(ch.connect_lazy());
     let tty = std::io::stderr().is_terminal();
-    let every = if tty {
-        Duration::from_secs(1)
-    } else {
-        Duration::from_secs(10)
-    };
-    let mut last: Option<(Instant, u64, u64)> = None;
+    let mut display = crate::progress::Display::new(pace, tty, Duration::from_secs(10));
+    let mut last = None;
     let mut stopped = Box::pin(stop.waiter());
     loop {
         tokio::select! {
-            _ = tokio::time::sleep(every) => {},
+            _ = tokio::time::sleep(Duration::from_millis(500)) => {},
             _ = &mut stopped => break,
         }
-        let Ok(s) = client.status(wire::LearnerStatusRequest {}).await else {
-            continue;
-        };
-        let s = s.into_inner();
-        let now = Instant::now();
-        let (sps, ups) = match last {
-            Some((t, e, u)) => {
-                let dt = now.duration_since(t).as_secs_f64().max(1e-9);
-                (
-                    s.env_steps.saturating_sub(e) as f64 / dt,
-                    s.updates.saturating_sub(u) as f64 / dt,
-                )
-            }
-            None => (f64::NAN, f64::NAN),
-        };
-        last = Some((now, s.env_steps, s.updates));
-        let line = format!(
-            "[{:>6.1}s] env steps {:>8} ({:>6.0}/s)  updates {:>7} ({:>5.0}/s)  policy v{}  alpha {:.4}  path1 {}  path2 {}",
-            started.elapsed().as_secs_f64(),
-            s.env_steps,
-            sps,
-            s.updates,
-            ups,
-            s.policy_version,
-            s.alpha,
-            fmt_err(s.last_path1_error),
-            fmt_err(s.last_path2_error),
-        );
-        if tty {
-            eprint!("\r{line}\x1b[K");
-        } else {
-            eprintln!("{line}");
+        if let Ok(s) = client.status(wire::LearnerStatusRequest {}).await {
+            let r = crate::progress::Reading::from(&s.into_inner());
+            display.show(r);
+            last = Some(r);
         }
     }
-    if tty {
-        eprintln!();
+    if let Some(r) = last {
+        display.finish(r);
     }
 }
 
@@ -173,7 +134,8 @@ pub async fn train(
         &actor_stop,
     );
     let progress_stop = Stop::new();
-    let bar = tokio::spawn(progress(learner_url, progress_stop.clone(), started));
+    let pace = crate::progress::Pace::new(started, cfg.learner.max_env_steps, done);
+    let bar = tokio::spawn(progress(learner_url, progress_stop.clone(), pace));
 
     let mut learner = learner;
     let summary = tokio::select! {
@@ -283,7 +245,28 @@ pub fn run(
         resume,
         started,
     ))?;
+    let mut summary = summary;
+    summary.plots = draw_figures(run_dir);
     let text = serde_json::to_vec_pretty(&summary).unwrap_or_default();
     write("summary.json", &text)?;
     Ok(summary)
+}
+
+/// The selected policy's figures in `run_dir/plots/` ([`crate::figures`]); a figure that
+/// cannot be drawn is a warning, never a lost run.
+fn draw_figures(run_dir: &Path) -> Vec<PathBuf> {
+    let drawn = buoy_learner::saved::SavedPolicy::load(run_dir)
+        .map_err(ClusterError::from)
+        .and_then(|p| {
+            crate::figures::draw(
+                &p.env,
+                &p.runner,
+                Some(&run_dir.join("metrics.csv")),
+                &run_dir.join("plots"),
+            )
+        });
+    drawn.unwrap_or_else(|e| {
+        tracing::warn!(error = %buoy_base::Chain(&e), "no figures drawn");
+        Vec::new()
+    })
 }

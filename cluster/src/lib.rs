@@ -6,13 +6,17 @@
 //!   and flags of the compose file), supervised and stopped in order;
 //! - [`loadtest`]: `buoy loadtest`, that topology under full load, measured from outside.
 //!
-//! [`roles`] runs one role (replay, learner, actor) as a process and prints its [`ready`] line; [`probe`] holds the one-shot `Status` and `Info` calls they (and `buoy status`) use;
+//! [`roles`] runs one role (replay, learner, actor) as a process and prints its [`ready`]
+//! line; [`probe`] holds the one-shot `Status` and `Info` calls they (and `buoy status`) use;
+//! [`progress`] draws a job's live progress and [`figures`] a trained policy's pictures;
 //! [`replay_bench`] measures a replay server from outside (`buoy bench replay`).
 
 pub mod embedded;
+pub mod figures;
 pub mod loadtest;
 pub mod local;
 pub mod probe;
+pub mod progress;
 pub mod ready;
 pub mod replay_bench;
 pub mod roles;
@@ -95,6 +99,9 @@ pub enum ClusterError {
     /// A checkpoint to resume from.
     #[error(transparent)]
     Checkpoint(#[from] buoy_learner::checkpoint::CheckpointError),
+    /// A figure that could not be drawn.
+    #[error(transparent)]
+    Plot(#[from] buoy_plot::PlotError),
     /// A task of the in-process job died.
     #[error("{what}: {reason}")]
     Task {

@@ -171,6 +171,10 @@ pub enum Preset {
     /// `Default` with continuous actions (a command on the unit disc) and continuous SAC
     /// (docs/experiments/continuous/report.md).
     Continuous,
+    /// `Default` over a finer discrete set, stay and eight headings at half and full push
+    /// (`discrete17`), with the continuous study's γ 0.95 and Polyak-averaged policy
+    /// (docs/experiments/action-sets/report.md).
+    Fine,
 }
 
 impl Preset {
@@ -180,6 +184,7 @@ impl Preset {
             Preset::Paper => "paper",
             Preset::Default => "default",
             Preset::Continuous => "continuous",
+            Preset::Fine => "fine",
         }
     }
 
@@ -192,7 +197,7 @@ impl Preset {
                 c.sac.batch_size = 64;
                 c.sac.gamma = 0.99;
             }
-            Preset::Default | Preset::Continuous => {
+            Preset::Default | Preset::Continuous | Preset::Fine => {
                 c.sac.lr = 1e-3;
                 c.sac.adam_eps = 1e-4;
                 c.sac.batch_size = 64;
@@ -204,8 +209,15 @@ impl Preset {
                 c.env.policy_input.relative = true;
                 c.env.bonus_cap = Some(10);
                 c.learner.eval_every = 500;
-                if self == Preset::Continuous {
-                    with_continuous_actions(&mut c);
+                match self {
+                    Preset::Continuous => with_continuous_actions(&mut c),
+                    Preset::Fine => {
+                        c.env.action_space =
+                            buoy_sim::ActionSpace::Discrete(&buoy_sim::action::GRID17);
+                        c.sac.gamma = 0.95;
+                        c.sac.policy_average = Some(0.01);
+                    }
+                    _ => {}
                 }
             }
         }

@@ -132,6 +132,10 @@ pub struct TrainSummary {
     pub updates: u64,
     /// Training wall time, s (across resumes).
     pub wall_s: f64,
+    /// The figures drawn of the selected policy (`plots/`), in order; none when it could not
+    /// be drawn or the run has no policy yet.
+    #[serde(default)]
+    pub plots: Vec<PathBuf>,
     /// Newest policy version.
     pub policy_version: u64,
     /// The path error both paths must reach for the target.
@@ -217,6 +221,7 @@ impl TrainSummary {
             env_steps: learner.env_steps,
             updates: learner.updates,
             wall_s: learner.wall_s,
+            plots: Vec::new(),
             policy_version: learner.policy_version,
             target_error: cfg.learner.target_error,
             time_to_target_s: learner.target_reached.map(|t| t.wall_s),

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use buoy_sim::controllers::Controller;
 use buoy_sim::{
     Acting, Action, Agent, EnvConfig, Episode, EpisodeMetrics, EpisodeRunner, Mode, SimError,
-    VecEnv,
+    Transition, VecEnv,
 };
 use serde::{Deserialize, Serialize};
 
@@ -267,6 +267,88 @@ fn evaluate_with<E: std::fmt::Display>(
         env2: e2,
         path1_errors: episodes[0].errors.clone(),
         path2_errors: episodes[1].errors.clone(),
+    })
+}
+
+/// One greedy episode step by step, what the run's figures draw.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Trace {
+    /// The buoy's position after each step.
+    pub buoy: Vec<[f64; 2]>,
+    /// The robot's position after each step.
+    pub robot: Vec<[f64; 2]>,
+    /// The push commanded at each step (a point of the unit disc).
+    pub push: Vec<[f64; 2]>,
+    /// The buoy's speed after each step.
+    pub buoy_speed: Vec<f64>,
+}
+
+/// The tracer as an agent: a greedy chooser that records every step of environment 0.
+struct Tracer<F> {
+    choose: F,
+    trace: Trace,
+}
+
+impl<E, F> Agent for Tracer<F>
+where
+    E: std::fmt::Display,
+    F: FnMut(&Acting<'_>) -> Result<Vec<Action>, E>,
+{
+    type Error = EvalError<E>;
+
+    fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<Action>) -> Result<(), Self::Error> {
+        let rows = acting.envs();
+        let a = (self.choose)(acting).map_err(EvalError::Policy)?;
+        if a.len() != rows {
+            return Err(EvalError::Actions { got: a.len(), rows });
+        }
+        actions.extend(a);
+        Ok(())
+    }
+
+    fn observe(&mut self, _env: usize, t: &Transition<'_>) -> Result<(), Self::Error> {
+        let (s, tr) = (t.step, &mut self.trace);
+        tr.buoy.push(s.buoy.p);
+        tr.robot.push(s.robot.p);
+        tr.push.push(s.push);
+        tr.buoy_speed.push(s.buoy.v[0].hypot(s.buoy.v[1]));
+        Ok(())
+    }
+}
+
+/// One episode of `mode` (seed 0, the config's own water) under `choose`, step by step.
+pub fn trace<E: std::fmt::Display>(
+    env_cfg: &Arc<EnvConfig>,
+    mode: Mode,
+    choose: impl FnMut(&Acting<'_>) -> Result<Vec<Action>, E>,
+) -> Result<Trace, EvalError<E>> {
+    let env_cfg = Arc::new(env_cfg.without_randomization());
+    let mut runner = EpisodeRunner::new(VecEnv::with_seeds(env_cfg.clone(), &[(mode, 0)], 1)?);
+    let mut agent = Tracer {
+        choose,
+        trace: Trace::default(),
+    };
+    runner.run(&mut agent, env_cfg.horizon)?;
+    Ok(agent.trace)
+}
+
+/// [`trace`] of a saved or loaded policy's greedy actions.
+pub fn trace_runner(
+    env_cfg: &Arc<EnvConfig>,
+    mode: Mode,
+    runner: &buoy_model::PolicyRunner,
+) -> Result<Trace, EvalError<buoy_model::ModelError>> {
+    trace(env_cfg, mode, |a| runner.greedy(a.obs, a.envs()))
+}
+
+/// [`trace`] of a scripted controller.
+pub fn trace_controller(
+    env_cfg: &Arc<EnvConfig>,
+    mode: Mode,
+    controller: &mut dyn Controller,
+) -> Result<Trace, EvalError<std::convert::Infallible>> {
+    trace(env_cfg, mode, |a| {
+        Ok(a.raw.iter().map(|(obs, _)| controller.act(obs)).collect())
     })
 }
 

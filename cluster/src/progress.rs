@@ -1,0 +1,306 @@
+//! A training job's live progress: one bar on a terminal (indicatif), redrawn in place, and
+//! plain periodic lines where stderr is not one (CI, compose, logs). Both show the share of
+//! the budget done, the elapsed time and the time left, env steps/s, updates/s and the latest
+//! path errors, every number rounded to at most four significant digits; no rate prints NaN.
+
+use std::time::{Duration, Instant};
+
+use buoy_proto::wire::LearnerStatus;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+/// What one reading of the learner's `Status` shows.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Reading {
+    /// Environment steps the actors have reported.
+    pub env_steps: u64,
+    /// Gradient updates done.
+    pub updates: u64,
+    /// The latest held-out path errors (NaN before the first evaluation).
+    pub path1: f64,
+    /// See `path1`.
+    pub path2: f64,
+}
+
+impl From<&LearnerStatus> for Reading {
+    fn from(s: &LearnerStatus) -> Self {
+        Self {
+            env_steps: s.env_steps,
+            updates: s.updates,
+            path1: s.last_path1_error,
+            path2: s.last_path2_error,
+        }
+    }
+}
+
+/// A count in at most four significant digits: `987`, `12.35k`, `400k`, `1.2M`.
+pub fn count(n: u64) -> String {
+    let v = n as f64;
+    let (scaled, unit) = match n {
+        0..=9_999 => return n.to_string(),
+        10_000..=999_999 => (v / 1e3, "k"),
+        1_000_000..=999_999_999 => (v / 1e6, "M"),
+        _ => (v / 1e9, "G"),
+    };
+    format!("{}{unit}", four_digits(scaled))
+}
+
+/// `v` in at most four significant digits, trailing zeros dropped; `-` when not finite.
+pub fn four_digits(v: f64) -> String {
+    if !v.is_finite() {
+        return "-".into();
+    }
+    let magnitude = if v == 0.0 {
+        0
+    } else {
+        v.abs().log10().floor() as i32
+    };
+    let decimals = (3 - magnitude).clamp(0, 6) as usize;
+    let s = format!("{v:.decimals$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
+/// Seconds as `42 s`, `3 min 05 s` or `1 h 02 min`.
+pub fn duration(d: Duration) -> String {
+    let s = d.as_secs();
+    match s {
+        0..=59 => format!("{s} s"),
+        60..=3599 => format!("{} min {:02} s", s / 60, s % 60),
+        _ => format!("{} h {:02} min", s / 3600, (s % 3600) / 60),
+    }
+}
+
+/// Rates between readings and the time left, from a job's start and its budget.
+#[derive(Debug)]
+pub struct Pace {
+    started: Instant,
+    budget: Option<u64>,
+    /// Steps already done when the job started (a resumed run's), outside its pace.
+    offset: u64,
+    last: Option<(Instant, Reading)>,
+}
+
+impl Pace {
+    /// A job that started at `started` with `budget` env steps in all, `offset` of them done
+    /// before it started.
+    pub fn new(started: Instant, budget: Option<u64>, offset: u64) -> Self {
+        Self {
+            started,
+            budget,
+            offset,
+            last: None,
+        }
+    }
+
+    /// The line for `r` read at `now`: rates since the previous reading (since the start for
+    /// the first), the share of the budget done and the time left at the job's mean pace.
+    pub fn line(&mut self, r: Reading, now: Instant) -> String {
+        let (since, before) = self.last.unwrap_or((
+            self.started,
+            Reading {
+                env_steps: self.offset,
+                ..Reading::default()
+            },
+        ));
+        let dt = now.duration_since(since).as_secs_f64();
+        let rate = |a: u64, b: u64| {
+            if dt > 0.0 {
+                a.saturating_sub(b) as f64 / dt
+            } else {
+                0.0
+            }
+        };
+        let (sps, ups) = (
+            rate(r.env_steps, before.env_steps),
+            rate(r.updates, before.updates),
+        );
+        self.last = Some((now, r));
+        let elapsed = now.duration_since(self.started);
+        let budget = match self.budget {
+            Some(b) => {
+                let share = r.env_steps as f64 / b.max(1) as f64;
+                let done = r.env_steps.saturating_sub(self.offset) as f64;
+                let left = b.saturating_sub(r.env_steps) as f64;
+                let eta = if done > 0.0 {
+                    duration(Duration::from_secs_f64(elapsed.as_secs_f64() * left / done))
+                } else {
+                    "-".into()
+                };
+                format!(
+                    "{}/{} steps ({}%), {} left",
+                    count(r.env_steps),
+                    count(b),
+                    four_digits((100.0 * share).min(100.0).floor()),
+                    eta
+                )
+            }
+            None => format!("{} steps", count(r.env_steps)),
+        };
+        format!(
+            "{}: {budget} | {} steps/s | {} updates ({}/s) | path1 {} path2 {}",
+            duration(elapsed),
+            count(sps.round() as u64),
+            count(r.updates),
+            count(ups.round() as u64),
+            four_digits(r.path1),
+            four_digits(r.path2),
+        )
+    }
+
+    /// The share of the budget `r` stands at, in thousandths (for the bar).
+    fn permille(&self, r: Reading) -> u64 {
+        self.budget
+            .map_or(0, |b| (r.env_steps.min(b) * 1000) / b.max(1))
+    }
+}
+
+/// Where the readings go: a bar on a terminal, plain lines every `every` elsewhere.
+pub struct Display {
+    pace: Pace,
+    bar: Option<ProgressBar>,
+    every: Duration,
+    printed: Option<Instant>,
+}
+
+impl Display {
+    /// A bar when `terminal`, else plain lines at most every `every`.
+    pub fn new(pace: Pace, terminal: bool, every: Duration) -> Self {
+        let bar = terminal.then(|| {
+            let bar = ProgressBar::with_draw_target(Some(1000), ProgressDrawTarget::stderr());
+            bar.set_style(
+                ProgressStyle::with_template("{bar:24.cyan/blue} {msg}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar())
+                    .progress_chars("█▉▊▋▌▍▎▏ "),
+            );
+            bar
+        });
+        Self {
+            pace,
+            bar,
+            every,
+            printed: None,
+        }
+    }
+
+    /// Shows `r`, read now; returns the plain line when one was printed.
+    pub fn show(&mut self, r: Reading) -> Option<String> {
+        let now = Instant::now();
+        let permille = self.pace.permille(r);
+        let line = self.pace.line(r, now);
+        match &self.bar {
+            Some(bar) => {
+                bar.set_position(permille);
+                bar.set_message(line);
+                None
+            }
+            None => {
+                let due = self
+                    .printed
+                    .is_none_or(|t| now.duration_since(t) >= self.every);
+                due.then(|| {
+                    self.printed = Some(now);
+                    eprintln!("{line}");
+                    line
+                })
+            }
+        }
+    }
+
+    /// The last reading's line, kept on screen (a terminal) or printed (elsewhere).
+    pub fn finish(&mut self, r: Reading) {
+        let line = self.pace.line(r, Instant::now());
+        match self.bar.take() {
+            Some(bar) => {
+                bar.set_position(self.pace.permille(r));
+                bar.finish_with_message(line);
+            }
+            None => eprintln!("{line}"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counts_and_values_keep_at_most_four_significant_digits() {
+        assert_eq!(count(987), "987");
+        assert_eq!(count(9_999), "9999");
+        assert_eq!(count(12_345), "12.35k");
+        assert_eq!(count(400_000), "400k");
+        assert_eq!(count(1_234_567), "1.235M");
+        assert_eq!(four_digits(0.173_543_334), "0.1735");
+        assert_eq!(four_digits(0.015_42), "0.01542");
+        assert_eq!(four_digits(123.456), "123.5");
+        assert_eq!(four_digits(0.0), "0");
+        assert_eq!(four_digits(f64::NAN), "-");
+        assert_eq!(duration(Duration::from_secs(185)), "3 min 05 s");
+        assert_eq!(duration(Duration::from_secs(3720)), "1 h 02 min");
+    }
+
+    #[test]
+    fn the_first_reading_has_rates_from_the_start_and_the_time_left_at_the_mean_pace() {
+        let t0 = Instant::now();
+        let mut pace = Pace::new(t0, Some(400_000), 0);
+        let r = Reading {
+            env_steps: 100_000,
+            updates: 5_000,
+            path1: f64::NAN,
+            path2: 0.161_892_582,
+        };
+        let line = pace.line(r, t0 + Duration::from_secs(10));
+        assert_eq!(
+            line,
+            "10 s: 100k/400k steps (25%), 30 s left | 10k steps/s | 5000 updates (500/s) \
+             | path1 - path2 0.1619"
+        );
+        // The next reading's rates are between the two.
+        let r2 = Reading {
+            env_steps: 130_000,
+            updates: 5_600,
+            ..r
+        };
+        let line = pace.line(r2, t0 + Duration::from_secs(12));
+        assert!(
+            line.contains("| 15k steps/s | 5600 updates (300/s)"),
+            "{line}"
+        );
+        assert!(!line.contains("NaN"), "{line}");
+    }
+
+    #[test]
+    fn a_resumed_run_paces_only_its_own_steps_and_no_reading_is_nan() {
+        let t0 = Instant::now();
+        let mut pace = Pace::new(t0, Some(400_000), 200_000);
+        let same = Reading {
+            env_steps: 200_000,
+            ..Reading::default()
+        };
+        let line = pace.line(same, t0);
+        assert!(line.contains("(50%), - left | 0 steps/s"), "{line}");
+        let r = Reading {
+            env_steps: 300_000,
+            ..same
+        };
+        let line = pace.line(r, t0 + Duration::from_secs(20));
+        assert!(line.contains("(75%), 20 s left"), "{line}");
+        let mut unbounded = Pace::new(t0, None, 0);
+        let line = unbounded.line(r, t0 + Duration::from_secs(1));
+        assert!(line.starts_with("1 s: 300k steps |"), "{line}");
+    }
+
+    #[test]
+    fn plain_lines_come_at_most_once_per_period() {
+        let mut d = Display::new(
+            Pace::new(Instant::now(), Some(10), 0),
+            false,
+            Duration::from_secs(3600),
+        );
+        assert!(d.show(Reading::default()).is_some(), "the first is printed");
+        assert!(d.show(Reading::default()).is_none(), "the next waits");
+    }
+}
