@@ -302,7 +302,7 @@ def test_the_continuous_vector_env_and_controllers():
         errors[kind] = float(np.mean(errs))
     assert errors["cem"] < 0.8 * errors["mpc"], errors
     assert Controller("cem", config=buoy.env_config(action_space="continuous")).name == "cem-h2"
-    with pytest.raises(ValueError, match="continuous action space"):
+    with pytest.raises(ValueError, match="cannot act in the config's action space, discrete"):
         Controller("cem")
     env = BuoyEnv("path1", action_space="continuous")
     env.reset(seed=0)

@@ -217,7 +217,10 @@ def test_a_continuous_policy_acts_with_commands_the_continuous_environment_takes
     a = p.act(x)
     assert a.shape == (5, 2) and a.dtype == np.float32
     assert np.allclose(a, np.tanh(r) * mu / r, atol=1e-6)
-    assert (np.linalg.norm(p.act(x, greedy=False, rng=rng), axis=1) < 1).all()
+    # A draw far out in the tail saturates tanh: on the disc's edge, never past it.
+    draws = p.act(x, greedy=False, rng=rng)
+    assert (np.linalg.norm(draws.astype(np.float64), axis=1) <= 1 + 1e-6).all()
+    assert not np.allclose(draws, a), "a draw is not the mean"
     env = buoy.BuoyEnv("path1", action_space="continuous")
     obs, _ = env.reset(seed=0)
     command = p.act(obs)
