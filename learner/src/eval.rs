@@ -152,6 +152,21 @@ pub enum EvalError<E: std::fmt::Display> {
     },
 }
 
+/// One action per row from `choose`, checked for count, appended to `actions`.
+fn choose_rows<E: std::fmt::Display>(
+    choose: &mut impl FnMut(&Acting<'_>) -> Result<Vec<Action>, E>,
+    acting: &Acting<'_>,
+    actions: &mut Vec<Action>,
+) -> Result<(), EvalError<E>> {
+    let rows = acting.envs();
+    let a = choose(acting).map_err(EvalError::Policy)?;
+    if a.len() != rows {
+        return Err(EvalError::Actions { got: a.len(), rows });
+    }
+    actions.extend(a);
+    Ok(())
+}
+
 /// The evaluator as an agent: a greedy chooser of one action per row, no adder; it keeps each
 /// episode's totals.
 struct Evaluator<F> {
@@ -167,13 +182,7 @@ where
     type Error = EvalError<E>;
 
     fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<Action>) -> Result<(), Self::Error> {
-        let rows = acting.envs();
-        let a = (self.choose)(acting).map_err(EvalError::Policy)?;
-        if a.len() != rows {
-            return Err(EvalError::Actions { got: a.len(), rows });
-        }
-        actions.extend(a);
-        Ok(())
+        choose_rows(&mut self.choose, acting, actions)
     }
 
     fn episode_end(&mut self, env: usize, episode: &Episode) -> Result<(), Self::Error> {
@@ -297,13 +306,7 @@ where
     type Error = EvalError<E>;
 
     fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<Action>) -> Result<(), Self::Error> {
-        let rows = acting.envs();
-        let a = (self.choose)(acting).map_err(EvalError::Policy)?;
-        if a.len() != rows {
-            return Err(EvalError::Actions { got: a.len(), rows });
-        }
-        actions.extend(a);
-        Ok(())
+        choose_rows(&mut self.choose, acting, actions)
     }
 
     fn observe(&mut self, _env: usize, t: &Transition<'_>) -> Result<(), Self::Error> {

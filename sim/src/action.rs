@@ -87,6 +87,7 @@ pub struct DiscreteSet {
     planner: &'static str,
     summary: &'static str,
     layout: Layout,
+    best_horizon: usize,
 }
 
 /// The paper's five actions: stay and a full push north, south, east or west.
@@ -95,6 +96,7 @@ pub const PAPER: DiscreteSet = DiscreteSet::new(
     "mpc",
     "the paper's five: stay and a full push north, south, east or west",
     Layout::Paper,
+    3,
 );
 /// Stay and eight full pushes (the four axes and the diagonals).
 pub const GRID9: DiscreteSet = DiscreteSet::new(
@@ -105,6 +107,7 @@ pub const GRID9: DiscreteSet = DiscreteSet::new(
         directions: 8,
         magnitudes: 1,
     },
+    3,
 );
 /// Stay and eight headings at half and full push.
 pub const GRID17: DiscreteSet = DiscreteSet::new(
@@ -115,6 +118,7 @@ pub const GRID17: DiscreteSet = DiscreteSet::new(
         directions: 8,
         magnitudes: 2,
     },
+    2,
 );
 /// Stay and sixteen headings at half and full push.
 pub const GRID33: DiscreteSet = DiscreteSet::new(
@@ -125,6 +129,7 @@ pub const GRID33: DiscreteSet = DiscreteSet::new(
         directions: 16,
         magnitudes: 2,
     },
+    3,
 );
 
 impl DiscreteSet {
@@ -137,13 +142,21 @@ impl DiscreteSet {
         planner: &'static str,
         summary: &'static str,
         layout: Layout,
+        best_horizon: usize,
     ) -> Self {
         Self {
             name,
             planner,
             summary,
             layout,
+            best_horizon,
         }
+    }
+
+    /// The horizon at which the exhaustive MPC over these points tracks the held-out paths
+    /// best of those measured (`docs/experiments/action-sets/report.md`).
+    pub fn best_horizon(&self) -> usize {
+        self.best_horizon
     }
 
     /// The action space's name in config files and on the command line (`discrete` is the

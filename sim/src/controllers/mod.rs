@@ -71,13 +71,12 @@ impl ControllerKind {
 
     /// The strongest scripted controller over `space` at its best horizon on the held-out
     /// paths (`docs/experiments/continuous/report.md` §1): CEM over the disc at horizon 2,
-    /// the exhaustive search over a discrete set at 3 (2 for `discrete17`). The fair bound a
-    /// learned policy over the same actions is reported beside.
+    /// the exhaustive search over a discrete set at its [`DiscreteSet::best_horizon`]. The fair
+    /// bound a learned policy over the same actions is reported beside.
     pub fn strongest(space: ActionSpace) -> (Self, usize) {
         match space {
             ActionSpace::Continuous => (Self::Cem, CemController::DEFAULT_HORIZON),
-            ActionSpace::Discrete(set) if set.name() == "discrete17" => (Self::Mpc, 2),
-            ActionSpace::Discrete(_) => (Self::Mpc, 3),
+            ActionSpace::Discrete(set) => (Self::Mpc, set.best_horizon()),
         }
     }
 
