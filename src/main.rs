@@ -81,7 +81,11 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
-    init_logging();
+    // `buoy train` on a terminal draws its progress bar there: its info lines would scroll it
+    // away, so only warnings show unless RUST_LOG asks for more.
+    let bar = matches!(cli.command, Command::Train(_))
+        && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    init_logging(if bar { "warn" } else { "info" });
     let result = match cli.command {
         Command::Train(args) => train::run(&args),
         Command::Learner(args) => learner::run_learner(&args),
@@ -142,9 +146,9 @@ fn one_line(e: &anyhow::Error) -> String {
         .join(": ")
 }
 
-fn init_logging() {
+fn init_logging(default: &str) {
     use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
     // Colour only on a terminal: logs redirected to files (the experiment's and the local
     // cluster's per-process logs, CI) stay plain text.
     let _ = tracing_subscriber::fmt()

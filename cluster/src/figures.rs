@@ -96,10 +96,16 @@ pub fn draw(
 
 /// The learning curve's two figures from a run's scalars: errors, then return and α.
 fn learning_curves(csv: &MetricsCsv, dir: &Path) -> Result<Vec<PathBuf>, ClusterError> {
+    // The actors report their steps in bursts, so the steps interpolated at an update can dip
+    // below the previous update's: the running maximum keeps every curve going forward.
     let against_steps = |tag: &str| -> Vec<(f64, f64)> {
+        let mut reached = f64::NEG_INFINITY;
         csv.get(tag)
             .iter()
-            .map(|&(u, v)| (csv.env_steps_at(u), v))
+            .map(|&(u, v)| {
+                reached = reached.max(csv.env_steps_at(u));
+                (reached, v)
+            })
             .collect()
     };
     // Errors fall by two orders of magnitude: on a log scale the plateau stays readable.

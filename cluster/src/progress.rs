@@ -80,31 +80,44 @@ pub struct Pace {
     budget: Option<u64>,
     /// Steps already done when the job started (a resumed run's), outside its pace.
     offset: u64,
-    last: Option<(Instant, Reading)>,
+    /// Recent readings, oldest first: the first is the newest one at least [`WINDOW`] old
+    /// (or the start), what the rates are measured from.
+    recent: std::collections::VecDeque<(Instant, Reading)>,
 }
+
+/// The span the rates are measured over: actors report every second or so, and a rate over
+/// a shorter span flickers between zero and double.
+pub const WINDOW: Duration = Duration::from_secs(3);
 
 impl Pace {
     /// A job that started at `started` with `budget` env steps in all, `offset` of them done
     /// before it started.
     pub fn new(started: Instant, budget: Option<u64>, offset: u64) -> Self {
+        let start = Reading {
+            env_steps: offset,
+            ..Reading::default()
+        };
         Self {
             started,
             budget,
             offset,
-            last: None,
+            recent: [(started, start)].into(),
         }
     }
 
-    /// The line for `r` read at `now`: rates since the previous reading (since the start for
-    /// the first), the share of the budget done and the time left at the job's mean pace.
+    /// The line for `r` read at `now`: rates over the last [`WINDOW`] (since the start while
+    /// the job is younger), the share of the budget done and the time left at the job's mean
+    /// pace.
     pub fn line(&mut self, r: Reading, now: Instant) -> String {
-        let (since, before) = self.last.unwrap_or((
-            self.started,
-            Reading {
-                env_steps: self.offset,
-                ..Reading::default()
-            },
-        ));
+        self.recent.push_back((now, r));
+        while self
+            .recent
+            .get(1)
+            .is_some_and(|(t, _)| now.duration_since(*t) >= WINDOW)
+        {
+            self.recent.pop_front();
+        }
+        let (since, before) = self.recent.front().copied().unwrap_or((self.started, r));
         let dt = now.duration_since(since).as_secs_f64();
         let rate = |a: u64, b: u64| {
             if dt > 0.0 {
@@ -117,7 +130,6 @@ impl Pace {
             rate(r.env_steps, before.env_steps),
             rate(r.updates, before.updates),
         );
-        self.last = Some((now, r));
         let elapsed = now.duration_since(self.started);
         let budget = match self.budget {
             Some(b) => {
@@ -258,7 +270,8 @@ mod tests {
             "10 s: 100k/400k steps (25%), 30 s left | 10k steps/s | 5000 updates (500/s) \
              | path1 - path2 0.1619"
         );
-        // The next reading's rates are between the two.
+        // Within the window the rates are still since the start; past it, since the newest
+        // reading at least a window old.
         let r2 = Reading {
             env_steps: 130_000,
             updates: 5_600,
@@ -266,7 +279,17 @@ mod tests {
         };
         let line = pace.line(r2, t0 + Duration::from_secs(12));
         assert!(
-            line.contains("| 15k steps/s | 5600 updates (300/s)"),
+            line.contains("| 10.83k steps/s | 5600 updates (467/s)"),
+            "{line}"
+        );
+        let r3 = Reading {
+            env_steps: 160_000,
+            updates: 6_200,
+            ..r
+        };
+        let line = pace.line(r3, t0 + Duration::from_secs(14));
+        assert!(
+            line.contains("| 15k steps/s | 6200 updates (300/s)"),
             "{line}"
         );
         assert!(!line.contains("NaN"), "{line}");
