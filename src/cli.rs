@@ -19,13 +19,16 @@ pub struct Cli {
 pub enum PresetArg {
     /// The paper's reward (uncapped streak bonus, μ = 1) and hyperparameters.
     Paper,
-    /// The fastest configuration found that meets the targets.
+    /// Discrete SAC's best: `fine` with the streak bonus tapered by distance, below the
+    /// five-action MPC on both paths (docs/experiments/action-sets).
     Default,
-    /// `default` with continuous actions: a 2-D acceleration command on the unit disc, trained
+    /// The paper's five actions with the policy study's configuration (the earlier default).
+    Five,
+    /// `five` with continuous actions: a 2-D acceleration command on the unit disc, trained
     /// by continuous SAC.
     Continuous,
-    /// `default` over seventeen actions (stay and eight headings at half and full push), γ
-    /// 0.95 and the policy averaged: discrete SAC's best (docs/experiments/action-sets).
+    /// `five` over seventeen actions (stay and eight headings at half and full push), γ 0.95
+    /// and the policy averaged.
     Fine,
 }
 
@@ -35,6 +38,7 @@ impl PresetArg {
         match self {
             Self::Paper => buoy_config::Preset::Paper,
             Self::Default => buoy_config::Preset::Default,
+            Self::Five => buoy_config::Preset::Five,
             Self::Continuous => buoy_config::Preset::Continuous,
             Self::Fine => buoy_config::Preset::Fine,
         }
@@ -180,9 +184,10 @@ pub struct ExperimentArgs {
     /// TOML config merged over the preset for every training run.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Starting configuration of every training run: `default` (the bonus capped at 10
-    /// steps, lr 1e-3) or `paper` (the paper's uncapped streak bonus, lr 1e-4).
-    #[arg(long, value_enum, default_value = "default")]
+    /// Starting configuration of every training run: `five` (the paper's five actions, the
+    /// bonus capped at 10 steps, lr 1e-3: the experiments' reports), `paper` (the paper's
+    /// uncapped streak bonus, lr 1e-4), or any other preset.
+    #[arg(long, value_enum, default_value = "five")]
     pub preset: PresetArg,
     /// Print the results (tables and claims) as one JSON object.
     #[arg(long)]
@@ -243,6 +248,14 @@ pub struct LoadtestArgs {
     /// Environments per actor.
     #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(1..=4096))]
     pub envs_per_actor: u64,
+    /// Lightweight actors to attach beside the real ones, in this process: each with its own
+    /// connections, policy watch, episode reports every 2 s under its own id, and inserts.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=100_000))]
+    pub swarm: u32,
+    /// Rows each swarm actor inserts per second (a real actor's 16 environments step ≈ 1–2k/s
+    /// under full load; an actor sharing a machine with hundreds steps far fewer).
+    #[arg(long, default_value_t = 64.0)]
+    pub swarm_rows_per_s: f64,
     /// Folder for the processes' logs (default: a temporary folder).
     #[arg(long, value_name = "DIR")]
     pub run_dir: Option<PathBuf>,
@@ -278,6 +291,8 @@ pub enum ModeArg {
     Env1,
     /// Random-walking robot (training environment 2).
     Env2,
+    /// The turning training world (random polylines).
+    Turns,
     /// Evaluation path 1 (waypoints).
     Path1,
     /// Evaluation path 2 (circle).
@@ -289,6 +304,7 @@ impl From<ModeArg> for buoy_sim::Mode {
         match m {
             ModeArg::Env1 => Self::Env1,
             ModeArg::Env2 => Self::Env2,
+            ModeArg::Turns => Self::Turns,
             ModeArg::Path1 => Self::Path1,
             ModeArg::Path2 => Self::Path2,
         }
@@ -339,9 +355,10 @@ pub struct RolloutArgs {
     /// 2 for `cem`; at most 12, 20 for `cem`).
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..=20))]
     pub mpc_horizon: Option<u16>,
-    /// Starting configuration, as `buoy train`'s: its `[env]` is the environment (`paper`:
-    /// the specification's, `docs/environment.md`; `continuous`: continuous actions).
-    #[arg(long, value_enum, default_value = "default")]
+    /// Starting configuration, as `buoy train`'s: its `[env]` is the environment (`five`, the
+    /// yardstick: the paper's five actions; `paper`: the specification's, `docs/environment.md`;
+    /// `default`: seventeen actions; `continuous`: continuous actions).
+    #[arg(long, value_enum, default_value = "five")]
     pub preset: PresetArg,
     /// TOML config file merged over the preset; its `[env]` section sets the environment.
     #[arg(long, value_name = "FILE", env = "BUOY_CONFIG")]
@@ -550,6 +567,11 @@ pub enum TrainEnvArg {
     Env1,
     /// Random-walking robot.
     Env2,
+    /// A robot following random polylines that turn as sharply as path1's.
+    Turns,
+    /// Half the environments random-walk (env2), half turn (turns).
+    #[value(name = "env2+turns")]
+    Env2Turns,
 }
 
 impl TrainEnvArg {
@@ -558,6 +580,8 @@ impl TrainEnvArg {
         match self {
             Self::Env1 => "env1",
             Self::Env2 => "env2",
+            Self::Turns => "turns",
+            Self::Env2Turns => "env2+turns",
         }
     }
 }
@@ -738,6 +762,11 @@ pub struct EvalArgs {
     /// `[env.disturbance]` current, noise or delay); the policy's inputs cannot change.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// Where the error is: split both paths' per-step errors into the approach, the robot's
+    /// turns and the steady tracking, for the policy and beside it each controller named here
+    /// (repeatable; `cem`, `mpc17`, … at their best horizons).
+    #[arg(long, value_name = "CONTROLLER", value_parser = controller_parser())]
+    pub beside: Vec<buoy_sim::controllers::ControllerKind>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,

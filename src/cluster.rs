@@ -37,5 +37,14 @@ pub fn run_local(args: &ClusterLocalArgs) -> anyhow::Result<()> {
         local.actors.len(),
         dir.join("logs").display()
     );
-    Ok(supervise(&mut local, &stop)?)
+    // The budget the learner runs to, for the progress display's share done and time left.
+    let budget = args.max_env_steps.or_else(|| {
+        buoy_config::Config::load_over(
+            buoy_config::Preset::Default.config(),
+            args.config.as_deref(),
+        )
+        .ok()
+        .and_then(|c| c.learner.max_env_steps)
+    });
+    Ok(supervise(&mut local, &stop, budget)?)
 }

@@ -14,6 +14,12 @@ pub fn run(args: &LoadtestArgs) -> anyhow::Result<()> {
             args.seconds
         )));
     }
+    if !(args.swarm_rows_per_s.is_finite() && args.swarm_rows_per_s >= 0.0) {
+        return Err(usage(format!(
+            "--swarm-rows-per-s must be a number ≥ 0, got {}",
+            args.swarm_rows_per_s
+        )));
+    }
     let r = loadtest(&LoadtestOptions {
         exe: std::env::current_exe().context("cannot find the buoy binary")?,
         actors: usize::from(args.actors),
@@ -21,6 +27,8 @@ pub fn run(args: &LoadtestArgs) -> anyhow::Result<()> {
         seconds: args.seconds,
         capacity: args.capacity,
         envs_per_actor: args.envs_per_actor,
+        swarm: args.swarm as usize,
+        swarm_rows_per_s: args.swarm_rows_per_s,
         dir: args.run_dir.clone().unwrap_or_else(|| {
             std::env::temp_dir().join(format!("buoy-loadtest-{}", std::process::id()))
         }),

@@ -1,28 +1,24 @@
 //! `buoy loadtest` over two replay shards (3 s): every process is measured, data flows both ways
-//! through both shards, and the replay holds no more than its capacity.
+//! through both shards, and the replay holds no more than its capacity; with a swarm of 300
+//! lightweight actors, the learner's defaults serve every one of them.
 
+use std::path::Path;
 use std::process::Command;
 
-#[test]
-fn loadtest_over_two_shards_measures_every_process_and_stays_within_capacity() {
-    let dir = std::env::temp_dir().join(format!("buoy-loadtest-test-{}", std::process::id()));
+/// `buoy loadtest ARGS` over shards of 5000 items and actors of 4 environments, its report.
+fn loadtest(dir: &Path, args: &[&str]) -> serde_json::Value {
     let out = Command::new(env!("CARGO_BIN_EXE_buoy"))
+        .arg("loadtest")
+        .args(args)
         .args([
-            "loadtest",
-            "--actors",
-            "2",
-            "--replay-shards",
-            "2",
-            "--seconds",
-            "3",
             "--capacity",
             "5000",
             "--envs-per-actor",
             "4",
             "--json",
             "--run-dir",
-            dir.to_str().expect("utf-8"),
         ])
+        .arg(dir)
         .env("RUST_LOG", "warn")
         .output()
         .expect("buoy runs");
@@ -32,8 +28,52 @@ fn loadtest_over_two_shards_measures_every_process_and_stays_within_capacity() {
         String::from_utf8_lossy(&out.stderr)
     );
     let text = String::from_utf8_lossy(&out.stdout);
-    let r: serde_json::Value =
-        serde_json::from_str(text.lines().last().expect("a line")).expect("JSON");
+    serde_json::from_str(text.lines().last().expect("a line")).expect("JSON")
+}
+
+#[test]
+fn a_swarm_of_300_actors_is_served_by_the_learners_defaults_with_nothing_refused() {
+    let dir = std::env::temp_dir().join(format!("buoy-swarm-test-{}", std::process::id()));
+    let r = loadtest(
+        &dir,
+        &[
+            "--actors",
+            "1",
+            "--replay-shards",
+            "2",
+            "--seconds",
+            "5",
+            "--swarm",
+            "300",
+            "--swarm-rows-per-s",
+            "32",
+        ],
+    );
+    let w = &r["swarm"];
+    assert_eq!(w["actors"], 300, "{r}");
+    assert_eq!(w["watching"], 300, "every Watch stream is open: {r}");
+    assert_eq!(w["refused"], serde_json::json!({}), "{r}");
+    // Beyond the old limit of 256 actors: the learner follows all 300 and the real one.
+    assert_eq!(r["learner_actors"], 301, "{r}");
+    for k in ["reports_per_s", "rows_inserted_per_s", "policy_bytes_per_s"] {
+        assert!(w[k].as_f64().expect(k) > 0.0, "{k}: {r}");
+    }
+    let (p50, p99, max) = (
+        w["delivery_p50_ms"].as_f64().expect("p50"),
+        w["delivery_p99_ms"].as_f64().expect("p99"),
+        w["delivery_max_ms"].as_f64().expect("max"),
+    );
+    assert!(p50 <= p99 && p99 <= max, "{r}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn loadtest_over_two_shards_measures_every_process_and_stays_within_capacity() {
+    let dir = std::env::temp_dir().join(format!("buoy-loadtest-test-{}", std::process::id()));
+    let r = loadtest(
+        &dir,
+        &["--actors", "2", "--replay-shards", "2", "--seconds", "3"],
+    );
     for k in [
         "transitions_in_per_s",
         "samples_out_per_s",

@@ -33,7 +33,8 @@ struct Replay {
     task: tokio::task::JoinHandle<Result<(), buoy_replay::ReplayError>>,
 }
 
-async fn start_replay(batch: usize, sampler: SamplerConfig) -> Replay {
+/// A replay server allowing `per_step` updates per environment step (a batch of `batch`).
+async fn start_replay(batch: usize, per_step: f64, sampler: SamplerConfig) -> Replay {
     let table = ReplayTable::new(TableConfig {
         capacity: 100_000,
         obs_dim: buoy_sim::OBS_DIM,
@@ -43,9 +44,8 @@ async fn start_replay(batch: usize, sampler: SamplerConfig) -> Replay {
         sampler,
         rate_limiter: RateLimiterConfig {
             min_size: 64,
-            // A quarter update per environment step.
-            samples_per_insert: Some(batch as f64 * 0.25),
-            error_buffer: batch as f64 * 0.25 * 256.0,
+            samples_per_insert: Some(batch as f64 * per_step),
+            error_buffer: batch as f64 * per_step * 256.0,
         },
         seed: 3,
     })
@@ -81,6 +81,7 @@ fn learner_run(
             eval: EvalConfig {
                 episodes: 1,
                 seed: 7,
+                ..EvalConfig::default()
             },
             ..LearnerConfig::default()
         },
@@ -188,7 +189,10 @@ async fn actors_learner_and_replay_train_checkpoint_and_resume() {
     tokio::time::timeout(Duration::from_secs(240), async {
         let dir = std::env::temp_dir().join(format!("buoy-pipeline-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let replay = start_replay(32, SamplerConfig::Uniform).await;
+        // A fiftieth of an update per environment step: 300 updates need ≈ 15,000 steps, so
+        // the first episodes (100 steps of 8 environments) end, and are reported, early in the
+        // run however fast the learner is.
+        let replay = start_replay(32, 0.02, SamplerConfig::Uniform).await;
         let urls = [replay.url.clone()];
 
         let (first, actors) = train_once(&urls, &dir, 300, None).await;
@@ -292,8 +296,8 @@ async fn a_learner_on_two_prioritized_shards_sends_each_batchs_td_errors_to_its_
         let dir = std::env::temp_dir().join(format!("buoy-pipeline-per-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let shards = [
-            start_replay(32, SamplerConfig::prioritized(0.6, 0.4)).await,
-            start_replay(32, SamplerConfig::prioritized(0.6, 0.4)).await,
+            start_replay(32, 0.25, SamplerConfig::prioritized(0.6, 0.4)).await,
+            start_replay(32, 0.25, SamplerConfig::prioritized(0.6, 0.4)).await,
         ];
         let urls: Vec<String> = shards.iter().map(|r| r.url.clone()).collect();
 

@@ -165,6 +165,7 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
         [
             "path1.png",
             "path2.png",
+            "errors.png",
             "actions.png",
             "learning.png",
             "return.png",
@@ -247,8 +248,17 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
     let p1 = buoy_dataset::Rollouts::read(&data.join("path1.safetensors")).expect("path1");
     assert_eq!(p1.rows(), 101);
     assert_eq!(p1.meta.source, "path1");
-    let mut env =
-        buoy_sim::Env::new(buoy_sim::EnvConfig::default(), buoy_sim::Mode::Path1, 0).expect("env");
+    // The run's actions: the default preset's seventeen.
+    let space: buoy_sim::ActionSpace = first["action_space"]
+        .as_str()
+        .expect("action space")
+        .parse()
+        .expect("a set");
+    let env_cfg = buoy_sim::EnvConfig {
+        action_space: space,
+        ..buoy_sim::EnvConfig::default()
+    };
+    let mut env = buoy_sim::Env::new(env_cfg, buoy_sim::Mode::Path1, 0).expect("env");
     for t in 1..p1.rows() {
         let st = env.step(p1.action[t] as u32).expect("step");
         let want: Vec<f32> = st.l().iter().map(|&v| v as f32).collect();
@@ -430,12 +440,55 @@ fn a_finer_discrete_set_trains_through_the_service_and_evaluates() {
         s(&run.join("checkpoints/best")),
         "--plots",
         s(&figures),
+        "--beside",
+        "mpc17",
         "--json",
     ]));
     assert_eq!(eval["path1_error"], summary["path1_error"], "{eval}");
     assert_eq!(eval["path2_error"], summary["path2_error"], "{eval}");
+    // `--beside`: each path's steps split into approach, turns and steady for the policy and
+    // the planner; the split covers every step and averages back to the tracking error.
+    let rows = eval["where_the_error_is"].as_array().expect("rows");
+    let who: Vec<(&str, &str)> = rows
+        .iter()
+        .map(|r| {
+            (
+                r["path"].as_str().expect("path"),
+                r["who"].as_str().expect("who"),
+            )
+        })
+        .collect();
+    assert_eq!(
+        who,
+        [
+            ("path1", "policy"),
+            ("path1", "mpc17-h2"),
+            ("path2", "policy"),
+            ("path2", "mpc17-h2")
+        ],
+        "{eval}"
+    );
+    assert_eq!(rows[0]["tracking_error"], eval["path1_error"], "{eval}");
+    for r in rows {
+        let part = |k: &str| {
+            let (n, e) = (
+                r[k]["steps"].as_u64().expect("steps"),
+                r[k]["error"].as_f64().expect("error"),
+            );
+            (n, n as f64 * e)
+        };
+        let parts = ["approach", "turns", "steady"].map(part);
+        assert_eq!(parts.iter().map(|p| p.0).sum::<u64>(), 100, "{r}");
+        assert_eq!(parts[0].0, 20, "{r}");
+        let mean = parts.iter().map(|p| p.1).sum::<f64>() / 100.0;
+        let all = r["tracking_error"].as_f64().expect("error");
+        assert!((mean - all).abs() < 1e-12, "{r}");
+    }
+    // path1 turns every ten steps; path2's circle never turns.
+    assert!(rows[0]["turns"]["steps"].as_u64() >= Some(20), "{eval}");
+    assert_eq!(rows[2]["turns"]["steps"], 0, "{eval}");
     // `--plots` draws an old run's figures, the learning curve from the run's metrics.csv.
-    assert_eq!(eval["plots"].as_array().map(Vec::len), Some(6), "{eval}");
+    assert_eq!(eval["plots"].as_array().map(Vec::len), Some(7), "{eval}");
     let (size, colours) = png_size_and_colours(&figures.join("learning.png"));
     assert!(size == (800, 480) && colours >= 6, "{size:?} {colours}");
     let resumed = buoy(&[

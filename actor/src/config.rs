@@ -16,7 +16,8 @@ pub struct ActorConfig {
     pub envs: usize,
     /// Threads stepping them (1 = the stepping thread alone).
     pub env_threads: usize,
-    /// Training environment: `env1` or `env2`.
+    /// Training world: `env1`, `env2` or `turns`, or several joined by `+` (the actor's
+    /// environments take them in turn).
     pub env: String,
     /// Base seed; environment i of actor k uses `VecEnv::env_seed(seed + k, i)`.
     pub seed: u64,
@@ -135,20 +136,31 @@ impl ActorError {
 }
 
 impl ActorConfig {
-    /// The training mode named by `env`.
-    pub fn mode(&self) -> Result<Mode, InvalidSetting> {
-        match self.env.as_str() {
-            "env1" => Ok(Mode::Env1),
-            "env2" => Ok(Mode::Env2),
-            other => {
-                InvalidSetting::err("actor.env", format!("must be env1 or env2, got {other:?}"))
-            }
-        }
+    /// The training worlds named by `env`: one name, or several joined by `+` (e.g.
+    /// `env2+turns`), environment i stepping world i mod k.
+    pub fn worlds(&self) -> Result<Vec<Mode>, InvalidSetting> {
+        self.env
+            .split('+')
+            .map(|name| {
+                Mode::TRAINING
+                    .into_iter()
+                    .find(|m| m.name() == name)
+                    .ok_or_else(|| {
+                        InvalidSetting::new(
+                            "actor.env",
+                            format!(
+                                "must be env1, env2 or turns, or several joined by '+', got {:?}",
+                                self.env
+                            ),
+                        )
+                    })
+            })
+            .collect()
     }
 
     /// Checks the values.
     pub fn validate(&self) -> Result<(), InvalidSetting> {
-        self.mode()?;
+        self.worlds()?;
         if self.envs == 0 || self.env_threads == 0 {
             return InvalidSetting::err("actor.envs", "and actor.env_threads must be at least 1");
         }

@@ -12,7 +12,7 @@ use buoy_model::PolicyHead;
 use buoy_model::runner::sample_categorical;
 use buoy_proto::{ActionSpec, Transitions, wire};
 use buoy_sim::{
-    Acting, Action, ActionSpace, Agent, EnvConfig, Episode, EpisodeRunner, Transition, VecEnv,
+    Acting, Action, ActionSpace, Agent, EnvConfig, Episode, EpisodeRunner, Mode, Transition, VecEnv,
 };
 use rand_core::SeedableRng;
 use tokio::sync::{mpsc, watch};
@@ -209,13 +209,12 @@ pub(crate) fn step_loop(
     mut lockstep: Option<Lockstep>,
 ) -> Result<StopReason, ActorError> {
     buoy_model::flush_denormals_to_zero();
-    let envs = VecEnv::new(
-        env_cfg.clone(),
-        cfg.mode()?,
-        cfg.envs,
-        cfg.seed.wrapping_add(cfg.actor_id),
-        cfg.env_threads,
-    )?;
+    let worlds = cfg.worlds()?;
+    let seed = cfg.seed.wrapping_add(cfg.actor_id);
+    let specs: Vec<(Mode, u64)> = (0..cfg.envs)
+        .map(|i| (worlds[i % worlds.len()], VecEnv::env_seed(seed, i)))
+        .collect();
+    let envs = VecEnv::with_seeds(env_cfg.clone(), &specs, cfg.env_threads)?;
     let n = envs.len() as u64;
     let dim = env_cfg.policy_obs_dim();
     let mut runner = EpisodeRunner::new(envs);

@@ -24,6 +24,9 @@ pub struct EvalConfig {
     pub episodes: usize,
     /// Seed of episode k is `seed + k` (the same set every evaluation).
     pub seed: u64,
+    /// Also score `episodes` seeded episodes of the turning world and choose on them too
+    /// (set from `actor.env = "turns"`, so that validation draws from the family trained on).
+    pub turns: bool,
 }
 
 impl Default for EvalConfig {
@@ -31,6 +34,7 @@ impl Default for EvalConfig {
         Self {
             episodes: 10,
             seed: 1_000_000,
+            turns: false,
         }
     }
 }

@@ -97,7 +97,7 @@ pub async fn train(
     ));
 
     let learner_stop = Stop::new();
-    let mut learner_cfg = cfg.learner.clone();
+    let mut learner_cfg = cfg.learner_settings();
     learner_cfg.replay = vec![replay_url.clone()];
     let lockstep = cfg.train.deterministic.then(|| cfg.train.schedule());
     if let (Some(schedule), Some(per_actor)) = (lockstep, per_actor) {

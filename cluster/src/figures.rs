@@ -2,7 +2,7 @@
 //! with the robot's course, the policy's buoy track and the strongest scripted controller's
 //! over the same action set; the learning curve (path and validation errors, the training
 //! return, α, against env steps) from the run's `metrics.csv`; the policy's pushes and the
-//! buoy's speed over path1.
+//! buoy's speed over path1; and each path's per-step error beside the controller's.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -48,6 +48,7 @@ pub fn draw(
     let scripted_cfg = Arc::new(kind.config(env));
     let mut written = Vec::new();
     let mut path1 = Trace::default();
+    let mut errors = Vec::new();
     for (mode, name) in [(Mode::Path1, "path1"), (Mode::Path2, "path2")] {
         let policy = trace_runner(env, mode, runner).map_err(|e| failed("policy trace", e))?;
         let mut controller = kind
@@ -71,10 +72,29 @@ pub fn draw(
             ],
         )?;
         written.push(file);
+        // Errors span two orders of magnitude between the approach and steady tracking.
+        let log = |e: &[f64]| over_steps(e.iter().map(|v| v.max(1e-6).log10()));
+        errors.push(Series::new(
+            format!("{name}: trained policy"),
+            log(&policy.error),
+        ));
+        errors.push(Series::dashed(
+            format!("{name}: {} (horizon {horizon})", kind.name()),
+            log(&scripted.error),
+        ));
         if mode == Mode::Path1 {
             path1 = policy;
         }
     }
+    let file = dir.join("errors.png");
+    plot::lines(
+        &file,
+        "where the error is: the buoy's distance to the robot, per step",
+        "step",
+        "log10 distance",
+        &errors,
+    )?;
+    written.push(file);
     let file = dir.join("actions.png");
     plot::lines(
         &file,

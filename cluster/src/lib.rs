@@ -20,6 +20,7 @@ pub mod progress;
 pub mod ready;
 pub mod replay_bench;
 pub mod roles;
+pub mod swarm;
 
 use std::path::{Path, PathBuf};
 

@@ -2,6 +2,8 @@
 //! no rate limiter, actors stepping and inserting as fast as they can, the learner sampling as
 //! fast as it trains — measured from outside: transitions/s into replay, samples/s out,
 //! learner updates/s, publish-to-adoption latency, RPC errors and each process's peak RSS.
+//! With a swarm ([`crate::swarm`]), N lightweight actors in this process attach beside the
+//! real ones, and the report says what each of them received and was refused.
 
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -13,6 +15,7 @@ use buoy_proto::wire;
 use serde::Serialize;
 
 use crate::local::{Local, LocalOptions};
+use crate::swarm::{Swarm, SwarmOptions, SwarmReport};
 use crate::{ClusterError, io};
 
 /// One process's memory over the run.
@@ -53,6 +56,8 @@ pub struct LoadtestReport {
     pub adoption_latency_p50_ms: f64,
     /// Publish → adoption latency, 99th percentile, ms.
     pub adoption_latency_p99_ms: f64,
+    /// Actors the learner's `Status` lists at the end (real and swarm).
+    pub learner_actors: usize,
     /// Batches the replay refused.
     pub replay_rejected_batches: u64,
     /// Failed (and retried) RPCs of the actors.
@@ -61,6 +66,9 @@ pub struct LoadtestReport {
     pub replay_items_at_end: u64,
     /// Per process.
     pub memory: BTreeMap<String, ProcessMemory>,
+    /// What the swarm's actors saw, with one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub swarm: Option<SwarmReport>,
 }
 
 impl std::fmt::Display for LoadtestReport {
@@ -101,6 +109,24 @@ impl std::fmt::Display for LoadtestReport {
                 m.peak_rss_bytes as f64 / 1048576.0
             )?;
         }
+        if let Some(w) = &r.swarm {
+            write!(
+                f,
+                "\n  swarm         {} actors, {} watching: {} versions received ({:.0} MB/s of \
+                 weights), publish → arrival p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms; \
+                 {:.0} reports/s, {:.0} rows/s inserted, refused {:?}",
+                w.actors,
+                w.watching,
+                w.versions_received,
+                w.policy_bytes_per_s / 1e6,
+                w.delivery_p50_ms,
+                w.delivery_p99_ms,
+                w.delivery_max_ms,
+                w.reports_per_s,
+                w.rows_inserted_per_s,
+                w.refused
+            )?;
+        }
         Ok(())
     }
 }
@@ -122,6 +148,10 @@ pub struct LoadtestOptions {
     pub envs_per_actor: u64,
     /// Run folder (logs, checkpoints).
     pub dir: PathBuf,
+    /// Lightweight actors attached in this process (0: none).
+    pub swarm: usize,
+    /// Rows each swarm actor inserts per second.
+    pub swarm_rows_per_s: f64,
 }
 
 async fn replay_info(url: &str) -> Result<wire::InfoResponse, ClusterError> {
@@ -146,23 +176,72 @@ async fn replay_totals(urls: &[String]) -> Result<(u64, u64, u64, u64, u64), Clu
     Ok(t)
 }
 
-/// Runs the load test (see the module docs).
-pub fn run(args: &LoadtestOptions) -> Result<LoadtestReport, ClusterError> {
-    let dir = args.dir.clone();
-    let _ = std::fs::remove_dir_all(&dir);
-    let config = dir.join("loadtest.toml");
-    std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+/// Writes the load test's config.
+fn write_config(args: &LoadtestOptions, config: &std::path::Path) -> Result<(), ClusterError> {
     // Full load: no samples-per-insert ratio; the replay fills to its capacity and then
     // replaces its oldest items, so its memory must level off.
     std::fs::write(
-        &config,
+        config,
         format!(
             "[replay]\ncapacity = {}\n\n[replay.rate_limiter]\nmin_size = 1000\n\n\
              [learner]\ncheckpoint_every = 1000000000\neval_every = 1000000000\n\n[actor]\nenvs = {}\n",
             args.capacity, args.envs_per_actor
         ),
     )
-    .map_err(io(&config))?;
+    .map_err(io(config))
+}
+
+/// The swarm of `args.swarm` lightweight actors on `rt`, their rows as wide as the shards
+/// store them, given 3 s to attach before the window opens; none without one.
+fn start_swarm(
+    args: &LoadtestOptions,
+    rt: &tokio::runtime::Runtime,
+    rurls: &[String],
+    lurl: &str,
+) -> Result<Option<Swarm>, ClusterError> {
+    if args.swarm == 0 {
+        return Ok(None);
+    }
+    let obs_dim = rt.block_on(replay_info(&rurls[0]))?.obs_dim as usize;
+    let _entered = rt.enter();
+    let swarm = Swarm::start(&SwarmOptions {
+        actors: args.swarm,
+        first_id: 1_000_000,
+        learner: lurl.to_string(),
+        replay: rurls.to_vec(),
+        report_every: Duration::from_secs(2),
+        rows_per_s: args.swarm_rows_per_s,
+        batch_rows: 32,
+        obs_dim,
+    })?;
+    std::thread::sleep(Duration::from_secs(3));
+    Ok(Some(swarm))
+}
+
+/// The actor processes' failed RPCs, from the summary line each printed last.
+fn actor_rpc_errors(dir: &std::path::Path, actors: usize) -> u64 {
+    let mut errors = 0;
+    for k in 0..actors {
+        let out = std::fs::read_to_string(dir.join("logs").join(format!("actor-{k}.stdout")))
+            .unwrap_or_default();
+        if let Some(v) = out
+            .lines()
+            .last()
+            .and_then(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        {
+            errors += v["rpc_errors"].as_u64().unwrap_or(0);
+        }
+    }
+    errors
+}
+
+/// Runs the load test (see the module docs).
+pub fn run(args: &LoadtestOptions) -> Result<LoadtestReport, ClusterError> {
+    let dir = args.dir.clone();
+    let _ = std::fs::remove_dir_all(&dir);
+    let config = dir.join("loadtest.toml");
+    std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+    write_config(args, &config)?;
     let opts = LocalOptions {
         exe: args.exe.clone(),
         config: Some(config),
@@ -174,7 +253,9 @@ pub fn run(args: &LoadtestOptions) -> Result<LoadtestReport, ClusterError> {
         ready_timeout: Duration::from_secs(60),
     };
     let mut local = Local::start(opts)?;
-    let rt = tokio::runtime::Builder::new_current_thread()
+    // Multi-thread, so that the swarm's actors run while this thread sleeps between probes.
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
         .enable_all()
         .build()
         .map_err(io(&args.exe))?;
@@ -191,13 +272,15 @@ pub fn run(args: &LoadtestOptions) -> Result<LoadtestReport, ClusterError> {
         }
         std::thread::sleep(Duration::from_millis(100));
     }
+    let swarm = start_swarm(args, &rt, &rurls, &lurl)?;
+    let swarm_from = swarm.as_ref().map(Swarm::mark);
     let r0 = rt.block_on(replay_totals(&rurls))?;
     let l0 = rt.block_on(learner_status(&lurl))?;
     let start = Instant::now();
     let total = Duration::from_secs_f64(args.seconds);
     let mut memory: BTreeMap<String, ProcessMemory> = BTreeMap::new();
     let mut next_quarter = 1;
-    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let mut progress = crate::progress::StatusProgress::new(lurl.clone(), None);
     while start.elapsed() < total {
         std::thread::sleep(Duration::from_millis(250).min(total.saturating_sub(start.elapsed())));
         let frac = start.elapsed().as_secs_f64() / total.as_secs_f64();
@@ -213,16 +296,20 @@ pub fn run(args: &LoadtestOptions) -> Result<LoadtestReport, ClusterError> {
                 }
             }
         }
-        if tty {
-            eprint!("\rloadtest: {:>3.0} %\x1b[K", 100.0 * frac.min(1.0));
-        }
+        progress.poll();
     }
-    if tty {
-        eprintln!();
-    }
+    progress.finish();
     let wall = start.elapsed().as_secs_f64();
     let r1 = rt.block_on(replay_totals(&rurls))?;
     let l1 = rt.block_on(learner_status(&lurl))?;
+    let swarm_report = match (swarm, swarm_from) {
+        (Some(w), Some(from)) => {
+            let report = w.report(&from, wall);
+            rt.block_on(w.stop(Duration::from_secs(10)));
+            Some(report)
+        }
+        _ => None,
+    };
     for p in local.all() {
         if let Some((_, peak)) = rss(p.child.id()) {
             memory.entry(p.name.clone()).or_default().peak_rss_bytes = peak;
@@ -231,18 +318,7 @@ pub fn run(args: &LoadtestOptions) -> Result<LoadtestReport, ClusterError> {
     // Close this process's connections before stopping the servers.
     drop(rt);
     local.stop(Duration::from_secs(30));
-    let mut actor_rpc_errors = 0;
-    for k in 0..args.actors {
-        let out = std::fs::read_to_string(dir.join("logs").join(format!("actor-{k}.stdout")))
-            .unwrap_or_default();
-        if let Some(v) = out
-            .lines()
-            .last()
-            .and_then(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-        {
-            actor_rpc_errors += v["rpc_errors"].as_u64().unwrap_or(0);
-        }
-    }
+    let actor_rpc_errors = actor_rpc_errors(&dir, args.actors);
     let report = LoadtestReport {
         bench: "loadtest",
         actors: args.actors,
@@ -257,10 +333,12 @@ pub fn run(args: &LoadtestOptions) -> Result<LoadtestReport, ClusterError> {
         adoptions: l1.adoptions - l0.adoptions,
         adoption_latency_p50_ms: l1.adoption_latency_p50_ms,
         adoption_latency_p99_ms: l1.adoption_latency_p99_ms,
+        learner_actors: l1.actors.len(),
         replay_rejected_batches: r1.2,
         actor_rpc_errors,
         replay_items_at_end: r1.3,
         memory,
+        swarm: swarm_report,
     };
     Ok(report)
 }

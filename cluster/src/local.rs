@@ -321,10 +321,24 @@ pub fn default_dir() -> PathBuf {
 
 /// Supervises a running topology until the learner finishes (Ok) or fails, or `stop` is
 /// triggered (Ok: everything was stopped in order). A crashed actor is reported and dropped;
-/// the others and the learner go on.
-pub fn supervise(local: &mut Local, stop: &Stop) -> Result<(), ClusterError> {
+/// the others and the learner go on. Its progress, read from the learner's `Status` once a
+/// second, goes to stderr as `buoy train`'s does (`crate::progress`), against `budget`
+/// environment steps when the run has one.
+pub fn supervise(local: &mut Local, stop: &Stop, budget: Option<u64>) -> Result<(), ClusterError> {
+    let mut watch = crate::progress::StatusProgress::new(local.learner_url(), budget);
+    let result = supervise_until_done(local, stop, &mut watch);
+    watch.finish();
+    result
+}
+
+fn supervise_until_done(
+    local: &mut Local,
+    stop: &Stop,
+    progress: &mut crate::progress::StatusProgress,
+) -> Result<(), ClusterError> {
     let dir = local.opts.dir.clone();
     loop {
+        progress.poll();
         if stop.is_triggered() {
             eprintln!("signal: stopping actors, learner and replay");
             local.stop(Duration::from_secs(30));

@@ -2,6 +2,8 @@
 //! plain periodic lines where stderr is not one (CI, compose, logs). Both show the share of
 //! the budget done, the elapsed time and the time left, env steps/s, updates/s and the latest
 //! path errors, every number rounded to at most four significant digits; no rate prints NaN.
+//! [`StatusProgress`] feeds it from a learner's `Status` for the jobs that run processes
+//! (`buoy cluster local`, `buoy loadtest`).
 
 use std::time::{Duration, Instant};
 
@@ -230,6 +232,61 @@ impl Display {
                 bar.finish_with_message(line);
             }
             None => eprintln!("{line}"),
+        }
+    }
+}
+
+/// A topology's progress display (`buoy cluster local`, `buoy loadtest`) and the runtime its
+/// `Status` calls run on.
+pub(crate) struct StatusProgress {
+    url: String,
+    rt: Option<tokio::runtime::Runtime>,
+    display: Display,
+    last: Option<Reading>,
+    asked: Option<Instant>,
+}
+
+impl StatusProgress {
+    pub(crate) fn new(url: String, budget: Option<u64>) -> Self {
+        let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+        let pace = Pace::new(Instant::now(), budget, 0);
+        Self {
+            url,
+            rt: tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .ok(),
+            display: Display::new(pace, tty, Duration::from_secs(10)),
+            last: None,
+            asked: None,
+        }
+    }
+
+    /// Asks the learner (at most once a second, within 1 s) and shows what it says.
+    pub(crate) fn poll(&mut self) {
+        if self
+            .asked
+            .is_some_and(|t| t.elapsed() < Duration::from_secs(1))
+        {
+            return;
+        }
+        self.asked = Some(Instant::now());
+        let Some(rt) = &self.rt else { return };
+        let status = rt.block_on(crate::probe::learner_status(
+            &self.url,
+            None,
+            Duration::from_secs(1),
+        ));
+        if let Ok(s) = status {
+            let r = Reading::from(&s);
+            self.display.show(r);
+            self.last = Some(r);
+        }
+    }
+
+    pub(crate) fn finish(&mut self) {
+        if let Some(r) = self.last.take() {
+            self.display.finish(r);
         }
     }
 }

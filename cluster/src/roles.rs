@@ -197,7 +197,7 @@ pub fn learner(
         None => None,
     };
     let run = LearnerRun {
-        learner: cfg.learner.clone(),
+        learner: cfg.learner_settings(),
         sac: cfg.sac.clone(),
         env: Arc::new(cfg.env.clone()),
         run_dir: p.run_dir.clone(),

@@ -165,13 +165,19 @@ pub enum Preset {
     /// The paper's reward (uncapped streak bonus, μ = 1) and hyperparameters (γ 0.99,
     /// lr 1e-4, batch 64).
     Paper,
-    /// The configuration the policy study found best (docs/experiments/policy-study/report.md):
-    /// lr 1e-3, target entropy 0.2·log 5, the streak bonus capped at 10.
+    /// Discrete SAC's best (docs/experiments/action-sets/report.md): `fine` with the streak
+    /// bonus tapered by distance (`env.bonus_taper = 1`), so that tracking closer than the hit
+    /// radius pays; below the five-action MPC on both paths.
     Default,
-    /// `Default` with continuous actions (a command on the unit disc) and continuous SAC
+    /// The paper's five actions with the policy study's configuration
+    /// (docs/experiments/policy-study/report.md): lr 1e-3, target entropy 0.2·log 5, the streak
+    /// bonus capped at 10, the robot relative to the buoy in the policy input (the default
+    /// before the finer sets).
+    Five,
+    /// `five` with continuous actions (a command on the unit disc) and continuous SAC
     /// (docs/experiments/continuous/report.md).
     Continuous,
-    /// `Default` over a finer discrete set, stay and eight headings at half and full push
+    /// `five` over a finer discrete set, stay and eight headings at half and full push
     /// (`discrete17`), with the continuous study's γ 0.95 and Polyak-averaged policy
     /// (docs/experiments/action-sets/report.md).
     Fine,
@@ -183,6 +189,7 @@ impl Preset {
         match self {
             Preset::Paper => "paper",
             Preset::Default => "default",
+            Preset::Five => "five",
             Preset::Continuous => "continuous",
             Preset::Fine => "fine",
         }
@@ -197,7 +204,7 @@ impl Preset {
                 c.sac.batch_size = 64;
                 c.sac.gamma = 0.99;
             }
-            Preset::Default | Preset::Continuous | Preset::Fine => {
+            Preset::Default | Preset::Five | Preset::Continuous | Preset::Fine => {
                 c.sac.lr = 1e-3;
                 c.sac.adam_eps = 1e-4;
                 c.sac.batch_size = 64;
@@ -211,11 +218,16 @@ impl Preset {
                 c.learner.eval_every = 500;
                 match self {
                     Preset::Continuous => with_continuous_actions(&mut c),
-                    Preset::Fine => {
+                    Preset::Fine | Preset::Default => {
                         c.env.action_space =
                             buoy_sim::ActionSpace::Discrete(&buoy_sim::action::GRID17);
                         c.sac.gamma = 0.95;
                         c.sac.policy_average = Some(0.01);
+                        if self == Preset::Default {
+                            // The reward's one change: the bonus pays for closeness below the
+                            // hit radius (the metric is the paper's).
+                            c.env.bonus_taper = 1.0;
+                        }
                     }
                     _ => {}
                 }
@@ -314,6 +326,15 @@ impl Config {
             },
             ..self.actor.clone()
         }
+    }
+
+    /// `[learner]` with its evaluation scoring the training world's own family: seeded
+    /// episodes of the turning world when the actors train in it.
+    pub fn learner_settings(&self) -> LearnerConfig {
+        let mut l = self.learner.clone();
+        let turns = buoy_sim::Mode::Turns.name();
+        l.eval.turns |= self.actor.env.split('+').any(|w| w == turns);
+        l
     }
 
     /// Loads `path` merged over `base` and validates the result.
@@ -508,6 +529,31 @@ mod tests {
         let err = Config::env_over(&env, "[env.disturbance]\ncurrent_speed = -1.0\n", "n.toml")
             .expect_err("bad value");
         assert!(err.to_string().contains("current_speed"), "{err}");
+    }
+
+    #[test]
+    fn the_training_worlds_are_named_one_or_several_and_the_learner_validates_on_them() {
+        use buoy_sim::Mode;
+        let with = |env: &str| {
+            Config::from_toml_over(
+                Config::default(),
+                &format!("[actor]\nenv = \"{env}\"\n"),
+                "c.toml",
+            )
+            .and_then(|c| c.validate().map(|()| c))
+        };
+        let mixed = with("env2+turns").expect("valid");
+        assert_eq!(
+            mixed.actor.worlds().expect("valid"),
+            [Mode::Env2, Mode::Turns]
+        );
+        assert!(mixed.learner_settings().eval.turns);
+        let plain = with("env2").expect("valid");
+        assert!(!plain.learner_settings().eval.turns);
+        for bad in ["path1", "env2+", "env3"] {
+            let e = with(bad).expect_err(bad).to_string();
+            assert!(e.contains("actor.env") && e.contains("turns"), "{bad}: {e}");
+        }
     }
 
     #[test]

@@ -81,6 +81,9 @@ pub struct EvalReport {
     pub env1: ModeScore,
     /// Seeded Env2 episodes.
     pub env2: ModeScore,
+    /// Seeded episodes of the turning world, when the run trains in it (`EvalConfig::turns`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub turns: Option<ModeScore>,
     /// Env1 settled error.
     pub env1_settled_error: f64,
     /// Env2 settled error.
@@ -117,14 +120,25 @@ impl EvalReport {
             self.env2_settled_error,
             self.env2_hit_rate,
             100.0 * self.env2.action_switch_rate
-        )
+        ) + &self.turns.as_ref().map_or(String::new(), |t| {
+            format!(
+                "\nturns ({episodes} seeds)  tracking error {:.4}  settled {:.4}  hit rate {:.3}  action switches {:.1} %",
+                t.tracking_error,
+                t.settled_error,
+                t.hit_rate,
+                100.0 * t.action_switch_rate
+            )
+        })
     }
 
-    /// The validation score the best policy is chosen on: the larger of the seeded Env1 and
-    /// Env2 episodes' mean tracking errors. The paths are never used to choose, so their
-    /// errors are held-out test figures.
+    /// The validation score the best policy is chosen on: the largest of the seeded Env1,
+    /// Env2 (and, when scored, turning-world) episodes' mean tracking errors. The paths are
+    /// never used to choose, so their errors are held-out test figures.
     pub fn validation_error(&self) -> f64 {
-        self.env1.tracking_error.max(self.env2.tracking_error)
+        let worlds = self.env1.tracking_error.max(self.env2.tracking_error);
+        self.turns
+            .as_ref()
+            .map_or(worlds, |t| worlds.max(t.tracking_error))
     }
 
     /// The larger of the two path errors (what "reaches the target" is judged on).
@@ -236,7 +250,12 @@ fn evaluate_with<E: std::fmt::Display>(
         env_cfg.clone()
     };
     let mut modes = vec![(Mode::Path1, 0u64), (Mode::Path2, 0)];
-    for mode in [Mode::Env1, Mode::Env2] {
+    let worlds: &[Mode] = if cfg.turns {
+        &[Mode::Env1, Mode::Env2, Mode::Turns]
+    } else {
+        &[Mode::Env1, Mode::Env2]
+    };
+    for &mode in worlds {
         modes.extend((0..cfg.episodes as u64).map(|k| (mode, cfg.seed + k)));
     }
     let mut runner = EpisodeRunner::new(VecEnv::with_seeds(env_cfg.clone(), &modes, 1)?);
@@ -274,6 +293,7 @@ fn evaluate_with<E: std::fmt::Display>(
         path2: p2,
         env1: e1,
         env2: e2,
+        turns: cfg.turns.then(|| ModeScore::mean(&of(Mode::Turns))),
         path1_errors: episodes[0].errors.clone(),
         path2_errors: episodes[1].errors.clone(),
     })
@@ -290,6 +310,76 @@ pub struct Trace {
     pub push: Vec<[f64; 2]>,
     /// The buoy's speed after each step.
     pub buoy_speed: Vec<f64>,
+    /// The buoy–robot distance after each step (the error the metrics average).
+    pub error: Vec<f64>,
+}
+
+/// A robot heading change above this (radians) between consecutive moves is a turn.
+pub const TURN_ANGLE: f64 = std::f64::consts::PI / 6.0;
+
+/// Steps after a turn that still count as the turn (the step itself and the two after it:
+/// the planner recovers in two, the policies studied in three to four).
+pub const TURN_STEPS: usize = 3;
+
+/// Mean error over one class of steps.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SegmentError {
+    /// Steps in the class.
+    pub steps: usize,
+    /// Their mean error (0 when there are none).
+    pub error: f64,
+}
+
+/// Where an episode's error is ([`segments`]): the approach, the turns of the robot's course,
+/// and the steady tracking in between.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Segments {
+    /// Steps 1..=`approach` (the buoy closing in from its start).
+    pub approach: SegmentError,
+    /// Later steps within [`TURN_STEPS`] of a robot heading change above [`TURN_ANGLE`].
+    pub turns: SegmentError,
+    /// Every other later step (straight stretches, path2's steady circle).
+    pub steady: SegmentError,
+}
+
+/// Splits a trace's per-step errors into [`Segments`]: step t (1-based) is the approach when
+/// t ≤ `approach`; otherwise a turn when the robot's move into step s, for some s in
+/// t − TURN_STEPS + 1..=t, points more than [`TURN_ANGLE`] away from its move into s − 1
+/// (moves of length zero have no heading and never turn); otherwise steady. O(T).
+pub fn segments(trace: &Trace, approach: usize) -> Segments {
+    let r = &trace.robot;
+    let turned_at = |s: usize| -> bool {
+        // Step s (1-based) moves the robot from r[s − 2] to r[s − 1].
+        if s < 3 || s > r.len() {
+            return false;
+        }
+        let a = [r[s - 2][0] - r[s - 3][0], r[s - 2][1] - r[s - 3][1]];
+        let b = [r[s - 1][0] - r[s - 2][0], r[s - 1][1] - r[s - 2][1]];
+        let (na, nb) = (a[0].hypot(a[1]), b[0].hypot(b[1]));
+        na > 0.0 && nb > 0.0 && ((a[0] * b[0] + a[1] * b[1]) / (na * nb)) < TURN_ANGLE.cos()
+    };
+    let mut sums = [(0usize, 0.0f64); 3];
+    for (i, &e) in trace.error.iter().enumerate() {
+        let t = i + 1;
+        let class = if t <= approach {
+            0
+        } else if (t.saturating_sub(TURN_STEPS - 1)..=t).any(turned_at) {
+            1
+        } else {
+            2
+        };
+        sums[class].0 += 1;
+        sums[class].1 += e;
+    }
+    let mean = |(steps, sum): (usize, f64)| SegmentError {
+        steps,
+        error: if steps == 0 { 0.0 } else { sum / steps as f64 },
+    };
+    Segments {
+        approach: mean(sums[0]),
+        turns: mean(sums[1]),
+        steady: mean(sums[2]),
+    }
 }
 
 /// The tracer as an agent: a greedy chooser that records every step of environment 0.
@@ -315,6 +405,7 @@ where
         tr.robot.push(s.robot.p);
         tr.push.push(s.push);
         tr.buoy_speed.push(s.buoy.v[0].hypot(s.buoy.v[1]));
+        tr.error.push(s.error());
         Ok(())
     }
 }
@@ -361,12 +452,22 @@ mod tests {
     use buoy_sim::Env;
     use buoy_sim::controllers::{Controller, GreedyController};
 
+    /// One episode of `mode` (seed `seed`) with the buoy idle, stepped by hand.
+    fn idle_episode(env_cfg: &Arc<EnvConfig>, mode: Mode, seed: u64) -> EpisodeMetrics {
+        let mut env = Env::new(env_cfg.clone(), mode, seed).expect("env");
+        let errs: Vec<f64> = (0..env_cfg.horizon)
+            .map(|_| env.step(0).expect("step").error())
+            .collect();
+        EpisodeMetrics::from_errors(&errs, env_cfg)
+    }
+
     #[test]
     fn a_constant_policy_scores_what_the_simulator_says() {
         let env_cfg = Arc::new(EnvConfig::default());
         let cfg = EvalConfig {
             episodes: 2,
             seed: 5,
+            ..EvalConfig::default()
         };
         let r = evaluate(&env_cfg, &cfg, |_, rows| {
             Ok::<_, String>(vec![Action::Discrete(0); rows])
@@ -397,22 +498,122 @@ mod tests {
             parts
         );
         assert!(parts[0] < 0.0 && parts[2] < 0.0, "{parts:?}");
-        let mut env = Env::new(env_cfg.clone(), Mode::Env2, 6).expect("env");
-        let errs: Vec<f64> = (0..env_cfg.horizon)
-            .map(|_| env.step(0).expect("step").error())
-            .collect();
-        let m6 = EpisodeMetrics::from_errors(&errs, &env_cfg);
-        let mut env = Env::new(env_cfg.clone(), Mode::Env2, 5).expect("env");
-        let errs: Vec<f64> = (0..env_cfg.horizon)
-            .map(|_| env.step(0).expect("step").error())
-            .collect();
-        let m5 = EpisodeMetrics::from_errors(&errs, &env_cfg);
+        let (m5, m6) = (
+            idle_episode(&env_cfg, Mode::Env2, 5),
+            idle_episode(&env_cfg, Mode::Env2, 6),
+        );
         let want = (m5.settled_error + m6.settled_error) / 2.0;
         assert!((r.env2_settled_error - want).abs() < 1e-15);
         // Idle buoy: nowhere near the target, and it never switches.
         assert!(r.worst_path_error() > 0.1, "{r:?}");
         assert_eq!(r.path1.action_switch_rate, 0.0);
         assert_eq!(r.env2.mean_speed_change, 0.0);
+    }
+
+    #[test]
+    fn segments_split_the_errors_into_approach_turns_and_steady_by_the_robots_course() {
+        // The robot goes east for steps 1–6, turns north at step 7 (90°), then north; errors
+        // are the step numbers, so each class's mean is the mean of its steps.
+        let mut robot = Vec::new();
+        let mut p = [0.0, 0.0];
+        for t in 1..=12 {
+            if t <= 6 {
+                p[0] += 0.02
+            } else {
+                p[1] += 0.02
+            }
+            robot.push(p);
+        }
+        let trace = Trace {
+            robot,
+            error: (1..=12).map(f64::from).collect(),
+            ..Trace::default()
+        };
+        let s = segments(&trace, 3);
+        assert_eq!(
+            s.approach,
+            SegmentError {
+                steps: 3,
+                error: 2.0
+            }
+        );
+        // Step 7 moves north after steps of east: steps 7, 8 and 9 are the turn.
+        assert_eq!(
+            s.turns,
+            SegmentError {
+                steps: 3,
+                error: 8.0
+            }
+        );
+        // Steps 4–6 and 10–12.
+        assert_eq!(
+            s.steady,
+            SegmentError {
+                steps: 6,
+                error: 8.0
+            }
+        );
+        // A gentle bend (20° per step) is never a turn, and a robot at rest never turns.
+        let bend: Vec<[f64; 2]> = (0..12)
+            .map(|i| {
+                let a = 20f64.to_radians() * f64::from(i);
+                [a.cos(), a.sin()]
+            })
+            .collect();
+        let still = Trace {
+            robot: bend,
+            error: vec![1.0; 12],
+            ..Trace::default()
+        };
+        assert_eq!(segments(&still, 0).turns.steps, 0);
+        let rest = Trace {
+            robot: vec![[0.3, 0.3]; 12],
+            error: vec![1.0; 12],
+            ..Trace::default()
+        };
+        assert_eq!(
+            segments(&rest, 0).steady,
+            SegmentError {
+                steps: 12,
+                error: 1.0
+            }
+        );
+    }
+
+    #[test]
+    fn a_run_in_the_turning_world_is_validated_on_its_seeded_episodes_too() {
+        let env_cfg = Arc::new(EnvConfig::default());
+        let base = EvalConfig {
+            episodes: 2,
+            seed: 5,
+            ..EvalConfig::default()
+        };
+        let idle = |_: &[f32], rows: usize| Ok::<_, String>(vec![Action::Discrete(0); rows]);
+        let without = evaluate(&env_cfg, &base, idle).expect("eval");
+        assert_eq!(without.turns, None);
+        let with = evaluate(
+            &env_cfg,
+            &EvalConfig {
+                turns: true,
+                ..base
+            },
+            idle,
+        )
+        .expect("eval");
+        // The other worlds' episodes are the same ones.
+        assert_eq!((with.env1, with.env2), (without.env1, without.env2));
+        let turns = with.turns.expect("scored");
+        let want: f64 = [5u64, 6]
+            .map(|seed| idle_episode(&env_cfg, Mode::Turns, seed).tracking_error)
+            .iter()
+            .sum::<f64>()
+            / 2.0;
+        assert!((turns.tracking_error - want).abs() < 1e-15);
+        assert_eq!(
+            with.validation_error(),
+            without.validation_error().max(want)
+        );
+        assert!(with.text(2).contains("turns (2 seeds)"), "{}", with.text(2));
     }
 
     #[test]
@@ -424,6 +625,7 @@ mod tests {
         let cfg = EvalConfig {
             episodes: 2,
             seed: 5,
+            ..EvalConfig::default()
         };
         let policy = |_: &[f32], rows: usize| Ok::<_, String>(vec![Action::Discrete(3); rows]);
         let a = evaluate(&plain, &cfg, policy).expect("eval");
@@ -456,6 +658,7 @@ mod tests {
         let cfg = EvalConfig {
             episodes: 2,
             seed: 9,
+            ..EvalConfig::default()
         };
         let r = evaluate_controller(&env_cfg, &cfg, &mut GreedyController::new(&env_cfg))
             .expect("eval");

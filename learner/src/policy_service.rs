@@ -63,17 +63,22 @@ pub struct ServiceLimits {
     pub max_watchers: usize,
     /// The longest a `Get` waits, whatever the request asks.
     pub max_get_wait: Duration,
+    /// Bytes of weights per second the periodic publishes may send to all watchers together:
+    /// a publish is due only once the previous one, sent to every open `Watch`, had time to go
+    /// out at this rate ([`PolicyHub::fanout_due`]).
+    pub max_fanout_bytes_per_s: u64,
 }
 
 impl Default for ServiceLimits {
     fn default() -> Self {
         Self {
-            max_actors: 256,
+            max_actors: 4096,
             actor_timeout: Duration::from_secs(600),
             max_steps_per_s: 10_000_000,
             step_grace: Duration::from_secs(10),
-            max_watchers: 1024,
+            max_watchers: 4096,
             max_get_wait: Duration::from_secs(60),
+            max_fanout_bytes_per_s: 100_000_000,
         }
     }
 }
@@ -134,6 +139,10 @@ pub struct PolicyHub {
     started: std::time::Instant,
     /// `Watch` streams open now.
     watchers: Arc<std::sync::atomic::AtomicUsize>,
+    /// When the newest policy was published and its size in bytes.
+    last_publish: Mutex<Option<(std::time::Instant, usize)>>,
+    /// Periodic publishes the fan-out budget deferred.
+    deferred: AtomicU64,
 }
 
 /// Episodes kept for the status view.
@@ -167,7 +176,30 @@ impl PolicyHub {
             limits,
             started: std::time::Instant::now(),
             watchers: Arc::new(std::sync::atomic::AtomicUsize::new(0)),
+            last_publish: Mutex::new(None),
+            deferred: AtomicU64::new(0),
         })
+    }
+
+    /// Whether a periodic publish is due under `max_fanout_bytes_per_s`: the previous policy's
+    /// bytes times the open `Watch` streams, sent at that rate, take no longer than the time
+    /// since it was published. A deferred publish is counted ([`PolicyHub::deferred`]). With
+    /// two actors a 281 kB policy is due again after 6 ms; with a thousand, after 2.8 s. O(1).
+    pub fn fanout_due(&self) -> bool {
+        let Some((at, bytes)) = *self.last_publish.lock().unwrap_or_else(|p| p.into_inner()) else {
+            return true;
+        };
+        let out = (bytes * self.watchers.load(Ordering::Relaxed)) as f64;
+        let due = at.elapsed().as_secs_f64() * self.limits.max_fanout_bytes_per_s as f64 >= out;
+        if !due {
+            self.deferred.fetch_add(1, Ordering::Relaxed);
+        }
+        due
+    }
+
+    /// Periodic publishes deferred by the fan-out budget so far.
+    pub fn deferred(&self) -> u64 {
+        self.deferred.load(Ordering::Relaxed)
     }
 
     /// The newest version published (the resumed run's until this one publishes).
@@ -287,6 +319,10 @@ impl PolicyHub {
                 true
             }
         });
+        if result.is_ok() {
+            *self.last_publish.lock().unwrap_or_else(|p| p.into_inner()) =
+                Some((std::time::Instant::now(), p.weights.len()));
+        }
         // The status's update count follows every publication, not only the logged ones.
         if result.is_ok()
             && let Ok(mut s) = self.status.lock()
@@ -634,4 +670,45 @@ pub async fn serve(
         let _ = hub.closing.send(true);
     })
     .await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn policy(version: u64, bytes: usize) -> Published {
+        Published {
+            version,
+            updates: version,
+            weights: Bytes::from(vec![0u8; bytes]),
+            published_unix_us: 0,
+        }
+    }
+
+    #[test]
+    fn the_fanout_budget_spaces_publishes_by_the_bytes_every_watcher_is_sent() {
+        let limits = ServiceLimits {
+            max_fanout_bytes_per_s: 1000,
+            ..ServiceLimits::default()
+        };
+        let hub = PolicyHub::with_limits(0, 0, limits);
+        assert!(hub.fanout_due(), "nothing published yet");
+        hub.publish(policy(1, 100)).expect("first");
+        // No watcher: nothing to send, due at once.
+        assert!(hub.fanout_due());
+        // Five watchers: 500 bytes at 1000 B/s take 0.5 s.
+        hub.watchers.store(5, Ordering::Relaxed);
+        assert!(!hub.fanout_due());
+        assert_eq!(hub.deferred(), 1);
+        let published = std::time::Instant::now() - Duration::from_millis(400);
+        *hub.last_publish.lock().expect("lock") = Some((published, 100));
+        assert!(!hub.fanout_due(), "0.4 s is not enough");
+        let published = std::time::Instant::now() - Duration::from_millis(600);
+        *hub.last_publish.lock().expect("lock") = Some((published, 100));
+        assert!(hub.fanout_due(), "0.6 s is");
+        assert_eq!(hub.deferred(), 2);
+        // A refused (stale) publish leaves the budget's clock alone.
+        assert!(hub.publish(policy(1, 100)).is_err());
+        assert!(hub.fanout_due());
+    }
 }

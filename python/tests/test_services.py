@@ -169,7 +169,7 @@ def test_a_python_actor_feeds_a_rust_learner_that_trains_and_publishes_what_it_a
         h = np.maximum(h @ tensors["policy.layers.1.weight"].T + tensors["policy.layers.1.bias"], 0)
         want = h @ tensors["policy.layers.2.weight"].T + tensors["policy.layers.2.bias"]
         z = newest.logits(x)
-        assert z.shape == (32, 5) and np.allclose(z, want, atol=1e-5)
+        assert z.shape == (32, 17) and np.allclose(z, want, atol=1e-5)  # the default preset: discrete17
         assert (newest.act(x) == want.argmax(axis=1)).all()
         with pytest.raises(ValueError, match="takes 15 inputs"):
             newest.logits(np.zeros((2, 11), np.float32))

@@ -7,11 +7,15 @@
 //!   resends what was not acknowledged, in order. Any other error is returned at once.
 //! - Samplers: a [`SampleStream`] keeps one server stream per shard, each prefetching into a
 //!   bounded channel, and draws each batch from a shard chosen in proportion to the shards'
-//!   sizes (refreshed from `Info`).
+//!   sizes (refreshed from `Info` by a task of its own). A shard that stops answering counts as
+//!   empty until it answers again, and a draw does not wait long for a silent shard: a hung
+//!   shard costs only its own share of the batches.
 //! - Unary calls retry on `UNAVAILABLE` the same way.
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use buoy_base::draw::SplitMix;
@@ -284,16 +288,13 @@ impl ReplayClient {
             });
             feeds.push(rx);
         }
-        let mut s = SampleStream {
-            client: self.clone(),
+        let (sizes, refresher) = SampleStream::start_sizes(self).await;
+        Ok(SampleStream {
             feeds,
-            sizes: vec![1; self.shards.len()],
-            drawn: 0,
-            refreshed: tokio::time::Instant::now(),
+            sizes,
+            refresher,
             rng: SplitMix::new(SHARD_PICK ^ self.client_id),
-        };
-        s.refresh_sizes().await;
-        Ok(s)
+        })
     }
 
     /// One batch of `batch_size` from shard `shard` (one `Sample` call, waiting at most
@@ -446,54 +447,96 @@ impl SampledBatch {
 /// Batches from all shards, mixed in proportion to the shards' sizes.
 #[derive(Debug)]
 pub struct SampleStream {
-    client: ReplayClient,
     feeds: Vec<mpsc::Receiver<Result<SampledBatch, ReplayClientError>>>,
-    sizes: Vec<u64>,
-    drawn: u64,
-    refreshed: tokio::time::Instant,
+    /// Each shard's size as its `Info` last said, 0 while it does not answer; kept by the
+    /// refresher task, which the stream stops when dropped.
+    sizes: Arc<[AtomicU64]>,
+    refresher: tokio::task::JoinHandle<()>,
     rng: SplitMix,
 }
 
-impl SampleStream {
-    /// Sizes are re-read from `Info` every this many batches, or after
-    /// [`REFRESH_AFTER`](Self::REFRESH_AFTER), whichever comes first (so a shard that was
-    /// empty when the stream opened is drawn from soon after it fills).
-    const REFRESH_EVERY: u64 = 256;
-    /// See [`REFRESH_EVERY`](Self::REFRESH_EVERY).
-    const REFRESH_AFTER: Duration = Duration::from_millis(500);
-    /// While a shard was last seen empty (at the start of a run), sizes are re-read this often:
-    /// until then every draw goes to the shards that had items.
-    const REFRESH_EMPTY_AFTER: Duration = Duration::from_millis(20);
+impl Drop for SampleStream {
+    fn drop(&mut self) {
+        self.refresher.abort();
+    }
+}
 
-    async fn refresh_sizes(&mut self) {
-        self.refreshed = tokio::time::Instant::now();
-        if self.feeds.len() == 1 {
-            return;
+impl SampleStream {
+    /// Sizes are re-read from `Info` this often (so the mix follows the shards as they fill).
+    const REFRESH_AFTER: Duration = Duration::from_millis(500);
+    /// While a shard was last seen empty or silent, sizes are re-read this often: until then
+    /// every draw goes to the shards that had items.
+    const REFRESH_EMPTY_AFTER: Duration = Duration::from_millis(20);
+    /// How long a shard's `Info` may take before the shard counts as silent (size 0: not drawn
+    /// from until it answers again: a stopped or stalled shard costs only its own share).
+    const INFO_PATIENCE: Duration = Duration::from_millis(200);
+    /// How long a draw waits for the shard it picked before it takes the first batch any
+    /// other shard has ready (a shard that hangs between two refreshes).
+    const FEED_PATIENCE: Duration = Duration::from_millis(100);
+
+    /// Every shard's size, asked concurrently, each within [`INFO_PATIENCE`](Self::INFO_PATIENCE)
+    /// (0 for a shard that does not answer); whether any was 0.
+    async fn read_sizes(client: &ReplayClient, sizes: &[AtomicU64]) -> bool {
+        let asks: Vec<_> = (0..sizes.len())
+            .map(|shard| {
+                let client = client.clone();
+                tokio::spawn(async move {
+                    tokio::time::timeout(Self::INFO_PATIENCE, client.info(shard))
+                        .await
+                        .ok()
+                        .and_then(Result::ok)
+                        .map(|i| i.size)
+                })
+            })
+            .collect();
+        let mut empty = false;
+        for (shard, ask) in asks.into_iter().enumerate() {
+            let size = ask.await.ok().flatten().unwrap_or(0);
+            sizes[shard].store(size, Ordering::Relaxed);
+            empty |= size == 0;
         }
-        for shard in 0..self.feeds.len() {
-            if let Ok(info) = self.client.info(shard).await {
-                self.sizes[shard] = info.size;
-            }
-        }
+        empty
     }
 
-    /// The next batch. A shard's non-retryable error is returned once and ends that shard.
-    pub async fn next(&mut self) -> Option<Result<SampledBatch, ReplayClientError>> {
-        let since = self.refreshed.elapsed();
-        if (self.drawn.is_multiple_of(Self::REFRESH_EVERY) && self.drawn > 0)
-            || since >= Self::REFRESH_AFTER
-            || (self.sizes.contains(&0) && since >= Self::REFRESH_EMPTY_AFTER)
-        {
-            self.refresh_sizes().await;
+    /// The sizes now and the task that keeps them (none needed for one shard).
+    async fn start_sizes(client: &ReplayClient) -> (Arc<[AtomicU64]>, tokio::task::JoinHandle<()>) {
+        let n = client.shards.len();
+        let sizes: Arc<[AtomicU64]> = (0..n).map(|_| AtomicU64::new(1)).collect();
+        if n == 1 {
+            return (sizes, tokio::spawn(async {}));
         }
-        self.drawn += 1;
+        let mut empty = Self::read_sizes(client, &sizes).await;
+        let (client, kept) = (client.clone(), sizes.clone());
+        let refresher = tokio::spawn(async move {
+            loop {
+                tokio::time::sleep(if empty {
+                    Self::REFRESH_EMPTY_AFTER
+                } else {
+                    Self::REFRESH_AFTER
+                })
+                .await;
+                empty = Self::read_sizes(&client, &kept).await;
+            }
+        });
+        (sizes, refresher)
+    }
+
+    /// The next batch: from a shard picked in proportion to the sizes, or, when that shard has
+    /// none within [`FEED_PATIENCE`](Self::FEED_PATIENCE), the first any shard has. A shard's
+    /// non-retryable error is returned once and ends that shard.
+    pub async fn next(&mut self) -> Option<Result<SampledBatch, ReplayClientError>> {
         let shard = if self.feeds.len() == 1 {
             0
         } else {
-            let total: u64 = self.sizes.iter().sum::<u64>().max(1);
+            let sizes: Vec<u64> = self
+                .sizes
+                .iter()
+                .map(|s| s.load(Ordering::Relaxed))
+                .collect();
+            let total: u64 = sizes.iter().sum::<u64>().max(1);
             let mut pick = ((self.rng.next_unit() * total as f64) as u64).min(total - 1);
             let mut chosen = 0;
-            for (i, &s) in self.sizes.iter().enumerate() {
+            for (i, &s) in sizes.iter().enumerate() {
                 if pick < s {
                     chosen = i;
                     break;
@@ -502,7 +545,26 @@ impl SampleStream {
             }
             chosen
         };
-        self.feeds[shard].recv().await
+        if self.feeds.len() == 1 {
+            return self.feeds[0].recv().await;
+        }
+        if let Ok(r) = tokio::time::timeout(Self::FEED_PATIENCE, self.feeds[shard].recv()).await {
+            return r;
+        }
+        loop {
+            let mut open = false;
+            for feed in &mut self.feeds {
+                match feed.try_recv() {
+                    Ok(b) => return Some(b),
+                    Err(mpsc::error::TryRecvError::Empty) => open = true,
+                    Err(mpsc::error::TryRecvError::Disconnected) => {}
+                }
+            }
+            if !open {
+                return None;
+            }
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
     }
 }
 

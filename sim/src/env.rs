@@ -3,7 +3,8 @@
 //! Order of one `step(action)` (t − 1 → t):
 //! 1. the buoy integrates under the action (MPE, then walls);
 //! 2. the robot moves: fixed (Env1), sticky random walk then depth walk (Env2), or the path's
-//!    r_t and h_r(t) (path1/path2, velocity by finite difference);
+//!    r_t and h_r(t) (path1/path2, and the polyline the turning world drew at reset; velocity by
+//!    finite difference);
 //! 3. the cables advance 10 substeps with their end points interpolated from step t − 1 to t;
 //! 4. observation, cable lengths and reward (streak counter) from the post-step state.
 //!
@@ -12,7 +13,8 @@
 //! h_r = h_min + (h_max − h_min)·u[4], robot action ⌊5·u[5]⌋, depth direction ⌊3·u[6]⌋ − 1 (Env1
 //! draws the same seven and ignores the last two, so a seed starts Env1 and Env2 alike). Each Env2
 //! step draws 4 after the buoy has moved: if w[0] < p_a the robot action becomes ⌊5·w[1]⌋; if
-//! w[2] < p_δ, δ becomes ⌊3·w[3]⌋ − 1.
+//! w[2] < p_δ, δ becomes ⌊3·w[3]⌋ − 1. The turning world draws the same seven, then its polyline
+//! (`PathTrack::turns`); its steps draw nothing.
 
 use std::fmt;
 use std::str::FromStr;
@@ -42,6 +44,9 @@ pub enum Mode {
     Env1,
     /// Training environment 2: the robot random-walks (sticky actions, depth walk).
     Env2,
+    /// The turning training world: the robot follows a random polyline drawn at each reset,
+    /// turning as sharply as on path1 (`PathTrack::turns`).
+    Turns,
     /// Evaluation path 1: waypoints, the target changes often.
     Path1,
     /// Evaluation path 2: a circle, the target changes slowly.
@@ -50,13 +55,23 @@ pub enum Mode {
 
 impl Mode {
     /// All modes, training first.
-    pub const ALL: [Mode; 4] = [Mode::Env1, Mode::Env2, Mode::Path1, Mode::Path2];
+    pub const ALL: [Mode; 5] = [
+        Mode::Env1,
+        Mode::Env2,
+        Mode::Turns,
+        Mode::Path1,
+        Mode::Path2,
+    ];
+
+    /// The worlds actors train in (the paths are held out).
+    pub const TRAINING: [Mode; 3] = [Mode::Env1, Mode::Env2, Mode::Turns];
 
     /// The mode's name as used on the command line and in files.
     pub fn name(self) -> &'static str {
         match self {
             Mode::Env1 => "env1",
             Mode::Env2 => "env2",
+            Mode::Turns => "turns",
             Mode::Path1 => "path1",
             Mode::Path2 => "path2",
         }
@@ -256,7 +271,7 @@ impl EnvCore {
             depth_centre: match mode {
                 Mode::Path1 => cfg.paths.path1_depth.mean,
                 Mode::Path2 => cfg.paths.path2_depth.mean,
-                Mode::Env1 | Mode::Env2 => 0.5 * (cfg.depth_min + cfg.depth_max),
+                Mode::Env1 | Mode::Env2 | Mode::Turns => 0.5 * (cfg.depth_min + cfg.depth_max),
             },
         }
     }
@@ -295,7 +310,7 @@ impl EnvCore {
 
     /// Draws a new start (section 4, or the path's start) and returns the cable end points.
     pub(crate) fn reset(&mut self, cfg: &EnvConfig) -> CableEnds {
-        if let Some(path) = &self.path {
+        if let (Some(path), true) = (&self.path, self.mode.path_kind().is_some()) {
             let r0 = path.positions[0];
             let off = cfg.paths.start_offset;
             self.robot = Particle { p: r0, v: [0.0; 2] };
@@ -318,6 +333,14 @@ impl EnvCore {
             self.depth = cfg.depth_min + (cfg.depth_max - cfg.depth_min) * u[4];
             self.robot_action = (5.0 * u[5]) as u8;
             self.depth_dir = (3.0 * u[6]) as i8 - 1;
+            if self.mode == Mode::Turns {
+                self.path = Some(Arc::new(PathTrack::turns(
+                    cfg,
+                    self.robot.p,
+                    self.depth,
+                    &mut self.rng,
+                )));
+            }
         }
         self.t = 0;
         self.streak = 0;
@@ -389,7 +412,7 @@ impl EnvCore {
                 self.depth = (self.depth + cfg.depth_step * f64::from(self.depth_dir))
                     .clamp(cfg.depth_min, cfg.depth_max);
             }
-            Mode::Path1 | Mode::Path2 => {
+            Mode::Turns | Mode::Path1 | Mode::Path2 => {
                 if let Some(path) = &self.path {
                     let (now, before) =
                         (path.positions[t as usize], path.positions[t as usize - 1]);

@@ -9,7 +9,8 @@ pub struct Reward {
     /// r_base = −(|x_b − x_r| + |y_b − y_r|), Eq. (2); with the switches
     /// −base_weight·distance, the distance L1 or L2.
     pub base: f64,
-    /// r^B = μ·n inside a streak of n in-tolerance steps (μ·min(n, cap) with a cap), Eq. (3).
+    /// r^B = μ·n inside a streak of n in-tolerance steps (μ·min(n, cap) with a cap), Eq. (3);
+    /// with a taper τ, × (1 − τ·min(D_br / hit_radius, 1)).
     pub bonus: f64,
     /// r_rope = −rope_coef · (L_AB + ‖R_BC‖), Eq. (4).
     pub rope: f64,
@@ -43,7 +44,9 @@ impl Reward {
         let bonus = if gate <= cfg.hit_radius {
             *streak += 1;
             let n = cfg.bonus_cap.map_or(*streak, |cap| (*streak).min(cap));
-            cfg.mu * f64::from(n)
+            // ×1 when the taper is off: the spec's bonus stays bit-identical.
+            let taper = 1.0 - cfg.bonus_taper * (obs[4] / cfg.hit_radius).min(1.0);
+            cfg.mu * f64::from(n) * taper
         } else {
             *streak = 0;
             0.0

@@ -81,7 +81,7 @@ fn path2_positions_follow_the_circle_and_velocity_is_the_finite_difference() {
 
 #[test]
 fn same_seed_gives_identical_trajectories_and_other_seeds_differ() {
-    for mode in [Mode::Env1, Mode::Env2] {
+    for mode in Mode::TRAINING {
         assert_eq!(roll(mode, 4), roll(mode, 4), "{mode}: same seed");
         assert_ne!(roll(mode, 4), roll(mode, 5), "{mode}: other seed");
     }
@@ -96,10 +96,10 @@ fn same_seed_gives_identical_trajectories_and_other_seeds_differ() {
 fn vec_env_matches_single_envs_bit_for_bit_on_any_thread_count() {
     let cfg = EnvConfig::default();
     let n = 19; // two full blocks and a partial one
-    for threads in [1, 2] {
-        let mut venv = VecEnv::new(cfg.clone(), Mode::Env2, n, 77, threads).expect("valid");
+    for (mode, threads) in [(Mode::Env2, 1), (Mode::Env2, 2), (Mode::Turns, 2)] {
+        let mut venv = VecEnv::new(cfg.clone(), mode, n, 77, threads).expect("valid");
         let mut envs: Vec<Env> = (0..n)
-            .map(|i| Env::new(cfg.clone(), Mode::Env2, VecEnv::env_seed(77, i)).expect("valid"))
+            .map(|i| Env::new(cfg.clone(), mode, VecEnv::env_seed(77, i)).expect("valid"))
             .collect();
         for (i, e) in envs.iter().enumerate() {
             assert_eq!(venv.acting_obs(i), Some(&e.observation()));
@@ -111,7 +111,7 @@ fn vec_env_matches_single_envs_bit_for_bit_on_any_thread_count() {
             let steps = venv.step(&acts).expect("valid").to_vec();
             for (i, (e, vs)) in envs.iter_mut().zip(&steps).enumerate() {
                 let s = e.step(acts[i]).expect("valid");
-                assert_eq!(vs.step, s, "env {i} step {t} threads {threads}");
+                assert_eq!(vs.step, s, "{mode} env {i} step {t} threads {threads}");
                 if s.truncated {
                     let o = e.reset();
                     assert_eq!(vs.reset_obs, Some(o), "auto-reset observation");
@@ -123,6 +123,81 @@ fn vec_env_matches_single_envs_bit_for_bit_on_any_thread_count() {
             }
         }
     }
+}
+
+/// The turning world's robot over one episode: positions and depths, t = 1..=T.
+fn turning_robot(seed: u64) -> (Vec<[f64; 2]>, Vec<f64>) {
+    let mut env = Env::new(EnvConfig::default(), Mode::Turns, seed).expect("valid");
+    let mut r = vec![];
+    let mut depth = vec![];
+    for _ in 0..100 {
+        let s = env.step(0).expect("valid");
+        r.push(s.robot.p);
+        depth.push(s.depth);
+    }
+    (r, depth)
+}
+
+#[test]
+fn the_turning_world_turns_as_sharply_as_path1_inside_its_box_and_redraws_every_episode() {
+    let cfg = EnvConfig::default();
+    let mut sharp_turns = 0;
+    for seed in 0..20 {
+        let (r, depth) = turning_robot(seed);
+        let moves: Vec<[f64; 2]> = r
+            .windows(2)
+            .map(|w| [w[1][0] - w[0][0], w[1][1] - w[0][1]])
+            .collect();
+        let speeds: Vec<f64> = moves.iter().map(|m| m[0].hypot(m[1])).collect();
+        // One speed per episode in 0.5..1.5 × path1's, except when snapping onto a waypoint.
+        let top = speeds.iter().cloned().fold(0.0, f64::max);
+        assert!(
+            (0.01..=0.03 + 1e-12).contains(&top),
+            "seed {seed}: top speed {top}"
+        );
+        assert!(speeds.iter().all(|&v| v <= top + 1e-12));
+        // Turns: between consecutive moves at full speed, headings change by more than 60°.
+        sharp_turns += moves
+            .windows(2)
+            .filter(|w| {
+                let (a, b) = (w[0], w[1]);
+                let (na, nb) = (a[0].hypot(a[1]), b[0].hypot(b[1]));
+                na > 0.9 * top && nb > 0.9 * top && (a[0] * b[0] + a[1] * b[1]) / (na * nb) < 0.5
+            })
+            .count();
+        for p in &r {
+            assert!(
+                p[0].abs() <= cfg.start_box && p[1].abs() <= cfg.start_box,
+                "seed {seed}: {p:?}"
+            );
+        }
+        for h in &depth {
+            assert!(
+                (cfg.depth_min..=cfg.depth_max).contains(h),
+                "seed {seed}: depth {h}"
+            );
+        }
+    }
+    assert!(
+        sharp_turns >= 40,
+        "only {sharp_turns} turns over 60° in 20 episodes"
+    );
+    // The next episode of the same environment draws a new polyline.
+    let mut env = Env::new(cfg.clone(), Mode::Turns, 3).expect("valid");
+    let first: Vec<[f64; 2]> = (0..100)
+        .map(|_| env.step(0).expect("valid").robot.p)
+        .collect();
+    env.reset();
+    let second: Vec<[f64; 2]> = (0..100)
+        .map(|_| env.step(0).expect("valid").robot.p)
+        .collect();
+    assert_ne!(first, second);
+    // Neither held-out path is drawn: the polyline never follows path1's waypoints.
+    let mut p1 = Env::new(cfg, Mode::Path1, 0).expect("valid");
+    let path1: Vec<[f64; 2]> = (0..100)
+        .map(|_| p1.step(0).expect("valid").robot.p)
+        .collect();
+    assert!((0..20).all(|seed| turning_robot(seed).0 != path1));
 }
 
 #[test]

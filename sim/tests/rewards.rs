@@ -112,6 +112,45 @@ fn bonus_cap_and_reward_scale_switches() {
 }
 
 #[test]
+fn a_tapered_bonus_pays_for_closeness_inside_the_hit_radius_and_is_refused_outside_0_1() {
+    let cfg = EnvConfig {
+        mu: 2.0,
+        bonus_taper: 0.5,
+        ..EnvConfig::default()
+    };
+    let l = lengths(0.0, 0.0);
+    // D_br = 0.02 of a 0.05 radius: × (1 − 0.5·0.4) = 0.8 of μ·n.
+    let near = obs([0.02, 0.0], [0.0, 0.0], 0.0);
+    let mut n = 0;
+    let b: Vec<f64> = (0..2)
+        .map(|_| Reward::compute(&cfg, &near, &l, &mut n).bonus)
+        .collect();
+    assert!(
+        (b[0] - 1.6).abs() < 1e-15 && (b[1] - 3.2).abs() < 1e-15,
+        "{b:?}"
+    );
+    // On the robot: the whole bonus; untapered: bit-identical to the spec.
+    let on = obs([0.0, 0.0], [0.0, 0.0], 0.0);
+    assert_eq!(Reward::compute(&cfg, &on, &l, &mut 0).bonus, 2.0);
+    let spec = EnvConfig {
+        mu: 2.0,
+        ..EnvConfig::default()
+    };
+    assert_eq!(Reward::compute(&spec, &near, &l, &mut 0).bonus, 2.0);
+    for bad in [-0.1, 1.5, f64::NAN] {
+        let e = EnvConfig {
+            bonus_taper: bad,
+            ..EnvConfig::default()
+        }
+        .validate();
+        assert!(
+            e.is_err_and(|e| e.to_string().contains("bonus_taper")),
+            "{bad}"
+        );
+    }
+}
+
+#[test]
 fn the_switching_cost_is_charged_when_the_action_changes_and_never_at_an_episodes_start() {
     let plain = EnvConfig::default();
     let costly = EnvConfig {

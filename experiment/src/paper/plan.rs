@@ -60,13 +60,13 @@ pub struct Plan {
     pub windows_per_epoch: Option<usize>,
     /// The full config every training run uses.
     pub config_toml: String,
-    /// The preset the config starts from (`default` or `paper`).
+    /// The preset the config starts from (`five`, `paper`, …).
     #[serde(default = "default_preset")]
     pub preset: String,
 }
 
 fn default_preset() -> String {
-    Preset::Default.name().into()
+    Preset::Five.name().into()
 }
 
 impl Plan {
@@ -200,12 +200,12 @@ mod tests {
         assert_eq!(paper.preset, "paper");
         assert_eq!(cfg.env.bonus_cap, None);
         assert_eq!(cfg.sac.lr, 1e-4);
-        let default = Plan::new(&opts(Preset::Default)).expect("plan");
-        assert_eq!(default.preset, "default");
+        let default = Plan::new(&opts(Preset::Five)).expect("plan");
+        assert_eq!(default.preset, "five");
         assert_eq!(default.config().expect("config").env.bonus_cap, Some(10));
         // A different preset is a different experiment: the same --out refuses it.
         assert_ne!(paper, default);
-        // Plans written before the preset was recorded read as the default one.
+        // Plans written before the preset was recorded read as the five-action one they ran.
         let mut v = serde_json::to_value(&default).expect("json");
         v.as_object_mut().expect("object").remove("preset");
         let old: Plan = serde_json::from_value(v).expect("old plan");

@@ -70,6 +70,7 @@ pub fn robustness(opts: &PaperOptions) -> Result<(RobustnessResults, PathBuf), E
         eval: EvalConfig {
             episodes: if smoke { 1 } else { 10 },
             seed: 2_000_000,
+            ..EvalConfig::default()
         },
         // MPC's search is exhaustive; a short horizon keeps the smoke budget in seconds.
         horizon: if smoke {

@@ -157,6 +157,7 @@ mod tests {
             eval: EvalConfig {
                 episodes: 1,
                 seed: 3,
+                ..EvalConfig::default()
             },
             horizon: 1,
         };

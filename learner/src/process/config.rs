@@ -65,6 +65,11 @@ pub struct LearnerConfig {
     pub max_watchers: usize,
     /// The longest a `Get` call waits for a version (ms), whatever it asks.
     pub max_get_wait_ms: u64,
+    /// Bytes of policy per second the periodic publishes may send to all `Watch` streams
+    /// together: with many actors the policy is published less often than `publish_every`
+    /// (one 281 kB policy to 1,000 watchers is 281 MB), so that sending it leaves the
+    /// learner its updates. Raise it on a fast network with cores to spare.
+    pub max_fanout_bytes_per_s: u64,
     /// What the evaluator runs.
     pub eval: EvalConfig,
 }
@@ -80,6 +85,7 @@ impl LearnerConfig {
             step_grace: Duration::from_secs(10),
             max_watchers: self.max_watchers,
             max_get_wait: Duration::from_millis(self.max_get_wait_ms),
+            max_fanout_bytes_per_s: self.max_fanout_bytes_per_s,
         }
     }
 }
@@ -104,10 +110,11 @@ impl Default for LearnerConfig {
             stop_error: None,
             priority_beta: 0.4,
             priority_queue: 64,
-            max_actors: 256,
+            max_actors: 4096,
             actor_timeout_s: 600,
             max_actor_steps_per_s: 10_000_000,
-            max_watchers: 1024,
+            max_watchers: 4096,
+            max_fanout_bytes_per_s: 100_000_000,
             max_get_wait_ms: 60_000,
             eval: EvalConfig::default(),
         }
@@ -133,6 +140,10 @@ impl LearnerConfig {
             ("learner.actor_timeout_s", self.actor_timeout_s),
             ("learner.max_actor_steps_per_s", self.max_actor_steps_per_s),
             ("learner.max_watchers", self.max_watchers as u64),
+            (
+                "learner.max_fanout_bytes_per_s",
+                self.max_fanout_bytes_per_s,
+            ),
             ("learner.max_get_wait_ms", self.max_get_wait_ms),
         ] {
             if v == 0 {

@@ -395,7 +395,9 @@ impl Trainer {
             // In lockstep the actor waits for the policy of every update that falls due, and
             // steps on as soon as it has it: published last, once this update's logs,
             // evaluation and checkpoint have read the counters it leaves alone until then.
-            if !self.lockstep && u.is_multiple_of(self.cfg.publish_every) {
+            // With many watchers the fan-out budget spaces the publishes out (checkpoints
+            // and evaluations still publish what they save).
+            if !self.lockstep && u.is_multiple_of(self.cfg.publish_every) && self.hub.fanout_due() {
                 self.publish()?;
             }
             if u.is_multiple_of(self.cfg.log_every) {

@@ -195,6 +195,10 @@ pub struct EnvConfig {
     pub base_weight: f64,
     /// When set, the bonus is μ·min(n, cap) instead of μ·n (off in the faithful spec).
     pub bonus_cap: Option<u32>,
+    /// Tapers the bonus by how close the buoy is, τ in [0, 1]: the bonus is multiplied by
+    /// 1 − τ·min(D_br / hit_radius, 1), so being nearer the robot pays below the hit radius
+    /// too (0, off, in the faithful spec).
+    pub bonus_taper: f64,
     /// r_rope = −rope_coef · (L_AB + ‖R_BC‖).
     pub rope_coef: f64,
     /// Reward charged for changing the action from the previous step's (0: off, the spec):
@@ -261,6 +265,7 @@ impl Default for EnvConfig {
             base_distance: BaseDistance::L1,
             base_weight: 1.0,
             bonus_cap: None,
+            bonus_taper: 0.0,
             rope_coef: 0.01,
             switch_penalty: 0.0,
             reward_scale: 1.0,
@@ -497,6 +502,12 @@ impl EnvConfig {
     fn check_reward_and_paths(&self) -> Result<(), InvalidSetting> {
         if self.bonus_cap == Some(0) {
             return InvalidSetting::err("bonus_cap", "must be at least 1 when set");
+        }
+        if !(0.0..=1.0).contains(&self.bonus_taper) {
+            return InvalidSetting::err(
+                "bonus_taper",
+                format!("must be in [0, 1], got {}", self.bonus_taper),
+            );
         }
         if self.paths.path1_waypoints.len() < 2 {
             return InvalidSetting::err("paths.path1_waypoints", "needs at least 2 waypoints");

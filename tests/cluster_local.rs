@@ -1,0 +1,48 @@
+//! `buoy cluster local` as a user runs it: real processes on loopback, a short budget, plain
+//! progress lines on stderr (not a terminal), the learner's summary, and every process gone.
+
+use std::process::Command;
+
+#[test]
+fn cluster_local_runs_to_its_budget_and_shows_its_progress_in_plain_lines() {
+    let dir = std::env::temp_dir().join(format!("buoy-cluster-local-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("dir");
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(
+        &cfg,
+        "[sac]\nhidden = [16, 16]\nbatch_size = 16\n\n[train]\nenvs_per_actor = 2\n\
+         learning_starts = 100\n\n[actor]\nenvs = 2\n\n[replay.rate_limiter]\nmin_size = 100\n\n\
+         [learner]\neval_every = 200\ncheckpoint_every = 200\n\n[learner.eval]\nepisodes = 1\n",
+    )
+    .expect("config");
+    let run = dir.join("run");
+    let out = Command::new(env!("CARGO_BIN_EXE_buoy"))
+        .args([
+            "cluster",
+            "local",
+            "--actors",
+            "1",
+            "--max-env-steps",
+            "3000",
+            "--config",
+            cfg.to_str().expect("utf-8"),
+            "--run-dir",
+            run.to_str().expect("utf-8"),
+        ])
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("buoy runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    // At least the final line: the share of the 3000-step budget, rates, no NaN.
+    assert!(stderr.contains("/3000 steps ("), "{stderr}");
+    assert!(stderr.contains("steps/s |"), "{stderr}");
+    assert!(!stderr.contains("NaN"), "{stderr}");
+    assert!(stderr.contains("learner finished"), "{stderr}");
+    let summary = std::fs::read_to_string(run.join("logs/learner.stdout")).expect("summary");
+    let last: serde_json::Value =
+        serde_json::from_str(summary.lines().last().expect("a line")).expect("JSON");
+    assert!(last["env_steps"].as_u64().expect("steps") >= 3000, "{last}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
