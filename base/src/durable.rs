@@ -78,8 +78,8 @@ pub fn write_file_with(
 /// Replaces the folder `dir` with one holding `files` (name, bytes): written into `<dir>.tmp`,
 /// every file synced, the folder synced, then renamed into place and the parent synced. An
 /// existing `dir` is moved aside first and removed only after the new one is in place, so a
-/// crash leaves the old folder, the new one, or the old one under `<dir>.old`. Cost: the
-/// writes plus one fsync per file and three for folders.
+/// crash leaves the old folder, the new one, or the old one under `<dir>.old`; a failed write
+/// removes its `<dir>.tmp`. Cost: the writes plus one fsync per file and three for folders.
 pub fn write_dir(dir: &Path, files: &[(&str, &[u8])]) -> Result<(), WriteError> {
     let tmp = with_suffix(dir, ".tmp");
     let old = with_suffix(dir, ".old");
@@ -88,11 +88,19 @@ pub fn write_dir(dir: &Path, files: &[(&str, &[u8])]) -> Result<(), WriteError> 
             std::fs::remove_dir_all(stale).map_err(at(stale))?;
         }
     }
-    std::fs::create_dir_all(&tmp).map_err(at(&tmp))?;
-    for (name, bytes) in files {
-        write_synced(&tmp.join(name), bytes)?;
+    let written = std::fs::create_dir_all(&tmp)
+        .map_err(at(&tmp))
+        .and_then(|()| {
+            for (name, bytes) in files {
+                write_synced(&tmp.join(name), bytes)?;
+            }
+            sync_dir(&tmp)
+        });
+    if let Err(e) = written {
+        // A full disk or a failing device: what was written goes, so the space is free again.
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e);
     }
-    sync_dir(&tmp)?;
     let replacing = dir.exists();
     if replacing {
         std::fs::rename(dir, &old).map_err(at(dir))?;

@@ -61,7 +61,9 @@ pub async fn train(
     // The budget is split between the actors, so the run takes the steps it was given (the
     // replay's rate limiter lets actors run ahead of the learner by `ratio_slack` transitions).
     let done = match &resume {
-        Some(dir) => buoy_learner::checkpoint::load(dir).map(|(_, c)| c.state.env_steps)?,
+        Some(dir) => {
+            buoy_learner::checkpoint::load_resumable(dir).map(|r| r.checkpoint.state.env_steps)?
+        }
         None => 0,
     };
     let per_actor = (cfg.learner.max_env_steps).map(|budget| {

@@ -181,7 +181,8 @@ pub fn learner(
         (None, false) => None,
     };
     if let Some(r) = &resume {
-        buoy_learner::checkpoint::resolve(r)?;
+        // Refused before anything starts when no checkpoint there loads.
+        buoy_learner::checkpoint::load_resumable(r)?;
     }
     std::fs::create_dir_all(&p.run_dir).map_err(io(&p.run_dir))?;
     let config_toml = cfg.to_toml();

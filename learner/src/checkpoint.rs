@@ -11,7 +11,8 @@
 //!
 //! A checkpoint is written into `<name>.tmp`, synced, and renamed; `latest` is replaced by
 //! rename too, so a crash leaves the previous checkpoint intact. Loading checks every file
-//! against the manifest, so a truncated or altered file is named in the error.
+//! against the manifest, so a truncated or altered file is named in the error, and a resume
+//! ([`load_resumable`]) passes over an unreadable newest checkpoint to the newest good one.
 
 use std::path::{Path, PathBuf};
 
@@ -86,16 +87,20 @@ pub fn save(root: &Path, ckpt: &Checkpoint, keep: usize) -> Result<PathBuf, Chec
     Ok(dir)
 }
 
+/// Removes all but the newest `keep` checkpoints, and any half-written `update-*.tmp` a crash
+/// or a full disk left (the one being written has been renamed by now).
 fn prune(root: &Path, keep: usize) -> Result<(), CheckpointError> {
-    let mut names: Vec<String> = std::fs::read_dir(root)
+    let names: Vec<String> = std::fs::read_dir(root)
         .map_err(io(root))?
         .filter_map(|e| e.ok())
         .filter_map(|e| e.file_name().into_string().ok())
-        .filter(|n| n.starts_with("update-") && !n.ends_with(".tmp"))
+        .filter(|n| n.starts_with("update-"))
         .collect();
+    let (partial, mut names): (Vec<String>, Vec<String>) =
+        names.into_iter().partition(|n| n.ends_with(".tmp"));
     names.sort();
     let drop_n = names.len().saturating_sub(keep);
-    for n in &names[..drop_n] {
+    for n in names[..drop_n].iter().chain(&partial) {
         let p = root.join(n);
         std::fs::remove_dir_all(&p).map_err(io(&p))?;
     }
@@ -127,6 +132,84 @@ pub fn load(path: &Path) -> Result<(PathBuf, Checkpoint), CheckpointError> {
             config_toml,
         },
     ))
+}
+
+/// A checkpoint to resume from: the newest that loads, and what was passed over.
+#[derive(Debug)]
+pub struct Resumable {
+    /// The folder loaded.
+    pub dir: PathBuf,
+    /// What it holds.
+    pub checkpoint: Checkpoint,
+    /// Newer checkpoints that did not load, newest first, each with why.
+    pub skipped: Vec<CheckpointError>,
+    /// The update count in the name of the newest checkpoint folder, loadable or not: the run
+    /// had gone at least this far.
+    pub newest_updates: u64,
+}
+
+/// Loads the checkpoint to resume `path` from. A checkpoint folder is loaded as it is; a run or
+/// `checkpoints/` folder yields the checkpoint `latest` names, or, when that one is missing or
+/// does not load (a torn disk, a corrupt file), the newest complete `update-*` folder that
+/// does. Fails with the newest checkpoint's error when none loads. Cost: reading each folder
+/// tried, newest first.
+pub fn load_resumable(path: &Path) -> Result<Resumable, CheckpointError> {
+    if path.join("manifest.json").is_file() {
+        let (dir, checkpoint) = load(path)?;
+        let newest_updates = checkpoint.state.updates;
+        return Ok(Resumable {
+            dir,
+            checkpoint,
+            skipped: Vec::new(),
+            newest_updates,
+        });
+    }
+    let root = if path.join("checkpoints").is_dir() {
+        path.join("checkpoints")
+    } else {
+        path.to_path_buf()
+    };
+    let mut names: Vec<String> = std::fs::read_dir(&root)
+        .map(|entries| {
+            entries
+                .filter_map(|e| e.ok())
+                .filter_map(|e| e.file_name().into_string().ok())
+                .filter(|n| n.starts_with("update-") && !n.ends_with(".tmp"))
+                .collect()
+        })
+        .unwrap_or_default();
+    names.sort_unstable_by(|a, b| b.cmp(a));
+    let newest_updates = names
+        .first()
+        .and_then(|n| n.strip_prefix("update-")?.parse().ok())
+        .unwrap_or(0);
+    // `latest` first (it is the newest unless a crash fell between the rename and its
+    // update), then every complete folder, newest first.
+    let latest = resolve(path);
+    let mut candidates: Vec<PathBuf> = latest.iter().cloned().collect();
+    for n in &names {
+        let dir = root.join(n);
+        if !candidates.contains(&dir) {
+            candidates.push(dir);
+        }
+    }
+    let mut skipped: Vec<CheckpointError> = latest.err().into_iter().collect();
+    for dir in candidates {
+        match load(&dir) {
+            Ok((dir, checkpoint)) => {
+                let newest_updates = newest_updates.max(checkpoint.state.updates);
+                return Ok(Resumable {
+                    dir,
+                    checkpoint,
+                    skipped,
+                    newest_updates,
+                });
+            }
+            Err(e) => skipped.push(e),
+        }
+    }
+    // Not empty: either `latest` did not resolve, or it named a candidate that failed.
+    Err(skipped.remove(0))
 }
 
 #[cfg(test)]
@@ -199,6 +282,54 @@ mod tests {
             .expect_err("refused")
             .to_string();
         assert!(err.contains("not a checkpoint"), "{err}");
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn a_resume_passes_over_unreadable_newest_checkpoints_to_the_newest_good_one() {
+        let root = tmp("resumable");
+        for u in [100, 200, 300] {
+            save(&root, &sample(u), 3).expect("save");
+        }
+        std::fs::create_dir_all(root.join("update-000000000250.tmp")).expect("torn write");
+        let newest = root.join(checkpoint_name(300));
+        std::fs::write(newest.join("policy.safetensors"), b"garbage").expect("corrupt");
+        let r = load_resumable(&root).expect("an older one loads");
+        assert!(r.dir.ends_with("update-000000000200"), "{:?}", r.dir);
+        assert_eq!(r.checkpoint.state, sample(200).state);
+        assert_eq!(r.newest_updates, 300);
+        assert_eq!(r.skipped.len(), 1);
+        let why = r.skipped[0].to_string();
+        assert!(
+            why.contains("update-000000000300") && why.contains("policy.safetensors is corrupt"),
+            "{why}"
+        );
+        // `latest` naming a folder that is gone: the newest remaining one.
+        std::fs::remove_dir_all(&newest).expect("rm");
+        let r = load_resumable(&root).expect("loads");
+        assert!(r.dir.ends_with("update-000000000200"), "{:?}", r.dir);
+        assert!(r.skipped[0].to_string().contains("named by `latest`"));
+        // A checkpoint folder named itself is loaded as it is, or refused.
+        save(&root, &sample(400), 3).expect("save");
+        assert!(
+            !root.join("update-000000000250.tmp").exists(),
+            "a save sweeps torn writes"
+        );
+        let dir = root.join(checkpoint_name(400));
+        std::fs::write(dir.join("optim.safetensors"), b"x").expect("corrupt");
+        let err = load_resumable(&dir).expect_err("no fallback").to_string();
+        assert!(err.contains("optim.safetensors is corrupt"), "{err}");
+        // None loads: the newest's error.
+        for u in [100, 200] {
+            let d = root.join(checkpoint_name(u));
+            if d.exists() {
+                std::fs::write(d.join("state.json"), b"{").expect("corrupt");
+            }
+        }
+        let err = load_resumable(&root)
+            .expect_err("nothing loads")
+            .to_string();
+        assert!(err.contains("update-000000000400"), "{err}");
         let _ = std::fs::remove_dir_all(&root);
     }
 }

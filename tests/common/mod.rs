@@ -45,15 +45,23 @@ impl Proc {
     }
 }
 
-/// Starts `buoy args…` and waits for its ready line.
+/// Starts `buoy args…` and waits for its ready line. Its log is dropped; with
+/// `BUOY_TEST_LOGS` set it goes to the test's stderr (at `RUST_LOG`'s level, default `warn`).
 pub fn start(args: &[&str]) -> Proc {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_buoy"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("buoy runs");
+    let mut c = Command::new(env!("CARGO_BIN_EXE_buoy"));
+    c.args(args);
+    if std::env::var_os("BUOY_TEST_LOGS").is_some() {
+        let level = std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".into());
+        c.env("RUST_LOG", level).stderr(Stdio::inherit());
+    } else {
+        c.env("RUST_LOG", "warn").stderr(Stdio::null());
+    }
+    start_command(c)
+}
+
+/// Starts `command` (a `buoy` role, however launched) and waits for its ready line on stdout.
+pub fn start_command(mut command: Command) -> Proc {
+    let mut child = command.stdout(Stdio::piped()).spawn().expect("buoy runs");
     let stdout = child.stdout.take().expect("stdout");
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
@@ -142,13 +150,18 @@ pub fn wait_for(
     ok: impl Fn(&wire::LearnerStatus) -> bool,
 ) -> wire::LearnerStatus {
     let deadline = Instant::now() + Duration::from_secs(90);
+    let mut last = None;
     loop {
-        if let Some(s) = status(url)
-            && ok(&s)
-        {
-            return s;
+        if let Some(s) = status(url) {
+            if ok(&s) {
+                return s;
+            }
+            last = Some(s);
         }
-        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        assert!(
+            Instant::now() < deadline,
+            "timed out waiting for {what}; the last status: {last:?}"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
 }

@@ -195,6 +195,9 @@ pub struct LearnerSummary {
     pub priority_missing: u64,
     /// Items whose new priority was dropped: the queue was full or the call failed.
     pub priority_dropped: u64,
+    /// Periodic checkpoints and best policies this process could not write (each said in a
+    /// warning naming the file and the cause; the run went on).
+    pub write_failures: u64,
 }
 
 /// A fresh agent, or the checkpointed one of `run.resume` with its counters; a resumed run
@@ -203,7 +206,19 @@ fn start_or_resume(run: &LearnerRun, obs_dim: usize) -> Result<(Sac, LearnerStat
     let head = buoy_model::PolicyHead::for_space(run.env.action_space);
     Ok(match &run.resume {
         Some(path) => {
-            let (dir, ck) = checkpoint::load(path)?;
+            let checkpoint::Resumable {
+                dir,
+                checkpoint: ck,
+                skipped,
+                newest_updates,
+            } = checkpoint::load_resumable(path)?;
+            for e in &skipped {
+                tracing::warn!(
+                    "checkpoint unreadable, passed over: {}; resuming from {}",
+                    buoy_base::Chain(e),
+                    dir.display()
+                );
+            }
             let agent = Sac::restore(run.sac.clone(), obs_dim, head, &ck.agent).map_err(|e| {
                 LearnerError::Checkpoint(CheckpointError::Invalid {
                     path: dir.clone(),
@@ -213,10 +228,18 @@ fn start_or_resume(run: &LearnerRun, obs_dim: usize) -> Result<(Sac, LearnerStat
             tracing::info!(checkpoint = %dir.display(), updates = ck.state.updates, policy_version = ck.state.policy_version, "resuming");
             let mut state = ck.state;
             // A learner killed between checkpoints may have published versions after this
-            // one; skip past every number it could have used, so a version number never
-            // names two different policies.
-            let gap = run.learner.checkpoint_every / run.learner.publish_every.max(1) + 1;
-            state.policy_version += gap;
+            // one (and after any newer checkpoint passed over); skip past every number it
+            // could have used, so a version number never names two different policies.
+            // A version is published at most once per update: every `publish_every`, at each
+            // evaluation that keeps a best policy, at each checkpoint, and, in lockstep, every
+            // update.
+            let l = &run.learner;
+            let ran = newest_updates.saturating_sub(state.updates) + l.checkpoint_every;
+            state.policy_version += if run.lockstep.is_some() {
+                ran + 1
+            } else {
+                ran / l.publish_every.max(1) + ran / l.eval_every.max(1) + 2 + skipped.len() as u64
+            };
             (agent, state)
         }
         None => {

@@ -16,7 +16,7 @@ use tokio::sync::mpsc;
 use super::best::{BestPolicy, EvalRecord};
 use super::prefetch::Fetched;
 use super::{LearnerConfig, LearnerError, LearnerRun, LearnerSummary, TargetReached, io};
-use crate::checkpoint::{self, Checkpoint, LearnerState};
+use crate::checkpoint::{self, Checkpoint, CheckpointError, LearnerState};
 use crate::eval::{EvalReport, evaluate};
 use crate::metrics::ScalarLog;
 use crate::policy_service::{PolicyHub, Published, StatusView};
@@ -41,6 +41,8 @@ pub(crate) struct Trainer {
     /// Update count of the last evaluation.
     evaluated_at: Option<u64>,
     last_checkpoint: Option<PathBuf>,
+    /// Periodic checkpoints and best policies that could not be written (this process).
+    write_failures: u64,
     /// Updates at the last publication.
     published_at: Option<u64>,
     /// Where new priorities go.
@@ -77,6 +79,7 @@ impl Trainer {
             final_eval: None,
             evaluated_at: None,
             last_checkpoint: None,
+            write_failures: 0,
             published_at: None,
             priorities,
             prioritized: false,
@@ -105,10 +108,11 @@ impl Trainer {
         Ok(())
     }
 
-    fn checkpoint(&mut self) -> Result<(), LearnerError> {
+    /// Publishes, then writes a checkpoint; the write's error, if any, is the inner result.
+    fn checkpoint(&mut self) -> Result<Result<(), CheckpointError>, LearnerError> {
         self.publish()?;
         let agent = self.agent.state(self.state.policy_version)?;
-        let dir = checkpoint::save(
+        let saved = checkpoint::save(
             &self.run_dir.join("checkpoints"),
             &Checkpoint {
                 agent,
@@ -116,10 +120,26 @@ impl Trainer {
                 config_toml: self.config_toml.clone(),
             },
             self.cfg.keep_checkpoints,
-        )?;
-        tracing::info!(checkpoint = %dir.display(), updates = self.state.updates, "checkpoint written");
-        self.last_checkpoint = Some(dir);
-        Ok(())
+        );
+        Ok(saved.map(|dir| {
+            tracing::info!(checkpoint = %dir.display(), updates = self.state.updates, "checkpoint written");
+            self.last_checkpoint = Some(dir);
+        }))
+    }
+
+    /// Says in one line that `what` could not be written and why; the run goes on (a full
+    /// disk, an unwritable folder: the next periodic write tries again).
+    fn write_failed(&mut self, what: &str, e: &CheckpointError) {
+        self.write_failures += 1;
+        let kept = self
+            .last_checkpoint
+            .as_deref()
+            .map_or_else(|| "none yet".to_string(), |p| p.display().to_string());
+        tracing::warn!(
+            "{what} not written: {}; training goes on (last good checkpoint: {kept}; {} failed so far)",
+            buoy_base::Chain(e),
+            self.write_failures
+        );
     }
 
     /// Evaluates the evaluation policy: logs and records the result, notes when the target is
@@ -182,14 +202,16 @@ impl Trainer {
         let bytes = self
             .agent
             .evaluation_safetensors(self.state.policy_version)?;
-        checkpoint::write_folder(
+        if let Err(e) = checkpoint::write_folder(
             &self.run_dir.join("checkpoints").join("best"),
             &[
                 ("policy.safetensors", &bytes),
                 ("eval.json", &record.to_json()),
                 ("config.toml", self.config_toml.as_bytes()),
             ],
-        )?;
+        ) {
+            self.write_failed("best policy", &e);
+        }
         Ok(())
     }
 
@@ -414,7 +436,9 @@ impl Trainer {
                 self.state.env_steps = self.hub.env_steps();
                 self.state.episodes = self.hub.episodes();
                 self.state.wall_s = self.wall_s(start, base_wall);
-                self.checkpoint()?;
+                if let Err(e) = self.checkpoint()? {
+                    self.write_failed("checkpoint", &e);
+                }
             }
             if self.lockstep {
                 self.publish()?;
@@ -438,7 +462,8 @@ impl Trainer {
         self.state.env_steps = self.hub.env_steps();
         self.state.episodes = self.hub.episodes();
         self.state.wall_s = self.wall_s(start, base_wall);
-        self.checkpoint()?;
+        // The last checkpoint is the run's result: failing to write it fails the run.
+        self.checkpoint()??;
         let _ = self.log.flush();
         tracing::info!(reason = %stop_reason, updates = self.state.updates, "learner finished");
         let (priority_updates, priority_missing, priority_dropped) =
@@ -452,6 +477,7 @@ impl Trainer {
             priority_updates,
             priority_missing,
             priority_dropped,
+            write_failures: self.write_failures,
             stop_reason,
             updates: self.state.updates,
             policy_version: self.state.policy_version,

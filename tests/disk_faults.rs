@@ -1,0 +1,224 @@
+//! The learner's checkpoint folder in trouble inside a running cluster: the disk under it fills
+//! (a small tmpfs in a mount namespace this test creates, gone with it), and later its newest
+//! checkpoint is corrupted before a restart. The learner says so in one line naming the file and
+//! the cause, goes on training and serving, and the restart resumes from the newest good
+//! checkpoint with versions that never go back.
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{Proc, TINY, free_port, p, start, start_command, temp_dir, wait_for};
+
+/// A private mount namespace (`unshare --mount`) holding a tmpfs of `size` at a folder. The
+/// holder is a `sleep` that ends by itself after 10 minutes; dropping this kills it, and the
+/// mount goes with its namespace.
+struct Tmpfs {
+    holder: Child,
+}
+
+impl Tmpfs {
+    fn mount(at: &Path, size: &str) -> Self {
+        let script = format!(
+            "mount -t tmpfs -o size={size} buoy-test '{}' && echo mounted && exec sleep 600",
+            p(at)
+        );
+        let mut holder = Command::new("unshare")
+            .args(["--mount", "--propagation", "private", "sh", "-c", &script])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("unshare (util-linux) runs");
+        let mut line = String::new();
+        let _ = BufReader::new(holder.stdout.take().expect("stdout")).read_line(&mut line);
+        if line.trim() != "mounted" {
+            let _ = holder.kill();
+            let out = holder.wait_with_output().expect("holder");
+            panic!(
+                "this test makes a mount namespace with a tmpfs, which needs root (CAP_SYS_ADMIN): {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        Self { holder }
+    }
+
+    /// `program` run inside the namespace.
+    fn command(&self, program: &str) -> Command {
+        let mut c = Command::new("nsenter");
+        let pid = self.holder.id().to_string();
+        c.args(["--target", &pid, "--mount", "--", program]);
+        c
+    }
+
+    /// `sh -c script` inside the namespace: its stdout (its exit status is not checked).
+    fn sh(&self, script: &str) -> String {
+        let out = self
+            .command("sh")
+            .args(["-c", script])
+            .output()
+            .expect("nsenter runs");
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    }
+
+    /// The complete checkpoints in `ck`, oldest first, and any half-written ones.
+    fn checkpoints(&self, ck: &Path) -> (Vec<String>, Vec<String>) {
+        let names = self.sh(&format!("ls '{}'", p(ck)));
+        let (tmp, mut done): (Vec<String>, Vec<String>) = names
+            .lines()
+            .filter(|n| n.starts_with("update-"))
+            .map(str::to_string)
+            .partition(|n| n.ends_with(".tmp"));
+        done.sort();
+        (done, tmp)
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = self.holder.kill();
+        let _ = self.holder.wait();
+    }
+}
+
+/// `buoy learner` inside `ns`, its stderr (warnings) into `log`.
+fn learner(ns: &Tmpfs, addr: &str, replay: &str, run: &Path, cfg: &Path, log: &Path) -> Proc {
+    let mut c = ns.command(env!("CARGO_BIN_EXE_buoy"));
+    c.args(["learner", "--listen", addr, "--replay", replay])
+        .args(["--run-dir", p(run), "--config", p(cfg), "--auto-resume"])
+        .env("RUST_LOG", "warn")
+        .stderr(std::fs::File::create(log).expect("log file"));
+    start_command(c)
+}
+
+/// Waits up to 60 s for `log` to hold a line with every one of `parts`; that line.
+fn line_with(log: &Path, parts: &[&str]) -> String {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let text = std::fs::read_to_string(log).unwrap_or_default();
+        if let Some(l) = text.lines().find(|l| parts.iter().all(|p| l.contains(p))) {
+            return l.to_string();
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no line with {parts:?} in {}:\n{text}",
+            log.display()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn a_full_disk_and_a_corrupt_newest_checkpoint_are_named_and_the_run_goes_on_from_the_last_good_one()
+ {
+    let dir = temp_dir("disk");
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(
+        &cfg,
+        TINY.replace("checkpoint_every = 100000", "checkpoint_every = 100"),
+    )
+    .expect("config");
+    let run = dir.join("run");
+    let ck = run.join("checkpoints");
+    std::fs::create_dir_all(&ck).expect("mount point");
+    let ns = Tmpfs::mount(&ck, "4m");
+    let replay = start(&[
+        "replay",
+        "--listen",
+        "127.0.0.1:0",
+        "--min-size",
+        "64",
+        "--samples-per-insert",
+        "4",
+        "--error-buffer",
+        "4096",
+    ]);
+    let rurl = replay.url();
+    let addr = format!("127.0.0.1:{}", free_port());
+    let lurl = format!("http://{addr}");
+    let log1 = dir.join("learner-1.log");
+    let first = learner(&ns, &addr, &rurl, &run, &cfg, &log1);
+    let actor = start(&[
+        "actor",
+        "--actor-id",
+        "0",
+        "--replay",
+        &rurl,
+        "--learner",
+        &lurl,
+        "--config",
+        p(&cfg),
+    ]);
+    wait_for(&lurl, "two checkpoints", |s| s.updates >= 250);
+    let (before_full, _) = ns.checkpoints(&ck);
+    assert!(before_full.len() >= 2, "{before_full:?}");
+
+    // The disk fills: every checkpoint from now on fails, and training goes on.
+    ns.sh(&format!("cat /dev/zero > '{}/filler'", p(&ck)));
+    let full = wait_for(&lurl, "the learner answering", |_| true);
+    let failed = line_with(
+        &log1,
+        &["checkpoint not written", "No space left on device"],
+    );
+    assert!(failed.contains(p(&ck)), "names the file: {failed}");
+    let on = wait_for(&lurl, "training on a full disk", |s| {
+        s.updates >= full.updates + 250
+    });
+    let (during, partial) = ns.checkpoints(&ck);
+    assert!(
+        partial.is_empty(),
+        "a failed write leaves nothing: {partial:?}"
+    );
+    let updates_of = |name: &str| -> u64 { name["update-".len()..].parse().expect("a count") };
+    // Any checkpoint past `full` was begun on the full disk.
+    let newest = during.last().map_or(0, |n| updates_of(n));
+    assert!(newest <= full.updates, "{newest} > {}", full.updates);
+
+    // Space again: the next periodic checkpoint is written.
+    ns.sh(&format!("rm '{}/filler'", p(&ck)));
+    wait_for(&lurl, "a checkpoint after the disk freed", |s| {
+        s.updates >= on.updates + 150
+    });
+    let (after, _) = ns.checkpoints(&ck);
+    assert!(after.last() > during.last(), "{during:?} -> {after:?}");
+
+    // Killed; its newest checkpoint corrupted; restarted.
+    let last = wait_for(&lurl, "the last status", |_| true);
+    first.signal(true);
+    drop(first);
+    let (kept, _) = ns.checkpoints(&ck);
+    let (good, bad) = (&kept[kept.len() - 2], &kept[kept.len() - 1]);
+    ns.sh(&format!(
+        "printf garbage > '{}/{bad}/policy.safetensors'",
+        p(&ck)
+    ));
+    let log2 = dir.join("learner-2.log");
+    let second = learner(&ns, &addr, &rurl, &run, &cfg, &log2);
+    let passed = line_with(
+        &log2,
+        &["passed over", bad, "policy.safetensors is corrupt"],
+    );
+    assert!(
+        passed.contains(&format!("resuming from {}", p(&ck.join(good)))),
+        "{passed}"
+    );
+    let good_updates = updates_of(good);
+    let resumed = wait_for(&lurl, "the resumed learner training", |s| {
+        s.updates > good_updates
+    });
+    assert!(
+        resumed.policy_version > last.policy_version,
+        "versions never go back: {} after {}",
+        resumed.policy_version,
+        last.policy_version
+    );
+    eprintln!(
+        "disk full at {} updates: training went on to {}; corrupt {bad} passed over, resumed from {good} at version {} (the killed learner had reached {})",
+        full.updates, on.updates, resumed.policy_version, last.policy_version
+    );
+    eprintln!("{failed}\n{passed}");
+    drop((second, actor, replay, ns));
+    let _ = std::fs::remove_dir_all(&dir);
+}
