@@ -43,6 +43,9 @@ fn cluster_local_runs_to_its_budget_and_shows_its_progress_in_plain_lines() {
     let summary = std::fs::read_to_string(run.join("logs/learner.stdout")).expect("summary");
     let last: serde_json::Value =
         serde_json::from_str(summary.lines().last().expect("a line")).expect("JSON");
-    assert!(last["env_steps"].as_u64().expect("steps") >= 3000, "{last}");
+    // The budget is the actors' too: the run stops at it rather than running on while the
+    // learner finishes (once 83k steps for this budget).
+    let steps = last["env_steps"].as_u64().expect("steps");
+    assert!((3000..3100).contains(&steps), "{last}");
     let _ = std::fs::remove_dir_all(&dir);
 }

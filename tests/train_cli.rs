@@ -394,12 +394,21 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
     assert_eq!(out.status.code(), Some(64));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("policy.safetensors is corrupt"), "{err}");
-    let out = buoy(&["train", "--resume", s(&run), "--steps", "3000"]);
+    // Resuming that checkpoint by name is refused the same way; resuming the run passes over
+    // it to the newest good one, saying which and why.
+    let out = buoy(&["train", "--resume", s(&ckpt), "--steps", "3000"]);
     assert_eq!(
         out.status.code(),
         Some(64),
         "{}",
         String::from_utf8_lossy(&out.stderr)
+    );
+    let out = buoy(&["train", "--resume", s(&run), "--steps", "3000"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("passed over") && err.contains(latest.trim()) && err.contains("is corrupt"),
+        "{err}"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

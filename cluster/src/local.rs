@@ -337,6 +337,11 @@ fn supervise_until_done(
     progress: &mut crate::progress::StatusProgress,
 ) -> Result<(), ClusterError> {
     let dir = local.opts.dir.clone();
+    // When every actor has exited (their shares of the budget spent, or crashed) and the
+    // learner has not finished within this long of the last one, nothing more can come: the
+    // learner is stopped (it checkpoints; `--resume` goes on from there).
+    const NO_ACTORS_GRACE: Duration = Duration::from_secs(10);
+    let mut actors_gone_at: Option<Instant> = None;
     loop {
         progress.poll();
         if stop.is_triggered() {
@@ -374,6 +379,21 @@ fn supervise_until_done(
             }
             _ => true,
         });
+        if local
+            .actors
+            .iter_mut()
+            .all(|a| matches!(a.child.try_wait(), Ok(Some(_))))
+        {
+            let since = *actors_gone_at.get_or_insert_with(Instant::now);
+            if since.elapsed() >= NO_ACTORS_GRACE {
+                eprintln!(
+                    "every actor has exited and the learner has not finished: stopping it (it checkpoints; --resume goes on); results in {}",
+                    dir.join("learner").display()
+                );
+                local.stop(Duration::from_secs(30));
+                return Ok(());
+            }
+        }
         std::thread::sleep(Duration::from_millis(200));
     }
 }

@@ -11,6 +11,8 @@
 //!   empty until it answers again, and a draw does not wait long for a silent shard: a hung
 //!   shard costs only its own share of the batches.
 //! - Unary calls retry on `UNAVAILABLE` the same way.
+//! - A call cut off by its connection (the server went away mid-call) counts as `UNAVAILABLE`
+//!   ([`retryable`]), whatever code the transport gave it.
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -27,6 +29,24 @@ use tokio::sync::mpsc;
 use tonic::Code;
 
 type Grpc = wire::replay_client::ReplayClient<AuthChannel>;
+
+/// `status` as this client acts on it. A call whose connection went away under it fails with
+/// a status made here from the transport error (it carries that error as its source; a
+/// server's status never does): tonic gives it `CANCELLED` ("connection was not ready"),
+/// `UNKNOWN` ("h2 protocol error: error reading a body") or `INTERNAL` (a GOAWAY mid-call).
+/// That is `UNAVAILABLE`, retried like a refused connection. Anything a server sent is left as
+/// it is.
+pub fn retryable(status: tonic::Status) -> tonic::Status {
+    let cut_off = matches!(
+        status.code(),
+        Code::Cancelled | Code::Unknown | Code::Internal
+    ) && std::error::Error::source(&status).is_some();
+    if cut_off {
+        tonic::Status::unavailable(format!("connection lost: {}", status.message()))
+    } else {
+        status
+    }
+}
 
 /// Jitter purposes: each kind of retry loop draws from its own sequence.
 const UNARY: u64 = 0x9E37_79B9_7F4A_7C15;
@@ -193,7 +213,10 @@ impl ReplayClient {
         let started = tokio::time::Instant::now();
         let mut jitter = self.jitter(UNARY, shard);
         for attempt in 0.. {
-            match call(self.shards[shard].grpc.clone()).await {
+            match call(self.shards[shard].grpc.clone())
+                .await
+                .map_err(retryable)
+            {
                 Ok(r) => return Ok(r.into_inner()),
                 Err(s)
                     if s.code() == Code::Unavailable
@@ -328,9 +351,9 @@ impl ReplayClient {
                     });
                 }
                 Ok(None) => tonic::Status::unavailable("sample stream ended"),
-                Err(st) => st,
+                Err(st) => retryable(st),
             },
-            Err(st) => st,
+            Err(st) => retryable(st),
         };
         Err(self.rpc_error(shard, status))
     }
@@ -378,11 +401,11 @@ impl ReplayClient {
                             // The call delivered all it was asked for: ask again.
                             Ok(None) if received == chunk => break tonic::Status::ok(""),
                             Ok(None) => break tonic::Status::unavailable("sample stream ended"),
-                            Err(s) => break s,
+                            Err(s) => break retryable(s),
                         }
                     }
                 }
-                Err(s) => s,
+                Err(s) => retryable(s),
             };
             if status.code() == Code::Ok {
                 continue;
@@ -600,7 +623,8 @@ impl InsertWriter {
             .grpc
             .clone()
             .insert(outbound)
-            .await?
+            .await
+            .map_err(retryable)?
             .into_inner();
         self.stream = Some((tx, acks));
         Ok(())
@@ -614,6 +638,7 @@ impl InsertWriter {
         since: tokio::time::Instant,
     ) -> Result<(), ReplayClientError> {
         self.stream = None;
+        let status = retryable(status);
         if status.code() == Code::Unavailable && since.elapsed() < self.client.backoff.give_up_after
         {
             tracing::debug!(endpoint = %self.client.shards[self.shard].endpoint, attempt = *attempt, pending = self.pending.len(), "insert stream lost, resending");
@@ -694,5 +719,44 @@ impl InsertWriter {
     /// Waits until every queued batch is acknowledged.
     pub async fn flush(&mut self) -> Result<Vec<wire::InsertAck>, ReplayClientError> {
         self.drain_to(0).await
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_call_cut_off_by_its_connection_is_retried_and_a_servers_answer_is_kept() {
+        // As tonic makes them from hyper's errors: a status with the transport error as its
+        // source.
+        let cut = |code: Code| {
+            let mut s = tonic::Status::new(code, "h2 protocol error");
+            s.set_source(Arc::new(std::io::Error::new(
+                std::io::ErrorKind::BrokenPipe,
+                "connection was not ready",
+            )));
+            s
+        };
+        let lost = std::io::Error::new(std::io::ErrorKind::BrokenPipe, "broken pipe");
+        assert_eq!(
+            retryable(tonic::Status::from_error(Box::new(lost))).code(),
+            Code::Unavailable
+        );
+        for code in [Code::Unknown, Code::Cancelled, Code::Internal] {
+            let s = retryable(cut(code));
+            assert_eq!(s.code(), Code::Unavailable, "{code:?}");
+            assert!(s.message().starts_with("connection lost: "), "{s}");
+        }
+        for sent in [
+            tonic::Status::cancelled("the client went away"),
+            tonic::Status::unknown("a handler's error"),
+            tonic::Status::internal("replay table lock poisoned"),
+            tonic::Status::invalid_argument("bad batch"),
+            tonic::Status::deadline_exceeded("rate limiter"),
+        ] {
+            let code = sent.code();
+            assert_eq!(retryable(sent).code(), code);
+        }
     }
 }
