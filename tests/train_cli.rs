@@ -671,3 +671,54 @@ fn a_short_deterministic_run_learns_to_track_better_than_the_greedy_controller()
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Demonstrations: with `[actor] teacher = "mpc17"` in all of an actor's environments, the
+/// episodes the actor reports are the planner's, through the real replay, learner and actor:
+/// far closer to the robot than the same run's without a teacher (random actions, then an
+/// untrained policy).
+#[test]
+fn a_teacher_acts_in_its_environments_and_its_episodes_reach_the_learner() {
+    let dir = temp_dir("teacher");
+    let mean_train_error = |name: &str, extra: &str| {
+        let cfg = dir.join(format!("{name}.toml"));
+        let actor = format!("[actor]\nreport_every_ms = 20\n{extra}");
+        std::fs::write(&cfg, format!("{TINY}\n{actor}")).expect("config");
+        let run = dir.join(name);
+        // In lockstep every episode is reported before the updates it precedes: the rows
+        // do not depend on how fast the learner runs.
+        let summary = stdout_json(&buoy(&[
+            "train",
+            "--deterministic",
+            "--config",
+            s(&cfg),
+            "--action-space",
+            "discrete17",
+            "--steps",
+            "1600",
+            "--run-dir",
+            s(&run),
+            "--json",
+        ]));
+        assert!(
+            summary["updates"].as_u64().expect("updates") > 0,
+            "{summary}"
+        );
+        let errors: Vec<f64> = metric_values(&run)
+            .into_iter()
+            .filter(|(_, tag, _)| tag == "train/tracking_error")
+            .map(|(_, _, v)| v.parse().expect("a number"))
+            .collect();
+        assert!(!errors.is_empty(), "{name}: episodes reported");
+        errors.iter().sum::<f64>() / errors.len() as f64
+    };
+    let taught = mean_train_error("taught", "teacher = \"mpc17\"\nteacher_lanes = 2\n");
+    let plain = mean_train_error("plain", "");
+    eprintln!(
+        "training episodes' mean tracking error: {taught:.4} with the teacher, {plain:.4} without"
+    );
+    assert!(
+        taught < 0.5 * plain,
+        "the teacher's episodes track the robot: {taught} vs {plain} without"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -4,6 +4,7 @@ use buoy_base::InvalidSetting;
 use std::path::PathBuf;
 
 use buoy_sim::Mode;
+use buoy_sim::controllers::ControllerKind;
 use serde::{Deserialize, Serialize};
 
 /// `[actor]`: one actor's settings. Every field has a default.
@@ -37,6 +38,18 @@ pub struct ActorConfig {
     pub report_every_ms: u64,
     /// Greedy actions instead of sampled ones (evaluation mode; still streams transitions).
     pub greedy: bool,
+    /// Demonstrations: a scripted controller (a `ControllerKind` name, e.g. `mpc17`) that acts
+    /// in this actor's first `teacher_lanes` environments instead of the policy. Its
+    /// transitions go to the replay like the others. None: every environment follows the
+    /// policy.
+    pub teacher: Option<String>,
+    /// Environments the teacher acts in (1 ..= `envs`; 1 when unset with a teacher).
+    pub teacher_lanes: Option<usize>,
+    /// The teacher's planning horizon (none: its default).
+    pub teacher_horizon: Option<usize>,
+    /// Environment steps of this actor (all copies) after which the teacher's environments
+    /// follow the policy too (none: the whole run).
+    pub teacher_steps: Option<u64>,
     /// Stop after this many environment steps (all copies together): one process's cap
     /// (`buoy actor --max-env-steps`, `buoy train`'s share per actor), not a key of `[actor]`
     /// — the run's budget is the learner's `[learner] max_env_steps`.
@@ -70,6 +83,10 @@ impl Default for ActorConfig {
             buffer_batches: 2,
             report_every_ms: 1000,
             greedy: false,
+            teacher: None,
+            teacher_lanes: None,
+            teacher_horizon: None,
+            teacher_steps: None,
             max_env_steps: None,
             returns: crate::adder::Returns::default(),
             lockstep: None,
@@ -158,9 +175,37 @@ impl ActorConfig {
             .collect()
     }
 
+    /// The teacher, if any: its controller, horizon (none: its default), environments and
+    /// steps (see [`ActorConfig::teacher`]).
+    pub fn teacher(&self) -> Result<Option<Teacher>, InvalidSetting> {
+        let Some(name) = &self.teacher else {
+            return Ok(None);
+        };
+        let kind = name.parse::<ControllerKind>().map_err(|e| {
+            InvalidSetting::new("actor.teacher", format!("must be a controller: {e}"))
+        })?;
+        let lanes = self.teacher_lanes.unwrap_or(1);
+        if !(1..=self.envs).contains(&lanes) {
+            return InvalidSetting::err(
+                "actor.teacher_lanes",
+                format!("must be in 1..={} (actor.envs), got {lanes}", self.envs),
+            );
+        }
+        if self.teacher_horizon == Some(0) && kind.plans() {
+            return InvalidSetting::err("actor.teacher_horizon", "must be at least 1");
+        }
+        Ok(Some(Teacher {
+            kind,
+            horizon: self.teacher_horizon,
+            lanes,
+            steps: self.teacher_steps,
+        }))
+    }
+
     /// Checks the values.
     pub fn validate(&self) -> Result<(), InvalidSetting> {
         self.worlds()?;
+        self.teacher()?;
         if self.envs == 0 || self.env_threads == 0 {
             return InvalidSetting::err("actor.envs", "and actor.env_threads must be at least 1");
         }
@@ -188,6 +233,19 @@ impl ActorConfig {
         }
         Ok(())
     }
+}
+
+/// A scripted controller acting in some of an actor's environments ([`ActorConfig::teacher`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Teacher {
+    /// Which controller.
+    pub kind: ControllerKind,
+    /// Its horizon (none: its default).
+    pub horizon: Option<usize>,
+    /// The environments it acts in: the actor's first `lanes`.
+    pub lanes: usize,
+    /// The actor's environment steps after which it stops (none: never).
+    pub steps: Option<u64>,
 }
 
 /// What an actor did.

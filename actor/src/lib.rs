@@ -36,7 +36,7 @@ use buoy_sim::EnvConfig;
 use tokio::sync::{mpsc, watch};
 
 pub use adder::{NStepAdder, Returns};
-pub use config::{ActorConfig, ActorError, ActorSummary};
+pub use config::{ActorConfig, ActorError, ActorSummary, Teacher};
 
 /// Shared between the actor's thread and tasks.
 #[derive(Debug, Default)]

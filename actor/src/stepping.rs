@@ -11,6 +11,7 @@ use buoy_base::StopReason;
 use buoy_model::PolicyHead;
 use buoy_model::runner::sample_categorical;
 use buoy_proto::{ActionSpec, Transitions, wire};
+use buoy_sim::controllers::Controller;
 use buoy_sim::{
     Acting, Action, ActionSpace, Agent, EnvConfig, Episode, EpisodeRunner, Mode, Transition, VecEnv,
 };
@@ -32,12 +33,54 @@ struct ActorAgent {
     version: u64,
     env_cfg: Arc<EnvConfig>,
     shared: Arc<Shared>,
+    /// The scripted controllers acting in the first environments (demonstrations), one per
+    /// environment, until the actor has taken this many steps (none: always).
+    teacher: Vec<Box<dyn Controller>>,
+    teach_until: Option<u64>,
 }
 
 impl Agent for ActorAgent {
     type Error = ActorError;
 
     fn act(&mut self, acting: &Acting<'_>, actions: &mut Vec<Action>) -> Result<(), ActorError> {
+        self.act_with_policy(acting, actions)?;
+        let steps = self.shared.env_steps.load(Ordering::Relaxed);
+        if self.teach_until.is_none_or(|until| steps < until) {
+            for ((c, (obs, _)), a) in self.teacher.iter_mut().zip(acting.raw).zip(actions) {
+                *a = c.act(obs);
+            }
+        }
+        Ok(())
+    }
+
+    fn observe(&mut self, env: usize, t: &Transition<'_>) -> Result<(), ActorError> {
+        self.adder.add(
+            env,
+            t.obs,
+            t.action,
+            t.step.reward.total,
+            t.next_obs,
+            t.step.terminated,
+            t.step.truncated,
+            &mut self.batch,
+        );
+        Ok(())
+    }
+
+    fn episode_end(&mut self, _env: usize, ep: &Episode) -> Result<(), ActorError> {
+        self.report_episode(ep);
+        Ok(())
+    }
+}
+
+impl ActorAgent {
+    /// Every environment's action from the policy (sampled, or greedy in evaluation mode), or
+    /// at random before the learner has made an update.
+    fn act_with_policy(
+        &mut self,
+        acting: &Acting<'_>,
+        actions: &mut Vec<Action>,
+    ) -> Result<(), ActorError> {
         let n = acting.envs();
         match (&self.follower.policy, self.follower.learning) {
             (Some(p), true) => {
@@ -71,21 +114,8 @@ impl Agent for ActorAgent {
         Ok(())
     }
 
-    fn observe(&mut self, env: usize, t: &Transition<'_>) -> Result<(), ActorError> {
-        self.adder.add(
-            env,
-            t.obs,
-            t.action,
-            t.step.reward.total,
-            t.next_obs,
-            t.step.terminated,
-            t.step.truncated,
-            &mut self.batch,
-        );
-        Ok(())
-    }
-
-    fn episode_end(&mut self, _env: usize, ep: &Episode) -> Result<(), ActorError> {
+    /// The finished episode's statistics, queued for the next report.
+    fn report_episode(&mut self, ep: &Episode) {
         let m = ep.metrics(&self.env_cfg);
         let finite_or_zero = |x: f64| if x.is_finite() { x } else { 0.0 };
         let stats = wire::EpisodeStats {
@@ -105,7 +135,6 @@ impl Agent for ActorAgent {
             f.push(stats);
         }
         self.shared.episodes.fetch_add(1, Ordering::Relaxed);
-        Ok(())
     }
 }
 
@@ -224,7 +253,19 @@ pub(crate) fn step_loop(
         b.actor_id = cfg.actor_id;
         b
     };
+    let teacher = match cfg.teacher()? {
+        Some(t) => (0..t.lanes)
+            .map(|lane| {
+                t.kind
+                    .build(&env_cfg, VecEnv::env_seed(seed ^ 0x7EAC, lane), t.horizon)
+            })
+            .collect::<Result<Vec<_>, _>>()?,
+        None => Vec::new(),
+    };
+    let teach_until = cfg.teacher()?.and_then(|t| t.steps);
     let mut agent = ActorAgent {
+        teacher,
+        teach_until,
         follower: Follower::default(),
         greedy: cfg.greedy,
         rng: rand_pcg::Pcg64::seed_from_u64(

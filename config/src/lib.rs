@@ -461,6 +461,21 @@ impl Config {
         check("sac", self.sac.validate())?;
         check("learner", self.learner.validate())?;
         check("actor", self.actor.validate())?;
+        if let Ok(Some(t)) = self.actor.teacher()
+            && !t.kind.supports(self.env.action_space)
+        {
+            return Err(ConfigError::Invalid {
+                section: "actor",
+                setting: InvalidSetting::new(
+                    "actor.teacher",
+                    format!(
+                        "{} cannot act in env.action_space {}",
+                        t.kind,
+                        self.env.action_space.name()
+                    ),
+                ),
+            });
+        }
         check("train", self.train.validate())?;
         if self.train.deterministic && self.learner.max_env_steps.is_none() {
             return Err(ConfigError::Invalid {
@@ -553,6 +568,28 @@ mod tests {
         for bad in ["path1", "env2+", "env3"] {
             let e = with(bad).expect_err(bad).to_string();
             assert!(e.contains("actor.env") && e.contains("turns"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_teacher_is_a_controller_that_acts_in_the_environments_actions() {
+        let with = |toml: &str| {
+            Config::from_toml_over(Preset::Default.config(), toml, "c.toml")
+                .and_then(|c| c.validate().map(|()| c))
+        };
+        let c = with("[actor]\nteacher = \"mpc17\"\nteacher_lanes = 2\n").expect("valid");
+        let t = c.actor.teacher().expect("valid").expect("a teacher");
+        assert_eq!((t.kind.name(), t.lanes, t.horizon), ("mpc17", 2, None));
+        for (toml, key) in [
+            ("[actor]\nteacher = \"cem\"\n", "actor.teacher"),
+            ("[actor]\nteacher = \"oracle\"\n", "actor.teacher"),
+            (
+                "[actor]\nteacher = \"mpc17\"\nteacher_lanes = 99\n",
+                "actor.teacher_lanes",
+            ),
+        ] {
+            let e = with(toml).expect_err(toml).to_string();
+            assert!(e.contains(key), "{toml}: {e}");
         }
     }
 
