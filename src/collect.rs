@@ -1,8 +1,7 @@
 //! `buoy collect`: greedy rollouts of a trained policy, recorded as the winch model's dataset
 //! (the work is `buoy_winch::collect`).
 
-use std::io::IsTerminal;
-
+use buoy_cluster::progress::Work;
 use buoy_learner::saved::SavedPolicy;
 use buoy_winch::collect::{collect, default_out};
 
@@ -18,27 +17,28 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| default_out(&args.checkpoint));
-    let tty = std::io::stderr().is_terminal();
-    let mut current = String::new();
+    // Env1 and Env2 `episodes` each, then one episode of each path.
+    let total = 2 * args.episodes as u64 + 2;
+    let mut work = Work::on_stderr(total, "episodes");
+    let (mut before, mut current, mut done) = (0u64, String::new(), 0u64);
     let report = collect(
         &policy,
         args.episodes,
         args.seed,
         &out,
-        &mut |source, done, of| {
-            if tty {
-                if current != source && !current.is_empty() {
-                    eprintln!();
-                }
+        &mut |source, k, of| {
+            if current != source {
+                before = done;
                 current = source.to_string();
-                eprint!("\r{source:>5}: {done}/{of} episodes\x1b[K");
+            }
+            done = before + k as u64;
+            if k < of {
+                work.show(done, source);
             }
         },
     )
     .map_err(anyhow::Error::new)?;
-    if tty {
-        eprintln!();
-    }
+    work.finish(done, &format!("written to {}", out.display()));
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {

@@ -1,8 +1,7 @@
 //! `buoy distill`: trains the winch transformer on a collected dataset (the work is
 //! `buoy_winch::distill`).
 
-use std::io::IsTerminal;
-
+use buoy_cluster::progress::{Work, four_digits};
 use buoy_winch::distill::{default_out, distill, read_dataset};
 
 use crate::usage;
@@ -27,23 +26,36 @@ pub fn run(args: &DistillArgs) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| default_out(&args.dataset));
-    let tty = std::io::stderr().is_terminal();
-    let report = distill(&cfg, &train, &heldout, &out, &mut |p| match p.val_loss {
-        Some(v) => eprintln!(
-            "{}epoch {:>3}  train loss {:.5}  validation loss {v:.5}",
-            if tty { "\r\x1b[K" } else { "" },
-            p.epoch,
-            p.train_loss
-        ),
-        None if tty => eprint!(
-            "\repoch {:>3}  {:>3.0} %  train loss {:.5}\x1b[K",
-            p.epoch,
-            100.0 * p.windows as f64 / p.windows_per_epoch.max(1) as f64,
-            p.train_loss
-        ),
-        None => {}
+    // Every epoch's windows, the early stop aside; the bar learns the epoch's size from the
+    // first report.
+    let mut work = Work::on_stderr(0, "windows");
+    let mut shown = (0u64, String::new());
+    let max_epochs = cfg.max_epochs as u64;
+    let report = distill(&cfg, &train, &heldout, &out, &mut |p| {
+        let per_epoch = p.windows_per_epoch.max(1) as u64;
+        work.set_total(max_epochs * per_epoch);
+        let done = (p.epoch.saturating_sub(1) as u64) * per_epoch + p.windows as u64;
+        let detail = match p.val_loss {
+            Some(v) => {
+                let d = format!(
+                    "epoch {} train loss {} validation loss {}",
+                    p.epoch,
+                    four_digits(p.train_loss),
+                    four_digits(v)
+                );
+                work.mark(done, &d);
+                d
+            }
+            None => {
+                let d = format!("epoch {} train loss {}", p.epoch, four_digits(p.train_loss));
+                work.show(done, &d);
+                d
+            }
+        };
+        shown = (done, detail);
     })
     .map_err(anyhow::Error::new)?;
+    work.finish(shown.0, &shown.1);
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
         return Ok(());

@@ -234,7 +234,7 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
 
     // The policy's rollouts become a dataset; replaying its actions reproduces every row.
     let data = dir.join("data");
-    let c = stdout_json(&buoy(&[
+    let collected = buoy(&[
         "collect",
         "--checkpoint",
         s(&run),
@@ -243,8 +243,15 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
         "--out",
         s(&data),
         "--json",
-    ]));
+    ]);
+    let c = stdout_json(&collected);
     assert_eq!(c["sources"]["env2"]["rows"], 3 * 101, "{c}");
+    // Its progress, in plain lines where stderr is not a terminal: the last says all is done.
+    let progress = String::from_utf8_lossy(&collected.stderr);
+    assert!(
+        progress.contains("8/8 episodes (100%), 0 s left") && !progress.contains("NaN"),
+        "{progress}"
+    );
     let p1 = buoy_dataset::Rollouts::read(&data.join("path1.safetensors")).expect("path1");
     assert_eq!(p1.rows(), 101);
     assert_eq!(p1.meta.source, "path1");
@@ -269,7 +276,7 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
 
     // Distil the dataset into a winch model, then drive both paths with policy and winch.
     let winch = dir.join("winch");
-    let d = stdout_json(&buoy(&[
+    let distilled = buoy(&[
         "distill",
         "--dataset",
         s(&data),
@@ -278,8 +285,20 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
         "--epochs",
         "2",
         "--json",
-    ]));
+    ]);
+    let d = stdout_json(&distilled);
     assert_eq!(d["epochs"], 2, "{d}");
+    // A line per epoch with its losses, the second at the whole budget.
+    let progress = String::from_utf8_lossy(&distilled.stderr);
+    let epochs: Vec<&str> = progress
+        .lines()
+        .filter(|l| l.contains("validation loss"))
+        .collect();
+    assert_eq!(epochs.len(), 2, "a line per epoch: {progress}");
+    assert!(
+        epochs[1].contains("windows (100%)") && epochs[1].contains("epoch 2"),
+        "{progress}"
+    );
     assert!(
         d["heldout"]["path1"]["transitions"].as_u64() == Some(100),
         "{d}"

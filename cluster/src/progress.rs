@@ -236,6 +236,149 @@ impl Display {
     }
 }
 
+/// A job measured in units of work (`buoy collect`'s episodes, `buoy distill`'s training
+/// windows): one bar on a terminal, plain lines at most every `every` elsewhere, each with the
+/// share done, the elapsed time, the time left at the job's mean pace, the rate, and the job's
+/// own figures.
+pub struct Work {
+    started: Instant,
+    total: u64,
+    unit: &'static str,
+    bar: Option<ProgressBar>,
+    every: Duration,
+    printed: Option<Instant>,
+    /// The units done at the last plain line (its repeat at the end is left out).
+    printed_at: Option<u64>,
+}
+
+impl Work {
+    /// `total` units of `unit`, started now; a bar when `terminal`.
+    pub fn new(total: u64, unit: &'static str, terminal: bool, every: Duration) -> Self {
+        let bar = terminal.then(|| {
+            let bar = ProgressBar::with_draw_target(Some(1000), ProgressDrawTarget::stderr());
+            bar.set_style(
+                ProgressStyle::with_template("{bar:24.cyan/blue} {msg}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar())
+                    .progress_chars("█▉▊▋▌▍▎▏ "),
+            );
+            bar
+        });
+        Self {
+            started: Instant::now(),
+            total,
+            unit,
+            bar,
+            every,
+            printed: None,
+            printed_at: None,
+        }
+    }
+
+    /// Sets the total once the job knows it (the clock keeps running from the start).
+    pub fn set_total(&mut self, total: u64) {
+        self.total = total;
+    }
+
+    /// On stderr: a bar on a terminal, else a plain line every 10 s and one at the end.
+    pub fn on_stderr(total: u64, unit: &'static str) -> Self {
+        let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+        Self::new(total, unit, tty, Duration::from_secs(10))
+    }
+
+    /// The line for `done` units at `now`, `detail` after it.
+    pub fn line(&self, done: u64, detail: &str, now: Instant) -> String {
+        let elapsed = now.duration_since(self.started);
+        let secs = elapsed.as_secs_f64();
+        let left = self.total.saturating_sub(done) as f64;
+        let eta = if done > 0 {
+            duration(Duration::from_secs_f64(secs * left / done as f64))
+        } else {
+            "-".into()
+        };
+        let rate = if secs > 0.0 { done as f64 / secs } else { 0.0 };
+        let share = 100.0 * done as f64 / self.total.max(1) as f64;
+        let mut line = format!(
+            "{}: {}/{} {} ({}%), {eta} left | {} {}/s",
+            duration(elapsed),
+            count(done),
+            count(self.total),
+            self.unit,
+            four_digits(share.min(100.0).floor()),
+            if rate >= 1000.0 {
+                count(rate.round() as u64)
+            } else {
+                four_digits(rate)
+            },
+            self.unit,
+        );
+        if !detail.is_empty() {
+            line.push_str(" | ");
+            line.push_str(detail);
+        }
+        line
+    }
+
+    fn permille(&self, done: u64) -> u64 {
+        (done.min(self.total) * 1000) / self.total.max(1)
+    }
+
+    /// Shows `done` units with `detail`; returns the plain line when one was printed.
+    pub fn show(&mut self, done: u64, detail: &str) -> Option<String> {
+        let now = Instant::now();
+        let line = self.line(done, detail, now);
+        match &self.bar {
+            Some(bar) => {
+                bar.set_position(self.permille(done));
+                bar.set_message(line);
+                None
+            }
+            None => {
+                let due = self
+                    .printed
+                    .is_none_or(|t| now.duration_since(t) >= self.every);
+                due.then(|| {
+                    self.printed = Some(now);
+                    self.printed_at = Some(done);
+                    eprintln!("{line}");
+                    line
+                })
+            }
+        }
+    }
+
+    /// Shows `done` units with `detail` as a line of its own that stays (an epoch's result):
+    /// printed above the bar on a terminal, printed now elsewhere.
+    pub fn mark(&mut self, done: u64, detail: &str) {
+        let now = Instant::now();
+        let line = self.line(done, detail, now);
+        match &self.bar {
+            Some(bar) => {
+                bar.set_position(self.permille(done));
+                bar.println(&line);
+            }
+            None => {
+                self.printed = Some(now);
+                self.printed_at = Some(done);
+                eprintln!("{line}");
+            }
+        }
+    }
+
+    /// The last line, kept on screen (a terminal) or printed (elsewhere, unless the last
+    /// plain line already stood at `done`).
+    pub fn finish(&mut self, done: u64, detail: &str) {
+        let line = self.line(done, detail, Instant::now());
+        match self.bar.take() {
+            Some(bar) => {
+                bar.set_position(self.permille(done));
+                bar.finish_with_message(line);
+            }
+            None if self.printed_at == Some(done) => {}
+            None => eprintln!("{line}"),
+        }
+    }
+}
+
 /// A topology's progress display (`buoy cluster local`, `buoy loadtest`) and the runtime its
 /// `Status` calls run on.
 pub(crate) struct StatusProgress {
@@ -309,6 +452,27 @@ mod tests {
         assert_eq!(four_digits(f64::NAN), "-");
         assert_eq!(duration(Duration::from_secs(185)), "3 min 05 s");
         assert_eq!(duration(Duration::from_secs(3720)), "1 h 02 min");
+    }
+
+    #[test]
+    fn a_job_of_units_shows_its_share_time_left_rate_and_figures() {
+        let work = Work::new(1602, "episodes", false, Duration::from_secs(10));
+        let at = |s: u64| work.started + Duration::from_secs(s);
+        assert_eq!(
+            work.line(0, "", at(0)),
+            "0 s: 0/1602 episodes (0%), - left | 0 episodes/s"
+        );
+        assert_eq!(
+            work.line(400, "env2", at(20)),
+            "20 s: 400/1602 episodes (24%), 1 min 00 s left | 20 episodes/s | env2"
+        );
+        assert_eq!(work.permille(1602), 1000);
+        assert!(
+            work.line(1602, "", work.started + Duration::from_millis(1))
+                .contains("| 1.602M episodes/s"),
+            "a large rate keeps four digits"
+        );
+        assert_eq!(work.permille(5000), 1000);
     }
 
     #[test]
