@@ -27,6 +27,9 @@ pub enum PresetArg {
     /// `five` with continuous actions: a 2-D acceleration command on the unit disc, trained
     /// by continuous SAC.
     Continuous,
+    /// `continuous` with the streak bonus tapered by distance: the best learned controller
+    /// over the disc (docs/experiments/precision).
+    ContinuousTaper,
     /// `five` over seventeen actions (stay and eight headings at half and full push), γ 0.95
     /// and the policy averaged.
     Fine,
@@ -40,6 +43,7 @@ impl PresetArg {
             Self::Default => buoy_config::Preset::Default,
             Self::Five => buoy_config::Preset::Five,
             Self::Continuous => buoy_config::Preset::Continuous,
+            Self::ContinuousTaper => buoy_config::Preset::ContinuousTaper,
             Self::Fine => buoy_config::Preset::Fine,
         }
     }

@@ -177,6 +177,10 @@ pub enum Preset {
     /// `five` with continuous actions (a command on the unit disc) and continuous SAC
     /// (docs/experiments/continuous/report.md).
     Continuous,
+    /// `continuous` with the streak bonus tapered by distance (`env.bonus_taper = 1`): the
+    /// best learned controller over the disc (docs/experiments/precision/report.md).
+    #[serde(rename = "continuous-taper")]
+    ContinuousTaper,
     /// `five` over a finer discrete set, stay and eight headings at half and full push
     /// (`discrete17`), with the continuous study's γ 0.95 and Polyak-averaged policy
     /// (docs/experiments/action-sets/report.md).
@@ -191,6 +195,7 @@ impl Preset {
             Preset::Default => "default",
             Preset::Five => "five",
             Preset::Continuous => "continuous",
+            Preset::ContinuousTaper => "continuous-taper",
             Preset::Fine => "fine",
         }
     }
@@ -204,7 +209,11 @@ impl Preset {
                 c.sac.batch_size = 64;
                 c.sac.gamma = 0.99;
             }
-            Preset::Default | Preset::Five | Preset::Continuous | Preset::Fine => {
+            Preset::Default
+            | Preset::Five
+            | Preset::Continuous
+            | Preset::ContinuousTaper
+            | Preset::Fine => {
                 c.sac.lr = 1e-3;
                 c.sac.adam_eps = 1e-4;
                 c.sac.batch_size = 64;
@@ -218,6 +227,10 @@ impl Preset {
                 c.learner.eval_every = 500;
                 match self {
                     Preset::Continuous => with_continuous_actions(&mut c),
+                    Preset::ContinuousTaper => {
+                        with_continuous_actions(&mut c);
+                        c.env.bonus_taper = 1.0;
+                    }
                     Preset::Fine | Preset::Default => {
                         c.env.action_space =
                             buoy_sim::ActionSpace::Discrete(&buoy_sim::action::GRID17);
@@ -569,6 +582,15 @@ mod tests {
             let e = with(bad).expect_err(bad).to_string();
             assert!(e.contains("actor.env") && e.contains("turns"), "{bad}: {e}");
         }
+    }
+
+    #[test]
+    fn continuous_taper_is_continuous_with_the_tapered_bonus_and_nothing_else() {
+        let mut want = Preset::Continuous.config();
+        assert_eq!(want.env.bonus_taper, 0.0);
+        want.env.bonus_taper = 1.0;
+        assert_eq!(Preset::ContinuousTaper.config(), want);
+        assert_eq!(Preset::ContinuousTaper.name(), "continuous-taper");
     }
 
     #[test]
