@@ -11,6 +11,7 @@ mod eval;
 mod experiment;
 mod learner;
 mod loadtest;
+mod logs;
 mod probe;
 mod replay;
 mod rollout;
@@ -85,7 +86,7 @@ fn main() -> ExitCode {
     // away, so only warnings show unless RUST_LOG asks for more.
     let bar = matches!(cli.command, Command::Train(_))
         && std::io::IsTerminal::is_terminal(&std::io::stderr());
-    init_logging(if bar { "warn" } else { "info" });
+    logs::init(if bar { "warn" } else { "info" });
     let result = match cli.command {
         Command::Train(args) => train::run(&args),
         Command::Learner(args) => learner::run_learner(&args),
@@ -144,16 +145,4 @@ fn one_line(e: &anyhow::Error) -> String {
         .map(|c| c.to_string())
         .collect::<Vec<_>>()
         .join(": ")
-}
-
-fn init_logging(default: &str) {
-    use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
-    // Colour only on a terminal: logs redirected to files (the experiment's and the local
-    // cluster's per-process logs, CI) stay plain text.
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .try_init();
 }

@@ -4,6 +4,7 @@
 
 use std::path::PathBuf;
 
+use anyhow::Context;
 use buoy::cli::TrainArgs;
 use buoy_config::Config;
 
@@ -67,6 +68,8 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
 /// Runs `buoy train`.
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let (cfg, run_dir) = resolve_config(args)?;
+    let log = run_dir.join("train.log");
+    crate::logs::to_file(&log).with_context(|| format!("cannot write {}", log.display()))?;
     let summary = buoy_cluster::embedded::run(&cfg, &run_dir, args.resume.clone())?;
     if args.json {
         println!("{}", serde_json::to_string(&summary)?);

@@ -134,6 +134,12 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
     ] {
         assert!(run.join(f).is_file(), "missing {f}");
     }
+    // The run keeps its log lines at info, whatever RUST_LOG showed on stderr (warn here).
+    let log = std::fs::read_to_string(run.join("train.log")).expect("train.log");
+    assert!(
+        log.contains(" INFO ") && log.contains("learner finished"),
+        "{log}"
+    );
     let events = std::fs::read_dir(&run)
         .expect("ls")
         .filter_map(|e| e.ok())
