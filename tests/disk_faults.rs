@@ -21,7 +21,21 @@ struct Tmpfs {
 }
 
 impl Tmpfs {
-    fn mount(at: &Path, size: &str) -> Self {
+    /// The namespace, or None where this user may not make one (not root): the test then says
+    /// so and passes over. As root it must work.
+    fn mount(at: &Path, size: &str) -> Option<Self> {
+        let root = Command::new("id")
+            .arg("-u")
+            .output()
+            .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
+        if !root {
+            eprintln!("skipped: a mount namespace with a tmpfs needs root");
+            return None;
+        }
+        Some(Self::mount_as_root(at, size))
+    }
+
+    fn mount_as_root(at: &Path, size: &str) -> Self {
         let script = format!(
             "mount -t tmpfs -o size={size} buoy-test '{}' && echo mounted && exec sleep 600",
             p(at)
@@ -123,7 +137,9 @@ fn a_full_disk_and_a_corrupt_newest_checkpoint_are_named_and_the_run_goes_on_fro
     let run = dir.join("run");
     let ck = run.join("checkpoints");
     std::fs::create_dir_all(&ck).expect("mount point");
-    let ns = Tmpfs::mount(&ck, "4m");
+    let Some(ns) = Tmpfs::mount(&ck, "4m") else {
+        return;
+    };
     let replay = start(&[
         "replay",
         "--listen",
