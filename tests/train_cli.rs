@@ -747,3 +747,39 @@ fn a_teacher_acts_in_its_environments_and_its_episodes_reach_the_learner() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Behaviour cloning: with `[sac] bc_teacher = "mpc17"` the actor is also cloned towards the
+/// planner's action in every sampled state, through the real replay, learner and actor. A
+/// short deterministic run then tracks the held-out paths far better than the same run by SAC
+/// alone, which has not learned to track yet.
+#[test]
+fn cloning_the_planner_teaches_a_short_run_to_track() {
+    let dir = temp_dir("cloning");
+    let path_errors = |name: &str, extra: &str| {
+        let cfg = dir.join(format!("{name}.toml"));
+        std::fs::write(&cfg, TINY.replace("[sac]\n", &format!("[sac]\n{extra}"))).expect("config");
+        let summary = stdout_json(&buoy(&[
+            "train",
+            "--deterministic",
+            "--config",
+            s(&cfg),
+            "--action-space",
+            "discrete17",
+            "--steps",
+            "1600",
+            "--run-dir",
+            s(&dir.join(name)),
+            "--json",
+        ]));
+        let e = |k: &str| summary[k].as_f64().expect("an error");
+        (e("path1_error"), e("path2_error"))
+    };
+    let taught = path_errors("taught", "bc_teacher = \"mpc17\"\nbc_weight = 5.0\n");
+    let plain = path_errors("plain", "");
+    eprintln!("path errors after 1600 steps: {taught:?} cloning mpc17, {plain:?} without");
+    assert!(
+        taught.0 < 0.5 * plain.0 && taught.1 < 0.5 * plain.1,
+        "{taught:?} vs {plain:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -489,6 +489,22 @@ impl Config {
                 ),
             });
         }
+        if let Some(name) = &self.sac.bc_teacher
+            && let Ok(kind) = name.parse::<buoy_sim::controllers::ControllerKind>()
+            && (self.env.action_space == buoy_sim::ActionSpace::Continuous
+                || !kind.supports(self.env.action_space))
+        {
+            return Err(ConfigError::Invalid {
+                section: "sac",
+                setting: InvalidSetting::new(
+                    "sac.bc_teacher",
+                    format!(
+                        "clones a discrete policy towards a controller over its own actions; {kind} cannot answer in env.action_space {}",
+                        self.env.action_space.name()
+                    ),
+                ),
+            });
+        }
         check("train", self.train.validate())?;
         if self.train.deterministic && self.learner.max_env_steps.is_none() {
             return Err(ConfigError::Invalid {
@@ -591,6 +607,28 @@ mod tests {
         want.env.bonus_taper = 1.0;
         assert_eq!(Preset::ContinuousTaper.config(), want);
         assert_eq!(Preset::ContinuousTaper.name(), "continuous-taper");
+    }
+
+    #[test]
+    fn a_cloning_teacher_answers_in_the_discrete_set_the_policy_is_trained_over() {
+        let with = |preset: Preset, toml: &str| {
+            Config::from_toml_over(preset.config(), toml, "c.toml")
+                .and_then(|c| c.validate().map(|()| c))
+        };
+        let ok = with(Preset::Default, "[sac]\nbc_teacher = \"mpc17\"\n").expect("valid");
+        assert_eq!(ok.sac.bc_teacher.as_deref(), Some("mpc17"));
+        for (preset, toml) in [
+            (Preset::Continuous, "[sac]\nbc_teacher = \"mpc17\"\n"),
+            (Preset::Five, "[sac]\nbc_teacher = \"mpc17\"\n"),
+            (Preset::Default, "[sac]\nbc_teacher = \"oracle\"\n"),
+            (
+                Preset::Default,
+                "[sac]\nbc_teacher = \"mpc17\"\nbc_weight = 0.0\n",
+            ),
+        ] {
+            let e = with(preset, toml).expect_err(toml).to_string();
+            assert!(e.contains("sac.bc_"), "{toml}: {e}");
+        }
     }
 
     #[test]

@@ -9,7 +9,8 @@ use std::time::{Duration, Instant};
 use buoy_base::StopReason;
 use buoy_net::stop::Stop;
 use buoy_replay_client::SampledBatch;
-use buoy_sim::EnvConfig;
+use buoy_sim::controllers::{Controller, ControllerKind};
+use buoy_sim::{Action, EnvConfig, Observation};
 use candle_core::Tensor;
 use tokio::sync::mpsc;
 
@@ -51,6 +52,8 @@ pub(crate) struct Trainer {
     prioritized: bool,
     /// Lockstep with one actor: publish after every update.
     lockstep: bool,
+    /// The scripted controller whose actions the actor is cloned towards (`sac.bc_teacher`).
+    teacher: Option<Box<dyn Controller>>,
 }
 
 impl Trainer {
@@ -84,7 +87,46 @@ impl Trainer {
             priorities,
             prioritized: false,
             lockstep: run.lockstep.is_some(),
+            teacher: None,
         }
+    }
+
+    /// Builds `sac.bc_teacher` for the environment's actions, when set.
+    fn build_teacher(&mut self) -> Result<(), LearnerError> {
+        let sac = self.agent.config();
+        let Some(name) = sac.bc_teacher.clone() else {
+            return Ok(());
+        };
+        let invalid = |problem: String| {
+            LearnerError::Config(buoy_base::InvalidSetting::new("sac.bc_teacher", problem))
+        };
+        let kind: ControllerKind = name.parse().map_err(invalid)?;
+        let teacher = kind
+            .build(&self.env, sac.seed, sac.bc_horizon)
+            .map_err(|e| invalid(buoy_base::Chain(&e).to_string()))?;
+        self.teacher = Some(teacher);
+        Ok(())
+    }
+
+    /// The teacher's action in each row's state (its observation, the policy input's first
+    /// values); empty without a teacher.
+    fn teacher_labels(&mut self, b: &buoy_proto::Transitions) -> Vec<u32> {
+        let Some(teacher) = self.teacher.as_mut() else {
+            return Vec::new();
+        };
+        b.obs
+            .chunks_exact(b.obs_dim.max(1))
+            .map(|row| {
+                let mut obs: Observation = [0.0; buoy_sim::OBS_DIM];
+                for (o, &v) in obs.iter_mut().zip(row) {
+                    *o = f64::from(v);
+                }
+                match teacher.act(&obs) {
+                    Action::Discrete(i) => i,
+                    Action::Continuous(_) => 0,
+                }
+            })
+            .collect()
     }
 
     fn wall_s(&self, start: Instant, base: f64) -> f64 {
@@ -336,12 +378,15 @@ impl Trainer {
             });
         }
         let batch = SacBatch::from_transitions(b, self.agent.config().gamma, dev)?;
+        let labels = self.teacher_labels(b);
         self.agent.schedule(self.progress());
         let stats = if sampled.prioritized {
             self.prioritized = true;
             let beta = beta_at(self.cfg.priority_beta, self.progress());
             let w = importance_weights(&sampled.probability, sampled.table_size, beta);
-            let (stats, td) = self.agent.update_with_td(&batch.with_weights(&w)?)?;
+            let (stats, td) = self
+                .agent
+                .update_taught(&batch.with_weights(&w)?, &labels)?;
             self.priorities.submit(PriorityUpdate {
                 shard: sampled.shard,
                 table_epoch: sampled.table_epoch,
@@ -350,7 +395,7 @@ impl Trainer {
             });
             stats
         } else {
-            self.agent.update(&batch)?
+            self.agent.update_taught(&batch, &labels)?.0
         };
         if !(stats.q1_loss.is_finite() && stats.policy_loss.is_finite()) {
             return Err(LearnerError::Diverged {
@@ -392,6 +437,7 @@ impl Trainer {
         mut rx: mpsc::Receiver<Fetched>,
     ) -> Result<LearnerSummary, LearnerError> {
         buoy_model::flush_denormals_to_zero();
+        self.build_teacher()?;
         let start = Instant::now();
         let base_wall = self.state.wall_s;
         let dev = self.agent.device().clone();

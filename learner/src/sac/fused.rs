@@ -258,6 +258,8 @@ pub(crate) struct HostBatch {
     pub(crate) discount: Vec<f32>,
     /// Importance weights (all 1 without).
     pub(crate) weights: Vec<f32>,
+    /// A teacher's action for every row (behaviour cloning); empty: none.
+    pub(crate) teacher: Vec<u32>,
 }
 
 impl HostBatch {
@@ -281,6 +283,7 @@ impl HostBatch {
             },
             actions,
             continuous,
+            teacher: Vec::new(),
         })
     }
 }
@@ -490,7 +493,7 @@ impl FusedUpdate {
                 let a = &mut *actor_side;
                 policy.forward(&b.obs, rows, &mut a.acts)?;
                 log_softmax(a.acts.output(), actions, &mut a.probs, &mut a.log_probs);
-                let (loss, entropy) = actor_loss(
+                let (mut loss, entropy) = actor_loss(
                     rows,
                     actions,
                     alpha,
@@ -498,6 +501,15 @@ impl FusedUpdate {
                     &a.q,
                     &mut a.d_logits,
                 );
+                if !b.teacher.is_empty() {
+                    loss += cloning_loss(
+                        (rows, actions),
+                        cfg.bc_weight as f32,
+                        (&a.probs, &a.log_probs),
+                        &b.teacher,
+                        &mut a.d_logits,
+                    );
+                }
                 policy.backward(&a.acts, &a.d_logits, &mut a.grads)?;
                 actor_opt.apply(&actor_order.views(&[&a.grads]))?;
                 // mean Σ π (−α (log π + H̄)) = −α (H̄ − H); its gradient in log α is itself.
@@ -606,6 +618,27 @@ fn actor_loss(
     (loss / rows as f32, entropy / rows as f32)
 }
 
+/// The behaviour-cloning term λ · mean −log π(a*_r | s_r) towards the teacher's actions `a*`,
+/// its gradient in the logits, λ (π − 1[a*]) / rows, added to `d_logits`; returns its value.
+fn cloning_loss(
+    (rows, actions): (usize, usize),
+    weight: f32,
+    (probs, log_probs): (&[f32], &[f32]),
+    teacher: &[u32],
+    d_logits: &mut [f32],
+) -> f32 {
+    let mut loss = 0f32;
+    for (r, &a) in teacher.iter().enumerate().take(rows) {
+        let a = (a as usize).min(actions - 1);
+        loss -= log_probs[r * actions + a];
+        for j in 0..actions {
+            let target = if j == a { 1.0 } else { 0.0 };
+            d_logits[r * actions + j] += weight * (probs[r * actions + j] - target) / rows as f32;
+        }
+    }
+    weight * loss / rows as f32
+}
+
 /// `a` and `b`, side by side on `pool`'s two threads, or one after the other without it.
 pub(crate) fn join<A, B, RA, RB>(pool: Option<&rayon::ThreadPool>, a: A, b: B) -> (RA, RB)
 where
@@ -623,6 +656,23 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_cloning_term_is_the_teachers_negative_log_likelihood_and_its_gradient_pi_minus_one_hot()
+    {
+        // Two rows of two actions: π = (0.25, 0.75) and (0.5, 0.5); the teacher says 0 and 1.
+        let probs = [0.25f32, 0.75, 0.5, 0.5];
+        let log_probs: Vec<f32> = probs.iter().map(|p| p.ln()).collect();
+        let mut d = vec![0.1f32; 4];
+        let loss = cloning_loss((2, 2), 2.0, (&probs, &log_probs), &[0, 1], &mut d);
+        // λ · mean(−ln 0.25, −ln 0.5) = 2 · (1.386294 + 0.693147) / 2
+        assert!((loss - 2.079442).abs() < 1e-5, "{loss}");
+        // 0.1 + λ (π − 1[a*]) / rows
+        let want = [0.1 - 0.75, 0.1 + 0.75, 0.1 + 0.5, 0.1 - 0.5];
+        for (g, w) in d.iter().zip(want) {
+            assert!((g - w).abs() < 1e-6, "{d:?}");
+        }
+    }
     use buoy_model::{MlpConfig, PolicyNet};
     use candle_core::{DType, Device, Tensor};
     use candle_nn::VarBuilder;

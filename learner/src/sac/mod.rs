@@ -82,6 +82,14 @@ pub struct SacConfig {
     /// `autograd` (candle's tensor ops and autograd; the reference the fused update is
     /// tested against, and the path for devices other than the CPU).
     pub engine: UpdateEngine,
+    /// Discrete actions: a scripted controller (a `ControllerKind` name, e.g. `mpc17`) whose
+    /// action in every sampled state the actor is also cloned towards: the actor's loss gains
+    /// `bc_weight` · mean −log π(a_teacher | s). None: off (SAC alone).
+    pub bc_teacher: Option<String>,
+    /// The cloning term's weight λ (with `bc_teacher`).
+    pub bc_weight: f64,
+    /// The teacher's planning horizon (none: its default).
+    pub bc_horizon: Option<usize>,
 }
 
 /// How an update is computed (see [`SacConfig::engine`]).
@@ -99,6 +107,26 @@ impl SacConfig {
     /// Checks the values.
     pub fn validate(&self) -> Result<(), InvalidSetting> {
         let bad = |key: &'static str, problem: String| Err(InvalidSetting::new(key, problem));
+        if let Some(name) = &self.bc_teacher {
+            if name
+                .parse::<buoy_sim::controllers::ControllerKind>()
+                .is_err()
+            {
+                return bad(
+                    "sac.bc_teacher",
+                    format!("must be a controller, got {name:?}"),
+                );
+            }
+            if self.engine != UpdateEngine::Fused {
+                return bad("sac.bc_teacher", "needs sac.engine = \"fused\"".into());
+            }
+            if !(self.bc_weight > 0.0 && self.bc_weight.is_finite()) {
+                return bad(
+                    "sac.bc_weight",
+                    format!("must be positive, got {}", self.bc_weight),
+                );
+            }
+        }
         if !(self.gamma > 0.0 && self.gamma < 1.0) {
             return bad(
                 "sac.gamma",
@@ -210,6 +238,9 @@ impl Default for SacConfig {
             avg_q_actor: false,
             threads: 2,
             engine: UpdateEngine::Fused,
+            bc_teacher: None,
+            bc_weight: 1.0,
+            bc_horizon: None,
         }
     }
 }
@@ -506,6 +537,23 @@ impl Sac {
     /// Every engine runs the same phases for its head ([`discrete`], [`continuous`]); the
     /// continuous update's draws are a function of (seed, update number) alone.
     pub fn update_with_td(&mut self, b: &SacBatch) -> candle_core::Result<(UpdateStats, Vec<f32>)> {
+        self.update_taught(b, &[])
+    }
+
+    /// [`update_with_td`](Self::update_with_td) with a teacher's action for every row of `b`
+    /// (`sac.bc_teacher`): the discrete actor is also cloned towards them, with weight
+    /// `sac.bc_weight`. Empty: SAC alone. The fused discrete engine only.
+    pub fn update_taught(
+        &mut self,
+        b: &SacBatch,
+        teacher: &[u32],
+    ) -> candle_core::Result<(UpdateStats, Vec<f32>)> {
+        if !teacher.is_empty() && !matches!(self.engine, Engine::Fused(_)) {
+            return Err(candle_core::Error::Msg(
+                "behaviour cloning (sac.bc_teacher) needs discrete actions and sac.engine = \"fused\""
+                    .into(),
+            ));
+        }
         let alpha = self.alpha()?;
         let noise = match self.head {
             PolicyHead::Gaussian(d) => {
@@ -519,7 +567,8 @@ impl Sac {
                 PolicyHead::Gaussian(d) => self.autograd_continuous(b, d, &noise, alpha)?,
             },
             Engine::Fused(_) | Engine::FusedContinuous(_) => {
-                let host = fused::HostBatch::of(b)?;
+                let mut host = fused::HostBatch::of(b)?;
+                host.teacher = teacher.to_vec();
                 let step = fused::Step {
                     cfg: &self.cfg,
                     critic_vars: &self.critic_vars,
