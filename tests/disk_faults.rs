@@ -182,30 +182,61 @@ fn a_full_disk_and_a_corrupt_newest_checkpoint_are_named_and_the_run_goes_on_fro
     let on = wait_for(&lurl, "training on a full disk", |s| {
         s.updates >= full.updates + 250
     });
-    let (during, partial) = ns.checkpoints(&ck);
-    assert!(
-        partial.is_empty(),
-        "a failed write leaves nothing: {partial:?}"
-    );
+    // A write that is failing right now may still hold its folder for a moment; it must go.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let during = loop {
+        let (during, partial) = ns.checkpoints(&ck);
+        if partial.is_empty() {
+            break during;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "a failed write leaves nothing: {partial:?}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
     let updates_of = |name: &str| -> u64 { name["update-".len()..].parse().expect("a count") };
     // Any checkpoint past `full` was begun on the full disk.
     let newest = during.last().map_or(0, |n| updates_of(n));
     assert!(newest <= full.updates, "{newest} > {}", full.updates);
 
     // Space again: the next periodic checkpoint is written.
+    // (The status's count runs ahead of the checkpoint its update is writing: wait for the
+    // folder itself.)
     ns.sh(&format!("rm '{}/filler'", p(&ck)));
-    wait_for(&lurl, "a checkpoint after the disk freed", |s| {
-        s.updates >= on.updates + 150
-    });
-    let (after, _) = ns.checkpoints(&ck);
-    assert!(after.last() > during.last(), "{during:?} -> {after:?}");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let after = loop {
+        let (after, _) = ns.checkpoints(&ck);
+        if after.last() > during.last() {
+            break after;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no checkpoint after the disk freed: {during:?} -> {after:?}, {:?}",
+            common::status(&lurl)
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(after.len() >= 2, "{after:?}");
 
     // Killed; its newest checkpoint corrupted; restarted.
     let last = wait_for(&lurl, "the last status", |_| true);
     first.signal(true);
     drop(first);
+    // The one `latest` names is corrupted (the newest, unless the kill fell between a folder's
+    // rename and `latest`); the newest other complete one is what the restart must take.
+    let bad = ns
+        .sh(&format!("cat '{}/latest'", p(&ck)))
+        .trim()
+        .to_string();
     let (kept, _) = ns.checkpoints(&ck);
-    let (good, bad) = (&kept[kept.len() - 2], &kept[kept.len() - 1]);
+    let good = kept
+        .iter()
+        .rev()
+        .find(|n| **n != bad)
+        .expect("an older one")
+        .clone();
+    let (good, bad) = (&good, &bad);
     ns.sh(&format!(
         "printf garbage > '{}/{bad}/policy.safetensors'",
         p(&ck)
