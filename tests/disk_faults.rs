@@ -11,7 +11,7 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{Proc, TINY, free_port, p, start, start_command, temp_dir, wait_for};
+use common::{Proc, TINY, free_port, p, start, start_command, start_replay, temp_dir, wait_for};
 
 /// A private mount namespace (`unshare --mount`) holding a tmpfs of `size` at a folder. The
 /// holder is a `sleep` that ends by itself after 10 minutes; dropping this kills it, and the
@@ -140,17 +140,7 @@ fn a_full_disk_and_a_corrupt_newest_checkpoint_are_named_and_the_run_goes_on_fro
     let Some(ns) = Tmpfs::mount(&ck, "4m") else {
         return;
     };
-    let replay = start(&[
-        "replay",
-        "--listen",
-        "127.0.0.1:0",
-        "--min-size",
-        "64",
-        "--samples-per-insert",
-        "4",
-        "--error-buffer",
-        "4096",
-    ]);
+    let replay = start_replay(&["--listen", "127.0.0.1:0"]);
     let rurl = replay.url();
     let addr = format!("127.0.0.1:{}", free_port());
     let lurl = format!("http://{addr}");

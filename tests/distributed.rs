@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
 
-use common::{TINY, free_port, p, start, start_learner, wait_exit, wait_for};
+use common::{TINY, free_port, p, start, start_learner, start_replay, wait_exit, wait_for};
 
 #[test]
 fn sigterm_checkpoints_the_learner_and_resume_continues_with_the_same_actor() {
@@ -21,17 +21,7 @@ fn sigterm_checkpoints_the_learner_and_resume_continues_with_the_same_actor() {
     std::fs::write(&cfg, TINY).expect("config");
     let run = dir.join("run");
 
-    let replay = start(&[
-        "replay",
-        "--listen",
-        "127.0.0.1:0",
-        "--min-size",
-        "64",
-        "--samples-per-insert",
-        "4",
-        "--error-buffer",
-        "4096",
-    ]);
+    let replay = start_replay(&["--listen", "127.0.0.1:0"]);
     let replay_url = format!(
         "http://{}",
         replay.ready.listening.as_deref().expect("addr")

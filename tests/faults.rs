@@ -11,17 +11,7 @@ use common::{
 };
 
 fn replay(args: &[&str]) -> Proc {
-    let mut a = vec![
-        "replay",
-        "--min-size",
-        "64",
-        "--samples-per-insert",
-        "4",
-        "--error-buffer",
-        "4096",
-    ];
-    a.extend_from_slice(args);
-    start(&a)
+    common::start_replay(args)
 }
 
 fn actor(id: &str, replay_url: &str, learner_url: &str, cfg: &str) -> Proc {

@@ -697,6 +697,28 @@ fn a_short_deterministic_run_learns_to_track_better_than_the_greedy_controller()
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `buoy train --deterministic` over `discrete17` for 1600 steps with `config`, in `dir/name`:
+/// its summary and run folder.
+fn lockstep_run_over_17(dir: &Path, name: &str, config: &str) -> (Value, PathBuf) {
+    let cfg = dir.join(format!("{name}.toml"));
+    std::fs::write(&cfg, config).expect("config");
+    let run = dir.join(name);
+    let summary = stdout_json(&buoy(&[
+        "train",
+        "--deterministic",
+        "--config",
+        s(&cfg),
+        "--action-space",
+        "discrete17",
+        "--steps",
+        "1600",
+        "--run-dir",
+        s(&run),
+        "--json",
+    ]));
+    (summary, run)
+}
+
 /// Demonstrations: with `[actor] teacher = "mpc17"` in all of an actor's environments, the
 /// episodes the actor reports are the planner's, through the real replay, learner and actor:
 /// far closer to the robot than the same run's without a teacher (random actions, then an
@@ -705,25 +727,10 @@ fn a_short_deterministic_run_learns_to_track_better_than_the_greedy_controller()
 fn a_teacher_acts_in_its_environments_and_its_episodes_reach_the_learner() {
     let dir = temp_dir("teacher");
     let mean_train_error = |name: &str, extra: &str| {
-        let cfg = dir.join(format!("{name}.toml"));
-        let actor = format!("[actor]\nreport_every_ms = 20\n{extra}");
-        std::fs::write(&cfg, format!("{TINY}\n{actor}")).expect("config");
-        let run = dir.join(name);
         // In lockstep every episode is reported before the updates it precedes: the rows
         // do not depend on how fast the learner runs.
-        let summary = stdout_json(&buoy(&[
-            "train",
-            "--deterministic",
-            "--config",
-            s(&cfg),
-            "--action-space",
-            "discrete17",
-            "--steps",
-            "1600",
-            "--run-dir",
-            s(&run),
-            "--json",
-        ]));
+        let config = format!("{TINY}\n[actor]\nreport_every_ms = 20\n{extra}");
+        let (summary, run) = lockstep_run_over_17(&dir, name, &config);
         assert!(
             summary["updates"].as_u64().expect("updates") > 0,
             "{summary}"
@@ -756,21 +763,8 @@ fn a_teacher_acts_in_its_environments_and_its_episodes_reach_the_learner() {
 fn cloning_the_planner_teaches_a_short_run_to_track() {
     let dir = temp_dir("cloning");
     let path_errors = |name: &str, extra: &str| {
-        let cfg = dir.join(format!("{name}.toml"));
-        std::fs::write(&cfg, TINY.replace("[sac]\n", &format!("[sac]\n{extra}"))).expect("config");
-        let summary = stdout_json(&buoy(&[
-            "train",
-            "--deterministic",
-            "--config",
-            s(&cfg),
-            "--action-space",
-            "discrete17",
-            "--steps",
-            "1600",
-            "--run-dir",
-            s(&dir.join(name)),
-            "--json",
-        ]));
+        let config = TINY.replace("[sac]\n", &format!("[sac]\n{extra}"));
+        let (summary, _) = lockstep_run_over_17(&dir, name, &config);
         let e = |k: &str| summary[k].as_f64().expect("an error");
         (e("path1_error"), e("path2_error"))
     };

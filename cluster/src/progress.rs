@@ -171,6 +171,17 @@ impl Pace {
     }
 }
 
+/// The bar every job draws on a terminal: a thousandths scale, the line beside it.
+fn stderr_bar() -> ProgressBar {
+    let bar = ProgressBar::with_draw_target(Some(1000), ProgressDrawTarget::stderr());
+    bar.set_style(
+        ProgressStyle::with_template("{bar:24.cyan/blue} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("█▉▊▋▌▍▎▏ "),
+    );
+    bar
+}
+
 /// Where the readings go: a bar on a terminal, plain lines every `every` elsewhere.
 pub struct Display {
     pace: Pace,
@@ -182,15 +193,7 @@ pub struct Display {
 impl Display {
     /// A bar when `terminal`, else plain lines at most every `every`.
     pub fn new(pace: Pace, terminal: bool, every: Duration) -> Self {
-        let bar = terminal.then(|| {
-            let bar = ProgressBar::with_draw_target(Some(1000), ProgressDrawTarget::stderr());
-            bar.set_style(
-                ProgressStyle::with_template("{bar:24.cyan/blue} {msg}")
-                    .unwrap_or_else(|_| ProgressStyle::default_bar())
-                    .progress_chars("█▉▊▋▌▍▎▏ "),
-            );
-            bar
-        });
+        let bar = terminal.then(stderr_bar);
         Self {
             pace,
             bar,
@@ -254,15 +257,7 @@ pub struct Work {
 impl Work {
     /// `total` units of `unit`, started now; a bar when `terminal`.
     pub fn new(total: u64, unit: &'static str, terminal: bool, every: Duration) -> Self {
-        let bar = terminal.then(|| {
-            let bar = ProgressBar::with_draw_target(Some(1000), ProgressDrawTarget::stderr());
-            bar.set_style(
-                ProgressStyle::with_template("{bar:24.cyan/blue} {msg}")
-                    .unwrap_or_else(|_| ProgressStyle::default_bar())
-                    .progress_chars("█▉▊▋▌▍▎▏ "),
-            );
-            bar
-        });
+        let bar = terminal.then(stderr_bar);
         Self {
             started: Instant::now(),
             total,

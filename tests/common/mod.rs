@@ -79,6 +79,22 @@ pub fn start_command(mut command: Command) -> Proc {
     Proc { child, ready }
 }
 
+/// Starts `buoy replay` with `args` and the rate limiter [`TINY`]'s runs train under: 64 items
+/// before sampling, 4 samples per insert, a buffer of 4096.
+pub fn start_replay(args: &[&str]) -> Proc {
+    let mut a = vec![
+        "replay",
+        "--min-size",
+        "64",
+        "--samples-per-insert",
+        "4",
+        "--error-buffer",
+        "4096",
+    ];
+    a.extend_from_slice(args);
+    start(&a)
+}
+
 /// Starts `buoy learner` on `addr` sampling from `replay`, with `extra` flags appended.
 pub fn start_learner(addr: &str, replay: &str, run: &Path, cfg: &Path, extra: &[&str]) -> Proc {
     let mut a = vec![
