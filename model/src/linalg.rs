@@ -102,6 +102,15 @@ pub fn linear_input_gradient(
     matmul((rows, i, o), dx, i, accumulate, dy, (o, 1), w, (i, 1));
 }
 
+/// The gradient through a ReLU, in place: `grad` is zeroed wherever the ReLU's output `act`
+/// is not positive. Written as a select rather than a branch so that it vectorises; it was a
+/// quarter of an update's time as a conditional store. O(len).
+pub fn relu_backward_in_place(grad: &mut [f32], act: &[f32]) {
+    for (g, &a) in grad.iter_mut().zip(act) {
+        *g = if a > 0.0 { *g } else { 0.0 };
+    }
+}
+
 /// Softmax of `row` in place, its largest value subtracted first; entries of −∞ (masked ones)
 /// get 0, and a row with nothing but them becomes zeros (nothing to attend to). O(len).
 pub fn softmax_in_place(row: &mut [f32]) {
@@ -160,6 +169,13 @@ mod tests {
         let mut dx = [0.0f32; 4];
         linear_input_gradient(&dy, 2, (2, 3), &w, &mut dx, false);
         assert_eq!(dx, [11.0, 14.0, 3.0, 4.0]);
+    }
+
+    #[test]
+    fn the_relu_gradient_passes_only_where_the_output_was_positive() {
+        let mut g = [1.0f32, -2.0, 3.0, 4.0, 5.0];
+        relu_backward_in_place(&mut g, &[0.5, 2.0, 0.0, -1.0, f32::MIN_POSITIVE]);
+        assert_eq!(g, [1.0, -2.0, 0.0, 0.0, 5.0]);
     }
 
     #[test]

@@ -676,11 +676,7 @@ impl WinchNet {
             grad,
             Some((&mut ws.da1, false)),
         );
-        for (d, a) in ws.da1.iter_mut().zip(&ws.a1) {
-            if *a <= 0.0 {
-                *d = 0.0;
-            }
-        }
+        linalg::relu_backward_in_place(&mut ws.da1, &ws.a1);
         linear_backward(
             &ws.da1,
             &ws.n2,

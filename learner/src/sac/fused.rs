@@ -12,7 +12,9 @@
 
 pub mod continuous;
 
-use buoy_model::linalg::{linear, linear_backward, linear_input_gradient, log_softmax};
+use buoy_model::linalg::{
+    linear, linear_backward, linear_input_gradient, log_softmax, relu_backward_in_place,
+};
 use candle_core::{Result, Var};
 use candle_nn::VarMap;
 
@@ -159,11 +161,7 @@ impl Net {
             with_values(layer.w.as_tensor(), |w| {
                 linear_input_gradient(&grads.delta, rows, (k, n), w, &mut grads.back, false);
             })?;
-            for (g, &a) in grads.back.iter_mut().zip(input.iter()) {
-                if a <= 0.0 {
-                    *g = 0.0;
-                }
-            }
+            relu_backward_in_place(&mut grads.back, input);
             std::mem::swap(&mut grads.delta, &mut grads.back);
         }
         Ok(())
@@ -192,11 +190,7 @@ impl Net {
                 linear_input_gradient(&grads.delta, rows, (k, n), w, &mut grads.back, false);
             })?;
             if i > 0 {
-                for (g, &a) in grads.back.iter_mut().zip(acts.outs[i - 1].iter()) {
-                    if a <= 0.0 {
-                        *g = 0.0;
-                    }
-                }
+                relu_backward_in_place(&mut grads.back, &acts.outs[i - 1]);
             }
             std::mem::swap(&mut grads.delta, &mut grads.back);
         }
