@@ -132,11 +132,18 @@ impl Net {
         Ok(())
     }
 
-    /// Backward pass from `d_out` (∂loss/∂output, `[rows, outputs]`) through the activations
-    /// of the last [`Net::forward`]: every layer's weight and bias gradient into `grads`.
-    /// O(rows · weights).
-    pub(crate) fn backward(&self, acts: &Acts, d_out: &[f32], grads: &mut Grads) -> Result<()> {
-        let rows = acts.rows;
+    /// Backward pass through the rows `range` of the last [`Net::forward`]'s activations from
+    /// `d_out` (those rows' ∂loss/∂output, `[range, outputs]`): every layer's weight and bias
+    /// gradient, summed over those rows, into `grads`. Two halves' gradients added are the
+    /// whole batch's. O(range · weights).
+    pub(crate) fn backward_rows(
+        &self,
+        acts: &Acts,
+        range: std::ops::Range<usize>,
+        d_out: &[f32],
+        grads: &mut Grads,
+    ) -> Result<()> {
+        let rows = range.len();
         let layers = self.layers.len();
         grads.w.resize_with(layers, Vec::new);
         grads.b.resize_with(layers, Vec::new);
@@ -149,6 +156,7 @@ impl Net {
             } else {
                 &acts.outs[i - 1]
             };
+            let input = &input[range.start * k..range.end * k];
             let (dw, db) = (&mut grads.w[i], &mut grads.b[i]);
             dw.resize(n * k, 0.0);
             db.resize(n, 0.0);
@@ -165,6 +173,66 @@ impl Net {
             std::mem::swap(&mut grads.delta, &mut grads.back);
         }
         Ok(())
+    }
+}
+
+/// One network's backward pass over a batch: its activations, its output gradient, and where
+/// the gradients of the batch's two halves go ([`backward_in_halves`]).
+pub(crate) struct Backward<'a> {
+    pub(crate) net: &'a Net,
+    pub(crate) acts: &'a Acts,
+    pub(crate) d_out: &'a [f32],
+    pub(crate) grads: &'a mut Grads,
+    pub(crate) half: &'a mut Grads,
+}
+
+/// One half's share of a [`Backward`]: the network, its activations, the rows, their output
+/// gradient, and where their gradients go.
+type HalfPass<'a> = (
+    &'a Net,
+    &'a Acts,
+    std::ops::Range<usize>,
+    &'a [f32],
+    &'a mut Grads,
+);
+
+/// Every network's [`Net::backward_rows`] of `jobs`, the batch's rows in two halves, the first
+/// half's gradients into `grads` on one of `pool`'s threads and the second's into `half` on the
+/// other (one after the other without a pool). Add `half` into `grads` ([`Grads::add`]) for
+/// the whole batch's: the same sums with or without a pool, so a run is reproducible on one
+/// thread or two. O(rows · weights).
+pub(crate) fn backward_in_halves(
+    pool: Option<&rayon::ThreadPool>,
+    jobs: Vec<Backward<'_>>,
+) -> Result<()> {
+    let mut firsts = Vec::with_capacity(jobs.len());
+    let mut seconds = Vec::with_capacity(jobs.len());
+    for j in jobs {
+        let (rows, n) = (j.acts.rows, j.net.outputs());
+        let h = rows / 2;
+        let (d1, d2) = j.d_out[..rows * n].split_at(h * n);
+        firsts.push((j.net, j.acts, 0..h, d1, j.grads));
+        seconds.push((j.net, j.acts, h..rows, d2, j.half));
+    }
+    let run = |part: Vec<HalfPass<'_>>| {
+        part.into_iter()
+            .try_for_each(|(net, acts, range, d, g)| net.backward_rows(acts, range, d, g))
+    };
+    let (a, b) = join(pool, || run(firsts), || run(seconds));
+    a.and(b)
+}
+
+impl Grads {
+    /// Adds `other`'s weight and bias gradients into these (the same network's). O(weights).
+    pub(crate) fn add(&mut self, other: &Grads) {
+        let pairs = self
+            .w
+            .iter_mut()
+            .zip(&other.w)
+            .chain(self.b.iter_mut().zip(&other.b));
+        for (mine, theirs) in pairs {
+            mine.iter_mut().zip(theirs).for_each(|(m, t)| *m += t);
+        }
     }
 }
 
@@ -297,32 +365,20 @@ struct TargetSide {
 struct CriticSide {
     acts: [Acts; 2],
     grads: [Grads; 2],
+    halves: [Grads; 2],
     d_out: [Vec<f32>; 2],
 }
 
 impl CriticSide {
-    /// Both critics' losses against `y` and their gradients (into `grads`), with each row's
-    /// TD error.
-    fn gradients(
-        &mut self,
-        critics: &[Net; 2],
-        b: &HostBatch,
-        actions: usize,
-        y: &[f32],
-    ) -> Result<([f32; 2], Vec<f32>)> {
+    /// Both critics' losses against `y` and their output gradients (into `d_out`), with each
+    /// row's TD error. O(rows).
+    fn losses(&mut self, b: &HostBatch, actions: usize, y: &[f32]) -> ([f32; 2], Vec<f32>) {
         let mut losses = [0f32; 2];
         let mut td = vec![0f32; b.rows];
         for ((loss, acts), d) in losses.iter_mut().zip(&self.acts).zip(&mut self.d_out) {
             *loss = critic_loss(b, actions, acts.output(), y, d, &mut td);
         }
-        for ((net, acts), (d, g)) in critics
-            .iter()
-            .zip(&self.acts)
-            .zip(self.d_out.iter().zip(&mut self.grads))
-        {
-            net.backward(acts, d, g)?;
-        }
-        Ok((losses, td))
+        (losses, td)
     }
 }
 
@@ -331,6 +387,7 @@ impl CriticSide {
 struct ActorSide {
     acts: Acts,
     grads: Grads,
+    half: Grads,
     probs: Vec<f32>,
     log_probs: Vec<f32>,
     d_logits: Vec<f32>,
@@ -409,7 +466,8 @@ impl FusedUpdate {
         }
     }
 
-    /// One update (the two phases of [`crate::Sac::update_with_td`], side by side on
+    /// One update (the phases of [`crate::Sac::update_with_td`], in three: every forward
+    /// pass, every backward pass in halves of the batch, the steps; side by side on
     /// `pool` when given); returns its statistics and each row's TD error.
     pub(crate) fn run(
         &mut self,
@@ -432,14 +490,15 @@ impl FusedUpdate {
         let (rows, actions) = (b.rows, policy.outputs());
         let alpha = s.alpha;
 
-        // Phase 1: the critics at s | the target y from the policy and the target critics at s′.
-        let (q, y) = join(
+        // Phase 1, every forward pass: the critics and the policy at s | the policy and the
+        // target critics at s′, and the target y.
+        let (now, y) = join(
             s.pool,
             || -> Result<()> {
                 for (net, acts) in critics.iter().zip(critic_side.acts.iter_mut()) {
                     net.forward(&b.obs, rows, acts)?;
                 }
-                Ok(())
+                policy.forward(&b.obs, rows, &mut actor_side.acts)
             },
             || -> Result<()> {
                 let t = &mut *target_side;
@@ -453,15 +512,8 @@ impl FusedUpdate {
                 Ok(())
             },
         );
-        q?;
+        now?;
         y?;
-        let y = &target_side.y;
-        // The actor maximises the critics' values before their step, held constant.
-        let q = [critic_side.acts[0].output(), critic_side.acts[1].output()];
-        actor_values(q, s.cfg.avg_q_actor, &mut actor_side.q);
-
-        // Phase 2: the critics' loss and step, then the targets' Polyak step | the actor's
-        // loss and step, then the temperature's.
         let Step {
             cfg,
             critic_vars,
@@ -474,47 +526,79 @@ impl FusedUpdate {
             pool,
             ..
         } = s;
+
+        // The losses and their output gradients, one pass per row. The actor maximises the
+        // critics' values before their step, held constant.
+        let (critic_losses, td) = critic_side.losses(b, actions, &target_side.y);
+        let q = [critic_side.acts[0].output(), critic_side.acts[1].output()];
+        let a = &mut *actor_side;
+        actor_values(q, cfg.avg_q_actor, &mut a.q);
+        log_softmax(a.acts.output(), actions, &mut a.probs, &mut a.log_probs);
+        let (mut policy_loss, entropy) = actor_loss(
+            rows,
+            actions,
+            alpha,
+            (&a.probs, &a.log_probs),
+            &a.q,
+            &mut a.d_logits,
+        );
+        if !b.teacher.is_empty() {
+            policy_loss += cloning_loss(
+                (rows, actions),
+                cfg.bc_weight as f32,
+                (&a.probs, &a.log_probs),
+                &b.teacher,
+                &mut a.d_logits,
+            );
+        }
+
+        // Phase 2, every backward pass, the batch's rows in two halves side by side.
+        let c = &mut *critic_side;
+        let [g1, g2] = &mut c.grads;
+        let [h1, h2] = &mut c.halves;
+        let critic = |i: usize, grads, half| Backward {
+            net: &critics[i],
+            acts: &c.acts[i],
+            d_out: &c.d_out[i],
+            grads,
+            half,
+        };
+        let (q1, q2) = (critic(0, g1, h1), critic(1, g2, h2));
+        let actor = Backward {
+            net: policy,
+            acts: &a.acts,
+            d_out: &a.d_logits,
+            grads: &mut a.grads,
+            half: &mut a.half,
+        };
+        backward_in_halves(pool, vec![q1, q2, actor])?;
+
+        // Phase 3: the halves' gradients added, the critics' step, then the targets' Polyak
+        // step | the actor's, then the temperature's. mean Σ π (−α (log π + H̄)) = −α (H̄ − H);
+        // its gradient in log α is itself.
+        let alpha_loss = -alpha * (target_entropy - entropy);
+        let c = &mut *critic_side;
         let (critic, actor) = join(
             pool,
-            || -> Result<(f32, f32, Vec<f32>)> {
-                let c = &mut *critic_side;
-                let (losses, td) = c.gradients(critics, b, actions, y)?;
-                critic_opt.apply(&critic_order.views(&[&c.grads[0], &c.grads[1]]))?;
-                crate::sac::polyak(critic_vars, target_vars, cfg.tau)?;
-                Ok((losses[0], losses[1], td))
-            },
-            || -> Result<(f32, f32, f32)> {
-                let a = &mut *actor_side;
-                policy.forward(&b.obs, rows, &mut a.acts)?;
-                log_softmax(a.acts.output(), actions, &mut a.probs, &mut a.log_probs);
-                let (mut loss, entropy) = actor_loss(
-                    rows,
-                    actions,
-                    alpha,
-                    (&a.probs, &a.log_probs),
-                    &a.q,
-                    &mut a.d_logits,
-                );
-                if !b.teacher.is_empty() {
-                    loss += cloning_loss(
-                        (rows, actions),
-                        cfg.bc_weight as f32,
-                        (&a.probs, &a.log_probs),
-                        &b.teacher,
-                        &mut a.d_logits,
-                    );
+            || -> Result<()> {
+                for (g, half) in c.grads.iter_mut().zip(&c.halves) {
+                    g.add(half);
                 }
-                policy.backward(&a.acts, &a.d_logits, &mut a.grads)?;
+                critic_opt.apply(&critic_order.views(&[&c.grads[0], &c.grads[1]]))?;
+                crate::sac::polyak(critic_vars, target_vars, cfg.tau)
+            },
+            || -> Result<()> {
+                a.grads.add(&a.half);
                 actor_opt.apply(&actor_order.views(&[&a.grads]))?;
-                // mean Σ π (−α (log π + H̄)) = −α (H̄ − H); its gradient in log α is itself.
-                let alpha_loss = -alpha * (target_entropy - entropy);
                 if cfg.autotune_alpha {
                     alpha_opt.apply(&[Some(&[alpha_loss])])?;
                 }
-                Ok((loss, alpha_loss, entropy))
+                Ok(())
             },
         );
-        let ((q1_loss, q2_loss, td), (policy_loss, alpha_loss, entropy)) = (critic?, actor?);
+        critic?;
+        actor?;
+        let ([q1_loss, q2_loss], td) = (critic_losses, td);
         let alpha_now = log_alpha.as_tensor().exp()?.to_scalar::<f32>()?;
         Ok((
             crate::UpdateStats {
@@ -711,8 +795,17 @@ mod tests {
             &out.flatten_all().and_then(|t| t.to_vec1()).expect("out"),
             1e-5,
         );
-        let mut g = Grads::default();
-        net.backward(&acts, &c, &mut g).expect("fused backward");
+        // The two halves' sum (4 rows and 5) is the whole batch's gradient.
+        let (mut g, mut half) = (Grads::default(), Grads::default());
+        let job = Backward {
+            net: &net,
+            acts: &acts,
+            d_out: &c,
+            grads: &mut g,
+            half: &mut half,
+        };
+        backward_in_halves(None, vec![job]).expect("fused backward");
+        g.add(&half);
         let data = vars.data().lock().expect("vars");
         for layer in 0..3 {
             for (kind, mine) in [("weight", &g.w[layer]), ("bias", &g.b[layer])] {

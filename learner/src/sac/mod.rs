@@ -582,10 +582,17 @@ impl Sac {
                     pool: self.pool.as_ref(),
                     noise: &noise,
                 };
-                match &mut self.engine {
-                    Engine::Fused(e) => e.run(step, &host)?,
-                    Engine::FusedContinuous(e) => e.run(step, &host)?,
+                let engine = &mut self.engine;
+                let run = move || match engine {
+                    Engine::Fused(e) => e.run(step, &host),
+                    Engine::FusedContinuous(e) => e.run(step, &host),
                     Engine::Autograd => unreachable!("matched above"),
+                };
+                // Inside the pool, the update's joins are a worker's own: the other thread
+                // steals each second half, with no wake-up of the pool from outside per join.
+                match self.pool.as_ref() {
+                    Some(pool) => pool.install(run)?,
+                    None => run()?,
                 }
             }
         };

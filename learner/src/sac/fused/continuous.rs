@@ -3,17 +3,20 @@
 //! networks' passes written out over the parameters ([`super::Net`]) and the squashed
 //! Gaussian's gradients written out per row ([`crate::losses::continuous`]).
 //!
-//! Three phases, the first two of two independent halves (side by side on the update's pool):
-//! 1. the online critics at (s, a) | the target y from the policy and the target critics at
-//!    (s′, a′), a′ drawn;
-//! 2. the critics' loss and weight gradients | the actor: ã drawn at s, the critics at (s, ã)
-//!    and their gradient in ã (input gradients, no weight gradients), the actor's step, the
-//!    temperature's — the critics are only read in this phase;
-//! 3. the critics' step, then the targets' Polyak step.
+//! Five phases, each of two halves side by side on the update's pool (one after the other
+//! without it, the same sums):
+//! 1. the online critics at (s, a) and ã drawn from the policy at s | the target y from the
+//!    policy and the target critics at (s′, a′), a′ drawn;
+//! 2. each critic at (s, ã), one per thread;
+//! 3. each critic's gradient in ã (an input gradient, no weight gradient), one per thread; the
+//!    losses and the policy heads' gradient then follow row by row;
+//! 4. every backward pass (both critics, the policy), the batch's rows in two halves;
+//! 5. the halves' gradients added, the critics' step and the targets' Polyak step | the
+//!    actor's step and the temperature's. The critics are only read before this phase.
 
 use candle_core::Result;
 
-use super::{Acts, Grads, HostBatch, Net, Nets, Step, join};
+use super::{Acts, Backward, Grads, HostBatch, Net, Nets, Step, backward_in_halves, join};
 use crate::losses::continuous::{RowDraw, actor_row_gradient, row_draw, smoothness_row_gradient};
 
 /// The target side of phase 1.
@@ -31,6 +34,7 @@ struct CriticSide {
     input: Vec<f32>,
     acts: [Acts; 2],
     grads: [Grads; 2],
+    halves: [Grads; 2],
     d_out: [Vec<f32>; 2],
 }
 
@@ -41,10 +45,11 @@ struct ActorSide {
     stacked: Vec<f32>,
     policy: Acts,
     grads: Grads,
+    half: Grads,
     draws: Vec<RowDraw>,
     input: Vec<f32>,
     critics: [Acts; 2],
-    critic_scratch: Grads,
+    critic_scratch: [Grads; 2],
     dq: [Vec<f32>; 2],
     dx: [Vec<f32>; 2],
     d_head: Vec<f32>,
@@ -119,8 +124,9 @@ impl FusedContinuous {
         }
         let (eps_next, eps_now) = s.noise.split_at(rows * x.d);
 
-        // Phase 1: the critics at (s, a) | y from a′ ~ π(s′) and the target critics.
-        let (q, y) = join(
+        // Phase 1: the critics at (s, a) and ã drawn from the policy at s | y from a′ ~ π(s′)
+        // and the target critics.
+        let (now, y) = join(
             s.pool,
             || -> Result<()> {
                 let c = &mut *critic_side;
@@ -128,39 +134,83 @@ impl FusedContinuous {
                 for (net, acts) in critics.iter().zip(c.acts.iter_mut()) {
                     net.forward(&c.input, rows, acts)?;
                 }
-                Ok(())
+                x.actor_draws(policy, actor_side, eps_now)
             },
             || x.target_values(policy, targets, target_side, eps_next),
         );
-        q?;
+        now?;
         y?;
-        let y = &target_side.y;
 
-        // Phase 2: the critics' loss and gradients | the actor's step and the temperature's.
-        let (critic, actor) = join(
+        // Phase 2: each critic at (s, ã), one per thread, the critics before their step.
+        let a = &mut *actor_side;
+        let [c1, c2] = &mut a.critics;
+        let (q1, q2) = join(
             s.pool,
-            || x.critic_gradients(critics, critic_side, y),
-            || -> Result<(f32, f32, f32, f32)> {
-                let (loss, entropy, smoothness) =
-                    x.actor_gradient(policy, critics, actor_side, eps_now)?;
-                s.actor_opt
-                    .apply(&actor_order.views(&[&actor_side.grads]))?;
-                // −α (H̄ − H); its gradient in log α is itself.
-                let alpha_loss = -x.alpha * (s.target_entropy - entropy);
+            || critics[0].forward(&a.input, rows, c1),
+            || critics[1].forward(&a.input, rows, c2),
+        );
+        q1?;
+        q2?;
+        let q_used = x.maximised_values(&a.critics, &mut a.dq);
+        // Phase 3: each critic's gradient in ã, one per thread (no weight gradients).
+        let ([s1, s2], [dx1, dx2]) = (&mut a.critic_scratch, &mut a.dx);
+        let (g1, g2) = join(
+            s.pool,
+            || critics[0].input_gradient(&a.critics[0], &a.dq[0], s1, dx1),
+            || critics[1].input_gradient(&a.critics[1], &a.dq[1], s2, dx2),
+        );
+        g1?;
+        g2?;
+        let (policy_loss, entropy, smoothness) = x.actor_head_gradient(a, &q_used);
+        let (q1_loss, q2_loss, td) = x.critic_losses(critic_side, &target_side.y);
+
+        // Phase 4, every backward pass, the batch's rows in two halves side by side.
+        let c = &mut *critic_side;
+        let [g1, g2] = &mut c.grads;
+        let [h1, h2] = &mut c.halves;
+        let critic = |i: usize, grads, half| Backward {
+            net: &critics[i],
+            acts: &c.acts[i],
+            d_out: &c.d_out[i],
+            grads,
+            half,
+        };
+        let (q1, q2) = (critic(0, g1, h1), critic(1, g2, h2));
+        let actor = Backward {
+            net: policy,
+            acts: &a.policy,
+            d_out: &a.d_head,
+            grads: &mut a.grads,
+            half: &mut a.half,
+        };
+        backward_in_halves(s.pool, vec![q1, q2, actor])?;
+
+        // Phase 5: the halves' gradients added, the critics' step, then the targets' Polyak
+        // step | the actor's, then the temperature's: −α (H̄ − H), whose gradient in log α is
+        // itself.
+        let alpha_loss = -x.alpha * (s.target_entropy - entropy);
+        let c = &mut *critic_side;
+        let (critic_step, actor_step) = join(
+            s.pool,
+            || -> Result<()> {
+                for (g, half) in c.grads.iter_mut().zip(&c.halves) {
+                    g.add(half);
+                }
+                s.critic_opt
+                    .apply(&critic_order.views(&[&c.grads[0], &c.grads[1]]))?;
+                crate::sac::polyak(s.critic_vars, s.target_vars, x.cfg.tau)
+            },
+            || -> Result<()> {
+                a.grads.add(&a.half);
+                s.actor_opt.apply(&actor_order.views(&[&a.grads]))?;
                 if x.cfg.autotune_alpha {
                     s.alpha_opt.apply(&[Some(&[alpha_loss])])?;
                 }
-                Ok((loss, alpha_loss, entropy, smoothness))
+                Ok(())
             },
         );
-        let ((q1_loss, q2_loss, td), (policy_loss, alpha_loss, entropy, smoothness)) =
-            (critic?, actor?);
-
-        // Phase 3: the critics' step, then the targets'.
-        let c = &*critic_side;
-        s.critic_opt
-            .apply(&critic_order.views(&[&c.grads[0], &c.grads[1]]))?;
-        crate::sac::polyak(s.critic_vars, s.target_vars, x.cfg.tau)?;
+        critic_step?;
+        actor_step?;
         let alpha_now = s.log_alpha.as_tensor().exp()?.to_scalar::<f32>()?;
         Ok((
             crate::UpdateStats {
@@ -232,14 +282,9 @@ impl Batch<'_> {
         Ok(())
     }
 
-    /// The critics' losses ½ mean w (Q − y)², their weight gradients (into `c.grads`) and each
-    /// row's largest |TD error|.
-    fn critic_gradients(
-        &self,
-        critics: &[Net; 2],
-        c: &mut CriticSide,
-        y: &[f32],
-    ) -> Result<(f32, f32, Vec<f32>)> {
+    /// The critics' losses ½ mean w (Q − y)², their output gradients (into `c.d_out`) and
+    /// each row's largest |TD error|. O(rows).
+    fn critic_losses(&self, c: &mut CriticSide, y: &[f32]) -> (f32, f32, Vec<f32>) {
         let (b, rows) = (self.b, self.rows);
         let mut losses = [0f32; 2];
         let mut td = vec![0f32; rows];
@@ -255,29 +300,15 @@ impl Batch<'_> {
             }
             *loss *= 0.5 / rows as f32;
         }
-        for ((net, acts), (dq, g)) in critics
-            .iter()
-            .zip(&c.acts)
-            .zip(c.d_out.iter().zip(&mut c.grads))
-        {
-            net.backward(acts, dq, g)?;
-        }
-        Ok((losses[0], losses[1], td))
+        (losses[0], losses[1], td)
     }
 
-    /// The actor's draws ã at s, the critics' values there and their gradient in ã, and the
-    /// policy's weight gradients (into `a.grads`) of α log π(ã) − Q(s, ã) plus the smoothness
-    /// term; returns the loss, the entropy estimate −mean log π and the smoothness term.
-    fn actor_gradient(
-        &self,
-        policy: &Net,
-        critics: &[Net; 2],
-        a: &mut ActorSide,
-        eps: &[f32],
-    ) -> Result<(f32, f32, f32)> {
-        let (b, rows, d, cfg) = (self.b, self.rows, self.d, self.cfg);
-        let smooth = cfg.smooth_temporal > 0.0;
-        // With smoothing, one pass over [s; s′]: rows B.. are the greedy actions at s′.
+    /// The policy at s (and at s′ with smoothing, one pass over [s; s′]), the draws ã with
+    /// `eps`, and the critics' input rows (s, ã) into `a.input`. O(rows · weights).
+    fn actor_draws(&self, policy: &Net, a: &mut ActorSide, eps: &[f32]) -> Result<()> {
+        let (b, rows, d) = (self.b, self.rows, self.d);
+        let smooth = self.cfg.smooth_temporal > 0.0;
+        // With smoothing, rows B.. are the greedy actions at s′.
         let policy_rows = if smooth { 2 * rows } else { rows };
         let x = if smooth {
             a.stacked.clear();
@@ -297,24 +328,25 @@ impl Batch<'_> {
             a.draws.push(draw);
         }
         concat_rows(&b.obs, self.obs_dim, &drawn, d, &mut a.input);
-        for (net, acts) in critics.iter().zip(a.critics.iter_mut()) {
-            net.forward(&a.input, rows, acts)?;
-        }
-        let q_used = self.maximised_values(&a.critics, &mut a.dq);
-        for ((net, acts), (dq, dx)) in critics
-            .iter()
-            .zip(&a.critics)
-            .zip(a.dq.iter().zip(a.dx.iter_mut()))
-        {
-            net.input_gradient(acts, dq, &mut a.critic_scratch, dx)?;
-        }
+        Ok(())
+    }
+
+    /// From the critics' gradients in ã (`a.dx`) and the values maximised (`q_used`), the
+    /// policy heads' gradient (into `a.d_head`) of α log π(ã) − Q(s, ã) plus the smoothness
+    /// term; returns the loss, the entropy estimate −mean log π and the smoothness term.
+    /// O(rows).
+    fn actor_head_gradient(&self, a: &mut ActorSide, q_used: &[f32]) -> (f32, f32, f32) {
+        let (rows, d, cfg) = (self.rows, self.d, self.cfg);
+        let smooth = cfg.smooth_temporal > 0.0;
+        let policy_rows = if smooth { 2 * rows } else { rows };
+        let heads = a.policy.output();
         let width = self.obs_dim + d;
         a.d_head.clear();
         a.d_head.resize(policy_rows * 2 * d, 0.0);
         let (mut loss, mut log_prob_sum) = (0f64, 0f64);
         let scale = 1.0 / rows as f64;
         let alpha = f64::from(self.alpha);
-        for (r, (draw, q)) in a.draws.iter().zip(&q_used).enumerate() {
+        for (r, (draw, q)) in a.draws.iter().zip(q_used).enumerate() {
             let at = |i: usize| r * width + self.obs_dim + i;
             let dq_da: Vec<f64> = (0..d)
                 .map(|i| f64::from(a.dx[0][at(i)]) + f64::from(a.dx[1][at(i)]))
@@ -340,12 +372,11 @@ impl Batch<'_> {
             }
             smoothness *= scale;
         }
-        policy.backward(&a.policy, &a.d_head, &mut a.grads)?;
-        Ok((
+        (
             (loss * scale + smoothness) as f32,
             (-log_prob_sum * scale) as f32,
             smoothness as f32,
-        ))
+        )
     }
 
     /// The value the actor maximises per row, and into `dq` each critic's share of its
