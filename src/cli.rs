@@ -95,6 +95,9 @@ pub enum Command {
     Status(StatusArgs),
     /// Run the local multi-process topology under full load and measure it.
     Loadtest(LoadtestArgs),
+    /// Run the local multi-process topology under a seeded fault injector and check that
+    /// nothing is lost that is not accounted for (report in `<dir>/soak/`).
+    Soak(SoakArgs),
     /// Reproduce a set of experiments with figures and a report.
     Experiment {
         /// Which experiments.
@@ -264,6 +267,38 @@ pub struct LoadtestArgs {
     #[arg(long, value_name = "DIR")]
     pub run_dir: Option<PathBuf>,
     /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Flags of `buoy soak`.
+#[derive(Debug, Args)]
+pub struct SoakArgs {
+    /// Seconds of faults (then `--settle-s` without).
+    #[arg(long, default_value_t = 1800, value_parser = clap::value_parser!(u64).range(5..=86_400))]
+    pub seconds: u64,
+    /// The nemesis's seed: the same seed draws the same faults at the same offsets.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Mean seconds between two faults' starts (they overlap when one outlasts it).
+    #[arg(long, default_value_t = 4.0)]
+    pub mean_gap_s: f64,
+    /// Seconds the run trains on without faults at the end, before the last checks.
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=3600))]
+    pub settle_s: u64,
+    /// Actor processes.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub actors: u16,
+    /// Replay shards.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u16).range(1..=16))]
+    pub replay_shards: u16,
+    /// Settings for every process (merged over the default preset).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Run folder (processes' logs, checkpoints, `soak/report.md`).
+    #[arg(long, value_name = "DIR", default_value = "runs/soak")]
+    pub run_dir: PathBuf,
+    /// Print the report as one JSON object.
     #[arg(long)]
     pub json: bool,
 }

@@ -15,6 +15,7 @@ mod logs;
 mod probe;
 mod replay;
 mod rollout;
+mod soak;
 mod train;
 
 use std::process::ExitCode;
@@ -99,6 +100,7 @@ fn main() -> ExitCode {
         } => rollout::run(&args),
         Command::Replay(args) => replay::run(&args),
         Command::Loadtest(args) => loadtest::run(&args),
+        Command::Soak(args) => soak::run(&args),
         Command::Health(args) => probe::health(&args),
         Command::Status(args) => probe::status(&args),
         Command::Experiment {

@@ -9,7 +9,8 @@
 //! [`roles`] runs one role (replay, learner, actor) as a process and prints its [`ready`]
 //! line; [`probe`] holds the one-shot `Status` and `Info` calls they (and `buoy status`) use;
 //! [`progress`] draws a job's live progress and [`figures`] a trained policy's pictures;
-//! [`replay_bench`] measures a replay server from outside (`buoy bench replay`).
+//! [`replay_bench`] measures a replay server from outside (`buoy bench replay`); [`soak`]
+//! runs the local topology under a seeded fault injector, its links through [`proxy`].
 
 pub mod embedded;
 pub mod figures;
@@ -17,9 +18,11 @@ pub mod loadtest;
 pub mod local;
 pub mod probe;
 pub mod progress;
+pub mod proxy;
 pub mod ready;
 pub mod replay_bench;
 pub mod roles;
+pub mod soak;
 pub mod swarm;
 
 use std::path::{Path, PathBuf};

@@ -96,6 +96,10 @@ struct ActorSeen {
 const LATENCIES: usize = 10_000;
 /// Adoption latencies accepted in one report at most (an actor adopts a version at most once).
 pub const MAX_REPORT_LATENCIES: usize = 10_000;
+/// The longest adoption latency a report may carry, µs (a day). Not this learner's uptime: an
+/// actor whose report was due when the learner died reports its adoptions of the earlier
+/// incarnation's versions to the resumed one, and its steps must not be refused with them.
+pub const MAX_ADOPTION_LATENCY_US: u64 = 86_400_000_000;
 /// Steps one reported episode may have at most.
 pub const MAX_EPISODE_STEPS: u32 = 1_000_000;
 
@@ -235,10 +239,13 @@ impl PolicyHub {
                 report.adoption_latency_us.len()
             ));
         }
-        let run_us = self.started.elapsed().as_micros() as u64 + 1_000_000;
-        if let Some(l) = report.adoption_latency_us.iter().find(|&&l| l > run_us) {
+        if let Some(l) = report
+            .adoption_latency_us
+            .iter()
+            .find(|&&l| l > MAX_ADOPTION_LATENCY_US)
+        {
             return invalid(format!(
-                "adoption_latency_us {l} is longer than the learner has run ({run_us} µs)"
+                "adoption_latency_us {l} is longer than a day ({MAX_ADOPTION_LATENCY_US} µs)"
             ));
         }
         let mut actors = self

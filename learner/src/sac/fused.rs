@@ -222,6 +222,88 @@ pub(crate) fn backward_in_halves(
     a.and(b)
 }
 
+/// A network's gradients from a backward pass in halves: the first half's, then the whole
+/// batch's once the second half's (`half`) is added.
+#[derive(Default)]
+pub(crate) struct HalfGrads {
+    pub(crate) grads: Grads,
+    pub(crate) half: Grads,
+}
+
+impl HalfGrads {
+    fn job<'a>(&'a mut self, net: &'a Net, acts: &'a Acts, d_out: &'a [f32]) -> Backward<'a> {
+        Backward {
+            net,
+            acts,
+            d_out,
+            grads: &mut self.grads,
+            half: &mut self.half,
+        }
+    }
+
+    fn sum(&mut self) -> &Grads {
+        self.grads.add(&self.half);
+        &self.grads
+    }
+}
+
+/// The critics' output gradients and the policy's, as the losses left them, and where their
+/// weight gradients go.
+pub(crate) struct Backwards<'a> {
+    pub(crate) critic_acts: &'a [Acts; 2],
+    pub(crate) critic_d_out: &'a [Vec<f32>; 2],
+    pub(crate) critic_grads: &'a mut [HalfGrads; 2],
+    pub(crate) policy_acts: &'a Acts,
+    pub(crate) policy_d_out: &'a [f32],
+    pub(crate) policy_grads: &'a mut HalfGrads,
+}
+
+/// The two last phases of every fused update: every backward pass (both critics', the
+/// policy's), the batch's rows in two halves side by side; then the halves added, the critics'
+/// step and the targets' Polyak step | the actor's step and the temperature's (its loss
+/// `alpha_loss` is its own gradient in log α). O(rows · weights).
+pub(crate) fn backward_and_step(
+    s: &mut Step<'_>,
+    nets: &Nets,
+    b: Backwards<'_>,
+    alpha_loss: f32,
+) -> Result<()> {
+    let [g1, g2] = b.critic_grads;
+    let jobs = vec![
+        g1.job(&nets.critics[0], &b.critic_acts[0], &b.critic_d_out[0]),
+        g2.job(&nets.critics[1], &b.critic_acts[1], &b.critic_d_out[1]),
+        b.policy_grads
+            .job(&nets.policy, b.policy_acts, b.policy_d_out),
+    ];
+    backward_in_halves(s.pool, jobs)?;
+    let Step {
+        cfg,
+        critic_vars,
+        target_vars,
+        critic_opt,
+        actor_opt,
+        alpha_opt,
+        pool,
+        ..
+    } = s;
+    let (critic, actor) = join(
+        *pool,
+        || -> Result<()> {
+            let (q1, q2) = (g1.sum(), g2.sum());
+            critic_opt.apply(&nets.critic_order.views(&[q1, q2]))?;
+            crate::sac::polyak(critic_vars, target_vars, cfg.tau)
+        },
+        || -> Result<()> {
+            actor_opt.apply(&nets.actor_order.views(&[b.policy_grads.sum()]))?;
+            if cfg.autotune_alpha {
+                alpha_opt.apply(&[Some(&[alpha_loss])])?;
+            }
+            Ok(())
+        },
+    );
+    critic.and(actor)
+}
+
 impl Grads {
     /// Adds `other`'s weight and bias gradients into these (the same network's). O(weights).
     pub(crate) fn add(&mut self, other: &Grads) {
@@ -364,8 +446,7 @@ struct TargetSide {
 #[derive(Default)]
 struct CriticSide {
     acts: [Acts; 2],
-    grads: [Grads; 2],
-    halves: [Grads; 2],
+    grads: [HalfGrads; 2],
     d_out: [Vec<f32>; 2],
 }
 
@@ -386,12 +467,41 @@ impl CriticSide {
 #[derive(Default)]
 struct ActorSide {
     acts: Acts,
-    grads: Grads,
-    half: Grads,
+    grads: HalfGrads,
     probs: Vec<f32>,
     log_probs: Vec<f32>,
     d_logits: Vec<f32>,
     q: Vec<f32>,
+}
+
+impl ActorSide {
+    /// The actor's loss mean Σ π (α log π − Q) (plus the cloning term with a teacher) and the
+    /// policy's entropy, with the loss's gradient in the logits into `d_logits`. The actor
+    /// maximises the critics' values before their step, held constant. O(rows · actions).
+    fn loss(
+        &mut self,
+        b: &HostBatch,
+        (rows, actions): (usize, usize),
+        alpha: f32,
+        cfg: &crate::SacConfig,
+        critics: &CriticSide,
+    ) -> (f32, f32) {
+        let q = [critics.acts[0].output(), critics.acts[1].output()];
+        actor_values(q, cfg.avg_q_actor, &mut self.q);
+        log_softmax(
+            self.acts.output(),
+            actions,
+            &mut self.probs,
+            &mut self.log_probs,
+        );
+        let pi = (&self.probs[..], &self.log_probs[..]);
+        let (mut loss, entropy) = actor_loss(rows, actions, alpha, pi, &self.q, &mut self.d_logits);
+        if !b.teacher.is_empty() {
+            let weight = cfg.bc_weight as f32;
+            loss += cloning_loss((rows, actions), weight, pi, &b.teacher, &mut self.d_logits);
+        }
+        (loss, entropy)
+    }
 }
 
 /// The networks a fused update reads and writes, as views of the agent's maps, with the
@@ -475,18 +585,17 @@ impl FusedUpdate {
         b: &HostBatch,
     ) -> Result<(crate::UpdateStats, Vec<f32>)> {
         let Self {
-            nets:
-                Nets {
-                    policy,
-                    critics,
-                    targets,
-                    critic_order,
-                    actor_order,
-                },
+            nets,
             target_side,
             critic_side,
             actor_side,
         } = self;
+        let Nets {
+            policy,
+            critics,
+            targets,
+            ..
+        } = &*nets;
         let (rows, actions) = (b.rows, policy.outputs());
         let alpha = s.alpha;
 
@@ -514,92 +623,26 @@ impl FusedUpdate {
         );
         now?;
         y?;
-        let Step {
-            cfg,
-            critic_vars,
-            target_vars,
-            critic_opt,
-            actor_opt,
-            alpha_opt,
-            log_alpha,
-            target_entropy,
-            pool,
-            ..
-        } = s;
-
-        // The losses and their output gradients, one pass per row. The actor maximises the
-        // critics' values before their step, held constant.
+        let mut s = s;
         let (critic_losses, td) = critic_side.losses(b, actions, &target_side.y);
-        let q = [critic_side.acts[0].output(), critic_side.acts[1].output()];
+        let (policy_loss, entropy) = actor_side.loss(b, (rows, actions), alpha, s.cfg, critic_side);
+
+        // Phases 2 and 3: every backward pass in halves, then the steps. mean Σ π (−α (log π +
+        // H̄)) = −α (H̄ − H); its gradient in log α is itself.
+        let alpha_loss = -alpha * (s.target_entropy - entropy);
+        let c = &mut *critic_side;
         let a = &mut *actor_side;
-        actor_values(q, cfg.avg_q_actor, &mut a.q);
-        log_softmax(a.acts.output(), actions, &mut a.probs, &mut a.log_probs);
-        let (mut policy_loss, entropy) = actor_loss(
-            rows,
-            actions,
-            alpha,
-            (&a.probs, &a.log_probs),
-            &a.q,
-            &mut a.d_logits,
-        );
-        if !b.teacher.is_empty() {
-            policy_loss += cloning_loss(
-                (rows, actions),
-                cfg.bc_weight as f32,
-                (&a.probs, &a.log_probs),
-                &b.teacher,
-                &mut a.d_logits,
-            );
-        }
-
-        // Phase 2, every backward pass, the batch's rows in two halves side by side.
-        let c = &mut *critic_side;
-        let [g1, g2] = &mut c.grads;
-        let [h1, h2] = &mut c.halves;
-        let critic = |i: usize, grads, half| Backward {
-            net: &critics[i],
-            acts: &c.acts[i],
-            d_out: &c.d_out[i],
-            grads,
-            half,
+        let backwards = Backwards {
+            critic_acts: &c.acts,
+            critic_d_out: &c.d_out,
+            critic_grads: &mut c.grads,
+            policy_acts: &a.acts,
+            policy_d_out: &a.d_logits,
+            policy_grads: &mut a.grads,
         };
-        let (q1, q2) = (critic(0, g1, h1), critic(1, g2, h2));
-        let actor = Backward {
-            net: policy,
-            acts: &a.acts,
-            d_out: &a.d_logits,
-            grads: &mut a.grads,
-            half: &mut a.half,
-        };
-        backward_in_halves(pool, vec![q1, q2, actor])?;
-
-        // Phase 3: the halves' gradients added, the critics' step, then the targets' Polyak
-        // step | the actor's, then the temperature's. mean Σ π (−α (log π + H̄)) = −α (H̄ − H);
-        // its gradient in log α is itself.
-        let alpha_loss = -alpha * (target_entropy - entropy);
-        let c = &mut *critic_side;
-        let (critic, actor) = join(
-            pool,
-            || -> Result<()> {
-                for (g, half) in c.grads.iter_mut().zip(&c.halves) {
-                    g.add(half);
-                }
-                critic_opt.apply(&critic_order.views(&[&c.grads[0], &c.grads[1]]))?;
-                crate::sac::polyak(critic_vars, target_vars, cfg.tau)
-            },
-            || -> Result<()> {
-                a.grads.add(&a.half);
-                actor_opt.apply(&actor_order.views(&[&a.grads]))?;
-                if cfg.autotune_alpha {
-                    alpha_opt.apply(&[Some(&[alpha_loss])])?;
-                }
-                Ok(())
-            },
-        );
-        critic?;
-        actor?;
+        backward_and_step(&mut s, nets, backwards, alpha_loss)?;
         let ([q1_loss, q2_loss], td) = (critic_losses, td);
-        let alpha_now = log_alpha.as_tensor().exp()?.to_scalar::<f32>()?;
+        let alpha_now = s.log_alpha.as_tensor().exp()?.to_scalar::<f32>()?;
         Ok((
             crate::UpdateStats {
                 q1_loss,

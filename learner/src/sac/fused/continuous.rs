@@ -16,7 +16,9 @@
 
 use candle_core::Result;
 
-use super::{Acts, Backward, Grads, HostBatch, Net, Nets, Step, backward_in_halves, join};
+use super::{
+    Acts, Backwards, Grads, HalfGrads, HostBatch, Net, Nets, Step, backward_and_step, join,
+};
 use crate::losses::continuous::{RowDraw, actor_row_gradient, row_draw, smoothness_row_gradient};
 
 /// The target side of phase 1.
@@ -33,8 +35,7 @@ struct TargetSide {
 struct CriticSide {
     input: Vec<f32>,
     acts: [Acts; 2],
-    grads: [Grads; 2],
-    halves: [Grads; 2],
+    grads: [HalfGrads; 2],
     d_out: [Vec<f32>; 2],
 }
 
@@ -44,8 +45,7 @@ struct CriticSide {
 struct ActorSide {
     stacked: Vec<f32>,
     policy: Acts,
-    grads: Grads,
-    half: Grads,
+    grads: HalfGrads,
     draws: Vec<RowDraw>,
     input: Vec<f32>,
     critics: [Acts; 2],
@@ -88,23 +88,22 @@ impl FusedContinuous {
     /// One update; returns its statistics and each row's TD error.
     pub(crate) fn run(
         &mut self,
-        s: Step<'_>,
+        mut s: Step<'_>,
         b: &HostBatch,
     ) -> Result<(crate::UpdateStats, Vec<f32>)> {
         let Self {
             d,
-            nets:
-                Nets {
-                    policy,
-                    critics,
-                    targets,
-                    critic_order,
-                    actor_order,
-                },
+            nets,
             target_side,
             critic_side,
             actor_side,
         } = self;
+        let Nets {
+            policy,
+            critics,
+            targets,
+            ..
+        } = &*nets;
         let rows = b.rows;
         let x = Batch {
             b,
@@ -164,53 +163,19 @@ impl FusedContinuous {
         let (policy_loss, entropy, smoothness) = x.actor_head_gradient(a, &q_used);
         let (q1_loss, q2_loss, td) = x.critic_losses(critic_side, &target_side.y);
 
-        // Phase 4, every backward pass, the batch's rows in two halves side by side.
-        let c = &mut *critic_side;
-        let [g1, g2] = &mut c.grads;
-        let [h1, h2] = &mut c.halves;
-        let critic = |i: usize, grads, half| Backward {
-            net: &critics[i],
-            acts: &c.acts[i],
-            d_out: &c.d_out[i],
-            grads,
-            half,
-        };
-        let (q1, q2) = (critic(0, g1, h1), critic(1, g2, h2));
-        let actor = Backward {
-            net: policy,
-            acts: &a.policy,
-            d_out: &a.d_head,
-            grads: &mut a.grads,
-            half: &mut a.half,
-        };
-        backward_in_halves(s.pool, vec![q1, q2, actor])?;
-
-        // Phase 5: the halves' gradients added, the critics' step, then the targets' Polyak
-        // step | the actor's, then the temperature's: −α (H̄ − H), whose gradient in log α is
-        // itself.
+        // Phases 4 and 5: every backward pass in halves, then the steps. The temperature's
+        // loss −α (H̄ − H) is its own gradient in log α.
         let alpha_loss = -x.alpha * (s.target_entropy - entropy);
         let c = &mut *critic_side;
-        let (critic_step, actor_step) = join(
-            s.pool,
-            || -> Result<()> {
-                for (g, half) in c.grads.iter_mut().zip(&c.halves) {
-                    g.add(half);
-                }
-                s.critic_opt
-                    .apply(&critic_order.views(&[&c.grads[0], &c.grads[1]]))?;
-                crate::sac::polyak(s.critic_vars, s.target_vars, x.cfg.tau)
-            },
-            || -> Result<()> {
-                a.grads.add(&a.half);
-                s.actor_opt.apply(&actor_order.views(&[&a.grads]))?;
-                if x.cfg.autotune_alpha {
-                    s.alpha_opt.apply(&[Some(&[alpha_loss])])?;
-                }
-                Ok(())
-            },
-        );
-        critic_step?;
-        actor_step?;
+        let backwards = Backwards {
+            critic_acts: &c.acts,
+            critic_d_out: &c.d_out,
+            critic_grads: &mut c.grads,
+            policy_acts: &a.policy,
+            policy_d_out: &a.d_head,
+            policy_grads: &mut a.grads,
+        };
+        backward_and_step(&mut s, nets, backwards, alpha_loss)?;
         let alpha_now = s.log_alpha.as_tensor().exp()?.to_scalar::<f32>()?;
         Ok((
             crate::UpdateStats {

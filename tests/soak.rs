@@ -1,0 +1,104 @@
+//! The short seeded soak: `buoy soak` for 20 s on a small network, its nemesis drawing every
+//! kind of fault (kills and restarts of every role, a corrupted newest checkpoint, SIGSTOP,
+//! links slowed, dropping and cut) with overlaps; afterwards no invariant is broken, every
+//! kind was injected and recovered from, the loss account is in the report, and no process is
+//! left behind.
+
+use std::process::Command;
+use std::time::Duration;
+
+#[test]
+fn a_short_seeded_soak_breaks_no_invariant_and_recovers_from_every_kind_of_fault() {
+    let dir = std::env::temp_dir().join(format!("buoy-soak-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("dir");
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(
+        &cfg,
+        "[sac]\nhidden = [16, 16]\nbatch_size = 16\n\n[actor]\nenvs = 2\n\n[replay]\ncapacity = 20000\n\n\
+         [replay.rate_limiter]\nmin_size = 100\nsamples_per_insert = 1.0\nerror_buffer = 2000\n\n\
+         [learner]\neval_every = 1000000\ncheckpoint_every = 200\n\n[learner.eval]\nepisodes = 1\n",
+    )
+    .expect("config");
+    let run_dir = dir.join("run");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_buoy"))
+        .args([
+            "soak",
+            "--seconds",
+            "20",
+            "--seed",
+            "7",
+            "--mean-gap-s",
+            "0.8",
+        ])
+        .args([
+            "--settle-s",
+            "3",
+            "--actors",
+            "2",
+            "--replay-shards",
+            "2",
+            "--json",
+        ])
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("buoy soak starts");
+    // Bounded: 20 s of faults, a fault's recovery at most 30 s, the stop at most 30 s a role.
+    let limit = std::time::Instant::now() + Duration::from_secs(240);
+    let status = loop {
+        if let Some(s) = child.try_wait().expect("wait") {
+            break s;
+        }
+        if std::time::Instant::now() > limit {
+            let _ = child.kill();
+            panic!("the soak did not end within 240 s");
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let mut out = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().expect("stdout"), &mut out)
+        .expect("stdout");
+    let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap_or_else(|e| {
+        panic!("no report ({e}): {out}");
+    });
+    let violations = &report["violations"];
+    assert!(
+        status.success() && violations.as_array().is_some_and(Vec::is_empty),
+        "{violations}"
+    );
+    for kind in ["kill", "corrupt-checkpoint", "stop", "slow", "drop", "cut"] {
+        let n = report["counts"][kind].as_u64().unwrap_or(0);
+        let recovered = report["recovery"][kind]["faults"].as_u64().unwrap_or(0);
+        assert!(
+            n >= 1 && recovered == n,
+            "{kind}: {n} injected, {recovered} recovered"
+        );
+    }
+    // The account of what the faults cost is there, and the run trained on after them.
+    assert!(report["lost_items"].is_u64() && report["updates_redone"].is_u64());
+    assert!(report["settle_updates"].as_u64().unwrap_or(0) > 0);
+    assert!(report["final_policy_version"].as_u64().unwrap_or(0) > 0);
+    let faults = std::fs::read_to_string(run_dir.join("soak/faults.jsonl")).expect("fault log");
+    assert_eq!(
+        faults.lines().count() as u64,
+        report["faults"].as_array().map_or(0, |f| f.len() as u64)
+    );
+    assert!(run_dir.join("soak/report.md").is_file());
+    // Nothing is left running: every role the soak started has exited.
+    let ps = Command::new("pgrep")
+        .args(["-f", &run_dir.display().to_string()])
+        .output()
+        .expect("pgrep");
+    assert!(
+        String::from_utf8_lossy(&ps.stdout).trim().is_empty(),
+        "left running: {}",
+        String::from_utf8_lossy(&ps.stdout)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
