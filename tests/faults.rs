@@ -236,3 +236,47 @@ fn a_learner_killed_with_sigkill_resumes_from_its_checkpoint_and_versions_never_
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_learner_killed_before_its_first_checkpoint_starts_again_above_every_version_it_published() {
+    // Nothing to resume from (TINY checkpoints every 100,000 updates): the restart is a fresh
+    // agent, and its versions still start above the killed one's, from the run's lease.
+    let dir = temp_dir("fault-lease");
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(&cfg, TINY).expect("config");
+    let replay = replay(&["--listen", "127.0.0.1:0"]);
+    let run = dir.join("run");
+    let port = free_port().to_string();
+    let addr = format!("127.0.0.1:{port}");
+    let first = start_learner(&addr, &replay.url(), &run, &cfg, &["--auto-resume"]);
+    let lurl = first.url();
+    let _a = actor("0", &replay.url(), &lurl, p(&cfg));
+    let before = wait_for(&lurl, "a few publications", |s| s.policy_version >= 3);
+    first.signal(true);
+    let mut first = first;
+    assert_eq!(wait_exit(&mut first.child, Duration::from_secs(10)), None);
+    assert!(
+        !run.join("checkpoints").join("latest").exists(),
+        "no checkpoint was due"
+    );
+    // Every version the killed learner published is within the lease it wrote first.
+    let lease: u64 = std::fs::read_to_string(run.join("version-lease"))
+        .expect("a version lease")
+        .trim()
+        .parse()
+        .expect("a number");
+    assert!(
+        lease >= before.policy_version,
+        "lease {lease} behind version {}",
+        before.policy_version
+    );
+    let _second = start_learner(&addr, &replay.url(), &run, &cfg, &["--auto-resume"]);
+    // From its first answer on, the restarted learner is at or above the lease.
+    let after = wait_for(&lurl, "the restarted learner", |_| true);
+    assert!(
+        after.policy_version >= lease,
+        "version {} after the restart, the lease {lease} before",
+        after.policy_version
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

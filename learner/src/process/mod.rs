@@ -13,6 +13,7 @@
 //! - `config`: the `[learner]` table;
 //! - `prefetch`: the prefetch task;
 //! - `trainer`: the training thread;
+//! - `lease`: the policy-version lease that keeps versions growing across restarts;
 //! - [`best`]: each evaluation's record and the choice of the policy kept as `checkpoints/best`.
 
 use std::path::PathBuf;
@@ -30,6 +31,7 @@ use tokio::sync::mpsc;
 
 pub mod best;
 mod config;
+mod lease;
 mod prefetch;
 mod trainer;
 
@@ -268,8 +270,19 @@ pub async fn run(
 ) -> Result<LearnerSummary, LearnerError> {
     run.learner.validate()?;
     run.sac.validate()?;
-    let (agent, state) = start_or_resume(&run, run.env.policy_obs_dim())?;
+    let (agent, mut state) = start_or_resume(&run, run.env.policy_obs_dim())?;
     std::fs::create_dir_all(&run.run_dir).map_err(io(&run.run_dir))?;
+    // Above every version an earlier learner of this folder could have published, even one
+    // started again before it checkpointed.
+    let lease = lease::VersionLease::open(&run.run_dir);
+    if lease.floor() > state.policy_version {
+        tracing::info!(
+            from = state.policy_version,
+            to = lease.floor(),
+            "policy versions start above the lease"
+        );
+        state.policy_version = lease.floor();
+    }
     let client = ReplayClient::new(&ClientOptions {
         endpoints: run.learner.replay.clone(),
         auth_token: run.net.auth_token.clone(),
@@ -334,7 +347,15 @@ pub async fn run(
         }
     });
 
-    let trainer = Trainer::new(&run, (agent, state), hub.clone(), log, prio, stop.clone());
+    let trainer = Trainer::new(
+        &run,
+        (agent, state),
+        hub.clone(),
+        log,
+        prio,
+        stop.clone(),
+        lease,
+    );
     let result = tokio::task::spawn_blocking(move || trainer.train(rx)).await?;
     let interrupted = interrupted.is_triggered();
     stop.trigger();

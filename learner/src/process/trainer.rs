@@ -54,6 +54,8 @@ pub(crate) struct Trainer {
     lockstep: bool,
     /// The scripted controller whose actions the actor is cloned towards (`sac.bc_teacher`).
     teacher: Option<Box<dyn Controller>>,
+    /// The versions this learner may publish ([`super::lease`]).
+    lease: super::lease::VersionLease,
 }
 
 impl Trainer {
@@ -66,6 +68,7 @@ impl Trainer {
         log: ScalarLog,
         priorities: Priorities,
         stop: Stop,
+        lease: super::lease::VersionLease,
     ) -> Self {
         Self {
             best: BestPolicy::resumed(state.best_score),
@@ -88,6 +91,7 @@ impl Trainer {
             prioritized: false,
             lockstep: run.lockstep.is_some(),
             teacher: None,
+            lease,
         }
     }
 
@@ -138,6 +142,16 @@ impl Trainer {
             return Ok(());
         }
         let version = self.state.policy_version + 1;
+        if let Err(e) = self.lease.cover(version) {
+            // Publishing goes on; only a restart before the next lease write could reuse a
+            // version, and the checkpoint's version gap still guards that.
+            self.write_failures += 1;
+            tracing::warn!(
+                "version lease not written: {}; publishing goes on ({} writes failed so far)",
+                buoy_base::Chain(&e),
+                self.write_failures
+            );
+        }
         let bytes = self.agent.policy_safetensors(version)?;
         self.hub.publish(Published {
             version,
