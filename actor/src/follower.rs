@@ -62,7 +62,12 @@ pub(crate) async fn follow_weights(
                         }
                         Ok(Ok(None)) => break,
                         Ok(Err(s)) => {
-                            tracing::debug!(status = %s, "policy watch ended");
+                            // The first of a run of failures is a warning, the rest debug.
+                            if attempt == 0 {
+                                tracing::warn!(status = %s, "policy watch ended; reconnecting");
+                            } else {
+                                tracing::debug!(status = %s, "policy watch ended");
+                            }
                             shared.rpc_errors.fetch_add(1, Ordering::Relaxed);
                             break;
                         }
@@ -75,7 +80,11 @@ pub(crate) async fn follow_weights(
                 }
             }
             Err(s) => {
-                tracing::debug!(status = %s, "policy watch failed");
+                if attempt == 0 {
+                    tracing::warn!(status = %s, "policy watch failed; retrying with backoff");
+                } else {
+                    tracing::debug!(status = %s, "policy watch failed");
+                }
                 shared.rpc_errors.fetch_add(1, Ordering::Relaxed);
             }
         }

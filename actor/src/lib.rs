@@ -54,6 +54,8 @@ pub(crate) struct Shared {
     latencies: Mutex<Vec<u64>>,
     rpc_errors: AtomicU64,
     learner_done: AtomicBool,
+    /// Since when episode reports have failed in a row (none: the last one was delivered).
+    reports_failing: Mutex<Option<std::time::Instant>>,
 }
 
 /// Episode statistics buffered for the learner at most; older ones are dropped first.

@@ -54,6 +54,17 @@ pub(crate) async fn report_once(client: &mut PolicyGrpc, actor_id: u64, shared: 
         };
         match tokio::time::timeout(Duration::from_secs(5), client.report_episodes(report)).await {
             Ok(Ok(ack)) => {
+                if let Some(since) = shared
+                    .reports_failing
+                    .lock()
+                    .ok()
+                    .and_then(|mut f| f.take())
+                {
+                    tracing::info!(
+                        after_s = since.elapsed().as_secs_f64(),
+                        "episode reports delivered again"
+                    );
+                }
                 if ack.into_inner().stop {
                     shared.learner_done.store(true, Ordering::Relaxed);
                     shared.stop.trigger();
@@ -68,9 +79,26 @@ pub(crate) async fn report_once(client: &mut PolicyGrpc, actor_id: u64, shared: 
                 false
             }
             failed => {
-                // Keep what was not delivered for the next report.
-                if let Ok(Err(s)) = &failed {
-                    tracing::debug!(status = %s, "episode report failed");
+                // Keep what was not delivered for the next report. The first failure of a
+                // run of them is a warning (the learner or the link to it is down); the rest
+                // are debug lines until one is delivered again.
+                let why = match &failed {
+                    Ok(Err(s)) => s.to_string(),
+                    _ => "no answer within 5 s".to_string(),
+                };
+                let first = shared
+                    .reports_failing
+                    .lock()
+                    .map(|mut f| {
+                        let first = f.is_none();
+                        f.get_or_insert_with(std::time::Instant::now);
+                        first
+                    })
+                    .unwrap_or(false);
+                if first {
+                    tracing::warn!(status = %why, steps, "episode report failed; kept for the next one");
+                } else {
+                    tracing::debug!(status = %why, "episode report failed");
                 }
                 shared.rpc_errors.fetch_add(1, Ordering::Relaxed);
                 shared.unreported_steps.fetch_add(steps, Ordering::Relaxed);
