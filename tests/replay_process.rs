@@ -291,3 +291,75 @@ fn a_replay_for_a_finer_action_set_stores_its_actions_and_refuses_one_past_it() 
         "nothing of the refused batch is stored"
     );
 }
+
+#[test]
+fn a_killed_replay_restored_from_its_checkpoint_reports_exactly_what_it_accepted_since() {
+    let dir = temp_dir("lost");
+    let args = [
+        "--listen",
+        "127.0.0.1:0",
+        "--capacity",
+        "1000",
+        "--min-size",
+        "1",
+        "--checkpoint-dir",
+        s(&dir),
+    ];
+    let mut server = start(&args);
+    let send = |addr: &str, batches: usize| {
+        rt().block_on(async {
+            let c = ReplayClient::new(&ClientOptions {
+                endpoints: vec![addr.to_string()],
+                ..Default::default()
+            })
+            .expect("client");
+            let mut w = c.writer(3, 4);
+            for _ in 0..batches {
+                w.send(&rows(40)).await.expect("sent");
+            }
+            tokio::time::timeout(Duration::from_secs(20), w.flush())
+                .await
+                .expect("in time")
+                .expect("acked");
+        })
+    };
+    send(&server.addr, 2);
+    let saved = rt().block_on(async {
+        let ch = tonic::transport::Endpoint::from_shared(server.addr.clone())
+            .expect("url")
+            .connect()
+            .await
+            .expect("connect");
+        buoy_proto::wire::replay_client::ReplayClient::new(ch)
+            .checkpoint(buoy_proto::wire::CheckpointRequest {})
+            .await
+            .expect("checkpoint")
+            .into_inner()
+    });
+    assert_eq!(saved.items, 80);
+    // Three more batches acknowledged after the checkpoint, then the process dies.
+    send(&server.addr, 3);
+    assert_eq!(info(&server.addr).next_key, 200);
+    let _ = server.child.kill();
+    let _ = server.child.wait();
+
+    let mut restored_args = args.to_vec();
+    restored_args.push("--restore");
+    let restored = start(&restored_args);
+    let after = info(&restored.addr);
+    assert_eq!((after.size, after.next_key), (80, 80));
+    assert_eq!(
+        after.lost_at_restore, 120,
+        "the three batches acknowledged since"
+    );
+    drop(restored);
+    // A graceful stop loses nothing: the next restore reports none.
+    let mut again = start(&restored_args);
+    sigterm(&again.child);
+    assert_eq!(
+        wait_exit(&mut again.child, Duration::from_secs(20)),
+        Some(0)
+    );
+    let last = start(&restored_args);
+    assert_eq!(info(&last.addr).lost_at_restore, 0);
+}

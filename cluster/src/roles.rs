@@ -121,6 +121,20 @@ pub fn replay(
         }
         _ => ReplayTable::new(table_cfg)?,
     };
+    // What the previous process accepted after the checkpoint restored (or after its start,
+    // when there was none) and lost with it. A start without --restore discards the folder's
+    // past on purpose: nothing of it counts as lost.
+    let lost_at_restore = ckpt
+        .as_deref()
+        .filter(|_| restore != Restore::No)
+        .and_then(|p| buoy_replay::accepted::lost_since(p, table.info().next_key))
+        .unwrap_or(0);
+    if lost_at_restore > 0 {
+        tracing::warn!(
+            lost = lost_at_restore,
+            "the previous server accepted {lost_at_restore} items after its last checkpoint and lost them when its process died"
+        );
+    }
     if let Some(dir) = &r.checkpoint_dir {
         std::fs::create_dir_all(dir).map_err(io(dir))?;
     }
@@ -129,6 +143,7 @@ pub fn replay(
         ServiceConfig {
             default_timeout: std::time::Duration::from_millis(r.timeout_ms),
             checkpoint_path: ckpt,
+            lost_at_restore,
             ..ServiceConfig::default()
         },
     );

@@ -136,6 +136,9 @@ pub struct Fault {
     /// A killed shard: items it had acknowledged (its `inserted_total` just before the kill)
     /// that the restarted shard does not count, a lower bound of what the kill lost.
     pub lost_items: Option<u64>,
+    /// A killed shard: what the restored shard itself reports lost (`lost_at_restore`, from
+    /// its accepted-items mark: exact).
+    pub reported_lost_items: Option<u64>,
     /// A killed learner: updates done before the kill that its resume does again.
     pub updates_redone: Option<u64>,
 }
@@ -193,6 +196,8 @@ pub struct SoakReport {
     /// The loss account: acknowledged items lost with killed shards (a lower bound; see
     /// [`Fault::lost_items`]) and updates redone after the learner's resumes.
     pub lost_items: u64,
+    /// What the killed shards themselves reported lost at their restores (exact).
+    pub reported_lost_items: u64,
     /// See [`SoakReport::lost_items`].
     pub updates_redone: u64,
     /// The learner's counters at the end.
@@ -437,7 +442,7 @@ fn corrupt_newest_checkpoint(learner_dir: &Path) -> bool {
 fn inject(world: &World, n: usize, kind: FaultKind, target: Target, hold: Duration) -> Fault {
     let at_s = world.now_s();
     let t0 = Instant::now();
-    let (mut lost_items, mut updates_redone) = (None, None);
+    let (mut lost_items, mut updates_redone, mut reported_lost) = (None, None, None);
     let (name, waits_for): (String, Vec<Role>) = match target {
         Target::Role(role) => (role.to_string(), vec![role]),
         Target::Link(i) => (world.links[i].0.clone(), world.links[i].2.clone()),
@@ -464,7 +469,19 @@ fn inject(world: &World, n: usize, kind: FaultKind, target: Target, hold: Durati
                     };
                     let lost = before.zip(after).map(|(b, a)| b.saturating_sub(a));
                     match role {
-                        Role::Replay(_) => lost_items = lost,
+                        Role::Replay(k) => {
+                            lost_items = lost;
+                            // The shard's own count is exact; the soak's, read before the
+                            // kill, can only be lower.
+                            reported_lost = world.info(k).map(|i| i.lost_at_restore);
+                            if let (Some(seen), Some(said)) = (lost, reported_lost)
+                                && said < seen
+                            {
+                                world.violate(format!(
+                                    "{role} reports {said} items lost at its restore, {seen} were seen lost"
+                                ));
+                            }
+                        }
                         Role::Learner => updates_redone = lost,
                         Role::Actor(_) => {}
                     }
@@ -512,6 +529,7 @@ fn inject(world: &World, n: usize, kind: FaultKind, target: Target, hold: Durati
         held_s,
         recovered_s,
         lost_items,
+        reported_lost_items: reported_lost,
         updates_redone,
     }
 }
@@ -1002,6 +1020,7 @@ fn summarise(
         violations,
         memory,
         lost_items: faults.iter().filter_map(|f| f.lost_items).sum(),
+        reported_lost_items: faults.iter().filter_map(|f| f.reported_lost_items).sum(),
         updates_redone: faults.iter().filter_map(|f| f.updates_redone).sum(),
         final_updates: end.as_ref().map_or(0, |s| s.updates),
         final_env_steps: end.as_ref().map_or(0, |s| s.env_steps),
@@ -1067,13 +1086,14 @@ fn check_logs(world: &World, faults: &[Fault]) {
 pub fn markdown(r: &SoakReport) -> String {
     let mut s = format!(
         "# Soak, seed {}, {:.0} s of faults\n\n{} faults, {} invariant violations. Loss: {} \
-         acknowledged items lost with killed shards (at least), {} updates redone after the \
-         learner's resumes. At the end: {} updates, {} env steps, policy version {}, {} updates \
+         items lost with killed shards as the shards report it ({} seen from outside, a lower \
+         bound), {} updates redone after the learner's resumes. At the end: {} updates, {} env steps, policy version {}, {} updates \
          in the settling time",
         r.seed,
         r.duration_s,
         r.faults.len(),
         r.violations.len(),
+        r.reported_lost_items,
         r.lost_items,
         r.updates_redone,
         r.final_updates,

@@ -7,6 +7,7 @@
 //! The table is plain synchronous code and not thread-safe; the server serialises access to
 //! it. Costs per operation are on each method of [`ReplayTable`].
 
+pub mod accepted;
 pub mod checkpoint;
 mod config;
 pub mod metrics;

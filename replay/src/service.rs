@@ -45,6 +45,9 @@ pub struct ServiceConfig {
     pub max_batches_per_request: u32,
     /// Most rows in one sampled batch.
     pub max_sample_batch: u32,
+    /// Items the previous server of this checkpoint had accepted after its last checkpoint
+    /// and lost with its process ([`crate::accepted::lost_since`]), reported by `Info`.
+    pub lost_at_restore: u64,
 }
 
 impl Default for ServiceConfig {
@@ -54,6 +57,7 @@ impl Default for ServiceConfig {
             checkpoint_path: None,
             max_batches_per_request: u32::MAX,
             max_sample_batch: 65_536,
+            lost_at_restore: 0,
         }
     }
 }
@@ -69,6 +73,8 @@ struct Shared {
     sample_turn: tokio::sync::Mutex<()>,
     cfg: ServiceConfig,
     rpc: RpcMetrics,
+    /// The accepted-items mark beside the checkpoint, when there is one.
+    accepted: Option<crate::accepted::AcceptedMark>,
     /// One checkpoint at a time (the RPC, the periodic one and the one at shutdown).
     checkpointing: Mutex<()>,
     /// Set once at shutdown: open streams end with `UNAVAILABLE` so that clients reconnect
@@ -163,8 +169,17 @@ pub struct ReplayService {
 impl ReplayService {
     /// Serves `table` with `cfg`.
     pub fn new(table: ReplayTable, cfg: ServiceConfig) -> Self {
+        let next_key = table.info().next_key;
+        let accepted = cfg.checkpoint_path.as_deref().and_then(|path| {
+            crate::accepted::AcceptedMark::open(path, next_key)
+                .map_err(|e| {
+                    tracing::warn!(path = %path.display(), error = %e, "accepted-items mark not opened; a kill's loss will not be counted");
+                })
+                .ok()
+        });
         Self {
             shared: Arc::new(Shared {
+                accepted,
                 table: Mutex::new(table),
                 changed: Notify::new(),
                 insert_turn: tokio::sync::Mutex::new(()),
@@ -265,7 +280,13 @@ impl wire::replay_server::Replay for ReplayService {
                 let result = match Transitions::try_from(msg) {
                     Ok(t) => {
                         shared
-                            .when_ready(true, deadline, |table| table.insert(&t))
+                            .when_ready(true, deadline, |table| {
+                                let o = table.insert(&t)?;
+                                if let Some(mark) = &shared.accepted {
+                                    let _ = mark.record(o.first_key + u64::from(o.items));
+                                }
+                                Ok(o)
+                            })
                             .await
                     }
                     Err(e) => {
@@ -382,6 +403,7 @@ impl wire::replay_server::Replay for ReplayService {
             rejected_batches: i.rejected_batches,
             next_key: i.next_key,
             table_epoch: t.epoch(),
+            lost_at_restore: self.shared.cfg.lost_at_restore,
             action_dim: match i.actions {
                 buoy_proto::ActionSpec::Discrete(_) => 0,
                 buoy_proto::ActionSpec::Continuous(d) => d as u32,

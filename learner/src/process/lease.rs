@@ -32,6 +32,22 @@ impl VersionLease {
         Self { path, until }
     }
 
+    /// The lease of `run_dir`, with `version` (where this learner starts) raised above every
+    /// version an earlier learner of that folder could have published, even one started again
+    /// before it checkpointed.
+    pub(crate) fn start_above(run_dir: &Path, version: &mut u64) -> Self {
+        let lease = Self::open(run_dir);
+        if lease.floor() > *version {
+            tracing::info!(
+                from = *version,
+                to = lease.floor(),
+                "policy versions start above the lease"
+            );
+            *version = lease.floor();
+        }
+        lease
+    }
+
     /// The highest version an earlier learner of this run folder could have published.
     pub(crate) fn floor(&self) -> u64 {
         self.until

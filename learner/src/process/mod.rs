@@ -272,17 +272,7 @@ pub async fn run(
     run.sac.validate()?;
     let (agent, mut state) = start_or_resume(&run, run.env.policy_obs_dim())?;
     std::fs::create_dir_all(&run.run_dir).map_err(io(&run.run_dir))?;
-    // Above every version an earlier learner of this folder could have published, even one
-    // started again before it checkpointed.
-    let lease = lease::VersionLease::open(&run.run_dir);
-    if lease.floor() > state.policy_version {
-        tracing::info!(
-            from = state.policy_version,
-            to = lease.floor(),
-            "policy versions start above the lease"
-        );
-        state.policy_version = lease.floor();
-    }
+    let lease = lease::VersionLease::start_above(&run.run_dir, &mut state.policy_version);
     let client = ReplayClient::new(&ClientOptions {
         endpoints: run.learner.replay.clone(),
         auth_token: run.net.auth_token.clone(),
