@@ -264,7 +264,7 @@ struct World {
     opts: LocalOptions,
     started: Instant,
     members: Vec<Mutex<Member>>,
-    links: Vec<(String, Link, Vec<Role>)>,
+    links: Vec<(String, Link, Vec<Probe>)>,
     learner_url: String,
     shard_urls: Vec<String>,
     /// Bumped at every learner restart: counters may go back across one.
@@ -363,13 +363,14 @@ impl World {
             .ok()
     }
 
-    /// A number that grows while `target` does its work: a shard's inserts, the learner's
-    /// updates, an actor's steps as the learner counts them.
-    fn progress(&self, target: &Role) -> Option<u64> {
-        match target {
-            Role::Replay(k) => self.info(*k).map(|i| i.inserted_total),
-            Role::Learner => self.status().map(|s| s.updates),
-            Role::Actor(k) => self.status().and_then(|s| {
+    /// A number that grows while `probe`'s target does its work: a shard's inserts, or its
+    /// samples, the learner's updates, an actor's steps as the learner counts them.
+    fn progress(&self, probe: &Probe) -> Option<u64> {
+        match probe {
+            Probe::Sampled(k) => self.info(*k).map(|i| i.sampled_total),
+            Probe::Of(Role::Replay(k)) => self.info(*k).map(|i| i.inserted_total),
+            Probe::Of(Role::Learner) => self.status().map(|s| s.updates),
+            Probe::Of(Role::Actor(k)) => self.status().and_then(|s| {
                 s.actors
                     .iter()
                     .find(|a| a.actor_id == *k as u64)
@@ -380,7 +381,7 @@ impl World {
 
     /// Seconds from now until every role in `targets` has made progress (each from its first
     /// reading on), or none within [`RECOVERY_LIMIT`].
-    fn recovery(&self, targets: &[Role]) -> Option<f64> {
+    fn recovery(&self, targets: &[Probe]) -> Option<f64> {
         let t0 = Instant::now();
         let mut base: Vec<Option<u64>> = vec![None; targets.len()];
         let mut moved = vec![false; targets.len()];
@@ -443,8 +444,8 @@ fn inject(world: &World, n: usize, kind: FaultKind, target: Target, hold: Durati
     let at_s = world.now_s();
     let t0 = Instant::now();
     let (mut lost_items, mut updates_redone, mut reported_lost) = (None, None, None);
-    let (name, waits_for): (String, Vec<Role>) = match target {
-        Target::Role(role) => (role.to_string(), vec![role]),
+    let (name, waits_for): (String, Vec<Probe>) = match target {
+        Target::Role(role) => (role.to_string(), vec![Probe::Of(role)]),
         Target::Link(i) => (world.links[i].0.clone(), world.links[i].2.clone()),
     };
     let mut recovered_s = None;
@@ -532,6 +533,15 @@ fn inject(world: &World, n: usize, kind: FaultKind, target: Target, hold: Durati
         reported_lost_items: reported_lost,
         updates_redone,
     }
+}
+
+/// What shows that a fault's target works again: a role's own progress, or a shard's samples
+/// (the learner → shard link: the learner trains on from the other shards meanwhile, so its
+/// updates would not tell).
+#[derive(Clone, Copy, Debug)]
+enum Probe {
+    Of(Role),
+    Sampled(usize),
 }
 
 /// Where a fault lands.
@@ -661,7 +671,7 @@ pub fn run(
 /// The processes and links of a soak, started.
 struct Topology {
     members: Vec<Mutex<Member>>,
-    links: Vec<(String, Link, Vec<Role>)>,
+    links: Vec<(String, Link, Vec<Probe>)>,
     learner_url: String,
     shard_urls: Vec<String>,
 }
@@ -710,8 +720,12 @@ fn start_topology(
             .map_err(io(Path::new("link")))?;
         learner_shards.push(format!("http://{}", to_learner.addr));
         actor_shards.push(format!("http://{}", to_actors.addr));
-        links.push((to_learner.name.clone(), to_learner, vec![Role::Learner]));
-        links.push((to_actors.name.clone(), to_actors, vec![Role::Replay(k)]));
+        links.push((to_learner.name.clone(), to_learner, vec![Probe::Sampled(k)]));
+        links.push((
+            to_actors.name.clone(),
+            to_actors,
+            vec![Probe::Of(Role::Replay(k))],
+        ));
         members.push(Mutex::new(Member {
             role: Role::Replay(k),
             proc: Some(p),
@@ -740,7 +754,9 @@ fn start_topology(
     let to_learner = rt
         .block_on(Link::start("actors→learner", at))
         .map_err(io(Path::new("link")))?;
-    let actor_roles: Vec<Role> = (0..opts.actors).map(Role::Actor).collect();
+    let actor_roles: Vec<Probe> = (0..opts.actors)
+        .map(|k| Probe::Of(Role::Actor(k)))
+        .collect();
     let actor_learner = format!("http://{}", to_learner.addr);
     links.push((to_learner.name.clone(), to_learner, actor_roles.clone()));
     members.push(Mutex::new(Member {
