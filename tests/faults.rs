@@ -238,7 +238,8 @@ fn a_learner_killed_with_sigkill_resumes_from_its_checkpoint_and_versions_never_
 }
 
 #[test]
-fn a_learner_killed_before_its_first_checkpoint_starts_again_above_every_version_it_published() {
+fn a_learner_killed_before_its_first_checkpoint_starts_above_its_versions_and_counts_its_updates_redone()
+ {
     // Nothing to resume from (TINY checkpoints every 100,000 updates): the restart is a fresh
     // agent, and its versions still start above the killed one's, from the run's lease.
     let dir = temp_dir("fault-lease");
@@ -270,13 +271,23 @@ fn a_learner_killed_before_its_first_checkpoint_starts_again_above_every_version
         "lease {lease} behind version {}",
         before.policy_version
     );
+    // The updates mark holds every update the killed learner did.
+    let mark = std::fs::read(run.join("updates-mark")).expect("an updates mark");
+    let reached = u64::from_le_bytes(mark[..8].try_into().expect("8 bytes"));
+    assert!(
+        reached >= before.updates,
+        "mark {reached} behind the {} updates seen",
+        before.updates
+    );
     let _second = start_learner(&addr, &replay.url(), &run, &cfg, &["--auto-resume"]);
-    // From its first answer on, the restarted learner is at or above the lease.
+    // From its first answer on, the restarted learner is at or above the lease, and counts
+    // every update it does again: all of the killed one's, since it starts from nothing.
     let after = wait_for(&lurl, "the restarted learner", |_| true);
     assert!(
         after.policy_version >= lease,
         "version {} after the restart, the lease {lease} before",
         after.policy_version
     );
+    assert_eq!(after.updates_redone, reached, "updates redone");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -12,6 +12,8 @@ use buoy_replay_client::{ClientOptions, ReplayClient};
 struct Server {
     child: Child,
     addr: String,
+    /// Its metrics endpoint (`host:port`), with `--metrics-listen`.
+    metrics: Option<String>,
 }
 
 impl Drop for Server {
@@ -42,7 +44,24 @@ fn start(args: &[&str]) -> Server {
         .expect("the server reports its address");
     let ready = buoy_cluster::ready::ReadyLine::parse(&line).expect("a ready line");
     let addr = format!("http://{}", ready.listening.expect("address"));
-    Server { child, addr }
+    Server {
+        child,
+        addr,
+        metrics: ready.metrics,
+    }
+}
+
+/// The Prometheus text of the metrics endpoint at `addr` (`host:port`).
+fn scrape(addr: &str) -> String {
+    use std::io::{Read, Write};
+    let mut conn = std::net::TcpStream::connect(addr).expect("metrics endpoint");
+    conn.set_read_timeout(Some(Duration::from_secs(10)))
+        .expect("timeout");
+    conn.write_all(b"GET /metrics HTTP/1.0\r\nHost: x\r\n\r\n")
+        .expect("request");
+    let mut text = String::new();
+    conn.read_to_string(&mut text).expect("response");
+    text
 }
 
 fn wait_exit(child: &mut Child, limit: Duration) -> Option<i32> {
@@ -345,12 +364,19 @@ fn a_killed_replay_restored_from_its_checkpoint_reports_exactly_what_it_accepted
 
     let mut restored_args = args.to_vec();
     restored_args.push("--restore");
-    let restored = start(&restored_args);
+    let mut with_metrics = restored_args.clone();
+    with_metrics.extend(["--metrics-listen", "127.0.0.1:0"]);
+    let restored = start(&with_metrics);
     let after = info(&restored.addr);
     assert_eq!((after.size, after.next_key), (80, 80));
     assert_eq!(
         after.lost_at_restore, 120,
         "the three batches acknowledged since"
+    );
+    let text = scrape(restored.metrics.as_deref().expect("a metrics address"));
+    assert!(
+        text.contains("\nbuoy_replay_lost_at_restore 120\n"),
+        "the loss in the metrics: {text}"
     );
     drop(restored);
     // A graceful stop loses nothing: the next restore reports none.

@@ -98,6 +98,10 @@ pub const LEARNER_METRICS: &[MetricDef] = &[
     ),
     counter("progress/episodes", "Episodes the actors have reported."),
     counter(
+        "progress/updates_redone",
+        "Updates done again in this run folder after learner restarts (the updates mark).",
+    ),
+    counter(
         "replay/priority_updates",
         "Items whose priority a replay shard set from a TD error.",
     ),

@@ -139,8 +139,12 @@ pub struct Fault {
     /// A killed shard: what the restored shard itself reports lost (`lost_at_restore`, from
     /// its accepted-items mark: exact).
     pub reported_lost_items: Option<u64>,
-    /// A killed learner: updates done before the kill that its resume does again.
+    /// A killed learner: updates done before the kill that its resume does again (its
+    /// `updates` just before the kill less its first after the restart, a lower bound).
     pub updates_redone: Option<u64>,
+    /// A killed learner: what the restarted learner itself reports redone (the growth of its
+    /// `updates_redone`, from its updates mark: exact).
+    pub reported_updates_redone: Option<u64>,
 }
 
 /// One broken invariant.
@@ -200,6 +204,8 @@ pub struct SoakReport {
     pub reported_lost_items: u64,
     /// See [`SoakReport::lost_items`].
     pub updates_redone: u64,
+    /// What the restarted learners themselves reported redone (exact).
+    pub reported_updates_redone: u64,
     /// The learner's counters at the end.
     pub final_updates: u64,
     /// See [`SoakReport::final_updates`].
@@ -444,6 +450,7 @@ fn inject(world: &World, n: usize, kind: FaultKind, target: Target, hold: Durati
     let at_s = world.now_s();
     let t0 = Instant::now();
     let (mut lost_items, mut updates_redone, mut reported_lost) = (None, None, None);
+    let mut reported_redone = None;
     let (name, waits_for): (String, Vec<Probe>) = match target {
         Target::Role(role) => (role.to_string(), vec![Probe::Of(role)]),
         Target::Link(i) => (world.links[i].0.clone(), world.links[i].2.clone()),
@@ -451,9 +458,10 @@ fn inject(world: &World, n: usize, kind: FaultKind, target: Target, hold: Durati
     let mut recovered_s = None;
     match (kind, target) {
         (FaultKind::Kill | FaultKind::CorruptCheckpoint, Target::Role(role)) => {
+            let learner_before = (role == Role::Learner).then(|| world.status()).flatten();
             let before = match role {
                 Role::Replay(k) => world.info(k).map(|i| i.inserted_total),
-                Role::Learner => world.status().map(|s| s.updates),
+                Role::Learner => learner_before.as_ref().map(|s| s.updates),
                 Role::Actor(_) => None,
             };
             world.kill(role);
@@ -483,7 +491,21 @@ fn inject(world: &World, n: usize, kind: FaultKind, target: Target, hold: Durati
                                 ));
                             }
                         }
-                        Role::Learner => updates_redone = lost,
+                        Role::Learner => {
+                            updates_redone = lost;
+                            // The learner's own count grows by exactly what it redoes; the
+                            // soak's, read before the kill, can only be lower.
+                            reported_redone = learner_before
+                                .zip(world.status())
+                                .map(|(b, a)| a.updates_redone.saturating_sub(b.updates_redone));
+                            if let (Some(seen), Some(said)) = (lost, reported_redone)
+                                && said < seen
+                            {
+                                world.violate(format!(
+                                    "the learner reports {said} updates redone at its restart, {seen} were seen redone"
+                                ));
+                            }
+                        }
                         Role::Actor(_) => {}
                     }
                     recovered_s = world.recovery(&waits_for);
@@ -532,6 +554,7 @@ fn inject(world: &World, n: usize, kind: FaultKind, target: Target, hold: Durati
         lost_items,
         reported_lost_items: reported_lost,
         updates_redone,
+        reported_updates_redone: reported_redone,
     }
 }
 
@@ -1038,6 +1061,10 @@ fn summarise(
         lost_items: faults.iter().filter_map(|f| f.lost_items).sum(),
         reported_lost_items: faults.iter().filter_map(|f| f.reported_lost_items).sum(),
         updates_redone: faults.iter().filter_map(|f| f.updates_redone).sum(),
+        reported_updates_redone: faults
+            .iter()
+            .filter_map(|f| f.reported_updates_redone)
+            .sum(),
         final_updates: end.as_ref().map_or(0, |s| s.updates),
         final_env_steps: end.as_ref().map_or(0, |s| s.env_steps),
         final_policy_version: end.as_ref().map_or(0, |s| s.policy_version),
@@ -1103,7 +1130,8 @@ pub fn markdown(r: &SoakReport) -> String {
     let mut s = format!(
         "# Soak, seed {}, {:.0} s of faults\n\n{} faults, {} invariant violations. Loss: {} \
          items lost with killed shards as the shards report it ({} seen from outside, a lower \
-         bound), {} updates redone after the learner's resumes. At the end: {} updates, {} env steps, policy version {}, {} updates \
+         bound), {} updates redone after the learner's resumes as the learner reports it ({} \
+         seen from outside). At the end: {} updates, {} env steps, policy version {}, {} updates \
          in the settling time",
         r.seed,
         r.duration_s,
@@ -1111,6 +1139,7 @@ pub fn markdown(r: &SoakReport) -> String {
         r.violations.len(),
         r.reported_lost_items,
         r.lost_items,
+        r.reported_updates_redone,
         r.updates_redone,
         r.final_updates,
         r.final_env_steps,

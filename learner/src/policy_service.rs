@@ -147,6 +147,8 @@ pub struct PolicyHub {
     last_publish: Mutex<Option<(std::time::Instant, usize)>>,
     /// Periodic publishes the fan-out budget deferred.
     deferred: AtomicU64,
+    /// Updates done again in this run folder (set at the start).
+    updates_redone: AtomicU64,
 }
 
 /// Episodes kept for the status view.
@@ -182,6 +184,7 @@ impl PolicyHub {
             watchers: Arc::new(std::sync::atomic::AtomicUsize::new(0)),
             last_publish: Mutex::new(None),
             deferred: AtomicU64::new(0),
+            updates_redone: AtomicU64::new(0),
         })
     }
 
@@ -307,6 +310,16 @@ impl PolicyHub {
         if let Ok(mut s) = self.status.lock() {
             s.updates = s.updates.max(updates);
         }
+    }
+
+    /// Sets the updates done again in this run folder, reported in `Status`.
+    pub fn set_updates_redone(&self, redone: u64) {
+        self.updates_redone.store(redone, Ordering::Relaxed);
+    }
+
+    /// Updates done again in this run folder.
+    pub fn updates_redone(&self) -> u64 {
+        self.updates_redone.load(Ordering::Relaxed)
     }
 
     /// Publishes a new policy. Versions must grow; an older or equal one is refused.
@@ -647,6 +660,7 @@ impl wire::policy_server::Policy for PolicyService {
             last_path1_error: p1,
             last_path2_error: p2,
             finished: self.hub.is_finished(),
+            updates_redone: self.hub.updates_redone(),
         }))
     }
 }

@@ -70,8 +70,9 @@ pub struct RpcMetrics {
     pub checkpoint: LatencyHistogram,
 }
 
-/// Renders every metric of a server.
-pub fn render(info: &TableInfo, rpc: &RpcMetrics) -> String {
+/// Renders every metric of a server; `lost_at_restore` is what its restore found lost
+/// ([`crate::accepted::lost_since`]).
+pub fn render(info: &TableInfo, rpc: &RpcMetrics, lost_at_restore: u64) -> String {
     let mut out = String::with_capacity(4096);
     let mut metric = |name: &str, kind: &str, help: &str, value: f64| {
         let _ = writeln!(
@@ -109,6 +110,12 @@ pub fn render(info: &TableInfo, rpc: &RpcMetrics) -> String {
         "counter",
         "Items removed by FIFO overwrite.",
         info.removed_total as f64,
+    );
+    metric(
+        "buoy_replay_lost_at_restore",
+        "gauge",
+        "Items the server before this one had acknowledged after its last checkpoint, lost with it.",
+        lost_at_restore as f64,
     );
     metric(
         "buoy_replay_rejected_batches_total",

@@ -227,7 +227,11 @@ impl ReplayService {
     /// The Prometheus text exposition of the table and the RPC latencies.
     pub fn metrics_text(&self) -> Result<String, Status> {
         let info = self.info()?;
-        Ok(crate::metrics::render(&info, &self.shared.rpc))
+        Ok(crate::metrics::render(
+            &info,
+            &self.shared.rpc,
+            self.shared.cfg.lost_at_restore,
+        ))
     }
 }
 

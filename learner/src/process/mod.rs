@@ -14,6 +14,7 @@
 //! - `prefetch`: the prefetch task;
 //! - `trainer`: the training thread;
 //! - `lease`: the policy-version lease that keeps versions growing across restarts;
+//! - `mark`: the updates mark that counts the updates a restart does again;
 //! - [`best`]: each evaluation's record and the choice of the policy kept as `checkpoints/best`.
 
 use std::path::PathBuf;
@@ -32,6 +33,7 @@ use tokio::sync::mpsc;
 pub mod best;
 mod config;
 mod lease;
+mod mark;
 mod prefetch;
 mod trainer;
 
@@ -200,6 +202,10 @@ pub struct LearnerSummary {
     /// Periodic checkpoints and best policies this process could not write (each said in a
     /// warning naming the file and the cause; the run went on).
     pub write_failures: u64,
+    /// Updates done again in this run folder: what restarted learners' predecessors had
+    /// reached past the checkpoints they restarted from (`<run>/updates-mark`).
+    #[serde(default)]
+    pub updates_redone: u64,
 }
 
 /// A fresh agent, or the checkpointed one of `run.resume` with its counters; a resumed run
@@ -273,6 +279,7 @@ pub async fn run(
     let (agent, mut state) = start_or_resume(&run, run.env.policy_obs_dim())?;
     std::fs::create_dir_all(&run.run_dir).map_err(io(&run.run_dir))?;
     let lease = lease::VersionLease::start_above(&run.run_dir, &mut state.policy_version);
+    let mark = mark::UpdatesMark::start(&run.run_dir, state.updates).map_err(io(&run.run_dir))?;
     let client = ReplayClient::new(&ClientOptions {
         endpoints: run.learner.replay.clone(),
         auth_token: run.net.auth_token.clone(),
@@ -287,7 +294,9 @@ pub async fn run(
         run.learner.service_limits(),
     );
     hub.resume_at(state.updates, state.policy_version);
+    hub.set_updates_redone(mark.redone());
     let gauges = Arc::new(Gauges::default());
+    gauges.set("progress/updates_redone", mark.redone() as f64);
     let log = ScalarLog::open(&run.run_dir, gauges.clone()).map_err(io(&run.run_dir))?;
 
     // Training stops on `stop` (the caller's shutdown, or the run's end); the servers a moment
@@ -344,7 +353,7 @@ pub async fn run(
         log,
         prio,
         stop.clone(),
-        lease,
+        (lease, mark),
     );
     let result = tokio::task::spawn_blocking(move || trainer.train(rx)).await?;
     let interrupted = interrupted.is_triggered();

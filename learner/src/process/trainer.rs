@@ -56,6 +56,10 @@ pub(crate) struct Trainer {
     teacher: Option<Box<dyn Controller>>,
     /// The versions this learner may publish ([`super::lease`]).
     lease: super::lease::VersionLease,
+    /// The updates mark ([`super::mark`]).
+    mark: super::mark::UpdatesMark,
+    /// Whether the mark's last write failed (warned once per run of failures).
+    mark_failing: bool,
 }
 
 impl Trainer {
@@ -68,7 +72,7 @@ impl Trainer {
         log: ScalarLog,
         priorities: Priorities,
         stop: Stop,
-        lease: super::lease::VersionLease,
+        (lease, mark): (super::lease::VersionLease, super::mark::UpdatesMark),
     ) -> Self {
         Self {
             best: BestPolicy::resumed(state.best_score),
@@ -92,6 +96,8 @@ impl Trainer {
             lockstep: run.lockstep.is_some(),
             teacher: None,
             lease,
+            mark,
+            mark_failing: false,
         }
     }
 
@@ -418,7 +424,29 @@ impl Trainer {
             });
         }
         self.state.updates += 1;
+        self.record_mark();
         Ok(stats)
+    }
+
+    /// Writes the update count into the updates mark. A failed write is one warning, then
+    /// silence until a write succeeds again; training goes on (only a restart's count of
+    /// updates redone is then short).
+    fn record_mark(&mut self) {
+        match self.mark.record(self.state.updates) {
+            Ok(()) if self.mark_failing => {
+                self.mark_failing = false;
+                tracing::info!(updates = self.state.updates, "updates mark written again");
+            }
+            Ok(()) => {}
+            Err(e) if !self.mark_failing => {
+                self.mark_failing = true;
+                tracing::warn!(
+                    "updates mark not written: {e}; training goes on (a restart would count \
+                     fewer updates redone)"
+                );
+            }
+            Err(_) => {}
+        }
     }
 
     /// Evaluates; the reason to stop when both path errors reached the stop error.
@@ -538,6 +566,7 @@ impl Trainer {
             priority_missing,
             priority_dropped,
             write_failures: self.write_failures,
+            updates_redone: self.mark.redone(),
             stop_reason,
             updates: self.state.updates,
             policy_version: self.state.policy_version,
