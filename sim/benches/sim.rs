@@ -1,5 +1,5 @@
 //! Criterion benchmarks of the simulator: one environment step, and a `VecEnv` step, with the
-//! full cable model (28 nodes × 10 substeps). `cargo bench -p buoy-sim`.
+//! full cable model (28 nodes × 10 substeps). `cargo bench -p buoy-sim --features bench`.
 
 use std::hint::black_box;
 
