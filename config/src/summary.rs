@@ -156,6 +156,12 @@ pub struct TrainSummary {
     pub priority_missing: u64,
     /// Priority updates dropped (queue full or call failed).
     pub priority_dropped: u64,
+    /// Periodic checkpoints and best policies that could not be written (the run went on).
+    #[serde(default)]
+    pub write_failures: u64,
+    /// Updates done again after learner restarts in this run folder (`<run>/updates-mark`).
+    #[serde(default)]
+    pub updates_redone: u64,
     /// `checkpoints/best`.
     pub best_policy: PathBuf,
     /// Episodes the actors reported.
@@ -232,6 +238,8 @@ impl TrainSummary {
             priority_updates: learner.priority_updates,
             priority_missing: learner.priority_missing,
             priority_dropped: learner.priority_dropped,
+            write_failures: learner.write_failures,
+            updates_redone: learner.updates_redone,
             best_policy: run_dir.join("checkpoints").join("best"),
             episodes: learner.episodes,
             updates_per_s: learner.updates as f64 / wall,
