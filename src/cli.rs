@@ -33,6 +33,10 @@ pub enum PresetArg {
     /// `five` over seventeen actions (stay and eight headings at half and full push), γ 0.95
     /// and the policy averaged.
     Fine,
+    /// `default` over thirty-three actions, its actor also cloned towards the MPC over them
+    /// (`mpc33`, horizon 2) and its learning rate decayed: the best learned discrete
+    /// controller (docs/experiments/precision)
+    Taught,
 }
 
 impl PresetArg {
@@ -45,6 +49,7 @@ impl PresetArg {
             Self::Continuous => buoy_config::Preset::Continuous,
             Self::ContinuousTaper => buoy_config::Preset::ContinuousTaper,
             Self::Fine => buoy_config::Preset::Fine,
+            Self::Taught => buoy_config::Preset::Taught,
         }
     }
 

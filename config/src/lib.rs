@@ -185,6 +185,11 @@ pub enum Preset {
     /// (`discrete17`), with the continuous study's γ 0.95 and Polyak-averaged policy
     /// (docs/experiments/action-sets/report.md).
     Fine,
+    /// `default` over thirty-three actions (stay and sixteen headings at half and full push),
+    /// its actor also cloned towards the planner over the same actions (`mpc33` at horizon 2,
+    /// λ = 10) and its learning rate falling to 1e-4 over the run: the best learned discrete
+    /// controller, below the MPC over seventeen actions (docs/experiments/precision/report.md).
+    Taught,
 }
 
 impl Preset {
@@ -197,6 +202,7 @@ impl Preset {
             Preset::Continuous => "continuous",
             Preset::ContinuousTaper => "continuous-taper",
             Preset::Fine => "fine",
+            Preset::Taught => "taught",
         }
     }
 
@@ -213,7 +219,8 @@ impl Preset {
             | Preset::Five
             | Preset::Continuous
             | Preset::ContinuousTaper
-            | Preset::Fine => {
+            | Preset::Fine
+            | Preset::Taught => {
                 c.sac.lr = 1e-3;
                 c.sac.adam_eps = 1e-4;
                 c.sac.batch_size = 64;
@@ -231,15 +238,23 @@ impl Preset {
                         with_continuous_actions(&mut c);
                         c.env.bonus_taper = 1.0;
                     }
-                    Preset::Fine | Preset::Default => {
+                    Preset::Fine | Preset::Default | Preset::Taught => {
                         c.env.action_space =
                             buoy_sim::ActionSpace::Discrete(&buoy_sim::action::GRID17);
                         c.sac.gamma = 0.95;
                         c.sac.policy_average = Some(0.01);
-                        if self == Preset::Default {
+                        if self != Preset::Fine {
                             // The reward's one change: the bonus pays for closeness below the
                             // hit radius (the metric is the paper's).
                             c.env.bonus_taper = 1.0;
+                        }
+                        if self == Preset::Taught {
+                            c.env.action_space =
+                                buoy_sim::ActionSpace::Discrete(&buoy_sim::action::GRID33);
+                            c.sac.bc_teacher = Some("mpc33".into());
+                            c.sac.bc_weight = 10.0;
+                            c.sac.bc_horizon = Some(2);
+                            c.sac.lr_end = Some(1e-4);
                         }
                     }
                     _ => {}
@@ -607,6 +622,21 @@ mod tests {
         want.env.bonus_taper = 1.0;
         assert_eq!(Preset::ContinuousTaper.config(), want);
         assert_eq!(Preset::ContinuousTaper.name(), "continuous-taper");
+    }
+
+    #[test]
+    fn taught_is_the_default_over_thirty_three_actions_cloned_towards_their_planner() {
+        let mut want = Preset::Default.config();
+        want.env.action_space = buoy_sim::ActionSpace::Discrete(&buoy_sim::action::GRID33);
+        want.sac.bc_teacher = Some("mpc33".into());
+        want.sac.bc_weight = 10.0;
+        want.sac.bc_horizon = Some(2);
+        want.sac.lr_end = Some(1e-4);
+        let taught = Preset::Taught.config();
+        assert_eq!(taught, want);
+        assert_eq!(taught.env.bonus_taper, 1.0, "the default's tapered bonus");
+        taught.validate().expect("a valid config");
+        assert_eq!(Preset::Taught.name(), "taught");
     }
 
     #[test]
