@@ -8,7 +8,7 @@ use std::io::{Read, Write};
 use std::time::Duration;
 
 use buoy_proto::{Transitions, wire};
-use buoy_replay_client::{ClientOptions, ReplayClient};
+use buoy_replay_client::{ClientOptions, ReplayClient, ReplayClientError};
 use common::{p, start, temp_dir};
 use tonic::Code;
 
@@ -143,14 +143,29 @@ fn hostile_input_is_refused_and_both_servers_keep_serving() {
             Ok(_) => w.flush().await.expect_err("NaN batch refused"),
         };
         assert_eq!(nan.code(), Some(Code::InvalidArgument), "{nan}");
+        // A batch over the message limit: our client refuses it before sending, at once and
+        // saying why (sent, the transport would reset the stream, which reads as a lost
+        // connection and is retried).
+        let big = rows(200_000, 1.0);
         let mut w = client.writer(2, 1);
-        let big = match w.send(&rows(200_000, 1.0)).await {
-            Err(e) => e,
-            Ok(_) => w.flush().await.expect_err("oversized batch refused"),
+        let e = w.send(&big).await.expect_err("over the message limit");
+        assert!(
+            matches!(e, ReplayClientError::TooLarge { rows: 200_000, bytes, limit, .. } if bytes > limit),
+            "{e}"
+        );
+        // A client that does not check meets the server's own limit (OUT_OF_RANGE, before the
+        // message is decoded); nothing of it is stored (checked below).
+        let mut raw = wire::replay_client::ReplayClient::connect(rurl.clone())
+            .await
+            .expect("connect replay")
+            .max_encoding_message_size(usize::MAX);
+        let one = tokio_stream::iter([wire::TransitionBatch::from(&big)]);
+        let refused = match raw.insert(authed(one, Some(TOKEN))).await {
+            Err(s) => s,
+            Ok(r) => r.into_inner().message().await.expect_err("refused"),
         };
-        // Refused by the message-size limit (the transport resets the stream) or by the
-        // batch limits; either way nothing from it is stored (checked below).
-        assert_ne!(big.code(), Some(Code::Ok), "{big}");
+        assert_eq!(refused.code(), Code::OutOfRange, "{refused}");
+        assert!(refused.message().contains("too large"), "{refused}");
         let info = client.info(0).await.expect("info");
         assert_eq!(info.size, 0, "nothing stored from refused batches");
 

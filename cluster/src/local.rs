@@ -271,25 +271,8 @@ impl Local {
     /// Stops everything in order — actors, learner (checkpoints), replay (checkpoints) — with
     /// SIGTERM, killing whatever has not exited after `grace`. Returns the learner's exit code.
     pub fn stop(&mut self, grace: Duration) -> Option<i32> {
-        use nix::sys::signal::Signal;
-        /// SIGTERM to all, one shared deadline, SIGKILL to whoever is left.
-        fn stop_all(procs: &mut [&mut Proc], grace: Duration) {
-            for p in procs.iter_mut() {
-                p.signal(Signal::SIGTERM);
-            }
-            let deadline = Instant::now() + grace;
-            for p in procs.iter_mut() {
-                if p.wait(deadline.saturating_duration_since(Instant::now()))
-                    .is_none()
-                    && matches!(p.child.try_wait(), Ok(None))
-                {
-                    tracing::warn!(process = %p.name, "did not stop within the grace period; killed");
-                    p.signal(Signal::SIGKILL);
-                }
-            }
-        }
-        stop_all(&mut self.actors.iter_mut().collect::<Vec<_>>(), grace);
-        stop_all(&mut [&mut self.learner], grace);
+        stop_group(&mut self.actors.iter_mut().collect::<Vec<_>>(), grace);
+        stop_group(&mut [&mut self.learner], grace);
         let code = self
             .learner
             .child
@@ -297,11 +280,33 @@ impl Local {
             .ok()
             .flatten()
             .and_then(|s| s.code());
-        stop_all(&mut self.replay.iter_mut().collect::<Vec<_>>(), grace);
+        stop_group(&mut self.replay.iter_mut().collect::<Vec<_>>(), grace);
         for p in self.all() {
             let _ = p.child.wait();
         }
         code
+    }
+}
+
+/// Stops one group of processes: SIGCONT (a stopped process handles nothing) and SIGTERM to
+/// all, one shared deadline `grace` away, SIGKILL to whoever is left, each named in a warning.
+/// The order between groups (actors, then the learner, then the replay) is the caller's.
+pub(crate) fn stop_group(procs: &mut [&mut Proc], grace: Duration) {
+    use nix::sys::signal::Signal;
+    for p in procs.iter_mut() {
+        p.signal(Signal::SIGCONT);
+        p.signal(Signal::SIGTERM);
+    }
+    let deadline = Instant::now() + grace;
+    for p in procs.iter_mut() {
+        if p.wait(deadline.saturating_duration_since(Instant::now()))
+            .is_none()
+            && matches!(p.child.try_wait(), Ok(None))
+        {
+            tracing::warn!(process = %p.name, "did not stop within the grace period; killed");
+            p.signal(Signal::SIGKILL);
+        }
+        let _ = p.child.wait();
     }
 }
 

@@ -716,6 +716,15 @@ fn start_topology(
     // Replay shards, then a link per shard for the actors and one for the learner.
     let mut members = Vec::new();
     let mut links = Vec::new();
+    // A link named `name` to `to`, its recovery shown by `probes`; returns its URL.
+    let mut link = |name: String, to: String, probes: Vec<Probe>| {
+        let l = rt
+            .block_on(Link::start(&name, to))
+            .map_err(io(Path::new("link")))?;
+        let url = format!("http://{}", l.addr);
+        links.push((name, l, probes));
+        Ok::<_, ClusterError>(url)
+    };
     let mut shard_urls = Vec::new();
     let mut learner_shards = Vec::new();
     let mut actor_shards = Vec::new();
@@ -735,20 +744,16 @@ fn start_topology(
         let at = addr(&p);
         relisten(&mut args, &at);
         shard_urls.push(format!("http://{at}"));
-        let to_learner = rt
-            .block_on(Link::start(&format!("learner→replay-{k}"), at.clone()))
-            .map_err(io(Path::new("link")))?;
-        let to_actors = rt
-            .block_on(Link::start(&format!("actors→replay-{k}"), at.clone()))
-            .map_err(io(Path::new("link")))?;
-        learner_shards.push(format!("http://{}", to_learner.addr));
-        actor_shards.push(format!("http://{}", to_actors.addr));
-        links.push((to_learner.name.clone(), to_learner, vec![Probe::Sampled(k)]));
-        links.push((
-            to_actors.name.clone(),
-            to_actors,
+        learner_shards.push(link(
+            format!("learner→replay-{k}"),
+            at.clone(),
+            vec![Probe::Sampled(k)],
+        )?);
+        actor_shards.push(link(
+            format!("actors→replay-{k}"),
+            at.clone(),
             vec![Probe::Of(Role::Replay(k))],
-        ));
+        )?);
         members.push(Mutex::new(Member {
             role: Role::Replay(k),
             proc: Some(p),
@@ -774,14 +779,10 @@ fn start_topology(
     let at = addr(&learner);
     relisten(&mut args, &at);
     let learner_url = format!("http://{at}");
-    let to_learner = rt
-        .block_on(Link::start("actors→learner", at))
-        .map_err(io(Path::new("link")))?;
     let actor_roles: Vec<Probe> = (0..opts.actors)
         .map(|k| Probe::Of(Role::Actor(k)))
         .collect();
-    let actor_learner = format!("http://{}", to_learner.addr);
-    links.push((to_learner.name.clone(), to_learner, actor_roles.clone()));
+    let actor_learner = link("actors→learner".into(), at, actor_roles.clone())?;
     members.push(Mutex::new(Member {
         role: Role::Learner,
         proc: Some(learner),
@@ -825,23 +826,18 @@ fn stop_all(world: &World) {
         |r: &Role| *r == Role::Learner,
         |r: &Role| matches!(r, Role::Replay(_)),
     ] {
-        let mut stopping = Vec::new();
-        for m in &world.members {
-            if let Ok(mut m) = m.lock()
-                && order(&m.role)
-                && let Some(mut p) = m.proc.take()
-            {
-                p.signal(Signal::SIGCONT);
-                p.signal(Signal::SIGTERM);
-                stopping.push(p);
-            }
-        }
-        for mut p in stopping {
-            if p.wait(Duration::from_secs(30)).is_none() {
-                p.signal(Signal::SIGKILL);
-                let _ = p.child.wait();
-            }
-        }
+        let mut stopping: Vec<Proc> = world
+            .members
+            .iter()
+            .filter_map(|m| {
+                let mut m = m.lock().ok()?;
+                if order(&m.role) { m.proc.take() } else { None }
+            })
+            .collect();
+        crate::local::stop_group(
+            &mut stopping.iter_mut().collect::<Vec<_>>(),
+            Duration::from_secs(30),
+        );
     }
 }
 

@@ -71,6 +71,23 @@ pub enum ReplayClientError {
     /// Bad client settings (endpoint URL, token, TLS files).
     #[error("replay client")]
     Settings(#[from] buoy_net::NetError),
+    /// A batch whose message is over the limit both ends set: refused here, before it is sent
+    /// (the transport would reset the stream, which looks like a lost connection and is
+    /// retried).
+    #[error(
+        "replay {endpoint}: a batch of {rows} rows is {bytes} bytes encoded, over the \
+         {limit}-byte message limit; send fewer rows per batch"
+    )]
+    TooLarge {
+        /// The shard.
+        endpoint: String,
+        /// Rows in the batch.
+        rows: usize,
+        /// Its encoded size.
+        bytes: usize,
+        /// `buoy_proto::MAX_MESSAGE_BYTES`.
+        limit: usize,
+    },
     /// A reply that does not decode.
     #[error("replay {endpoint}: malformed reply: {reason}")]
     Malformed {
@@ -693,8 +710,17 @@ impl InsertWriter {
         &mut self,
         batch: &Transitions,
     ) -> Result<Vec<wire::InsertAck>, ReplayClientError> {
-        let acks = self.drain_to(self.max_in_flight - 1).await?;
         let msg = wire::TransitionBatch::from(batch);
+        let bytes = prost::Message::encoded_len(&msg);
+        if bytes > MAX_MESSAGE_BYTES {
+            return Err(ReplayClientError::TooLarge {
+                endpoint: self.client.shards[self.shard].endpoint.clone(),
+                rows: batch.rows(),
+                bytes,
+                limit: MAX_MESSAGE_BYTES,
+            });
+        }
+        let acks = self.drain_to(self.max_in_flight - 1).await?;
         self.pending.push_back(msg.clone());
         match &self.stream {
             // Opening a stream sends everything pending, this batch included.
