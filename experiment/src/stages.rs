@@ -1,6 +1,7 @@
 //! The pipeline's stages: child `buoy` processes run several at a time, each with its log,
-//! skipped when its result is there, with a progress line per start and finish (and a live
-//! line on a terminal), every finished stage's wall time appended to `stages.jsonl`.
+//! skipped when its result is there, with a progress line per start and finish (on a terminal,
+//! live bars: the stages finished and each running stage's own progress), every finished
+//! stage's wall time appended to `stages.jsonl`.
 
 use std::collections::BTreeMap;
 use std::ffi::OsString;
@@ -109,7 +110,139 @@ pub fn stage_seconds(out: &Path) -> BTreeMap<String, f64> {
     m
 }
 
-/// Runs `jobs` at most `parallel` at a time, with a progress line per start and finish; on
+/// The latest progress line in a stage's log text (a `buoy` job's plain line: it carries the
+/// share of its budget as `(NN%)`), with that share in thousandths. O(text).
+pub fn latest_progress(log_tail: &str) -> Option<(&str, u64)> {
+    log_tail.lines().rev().find_map(|line| {
+        let close = line.find("%)")?;
+        let open = line[..close].rfind('(')?;
+        let share: f64 = line[open + 1..close].trim().parse().ok()?;
+        Some((line.trim(), (share.clamp(0.0, 100.0) * 10.0).round() as u64))
+    })
+}
+
+/// The last few kB of a log: where its latest progress line is.
+fn log_tail(path: &Path) -> String {
+    use std::io::{Read, Seek, SeekFrom};
+    let Ok(mut f) = std::fs::File::open(path) else {
+        return String::new();
+    };
+    let len = f.metadata().map(|m| m.len()).unwrap_or(0);
+    let _ = f.seek(SeekFrom::Start(len.saturating_sub(4096)));
+    let mut bytes = Vec::new();
+    let _ = f.read_to_end(&mut bytes);
+    String::from_utf8_lossy(&bytes).into_owned()
+}
+
+/// What the pipeline shows: on a terminal, a bar of the stages finished and a bar per running
+/// stage with that stage's own latest progress line (its share, rates and path errors, read
+/// from its log), redrawn in place; elsewhere a plain line per start and finish.
+struct Progress {
+    total: usize,
+    parallel: usize,
+    started: Instant,
+    /// On a terminal: every bar, and the stages' bar.
+    bars: Option<(indicatif::MultiProgress, indicatif::ProgressBar)>,
+}
+
+impl Progress {
+    fn new(total: usize, to_run: usize, parallel: usize, started: Instant) -> Self {
+        let bars = std::io::stderr().is_terminal().then(|| {
+            let multi =
+                indicatif::MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::stderr());
+            let stages = multi.add(bar(to_run as u64));
+            stages.set_message(format!("0/{to_run} stages"));
+            (multi, stages)
+        });
+        Self {
+            total,
+            parallel,
+            started,
+            bars,
+        }
+    }
+
+    /// A line that stays (above the bars on a terminal).
+    fn say(&self, line: &str) {
+        match &self.bars {
+            Some((multi, _)) => {
+                let _ = multi.println(line);
+            }
+            None => eprintln!("{line}"),
+        }
+    }
+
+    /// Stage `i` starts; its bar on a terminal.
+    fn start(&self, i: usize, name: &str) -> Option<indicatif::ProgressBar> {
+        match &self.bars {
+            Some((multi, _)) => {
+                let b = multi.add(bar(1000));
+                b.set_message(format!("{name}: starting"));
+                Some(b)
+            }
+            None => {
+                eprintln!("[{:>2}/{}] {name} …", i + 1, self.total);
+                None
+            }
+        }
+    }
+
+    /// Stage `i` finished in `took` s, `finished` of `to_run` so far after `busy_s` of work.
+    fn finish(
+        &self,
+        i: usize,
+        name: &str,
+        took: f64,
+        (finished, to_run, busy_s): (usize, usize, f64),
+    ) {
+        let left =
+            busy_s / finished.max(1) as f64 * (to_run - finished) as f64 / self.parallel as f64;
+        self.say(&format!(
+            "[{:>2}/{}] {name}: done in {took:.0} s (elapsed {}, about {} left in this stage)",
+            i + 1,
+            self.total,
+            clock(self.started.elapsed().as_secs_f64()),
+            clock(left),
+        ));
+        if let Some((_, stages)) = &self.bars {
+            stages.inc(1);
+            stages.set_message(format!(
+                "{finished}/{to_run} stages, {} elapsed, about {} left",
+                clock(self.started.elapsed().as_secs_f64()),
+                clock(left)
+            ));
+        }
+    }
+
+    /// Redraws each running stage's bar from its log's latest progress line.
+    fn tick(&self, running: &[(usize, Job, Child, Instant, Option<indicatif::ProgressBar>)]) {
+        for (_, j, _, t0, b) in running {
+            let Some(b) = b else { continue };
+            let tail = log_tail(&j.log);
+            let secs = t0.elapsed().as_secs_f64();
+            match latest_progress(&tail) {
+                Some((line, permille)) => {
+                    b.set_position(permille);
+                    b.set_message(format!("{} ({secs:.0} s): {line}", j.name));
+                }
+                None => b.set_message(format!("{} ({secs:.0} s)", j.name)),
+            }
+        }
+    }
+}
+
+/// A bar of `len` steps with its message beside it.
+fn bar(len: u64) -> indicatif::ProgressBar {
+    let b = indicatif::ProgressBar::new(len);
+    b.set_style(
+        indicatif::ProgressStyle::with_template("{bar:24.cyan/blue} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("█▉▊▋▌▍▎▏ "),
+    );
+    b
+}
+
+/// Runs `jobs` at most `parallel` at a time, showing their progress ([`Progress`]); on
 /// `stop` the running ones get SIGINT (training checkpoints) and 60 s to exit.
 pub fn run_jobs(
     exe: &Path,
@@ -120,34 +253,42 @@ pub fn run_jobs(
     started: Instant,
 ) -> Result<(), ExperimentError> {
     let total = jobs.len();
+    let mut reused = Vec::new();
     let mut pending: std::collections::VecDeque<(usize, Job)> = jobs
         .into_iter()
         .enumerate()
         .filter(|(i, j)| {
             let done = (j.done)();
             if done {
-                eprintln!("[{:>2}/{total}] {}: done before, reused", i + 1, j.name);
+                reused.push(format!(
+                    "[{:>2}/{total}] {}: done before, reused",
+                    i + 1,
+                    j.name
+                ));
             }
             !done
         })
         .collect();
     let to_run = pending.len();
-    let mut running: Vec<(usize, Job, Child, Instant)> = Vec::new();
+    let progress = Progress::new(total, to_run, parallel, started);
+    for line in &reused {
+        progress.say(line);
+    }
+    let mut running: Vec<(usize, Job, Child, Instant, Option<indicatif::ProgressBar>)> = Vec::new();
     let mut finished = 0usize;
     let mut busy_s = 0.0f64;
-    let tty = std::io::stderr().is_terminal();
     let mut last_tick = Instant::now();
     while !pending.is_empty() || !running.is_empty() {
         if stop.is_triggered() {
-            for (_, j, c, _) in &mut running {
-                eprintln!("stopping {} (it checkpoints)", j.name);
+            for (_, j, c, _, _) in &mut running {
+                progress.say(&format!("stopping {} (it checkpoints)", j.name));
                 let _ = nix::sys::signal::kill(
                     nix::unistd::Pid::from_raw(c.id() as i32),
                     nix::sys::signal::Signal::SIGINT,
                 );
             }
             let deadline = Instant::now() + Duration::from_secs(60);
-            for (_, _, c, _) in &mut running {
+            for (_, _, c, _, _) in &mut running {
                 while Instant::now() < deadline && matches!(c.try_wait(), Ok(None)) {
                     std::thread::sleep(Duration::from_millis(100));
                 }
@@ -160,10 +301,8 @@ pub fn run_jobs(
             && let Some((i, j)) = pending.pop_front()
         {
             let child = j.spawn(exe)?;
-            if !tty {
-                eprintln!("[{:>2}/{total}] {} …", i + 1, j.name);
-            }
-            running.push((i, j, child, Instant::now()));
+            let b = progress.start(i, &j.name);
+            running.push((i, j, child, Instant::now(), b));
         }
         let mut k = 0;
         while k < running.len() {
@@ -172,7 +311,10 @@ pub fn run_jobs(
                 k += 1;
                 continue;
             };
-            let (i, j, _, t0) = running.swap_remove(k);
+            let (i, j, _, t0, b) = running.swap_remove(k);
+            if let Some(b) = b {
+                b.finish_and_clear();
+            }
             let took = t0.elapsed().as_secs_f64();
             if status.success()
                 && let Some(p) = &j.stdout
@@ -194,28 +336,37 @@ pub fn run_jobs(
             record_stage(out, &j.name, took)?;
             finished += 1;
             busy_s += took;
-            let left = busy_s / finished as f64 * (to_run - finished) as f64 / parallel as f64;
-            eprintln!(
-                "{}[{:>2}/{total}] {}: done in {took:.0} s (elapsed {}, about {} left in this stage)",
-                if tty { "\r\x1b[K" } else { "" },
-                i + 1,
-                j.name,
-                clock(started.elapsed().as_secs_f64()),
-                clock(left),
-            );
+            progress.finish(i, &j.name, took, (finished, to_run, busy_s));
         }
-        if tty && last_tick.elapsed() > Duration::from_millis(500) && !running.is_empty() {
+        if last_tick.elapsed() > Duration::from_millis(500) && !running.is_empty() {
             last_tick = Instant::now();
-            let names: Vec<String> = running
-                .iter()
-                .map(|(_, j, _, t0)| format!("{} ({:.0} s)", j.name, t0.elapsed().as_secs_f64()))
-                .collect();
-            eprint!(
-                "\r\x1b[K{finished}/{to_run} finished, running: {}",
-                names.join(", ")
-            );
+            progress.tick(&running);
         }
         std::thread::sleep(Duration::from_millis(100));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stages_latest_progress_line_and_its_share_are_read_from_its_log() {
+        let log = "2026-12-24T12:35:48Z  INFO evaluated updates=24500 path1=0.0125\n\
+                   10 s: 100k/400k steps (25%), 30 s left | 8565 steps/s | 6.2k updates (651/s)\n\
+                   2026-12-24T12:35:49Z  INFO checkpoint written\n\
+                   20 s: 300k/400k steps (75%), 7 s left | 9000 steps/s | 18.7k updates (640/s)\n\
+                   2026-12-24T12:35:50Z  INFO learner finished\n";
+        let (line, permille) = latest_progress(log).expect("a progress line");
+        assert!(line.starts_with("20 s: 300k/400k"), "{line}");
+        assert_eq!(permille, 750);
+        // A share over 100 (a resumed run past its budget) is drawn full; no line, nothing.
+        assert_eq!(
+            latest_progress("1 s: 5/4 windows (125%)").map(|p| p.1),
+            Some(1000)
+        );
+        assert_eq!(latest_progress("INFO listening\nno share here\n"), None);
+        assert_eq!(latest_progress(""), None);
+    }
 }
