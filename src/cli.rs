@@ -268,6 +268,10 @@ pub struct LoadtestArgs {
     /// under full load; an actor sharing a machine with hundreds steps far fewer).
     #[arg(long, default_value_t = 64.0)]
     pub swarm_rows_per_s: f64,
+    /// How the learner stores the weights it publishes (`learner.publish_dtype`): `f32`, or
+    /// `f16`, half the bytes to every watcher.
+    #[arg(long, default_value = "f32", value_parser = ["f32", "f16"])]
+    pub publish_dtype: String,
     /// Folder for the processes' logs (default: a temporary folder).
     #[arg(long, value_name = "DIR")]
     pub run_dir: Option<PathBuf>,

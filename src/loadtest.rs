@@ -29,6 +29,7 @@ pub fn run(args: &LoadtestArgs) -> anyhow::Result<()> {
         envs_per_actor: args.envs_per_actor,
         swarm: args.swarm as usize,
         swarm_rows_per_s: args.swarm_rows_per_s,
+        publish_dtype: args.publish_dtype.clone(),
         dir: args.run_dir.clone().unwrap_or_else(|| {
             std::env::temp_dir().join(format!("buoy-loadtest-{}", std::process::id()))
         }),

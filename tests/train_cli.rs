@@ -442,6 +442,42 @@ fn train_writes_a_run_folder_that_eval_and_resume_continue_from() {
 /// real replay server, learner and actors; its checkpoint carries the 17-way head, and `buoy
 /// eval` reads the set back from the run and reproduces the summary's figures.
 #[test]
+fn weights_published_as_f16_are_adopted_by_every_actor() {
+    let dir = temp_dir("f16");
+    let cfg = dir.join("f16.toml");
+    let f16 = TINY.replace("[learner]\n", "[learner]\npublish_dtype = \"f16\"\n");
+    assert_ne!(f16, TINY);
+    std::fs::write(&cfg, f16).expect("config");
+    let run = dir.join("run");
+    let summary = stdout_json(&buoy(&[
+        "train",
+        "--config",
+        s(&cfg),
+        "--steps",
+        "1200",
+        "--deterministic",
+        "--run-dir",
+        s(&run),
+        "--json",
+    ]));
+    let actors = summary["actors"].as_array().expect("actors");
+    assert!(!actors.is_empty(), "{summary}");
+    for a in actors {
+        // In lockstep the actor adopts every update's f16 weights, decoded to f32.
+        assert!(a["policy_updates"].as_u64().expect("adopted") >= 2, "{a}");
+        assert!(a["policy_version"].as_u64().expect("version") >= 2, "{a}");
+    }
+    // What is kept is the learner's own f32 policy.
+    let weights = std::fs::read(run.join("checkpoints/best/policy.safetensors")).expect("best");
+    let header = String::from_utf8_lossy(&weights[..weights.len().min(4096)]).into_owned();
+    assert!(
+        header.contains("\"F32\"") && !header.contains("\"F16\""),
+        "{header}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_finer_discrete_set_trains_through_the_service_and_evaluates() {
     let dir = temp_dir("discrete17");
     let cfg = dir.join("tiny.toml");

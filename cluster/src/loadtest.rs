@@ -152,6 +152,8 @@ pub struct LoadtestOptions {
     pub swarm: usize,
     /// Rows each swarm actor inserts per second.
     pub swarm_rows_per_s: f64,
+    /// `learner.publish_dtype`: `f32` or `f16`.
+    pub publish_dtype: String,
 }
 
 async fn replay_info(url: &str) -> Result<wire::InfoResponse, ClusterError> {
@@ -184,8 +186,9 @@ fn write_config(args: &LoadtestOptions, config: &std::path::Path) -> Result<(), 
         config,
         format!(
             "[replay]\ncapacity = {}\n\n[replay.rate_limiter]\nmin_size = 1000\n\n\
-             [learner]\ncheckpoint_every = 1000000000\neval_every = 1000000000\n\n[actor]\nenvs = {}\n",
-            args.capacity, args.envs_per_actor
+             [learner]\ncheckpoint_every = 1000000000\neval_every = 1000000000\n\
+             publish_dtype = \"{}\"\n\n[actor]\nenvs = {}\n",
+            args.capacity, args.publish_dtype, args.envs_per_actor
         ),
     )
     .map_err(io(config))

@@ -29,7 +29,48 @@ pub fn policy_safetensors(
     version: u64,
     head: PolicyHead,
 ) -> Result<Vec<u8>, ModelError> {
-    to_safetensors_with(vars, "policy.", version, &[(HEAD_KEY, head.tag())])
+    policy_safetensors_as(vars, version, head, WireDtype::F32)
+}
+
+/// How the weights a learner publishes are stored: f32 (exact), or f16, half the bytes to
+/// every watcher, each value rounded to 11 significant bits (a relative error ≤ 2⁻¹¹; the
+/// actors act with the rounded policy, the learner trains and evaluates its own f32 one).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WireDtype {
+    /// Exact.
+    #[default]
+    F32,
+    /// Half the bytes.
+    F16,
+}
+
+/// [`policy_safetensors`] with its values stored as `dtype`.
+pub fn policy_safetensors_as(
+    vars: &VarMap,
+    version: u64,
+    head: PolicyHead,
+    dtype: WireDtype,
+) -> Result<Vec<u8>, ModelError> {
+    let metadata = HashMap::from([
+        (FORMAT_KEY.into(), FORMAT.into()),
+        (VERSION_KEY.into(), version.to_string()),
+        (HEAD_KEY.into(), head.tag()),
+    ]);
+    encode_tensors_as(&prefixed(vars, "policy.")?, metadata, dtype)
+}
+
+/// The variables of `vars` whose names start with `prefix`.
+fn prefixed(vars: &VarMap, prefix: &str) -> Result<Vec<(String, Tensor)>, ModelError> {
+    let data = vars
+        .data()
+        .lock()
+        .map_err(|_| ModelError::Weights("variable map lock poisoned".into()))?;
+    Ok(data
+        .iter()
+        .filter(|(name, _)| name.starts_with(prefix))
+        .map(|(name, var)| (name.clone(), var.as_tensor().clone()))
+        .collect())
 }
 
 /// [`to_safetensors`] with `extra` metadata entries.
@@ -39,16 +80,7 @@ pub fn to_safetensors_with(
     version: u64,
     extra: &[(&str, String)],
 ) -> Result<Vec<u8>, ModelError> {
-    let data = vars
-        .data()
-        .lock()
-        .map_err(|_| ModelError::Weights("variable map lock poisoned".into()))?;
-    let tensors: Vec<(String, Tensor)> = data
-        .iter()
-        .filter(|(name, _)| name.starts_with(prefix))
-        .map(|(name, var)| (name.clone(), var.as_tensor().clone()))
-        .collect();
-    drop(data);
+    let tensors = prefixed(vars, prefix)?;
     let mut metadata: HashMap<String, String> = HashMap::from([
         (FORMAT_KEY.into(), FORMAT.into()),
         (VERSION_KEY.into(), version.to_string()),
@@ -65,25 +97,39 @@ pub fn encode_tensors(
     tensors: &[(String, Tensor)],
     metadata: HashMap<String, String>,
 ) -> Result<Vec<u8>, ModelError> {
+    encode_tensors_as(tensors, metadata, WireDtype::F32)
+}
+
+/// [`encode_tensors`] with the values stored as `dtype`. O(values).
+pub fn encode_tensors_as(
+    tensors: &[(String, Tensor)],
+    metadata: HashMap<String, String>,
+    dtype: WireDtype,
+) -> Result<Vec<u8>, ModelError> {
     let mut views = tensors
         .iter()
         .map(|(name, t)| {
             let shape = t.dims().to_vec();
-            let bytes: Vec<u8> = t
-                .to_dtype(DType::F32)?
-                .flatten_all()?
-                .to_vec1::<f32>()?
-                .iter()
-                .flat_map(|v| v.to_le_bytes())
-                .collect();
+            let values = t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+            let bytes: Vec<u8> = match dtype {
+                WireDtype::F32 => values.iter().flat_map(|v| v.to_le_bytes()).collect(),
+                WireDtype::F16 => values
+                    .iter()
+                    .flat_map(|&v| half::f16::from_f32(v).to_le_bytes())
+                    .collect(),
+            };
             Ok((name.clone(), shape, bytes))
         })
         .collect::<Result<Vec<_>, candle_core::Error>>()?;
     views.sort_by(|a, b| a.0.cmp(&b.0));
+    let stored = match dtype {
+        WireDtype::F32 => safetensors::Dtype::F32,
+        WireDtype::F16 => safetensors::Dtype::F16,
+    };
     let owned: Vec<(String, safetensors::tensor::TensorView<'_>)> = views
         .iter()
         .map(|(name, shape, bytes)| {
-            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
+            safetensors::tensor::TensorView::new(stored, shape.clone(), bytes)
                 .map(|v| (name.clone(), v))
                 .map_err(|e| ModelError::Weights(e.to_string()))
         })
@@ -94,7 +140,8 @@ pub fn encode_tensors(
 /// Tensors by name.
 pub type NamedTensors = HashMap<String, Tensor>;
 
-/// Decodes safetensors bytes of finite f32 tensors: tensors by name, and the metadata.
+/// Decodes safetensors bytes of finite f32 (or f16, widened to f32) tensors: tensors by
+/// name, and the metadata.
 pub fn decode_tensors(
     bytes: &[u8],
     device: &Device,
@@ -106,17 +153,21 @@ pub fn decode_tensors(
     let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(e.to_string()))?;
     let mut tensors = HashMap::new();
     for (name, view) in st.tensors() {
-        if view.dtype() != safetensors::Dtype::F32 {
-            return Err(bad(format!(
-                "{name}: dtype {:?}, expected F32",
-                view.dtype()
-            )));
-        }
-        let values: Vec<f32> = view
-            .data()
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
+        let values: Vec<f32> = match view.dtype() {
+            safetensors::Dtype::F32 => view
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect(),
+            safetensors::Dtype::F16 => view
+                .data()
+                .chunks_exact(2)
+                .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
+                .collect(),
+            other => {
+                return Err(bad(format!("{name}: dtype {other:?}, expected F32 or F16")));
+            }
+        };
         if values.iter().any(|v| !v.is_finite()) {
             return Err(bad(format!("{name}: non-finite value")));
         }

@@ -1,7 +1,9 @@
 //! The networks: shapes, parameter names, and weights that survive the safetensors round trip.
 
-use buoy_model::weights::{from_safetensors, load_into, to_safetensors};
-use buoy_model::{MlpConfig, ModelError, PolicyNet, TwinQ};
+use buoy_model::weights::{
+    WireDtype, from_safetensors, load_into, policy_safetensors_as, to_safetensors,
+};
+use buoy_model::{MlpConfig, ModelError, PolicyHead, PolicyNet, TwinQ};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 
@@ -79,6 +81,51 @@ fn weights_round_trip_through_safetensors_with_their_version() {
     assert_eq!(
         copy.logits(&x).expect("l").to_vec2::<f32>().expect("v"),
         policy.logits(&x).expect("l").to_vec2::<f32>().expect("v")
+    );
+}
+
+#[test]
+fn f16_weights_are_half_the_bytes_and_each_value_within_its_rounding() {
+    let src = VarMap::new();
+    let _policy = PolicyNet::new(
+        &cfg(),
+        VarBuilder::from_varmap(&src, DType::F32, &Device::Cpu),
+    )
+    .expect("policy");
+    let head = PolicyHead::Categorical(5);
+    let exact = policy_safetensors_as(&src, 7, head, WireDtype::F32).expect("f32");
+    let half = policy_safetensors_as(&src, 7, head, WireDtype::F16).expect("f16");
+    let values = |bytes: &[u8]| {
+        let w = from_safetensors(bytes, &Device::Cpu).expect("decode");
+        assert_eq!((w.version, w.tensors.len()), (7, 7));
+        let mut names: Vec<&String> = w.tensors.keys().collect();
+        names.sort();
+        names
+            .iter()
+            .flat_map(|n| {
+                w.tensors[*n]
+                    .flatten_all()
+                    .expect("flat")
+                    .to_vec1::<f32>()
+                    .expect("values")
+            })
+            .collect::<Vec<f32>>()
+    };
+    let (a, b) = (values(&exact), values(&half));
+    assert_eq!(a.len(), b.len());
+    // 11 significant bits: the relative error of a normal f16 is at most 2⁻¹¹ (the weights
+    // here are far above f16's smallest normal, 6.1e-5, or exactly 0).
+    for (x, y) in a.iter().zip(&b) {
+        assert!((x - y).abs() <= x.abs() / 2048.0 + 1e-7, "{x} → {y}");
+    }
+    assert!(a.iter().zip(&b).any(|(x, y)| x != y), "rounded");
+    // The tensors' bytes halve; the header stays.
+    let data = 4 * a.len();
+    assert!(
+        half.len() + data / 2 <= exact.len() + 64,
+        "{} vs {}",
+        half.len(),
+        exact.len()
     );
 }
 

@@ -189,8 +189,8 @@ class ReplayClient(_Client):
 
 
 def read_safetensors(data: bytes) -> tuple[dict[str, np.ndarray], dict[str, str]]:
-    """Tensors (as NumPy arrays) and metadata of safetensors bytes (little-endian F32 only,
-    which is what the learner writes)."""
+    """Tensors (as NumPy float32 arrays) and metadata of safetensors bytes: little-endian F32,
+    or F16 (what a learner with `learner.publish_dtype = "f16"` publishes), widened to F32."""
     if len(data) < 8:
         raise ValueError("safetensors: fewer than 8 bytes")
     (n,) = struct.unpack("<Q", data[:8])
@@ -201,12 +201,13 @@ def read_safetensors(data: bytes) -> tuple[dict[str, np.ndarray], dict[str, str]
     body = memoryview(data)[8 + n :]
     tensors = {}
     for name, spec in header.items():
-        if spec["dtype"] != "F32":
-            raise ValueError(f"safetensors: {name} is {spec['dtype']}, expected F32")
+        stored = {"F32": "<f4", "F16": "<f2"}.get(spec["dtype"])
+        if stored is None:
+            raise ValueError(f"safetensors: {name} is {spec['dtype']}, expected F32 or F16")
         start, end = spec["data_offsets"]
         if not 0 <= start <= end <= len(body):
             raise ValueError(f"safetensors: {name}'s data lies outside the file")
-        arr = np.frombuffer(body[start:end], dtype="<f4").reshape(spec["shape"])
+        arr = np.frombuffer(body[start:end], dtype=stored).astype(np.float32).reshape(spec["shape"])
         if not np.isfinite(arr).all():
             raise ValueError(f"safetensors: {name} holds a non-finite value")
         tensors[name] = arr

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import buoy
-from buoy.services import Policy, PolicyClient, ReplayClient, Transitions
+from buoy.services import Policy, PolicyClient, ReplayClient, Transitions, read_safetensors
 from test_env import ENV, buoy_bin
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -190,15 +190,29 @@ def test_bytes_that_are_not_a_policy_are_an_error():
         Policy.from_bytes((2).to_bytes(8, "little") + b"{}")
 
 
-def _safetensors(tensors: dict[str, np.ndarray], metadata: dict[str, str]) -> bytes:
-    """The bytes of a safetensors file holding f32 `tensors` and `metadata`."""
+def _safetensors(tensors: dict[str, np.ndarray], metadata: dict[str, str], dtype: str = "F32") -> bytes:
+    """The bytes of a safetensors file holding `tensors` (stored as `dtype`, F32 or F16) and
+    `metadata`."""
     header, data, offset = {"__metadata__": metadata}, b"", 0
     for name, t in tensors.items():
-        raw = np.ascontiguousarray(t, dtype="<f4").tobytes()
-        header[name] = {"dtype": "F32", "shape": list(t.shape), "data_offsets": [offset, offset + len(raw)]}
+        raw = np.ascontiguousarray(t, dtype={"F32": "<f4", "F16": "<f2"}[dtype]).tobytes()
+        header[name] = {"dtype": dtype, "shape": list(t.shape), "data_offsets": [offset, offset + len(raw)]}
         data, offset = data + raw, offset + len(raw)
     h = json.dumps(header).encode()
     return len(h).to_bytes(8, "little") + h + data
+
+
+def test_f16_weights_read_as_their_f32_values_and_other_dtypes_are_refused():
+    # What a learner with `learner.publish_dtype = "f16"` publishes: each value rounded to
+    # f16, read back widened to f32.
+    w = np.array([[0.5, -1.25], [3.0e-3, 7.0]], np.float32)
+    tensors, meta = read_safetensors(_safetensors({"w": w}, {"k": "v"}, "F16"))
+    assert meta == {"k": "v"} and tensors["w"].dtype == np.float32
+    assert np.array_equal(tensors["w"], w.astype(np.float16).astype(np.float32))
+    assert np.allclose(tensors["w"], w, rtol=2.0 ** -11)
+    bad = _safetensors({"w": w}, {}).replace(b'"F32"', b'"I32"')
+    with pytest.raises(ValueError, match="expected F32 or F16"):
+        read_safetensors(bad)
 
 
 def test_a_continuous_policy_acts_with_commands_the_continuous_environment_takes():

@@ -70,6 +70,11 @@ pub struct LearnerConfig {
     /// (one 281 kB policy to 1,000 watchers is 281 MB), so that sending it leaves the
     /// learner its updates. Raise it on a fast network with cores to spare.
     pub max_fanout_bytes_per_s: u64,
+    /// How the published weights are stored (`"f32"`, exact; `"f16"`, half the bytes to every
+    /// watcher, the actors acting with each weight rounded to 11 significant bits). With
+    /// hundreds of actors the fan-out is the learner's largest cost, and f16 halves it; the
+    /// learner trains, evaluates and checkpoints its own f32 policy either way.
+    pub publish_dtype: buoy_model::weights::WireDtype,
     /// What the evaluator runs.
     pub eval: EvalConfig,
 }
@@ -115,6 +120,7 @@ impl Default for LearnerConfig {
             max_actor_steps_per_s: 10_000_000,
             max_watchers: 4096,
             max_fanout_bytes_per_s: 100_000_000,
+            publish_dtype: buoy_model::weights::WireDtype::F32,
             max_get_wait_ms: 60_000,
             eval: EvalConfig::default(),
         }

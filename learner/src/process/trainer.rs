@@ -158,7 +158,9 @@ impl Trainer {
                 self.write_failures
             );
         }
-        let bytes = self.agent.policy_safetensors(version)?;
+        let bytes = self
+            .agent
+            .policy_safetensors_as(version, self.cfg.publish_dtype)?;
         self.hub.publish(Published {
             version,
             updates: self.state.updates,

@@ -714,7 +714,16 @@ impl Sac {
     /// The policy's weights as safetensors bytes tagged with `version` and its head (what
     /// actors load).
     pub fn policy_safetensors(&self, version: u64) -> Result<Vec<u8>, buoy_model::ModelError> {
-        buoy_model::weights::policy_safetensors(&self.actor_vars, version, self.head)
+        self.policy_safetensors_as(version, buoy_model::weights::WireDtype::F32)
+    }
+
+    /// [`Sac::policy_safetensors`] with the values stored as `dtype` (what is published).
+    pub fn policy_safetensors_as(
+        &self,
+        version: u64,
+        dtype: buoy_model::weights::WireDtype,
+    ) -> Result<Vec<u8>, buoy_model::ModelError> {
+        buoy_model::weights::policy_safetensors_as(&self.actor_vars, version, self.head, dtype)
     }
 
     /// The state to checkpoint; `version` tags the policy weights.
