@@ -291,3 +291,63 @@ fn a_learner_killed_before_its_first_checkpoint_starts_above_its_versions_and_co
     assert_eq!(after.updates_redone, reached, "updates redone");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_supervised_learner_whose_every_checkpoint_is_unreadable_starts_from_nothing_and_says_so() {
+    // A restart under supervision (`--auto-resume`) that finds no checkpoint it can load (here
+    // the only ones are corrupt) used to fail at every restart; it starts from nothing, names
+    // what it passed over, and trains, above every version the killed learner published.
+    let dir = temp_dir("fault-unreadable");
+    let cfg = dir.join("tiny.toml");
+    let tiny = TINY.replace("checkpoint_every = 100000", "checkpoint_every = 100");
+    assert_ne!(tiny, TINY);
+    std::fs::write(&cfg, tiny).expect("config");
+    let replay = replay(&["--listen", "127.0.0.1:0"]);
+    let run = dir.join("run");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let mut first = start_learner(&addr, &replay.url(), &run, &cfg, &["--auto-resume"]);
+    let lurl = first.url();
+    let _a = actor("0", &replay.url(), &lurl, p(&cfg));
+    let ck = run.join("checkpoints");
+    let deadline = Instant::now() + Duration::from_secs(90);
+    while !ck.join("latest").is_file() {
+        assert!(Instant::now() < deadline, "no checkpoint written");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let before = wait_for(&lurl, "a checkpoint's publications", |s| {
+        s.policy_version >= 1
+    });
+    first.signal(true);
+    assert_eq!(wait_exit(&mut first.child, Duration::from_secs(10)), None);
+    let mut corrupted = 0;
+    for e in std::fs::read_dir(&ck).expect("checkpoints").flatten() {
+        let manifest = e.path().join("manifest.json");
+        if manifest.is_file() {
+            std::fs::write(&manifest, "{\"files\": [tor").expect("corrupt");
+            corrupted += 1;
+        }
+    }
+    assert!(corrupted >= 1, "nothing to corrupt in {}", ck.display());
+    let log = dir.join("second.log");
+    let mut again = std::process::Command::new(env!("CARGO_BIN_EXE_buoy"));
+    again
+        .args(["learner", "--listen", &addr, "--replay", &replay.url()])
+        .args(["--run-dir", p(&run), "--config", p(&cfg), "--auto-resume"])
+        .env("RUST_LOG", "warn")
+        .stderr(std::fs::File::create(&log).expect("log"));
+    let _second = common::start_command(again);
+    let after = wait_for(&lurl, "the restarted learner training", |s| s.updates > 0);
+    let text = std::fs::read_to_string(&log).expect("log");
+    assert!(
+        text.contains("starting from nothing") && text.contains("manifest.json"),
+        "{text}"
+    );
+    assert!(
+        after.policy_version > before.policy_version,
+        "version {} after the restart, {} before",
+        after.policy_version,
+        before.policy_version
+    );
+    assert!(after.updates_redone >= before.updates, "{after:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -191,14 +191,27 @@ pub fn learner(
         .transpose()?;
     let has_checkpoint = p.run_dir.join("checkpoints").join("latest").is_file();
     let resume = match (&p.resume, p.auto_resume && has_checkpoint) {
-        (Some(r), _) => Some(r.clone()),
-        (None, true) => Some(p.run_dir.clone()),
+        // Named: refused before anything starts when no checkpoint there loads.
+        (Some(r), _) => {
+            buoy_learner::checkpoint::load_resumable(r)?;
+            Some(r.clone())
+        }
+        // Supervised: a restart whose every checkpoint is unreadable starts from nothing,
+        // saying so, rather than failing at every restart. The version lease keeps its
+        // versions above every earlier one, and the updates mark counts what it does again.
+        (None, true) => match buoy_learner::checkpoint::load_resumable(&p.run_dir) {
+            Ok(_) => Some(p.run_dir.clone()),
+            Err(e) => {
+                tracing::warn!(
+                    "no checkpoint in {} loads ({}); starting from nothing",
+                    p.run_dir.join("checkpoints").display(),
+                    buoy_base::Chain(&e)
+                );
+                None
+            }
+        },
         (None, false) => None,
     };
-    if let Some(r) = &resume {
-        // Refused before anything starts when no checkpoint there loads.
-        buoy_learner::checkpoint::load_resumable(r)?;
-    }
     std::fs::create_dir_all(&p.run_dir).map_err(io(&p.run_dir))?;
     let config_toml = cfg.to_toml();
     let cfg_file = p.run_dir.join("config.toml");

@@ -1092,10 +1092,12 @@ fn check_logs(world: &World, faults: &[Fault]) {
             .count()
     };
     let learner = log("learner");
-    let resumes = learner.matches("resuming").count();
+    // A restart resumes, or says why it starts from nothing (every checkpoint unreadable).
+    let resumes =
+        learner.matches("resuming").count() + learner.matches("starting from nothing").count();
     if resumes < restarts("learner") {
         world.violate(format!(
-            "the learner restarted {} times but its log says \"resuming\" {resumes} times",
+            "the learner restarted {} times but its log says \"resuming\" or \"starting from nothing\" {resumes} times",
             restarts("learner")
         ));
     }
