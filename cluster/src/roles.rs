@@ -210,7 +210,15 @@ pub fn learner(
                 None
             }
         },
-        (None, false) => None,
+        (None, false) => {
+            if p.auto_resume {
+                tracing::info!(
+                    "no checkpoint in {} yet; starting from nothing",
+                    p.run_dir.join("checkpoints").display()
+                );
+            }
+            None
+        }
     };
     std::fs::create_dir_all(&p.run_dir).map_err(io(&p.run_dir))?;
     let config_toml = cfg.to_toml();
