@@ -133,6 +133,25 @@ fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
 
+/// Inserts `batches` batches of 40 rows into the server at `addr` and waits for their acks.
+fn send(addr: &str, batches: usize) {
+    rt().block_on(async {
+        let c = ReplayClient::new(&ClientOptions {
+            endpoints: vec![addr.to_string()],
+            ..Default::default()
+        })
+        .expect("client");
+        let mut w = c.writer(3, 4);
+        for _ in 0..batches {
+            w.send(&rows(40)).await.expect("sent");
+        }
+        tokio::time::timeout(Duration::from_secs(20), w.flush())
+            .await
+            .expect("in time")
+            .expect("acked");
+    })
+}
+
 #[test]
 fn sigterm_checkpoints_and_restore_brings_every_item_back() {
     let dir = temp_dir("restore");
@@ -147,21 +166,7 @@ fn sigterm_checkpoints_and_restore_brings_every_item_back() {
         s(&dir),
     ];
     let mut server = start(&args);
-    rt().block_on(async {
-        let c = ReplayClient::new(&ClientOptions {
-            endpoints: vec![server.addr.clone()],
-            ..Default::default()
-        })
-        .expect("client");
-        let mut w = c.writer(3, 4);
-        for _ in 0..3 {
-            w.send(&rows(40)).await.expect("sent");
-        }
-        tokio::time::timeout(Duration::from_secs(20), w.flush())
-            .await
-            .expect("in time")
-            .expect("acked");
-    });
+    send(&server.addr, 3);
     let before = info(&server.addr);
     assert_eq!(before.size, 120);
     sigterm(&server.child);
@@ -325,23 +330,6 @@ fn a_killed_replay_restored_from_its_checkpoint_reports_exactly_what_it_accepted
         s(&dir),
     ];
     let mut server = start(&args);
-    let send = |addr: &str, batches: usize| {
-        rt().block_on(async {
-            let c = ReplayClient::new(&ClientOptions {
-                endpoints: vec![addr.to_string()],
-                ..Default::default()
-            })
-            .expect("client");
-            let mut w = c.writer(3, 4);
-            for _ in 0..batches {
-                w.send(&rows(40)).await.expect("sent");
-            }
-            tokio::time::timeout(Duration::from_secs(20), w.flush())
-                .await
-                .expect("in time")
-                .expect("acked");
-        })
-    };
     send(&server.addr, 2);
     let saved = rt().block_on(async {
         let ch = tonic::transport::Endpoint::from_shared(server.addr.clone())

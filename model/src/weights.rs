@@ -52,12 +52,7 @@ pub fn policy_safetensors_as(
     head: PolicyHead,
     dtype: WireDtype,
 ) -> Result<Vec<u8>, ModelError> {
-    let metadata = HashMap::from([
-        (FORMAT_KEY.into(), FORMAT.into()),
-        (VERSION_KEY.into(), version.to_string()),
-        (HEAD_KEY.into(), head.tag()),
-    ]);
-    encode_tensors_as(&prefixed(vars, "policy.")?, metadata, dtype)
+    to_safetensors_as(vars, "policy.", version, &[(HEAD_KEY, head.tag())], dtype)
 }
 
 /// The variables of `vars` whose names start with `prefix`.
@@ -80,6 +75,17 @@ pub fn to_safetensors_with(
     version: u64,
     extra: &[(&str, String)],
 ) -> Result<Vec<u8>, ModelError> {
+    to_safetensors_as(vars, prefix, version, extra, WireDtype::F32)
+}
+
+/// [`to_safetensors_with`] with the values stored as `dtype`.
+fn to_safetensors_as(
+    vars: &VarMap,
+    prefix: &str,
+    version: u64,
+    extra: &[(&str, String)],
+    dtype: WireDtype,
+) -> Result<Vec<u8>, ModelError> {
     let tensors = prefixed(vars, prefix)?;
     let mut metadata: HashMap<String, String> = HashMap::from([
         (FORMAT_KEY.into(), FORMAT.into()),
@@ -88,7 +94,7 @@ pub fn to_safetensors_with(
     for (k, v) in extra {
         metadata.insert((*k).to_string(), v.clone());
     }
-    encode_tensors(&tensors, metadata)
+    encode_tensors_as(&tensors, metadata, dtype)
 }
 
 /// Serialises named tensors (as f32, sorted by name) with `metadata`: the safetensors layout
