@@ -355,15 +355,17 @@ impl World {
             what: "soak",
             reason: "member lock poisoned".into(),
         })?;
+        // Counted before the new learner can answer: a reading of its counters is then never
+        // taken for the old learner's (`Watch::check`).
+        if role == Role::Learner {
+            self.learner_starts.fetch_add(1, Ordering::SeqCst);
+        }
         let mut last = None;
         for _ in 0..5 {
             match spawn(&m.opts, &role.to_string(), &m.args) {
                 Ok(p) => {
                     m.proc = Some(p);
                     m.starts += 1;
-                    if role == Role::Learner {
-                        self.learner_starts.fetch_add(1, Ordering::SeqCst);
-                    }
                     return Ok(());
                 }
                 Err(e) => {
@@ -681,8 +683,12 @@ struct Watch {
 
 impl Watch {
     fn check(&mut self, world: &World) {
+        // The learner's starts before and after the reading: a restart between them (the new
+        // learner counted before it answers) leaves unknown whose counters were read.
         let starts = world.learner_starts.load(Ordering::SeqCst);
-        if let Some(s) = world.status() {
+        let status = world.status();
+        let same_learner = world.learner_starts.load(Ordering::SeqCst) == starts;
+        if let Some(s) = status.filter(|_| same_learner) {
             if s.policy_version < self.version {
                 world.violate(format!(
                     "policy version went back: {} → {}",
