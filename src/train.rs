@@ -62,7 +62,29 @@ fn resolve_config(args: &TrainArgs) -> anyhow::Result<(Config, PathBuf)> {
         .max_env_steps
         .get_or_insert(buoy_config::TRAIN_BUDGET);
     cfg.validate()?;
+    refuse_own_rate_limiter(&cfg)?;
     Ok((cfg, run_dir))
+}
+
+/// `buoy train` holds its replay to `[train] updates_per_step` with the rate limiter it derives
+/// (`Config::train_rate_limiter`), so a `[replay.rate_limiter]` of the file's own would be
+/// replaced without a word, and the run folder's `config.toml` would say otherwise: refused,
+/// naming the keys that set it. The default section, or the derived one written out (as
+/// `deploy/config/buoy.toml` does), is accepted.
+fn refuse_own_rate_limiter(cfg: &Config) -> anyhow::Result<()> {
+    let (own, derived) = (cfg.replay.rate_limiter, cfg.train_rate_limiter());
+    if own == Default::default() || own == derived {
+        return Ok(());
+    }
+    let ratio = derived
+        .samples_per_insert
+        .map_or("none (deterministic)".to_string(), |r| r.to_string());
+    Err(crate::usage(format!(
+        "replay.rate_limiter: buoy train derives it from [train] updates_per_step, \
+         learning_starts and ratio_slack (here {ratio} samples per insert, learning after {} \
+         transitions); set those instead",
+        derived.min_size
+    )))
 }
 
 /// Runs `buoy train`.

@@ -609,6 +609,27 @@ fn bad_training_config_exits_64_before_anything_starts() {
     let out = buoy(&["train", "--config", s(&cfg)]);
     assert_eq!(out.status.code(), Some(64));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no_such_field"));
+    // buoy train sets the replay's rate limiter from [train]; one of the file's own would be
+    // ignored, so it is refused with the keys that do set it.
+    std::fs::write(
+        &cfg,
+        "[replay.rate_limiter]\nmin_size = 1000\nsamples_per_insert = 8.0\nerror_buffer = 2000.0\n",
+    )
+    .expect("config");
+    let out = buoy(&[
+        "train",
+        "--config",
+        s(&cfg),
+        "--run-dir",
+        s(&dir.join("run")),
+    ]);
+    assert_eq!(out.status.code(), Some(64));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("replay.rate_limiter") && err.contains("updates_per_step"),
+        "{err}"
+    );
+    assert!(!dir.join("run").exists());
     let out = buoy(&["eval", "--checkpoint", s(&dir)]);
     assert_eq!(out.status.code(), Some(64));
     let _ = std::fs::remove_dir_all(&dir);
