@@ -1,7 +1,12 @@
 //! `buoy cluster local` as a user runs it: real processes on loopback, a short budget, plain
-//! progress lines on stderr (not a terminal), the learner's summary, and every process gone.
+//! progress lines on stderr (not a terminal), the learner's summary, and every process gone,
+//! even when the launcher itself is killed with SIGKILL.
 
-use std::process::Command;
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+mod common;
 
 #[test]
 fn cluster_local_runs_to_its_budget_and_shows_its_progress_in_plain_lines() {
@@ -47,5 +52,55 @@ fn cluster_local_runs_to_its_budget_and_shows_its_progress_in_plain_lines() {
     // learner finishes (once 83k steps for this budget).
     let steps = last["env_steps"].as_u64().expect("steps");
     assert!((3000..3100).contains(&steps), "{last}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn every_role_stops_itself_when_its_launcher_is_killed_with_sigkill() {
+    let dir = common::temp_dir("cluster-orphans");
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(
+        &cfg,
+        "[sac]\nhidden = [16, 16]\nbatch_size = 16\n\n[actor]\nenvs = 2\n\n\
+         [replay.rate_limiter]\nmin_size = 100\n\n[learner]\ncheckpoint_every = 200\n",
+    )
+    .expect("config");
+    let run = dir.join("run");
+    // No budget: the roles would train until stopped.
+    let mut launcher = Command::new(env!("CARGO_BIN_EXE_buoy"))
+        .args(["cluster", "local", "--actors", "1", "--config"])
+        .args([common::p(&cfg), "--run-dir", common::p(&run)])
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("buoy runs");
+    // The launcher's first line comes once every role is up.
+    let mut line = String::new();
+    BufReader::new(launcher.stdout.take().expect("stdout"))
+        .read_line(&mut line)
+        .expect("the addresses");
+    assert!(line.contains("\"learner\""), "{line}");
+    assert!(
+        common::left_running(&dir).len() >= 4,
+        "launcher, replay, learner, actor"
+    );
+    launcher.kill().expect("SIGKILL");
+    launcher.wait().expect("reaped");
+    // Each role sees its parent gone within a second and stops as on SIGTERM.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let left = common::left_running(&dir);
+        if left.is_empty() {
+            break;
+        }
+        assert!(Instant::now() < deadline, "left running: {left:?}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let log = std::fs::read_to_string(run.join("logs/learner.log")).expect("learner log");
+    assert!(
+        log.contains("the launcher that started this process is gone"),
+        "{log}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -8,40 +8,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+use common::left_running;
+
 /// A small run: tiny networks, frequent checkpoints.
 const TINY: &str = "[sac]\nhidden = [16, 16]\nbatch_size = 16\n\n[actor]\nenvs = 2\n\n[replay]\ncapacity = 20000\n\n\
      [replay.rate_limiter]\nmin_size = 100\nsamples_per_insert = 1.0\nerror_buffer = 2000\n\n\
      [learner]\neval_every = 1000000\ncheckpoint_every = 200\n\n[learner.eval]\nepisodes = 1\n";
-
-/// Processes that still name `run_dir` in their command line or environment (every role the
-/// soak starts has its settings file there, `BUOY_CONFIG`), with their command lines.
-fn left_running(run_dir: &Path) -> Vec<String> {
-    let needle = run_dir.display().to_string();
-    let mut left = Vec::new();
-    for e in std::fs::read_dir("/proc")
-        .expect("/proc")
-        .filter_map(Result::ok)
-    {
-        let p = e.path();
-        if !e
-            .file_name()
-            .to_string_lossy()
-            .bytes()
-            .all(|b| b.is_ascii_digit())
-        {
-            continue;
-        }
-        let read = |f: &str| {
-            String::from_utf8_lossy(&std::fs::read(p.join(f)).unwrap_or_default())
-                .replace('\0', " ")
-        };
-        let (cmd, env) = (read("cmdline"), read("environ"));
-        if cmd.contains(&needle) || env.contains(&needle) {
-            left.push(cmd);
-        }
-    }
-    left
-}
 
 /// A fresh folder `name` with the tiny settings in it; (folder, settings, run folder).
 fn setup(name: &str) -> (PathBuf, PathBuf, PathBuf) {

@@ -117,6 +117,12 @@ pub fn spawn(opts: &LocalOptions, name: &str, args: &[String]) -> Result<Proc, C
     if let Some(f) = &opts.log_filter {
         cmd.env("RUST_LOG", f);
     }
+    // A role outlives no launcher: killed with SIGKILL, this process cannot stop its roles, so
+    // each stops itself once its parent is gone.
+    cmd.env(
+        buoy_net::stop::PARENT_PID_VAR,
+        std::process::id().to_string(),
+    );
     let mut child = cmd.spawn().map_err(io(&opts.exe))?;
     let Some(stdout) = child.stdout.take() else {
         return Err(ClusterError::BadReadyLine {

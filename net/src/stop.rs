@@ -87,7 +87,8 @@ impl Stop {
     }
 }
 
-/// A future that resolves when the process gets SIGINT or SIGTERM. The handlers are installed
+/// A future that resolves when the process gets SIGINT or SIGTERM, or when the launcher that
+/// started it is gone ([`PARENT_PID_VAR`]). The handlers are installed
 /// when this is called (inside a tokio runtime), not when the future is first polled, so a
 /// signal that arrives between the call and the first poll is not lost (nor does it kill the
 /// process with the default action).
@@ -102,6 +103,7 @@ pub fn os_signal() -> impl Future<Output = ()> + Send + 'static {
     };
     #[cfg(not(unix))]
     let (int, term) = (None::<()>, None::<()>);
+    let gone = launcher_gone();
     async move {
         #[cfg(unix)]
         async fn next(s: Option<tokio::signal::unix::Signal>) {
@@ -119,8 +121,35 @@ pub fn os_signal() -> impl Future<Output = ()> + Send + 'static {
         tokio::select! {
             _ = next(int) => {},
             _ = next(term) => {},
+            _ = gone => {},
         }
         tracing::info!("shutdown requested");
+    }
+}
+
+/// The variable a launcher (`buoy cluster local`, `buoy soak`) sets on every role it starts:
+/// its own process id. A role whose parent is no longer that process stops as on SIGTERM
+/// ([`os_signal`]): its launcher was killed by a signal it cannot catch, and the role was
+/// handed to init.
+pub const PARENT_PID_VAR: &str = "BUOY_PARENT_PID";
+
+/// Resolves once this process's parent is not the launcher [`PARENT_PID_VAR`] names (checked
+/// every 500 ms); never without the variable. Read when called.
+fn launcher_gone() -> impl Future<Output = ()> + Send + 'static {
+    let launcher: Option<u32> = std::env::var(PARENT_PID_VAR)
+        .ok()
+        .and_then(|v| v.parse().ok());
+    async move {
+        let Some(launcher) = launcher else {
+            return std::future::pending().await;
+        };
+        #[cfg(unix)]
+        while std::os::unix::process::parent_id() == launcher {
+            tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+        }
+        #[cfg(not(unix))]
+        std::future::pending::<()>().await;
+        tracing::warn!(launcher, "the launcher that started this process is gone");
     }
 }
 

@@ -245,3 +245,33 @@ envs = 4
 insert_rows = 16
 report_every_ms = 100
 "#;
+
+/// Processes that still name `run_dir` in their command line or environment (every role a
+/// launcher starts has its settings file there, `BUOY_CONFIG`), with their command lines.
+pub fn left_running(run_dir: &Path) -> Vec<String> {
+    let needle = run_dir.display().to_string();
+    let mut left = Vec::new();
+    for e in std::fs::read_dir("/proc")
+        .expect("/proc")
+        .filter_map(Result::ok)
+    {
+        let p = e.path();
+        if !e
+            .file_name()
+            .to_string_lossy()
+            .bytes()
+            .all(|b| b.is_ascii_digit())
+        {
+            continue;
+        }
+        let read = |f: &str| {
+            String::from_utf8_lossy(&std::fs::read(p.join(f)).unwrap_or_default())
+                .replace('\0', " ")
+        };
+        let (cmd, env) = (read("cmdline"), read("environ"));
+        if cmd.contains(&needle) || env.contains(&needle) {
+            left.push(cmd);
+        }
+    }
+    left
+}
