@@ -591,14 +591,18 @@ fn a_finer_discrete_set_trains_through_the_service_and_evaluates() {
 fn bad_training_config_exits_64_before_anything_starts() {
     let dir = temp_dir("bad");
     let cfg = dir.join("bad.toml");
-    std::fs::write(&cfg, "[sac]\ngamma = 1.5\n").expect("config");
-    let out = buoy(&[
-        "train",
-        "--config",
-        s(&cfg),
-        "--run-dir",
-        s(&dir.join("run")),
-    ]);
+    // `buoy train` over a config file of `text`, into the folder `run`.
+    let train = |text: &str| {
+        std::fs::write(&cfg, text).expect("config");
+        buoy(&[
+            "train",
+            "--config",
+            s(&cfg),
+            "--run-dir",
+            s(&dir.join("run")),
+        ])
+    };
+    let out = train("[sac]\ngamma = 1.5\n");
     assert_eq!(out.status.code(), Some(64));
     assert!(String::from_utf8_lossy(&out.stderr).contains("gamma"));
     assert!(
@@ -611,18 +615,9 @@ fn bad_training_config_exits_64_before_anything_starts() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("no_such_field"));
     // buoy train sets the replay's rate limiter from [train]; one of the file's own would be
     // ignored, so it is refused with the keys that do set it.
-    std::fs::write(
-        &cfg,
+    let out = train(
         "[replay.rate_limiter]\nmin_size = 1000\nsamples_per_insert = 8.0\nerror_buffer = 2000.0\n",
-    )
-    .expect("config");
-    let out = buoy(&[
-        "train",
-        "--config",
-        s(&cfg),
-        "--run-dir",
-        s(&dir.join("run")),
-    ]);
+    );
     assert_eq!(out.status.code(), Some(64));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
