@@ -76,17 +76,40 @@ fn learner(a: &BenchLearnerArgs) -> anyhow::Result<()> {
         "autograd" => buoy_learner::UpdateEngine::Autograd,
         _ => buoy_learner::UpdateEngine::Fused,
     };
-    let out = buoy_learner::bench::run(
-        buoy_learner::bench::BenchSetup {
-            batch: a.batch as usize,
-            obs_dim: a.obs_dim as usize,
-            threads: usize::from(a.threads),
-            engine,
-            actions: a.action_space,
-        },
-        a.reps,
-        a.seconds,
-    )?;
+    let setup = buoy_learner::bench::BenchSetup {
+        batch: a.batch as usize,
+        obs_dim: a.obs_dim as usize,
+        threads: usize::from(a.threads),
+        engine,
+        actions: a.action_space,
+    };
+    if a.compare_threads {
+        let out = buoy_learner::bench::thread_scaling(setup, a.reps, a.seconds)?;
+        let list = |v: &[f64], digits: usize| {
+            v.iter()
+                .map(|x| format!("{x:.digits$}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let text = format!(
+            "{} SAC ({} update), batch {}, obs {}, one and two update threads in turns of \
+             {:.0} ms:\n  two over one: {:.2}x (median of {}; {})\n  \
+             one thread: {} updates/s\n  two threads: {} updates/s",
+            out.action_space,
+            out.engine,
+            out.batch,
+            out.obs_dim,
+            out.turn_s * 1e3,
+            out.ratio,
+            out.ratios.len(),
+            list(&out.ratios, 2),
+            list(&out.one_thread, 1),
+            list(&out.two_threads, 1),
+        );
+        print(a.json, serde_json::to_string(&out)?, text);
+        return Ok(());
+    }
+    let out = buoy_learner::bench::run(setup, a.reps, a.seconds)?;
     let text = format!(
         "{} SAC ({} update), batch {}, obs {}, hidden {:?}, update threads {} (candle {}):\n  \
          {:.1} updates/s (median of {})\n  \

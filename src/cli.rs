@@ -573,6 +573,10 @@ pub struct BenchLearnerArgs {
     /// side. candle's matrix products stay on one thread unless RAYON_NUM_THREADS says more.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=2))]
     pub threads: u16,
+    /// Measure one update thread against two instead, in turns of 50 ms in one process, and
+    /// report each repetition's ratio (the machine's drift falls on both alike).
+    #[arg(long, conflicts_with = "threads")]
+    pub compare_threads: bool,
     /// The update's engine (`sac.engine`): `fused` (written-out passes, in place) or
     /// `autograd` (candle's tensor ops and autograd).
     #[arg(long, default_value = "fused", value_parser = ["fused", "autograd"])]

@@ -272,3 +272,39 @@ fn bench_sim_json_reports_both_rates() {
     assert_eq!(v["envs"], 16);
     assert_eq!(v["threads"], 2);
 }
+
+#[test]
+fn bench_learner_compare_threads_reports_both_rates_and_their_ratio_per_repetition() {
+    let v = stdout_json(&buoy(&[
+        "bench",
+        "learner",
+        "--compare-threads",
+        "--action-space",
+        "discrete17",
+        "--seconds",
+        "0.2",
+        "--reps",
+        "2",
+        "--json",
+    ]));
+    assert_eq!(v["bench"], "learner-threads");
+    assert_eq!(v["action_space"], "discrete17");
+    let list = |key: &str| -> Vec<f64> {
+        v[key]
+            .as_array()
+            .expect("list")
+            .iter()
+            .map(|x| x.as_f64().expect("number"))
+            .collect()
+    };
+    let (one, two, ratios) = (list("one_thread"), list("two_threads"), list("ratios"));
+    assert_eq!((one.len(), two.len(), ratios.len()), (2, 2, 2), "{v}");
+    for ((a, b), r) in one.iter().zip(&two).zip(&ratios) {
+        assert!(*a > 0.0 && *b > 0.0, "{v}");
+        assert!((r - b / a).abs() < 1e-9, "{v}");
+    }
+    // Two threads and --threads are one question asked twice.
+    let out = buoy(&["bench", "learner", "--compare-threads", "--threads", "2"]);
+    assert_eq!(out.status.code(), Some(64));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--threads"));
+}

@@ -42,6 +42,41 @@ impl std::fmt::Debug for Adam {
     }
 }
 
+/// One variable's share of an [`Adam`] step ([`Adam::steps`]): the steps of different
+/// variables touch nothing in common, so they may run side by side.
+pub struct VarStep<'a> {
+    var: &'a Var,
+    m: &'a mut [f32],
+    v: &'a mut [f32],
+    kernel: AdamStep,
+    scale: f32,
+}
+
+impl VarStep<'_> {
+    /// The variable's values. O(1).
+    pub fn len(&self) -> usize {
+        self.m.len()
+    }
+
+    /// Whether the variable has no values. O(1).
+    pub fn is_empty(&self) -> bool {
+        self.m.is_empty()
+    }
+
+    /// The variable, rewritten in place with gradient `g` (its length, checked by
+    /// [`Adam::steps`]). O(len).
+    pub fn apply(self, g: &[f32]) -> Result<()> {
+        let Self {
+            var,
+            m,
+            v,
+            kernel,
+            scale,
+        } = self;
+        crate::kernels::rewrite(var.as_tensor(), |w| kernel.apply_all(w, g, scale, m, v))
+    }
+}
+
 /// The saved state of an [`Adam`]: moments by variable name and the step count.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AdamState {
@@ -112,12 +147,37 @@ impl Adam {
     /// `max_grad_norm` when set. Each variable is rewritten in place in one fused pass over
     /// weight, gradient and moments. O(parameters).
     pub fn apply(&mut self, grads: &[Option<&[f32]>]) -> Result<()> {
+        let steps = self.steps(grads)?;
+        for (step, g) in steps.into_iter().zip(grads) {
+            if let (Some(step), Some(g)) = (step, g) {
+                step.apply(g)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// [`Adam::apply`] split by variable, to be applied on any thread: the step count advances
+    /// and the gradients' scale (their global norm clipped to `max_grad_norm`) is fixed here;
+    /// each [`VarStep`] (`None` where `grads` has none) then steps its own variable with its
+    /// gradient. O(parameters) with clipping, O(variables) without.
+    pub fn steps(&mut self, grads: &[Option<&[f32]>]) -> Result<Vec<Option<VarStep<'_>>>> {
         if grads.len() != self.vars.len() {
             return Err(candle_core::Error::Msg(format!(
                 "adam: {} gradients for {} variables",
                 grads.len(),
                 self.vars.len()
             )));
+        }
+        for ((name, _), (g, m)) in self.vars.iter().zip(grads.iter().zip(&self.m)) {
+            if let Some(g) = g
+                && g.len() != m.len()
+            {
+                return Err(candle_core::Error::Msg(format!(
+                    "adam: gradient of {name} has {} values, the variable {}",
+                    g.len(),
+                    m.len()
+                )));
+            }
         }
         let mut scale = 1.0f64;
         if let Some(max) = self.params.max_grad_norm {
@@ -136,22 +196,22 @@ impl Adam {
         let p = self.params;
         let kernel = AdamStep::new(p.lr, (p.beta1, p.beta2), p.eps, self.step);
         let scale = scale as f32;
-        for (i, g) in grads.iter().enumerate() {
-            let Some(g) = g else { continue };
-            let (m, v) = (&mut self.m[i], &mut self.v[i]);
-            if g.len() != m.len() {
-                return Err(candle_core::Error::Msg(format!(
-                    "adam: gradient of {} has {} values, the variable {}",
-                    self.vars[i].0,
-                    g.len(),
-                    m.len()
-                )));
-            }
-            crate::kernels::rewrite(self.vars[i].1.as_tensor(), |w| {
-                kernel.apply_all(w, g, scale, m, v);
-            })?;
-        }
-        Ok(())
+        let slots = self
+            .vars
+            .iter()
+            .zip(self.m.iter_mut().zip(self.v.iter_mut()));
+        Ok(slots
+            .zip(grads)
+            .map(|(((_, var), (m, v)), g)| {
+                g.map(|_| VarStep {
+                    var,
+                    m,
+                    v,
+                    kernel,
+                    scale,
+                })
+            })
+            .collect())
     }
 
     /// The state to save.

@@ -52,6 +52,97 @@ pub struct LearnerBench {
     pub fraction_of_bound: f64,
 }
 
+/// One and two update threads, measured in turns in one process (`buoy bench learner
+/// --compare-threads`): the machine's drift from second to second falls on both alike.
+#[derive(Debug, Serialize)]
+pub struct ThreadScaling {
+    /// Always `learner-threads`.
+    pub bench: &'static str,
+    /// Batch size.
+    pub batch: usize,
+    /// Observation size.
+    pub obs_dim: usize,
+    /// `fused` or `autograd` (`sac.engine`).
+    pub engine: &'static str,
+    /// The action set's name.
+    pub action_space: &'static str,
+    /// Seconds of one turn (one thread count's updates before the other's).
+    pub turn_s: f64,
+    /// Updates per second on one thread, per repetition.
+    pub one_thread: Vec<f64>,
+    /// Updates per second on two threads, per repetition.
+    pub two_threads: Vec<f64>,
+    /// Each repetition's two-thread rate over its one-thread rate.
+    pub ratios: Vec<f64>,
+    /// The median of `ratios`.
+    pub ratio: f64,
+}
+
+/// How long one thread count updates before the other takes its turn.
+pub const TURN_S: f64 = 0.05;
+
+/// Two agents of `setup`, on one update thread and on two, updated in turns of [`TURN_S`]
+/// for `seconds` per repetition, `reps` times, after a warm-up of each. O(reps · seconds).
+pub fn thread_scaling(
+    setup: BenchSetup,
+    reps: u16,
+    seconds: f64,
+) -> Result<ThreadScaling, buoy_model::ModelError> {
+    buoy_model::flush_denormals_to_zero();
+    let (mut one, data) = agent_and_batch(BenchSetup {
+        threads: 1,
+        ..setup
+    })?;
+    let (mut two, _) = agent_and_batch(BenchSetup {
+        threads: 2,
+        ..setup
+    })?;
+    let turn = |agent: &mut Sac, clock: &mut (u64, f64)| -> candle_core::Result<()> {
+        let start = Instant::now();
+        while start.elapsed().as_secs_f64() < TURN_S {
+            agent.update(&data)?;
+            clock.0 += 1;
+        }
+        clock.1 += start.elapsed().as_secs_f64();
+        Ok(())
+    };
+    for _ in 0..2 {
+        turn(&mut one, &mut (0, 0.0))?;
+        turn(&mut two, &mut (0, 0.0))?;
+    }
+    let (mut one_thread, mut two_threads, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..reps {
+        let (mut a, mut b) = ((0u64, 0f64), (0u64, 0f64));
+        while a.1 + b.1 < seconds {
+            turn(&mut one, &mut a)?;
+            turn(&mut two, &mut b)?;
+        }
+        let (ra, rb) = (a.0 as f64 / a.1, b.0 as f64 / b.1);
+        one_thread.push(ra);
+        two_threads.push(rb);
+        ratios.push(rb / ra);
+    }
+    Ok(ThreadScaling {
+        bench: "learner-threads",
+        batch: setup.batch,
+        obs_dim: setup.obs_dim,
+        engine: engine_name(setup.engine),
+        action_space: setup.actions.name(),
+        turn_s: TURN_S,
+        one_thread,
+        two_threads,
+        ratio: median(&ratios),
+        ratios,
+    })
+}
+
+fn engine_name(engine: UpdateEngine) -> &'static str {
+    match engine {
+        UpdateEngine::Fused => "fused",
+        UpdateEngine::Autograd => "autograd",
+    }
+}
+
 /// One matrix product of the update, `(m, n, k)`: an `[m, k]` by `[k, n]` product.
 type Product = (usize, usize, usize);
 
@@ -164,13 +255,8 @@ pub struct BenchSetup {
     pub actions: buoy_sim::ActionSpace,
 }
 
-/// Times `reps` repetitions of `seconds` of updates of `setup`, after a warm-up.
-pub fn run(
-    setup: BenchSetup,
-    reps: u16,
-    seconds: f64,
-) -> Result<LearnerBench, buoy_model::ModelError> {
-    buoy_model::flush_denormals_to_zero();
+/// An agent for `setup` and the fixed random batch it updates on.
+fn agent_and_batch(setup: BenchSetup) -> Result<(Sac, SacBatch), buoy_model::ModelError> {
     let BenchSetup {
         batch: b,
         obs_dim: d,
@@ -187,8 +273,7 @@ pub fn run(
     };
     cfg.validate()
         .map_err(|e| buoy_model::ModelError::Weights(e.to_string()))?;
-    let hidden = cfg.hidden.clone();
-    let mut agent = Sac::new(cfg, d, head)?;
+    let agent = Sac::new(cfg, d, head)?;
     let dev = agent.device().clone();
     let obs = Tensor::randn(0f32, 1.0, (b, d), &dev)?;
     let actions = match head {
@@ -207,9 +292,28 @@ pub fn run(
         discount: Tensor::full(0.99f32, b, &dev)?,
         weights: None,
     };
-    // On the agent's update threads, as the learner's training loop runs.
-    let pool = agent.update_threads();
-    let rates = crate::sac::on_update_threads(pool, || {
+    Ok((agent, data))
+}
+
+/// Times `reps` repetitions of `seconds` of updates of `setup`, after a warm-up.
+pub fn run(
+    setup: BenchSetup,
+    reps: u16,
+    seconds: f64,
+) -> Result<LearnerBench, buoy_model::ModelError> {
+    buoy_model::flush_denormals_to_zero();
+    let BenchSetup {
+        batch: b,
+        obs_dim: d,
+        threads,
+        engine,
+        actions: space,
+    } = setup;
+    let head = PolicyHead::for_space(space);
+    let hidden = SacConfig::default().hidden;
+    let (mut agent, data) = agent_and_batch(setup)?;
+    let dev = agent.device().clone();
+    let rates = (|| {
         for _ in 0..20 {
             agent.update(&data)?;
         }
@@ -224,7 +328,7 @@ pub fn run(
             rates.push(n as f64 / start.elapsed().as_secs_f64());
         }
         Ok::<_, candle_core::Error>(rates)
-    })?;
+    })()?;
     let one = Tensor::randn(0f32, 1.0, (1, d), &dev)?;
     let n_inf = 5000;
     let start = Instant::now();
@@ -265,10 +369,7 @@ pub fn run(
         updates_per_s,
         update_reps: rates,
         inference_batch1_us,
-        engine: match engine {
-            UpdateEngine::Fused => "fused",
-            UpdateEngine::Autograd => "autograd",
-        },
+        engine: engine_name(engine),
         action_space: space.name(),
         flops_per_update,
         gemm_gflops,

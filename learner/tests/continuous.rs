@@ -186,6 +186,33 @@ fn a_seed_fixes_the_networks_and_the_updates() {
 }
 
 #[test]
+fn two_update_threads_give_the_same_continuous_updates_as_one() {
+    let cfg = |threads| SacConfig {
+        hidden: vec![32, 32],
+        threads,
+        max_grad_norm: Some(0.5),
+        ..SacConfig::default()
+    };
+    let mut one = Sac::new(cfg(1), 11, HEAD).expect("agent");
+    let mut two = Sac::new(cfg(2), 11, HEAD).expect("agent");
+    for step in 0..4 {
+        let b = varied_batch(33, step);
+        assert_eq!(
+            one.update(&b).expect("one"),
+            two.update(&b).expect("two"),
+            "step {step}"
+        );
+    }
+    for (which, a, b) in [
+        ("actor", one.actor_vars(), two.actor_vars()),
+        ("critics", one.critic_vars(), two.critic_vars()),
+        ("targets", one.target_vars(), two.target_vars()),
+    ] {
+        assert_eq!(params(a), params(b), "{which}");
+    }
+}
+
+#[test]
 fn a_restored_checkpoint_continues_exactly_and_a_discrete_one_is_refused() {
     let cfg = SacConfig {
         hidden: vec![32],

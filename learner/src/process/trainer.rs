@@ -476,14 +476,8 @@ impl Trainer {
 
     /// The training loop: batches in, updates, publication, logs, evaluations, checkpoints,
     /// until a stop, a budget or the stop error; then the final evaluation and checkpoint. With
-    /// two update threads the loop runs on the first of them, so that no update is handed
-    /// from thread to thread ([`crate::sac::on_update_threads`]).
-    pub(crate) fn train(self, rx: mpsc::Receiver<Fetched>) -> Result<LearnerSummary, LearnerError> {
-        let pool = self.agent.update_threads();
-        crate::sac::on_update_threads(pool, move || self.train_here(rx))
-    }
-
-    fn train_here(
+    /// two update threads this thread is the first of them.
+    pub(crate) fn train(
         mut self,
         mut rx: mpsc::Receiver<Fetched>,
     ) -> Result<LearnerSummary, LearnerError> {

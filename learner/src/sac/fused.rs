@@ -18,8 +18,9 @@ use buoy_model::linalg::{
 use candle_core::{Result, Var};
 use candle_nn::VarMap;
 
-use crate::adam::Adam;
+use crate::adam::{Adam, VarStep};
 use crate::kernels::with_values;
+use crate::sac::threads::UpdateThreads;
 
 fn missing(name: &str) -> candle_core::Error {
     candle_core::Error::Msg(format!("fused update: no variable {name}"))
@@ -202,7 +203,7 @@ type HalfPass<'a> = (
 /// the whole batch's: the same sums with or without a pool, so a run is reproducible on one
 /// thread or two. O(rows · weights).
 pub(crate) fn backward_in_halves(
-    pool: Option<&rayon::ThreadPool>,
+    pool: Option<&UpdateThreads>,
     jobs: Vec<Backward<'_>>,
 ) -> Result<()> {
     let mut firsts = Vec::with_capacity(jobs.len());
@@ -223,7 +224,7 @@ pub(crate) fn backward_in_halves(
 }
 
 /// A network's gradients from a backward pass in halves: the first half's, then the whole
-/// batch's once the second half's (`half`) is added.
+/// batch's once the second half's (`half`) is added ([`HalfGrads::pieces`]).
 #[derive(Default)]
 pub(crate) struct HalfGrads {
     pub(crate) grads: Grads,
@@ -241,9 +242,15 @@ impl HalfGrads {
         }
     }
 
-    fn sum(&mut self) -> &Grads {
-        self.grads.add(&self.half);
-        &self.grads
+    /// The addition of the second half's gradients into the first's, as (first, second)
+    /// pieces of at most [`ADD_PIECE`] values, pushed onto `out`. O(layers + weights / piece).
+    fn pieces<'a>(&'a mut self, out: &mut Vec<(&'a mut [f32], &'a [f32])>) {
+        let Self { grads, half } = self;
+        let mine = grads.w.iter_mut().chain(grads.b.iter_mut());
+        let theirs = half.w.iter().chain(half.b.iter());
+        for (m, t) in mine.zip(theirs) {
+            out.extend(m.chunks_mut(ADD_PIECE).zip(t.chunks(ADD_PIECE)));
+        }
     }
 }
 
@@ -258,10 +265,11 @@ pub(crate) struct Backwards<'a> {
     pub(crate) policy_grads: &'a mut HalfGrads,
 }
 
-/// The two last phases of every fused update: every backward pass (both critics', the
-/// policy's), the batch's rows in two halves side by side; then the halves added, the critics'
-/// step and the targets' Polyak step | the actor's step and the temperature's (its loss
-/// `alpha_loss` is its own gradient in log α). O(rows · weights).
+/// The last phases of every fused update: every backward pass (both critics', the policy's),
+/// the batch's rows in two halves side by side; the halves' gradients added, in pieces shared
+/// between the two threads; then every variable's Adam step (a critic's followed by its
+/// target's Polyak step) and the temperature's (its loss `alpha_loss` is its own gradient in
+/// log α), shared between the threads by size ([`halves`]). O(rows · weights).
 pub(crate) fn backward_and_step(
     s: &mut Step<'_>,
     nets: &Nets,
@@ -278,45 +286,119 @@ pub(crate) fn backward_and_step(
     backward_in_halves(s.pool, jobs)?;
     let Step {
         cfg,
-        critic_vars,
-        target_vars,
         critic_opt,
         actor_opt,
         alpha_opt,
         pool,
         ..
     } = s;
-    let (critic, actor) = join(
-        *pool,
-        || -> Result<()> {
-            let (q1, q2) = (g1.sum(), g2.sum());
-            critic_opt.apply(&nets.critic_order.views(&[q1, q2]))?;
-            crate::sac::polyak(critic_vars, target_vars, cfg.tau)
-        },
-        || -> Result<()> {
-            actor_opt.apply(&nets.actor_order.views(&[b.policy_grads.sum()]))?;
-            if cfg.autotune_alpha {
-                alpha_opt.apply(&[Some(&[alpha_loss])])?;
-            }
-            Ok(())
-        },
-    );
-    critic.and(actor)
+    let pool = *pool;
+
+    let mut adds = Vec::new();
+    for g in [&mut *g1, &mut *g2, &mut *b.policy_grads] {
+        g.pieces(&mut adds);
+    }
+    let add = |part: Vec<(&mut [f32], &[f32])>| {
+        for (mine, theirs) in part {
+            mine.iter_mut().zip(theirs).for_each(|(m, t)| *m += t);
+        }
+    };
+    let (x, y) = halves(adds, |(mine, _)| mine.len());
+    join(pool, || add(x), || add(y));
+
+    let (q, p) = ([&g1.grads, &g2.grads], [&b.policy_grads.grads]);
+    let critic_grads = nets.critic_order.views(&q);
+    let policy_grads = nets.actor_order.views(&p);
+    let targets = nets.critic_order.pairs(&nets.critics, &nets.targets);
+    let alpha_grad = [alpha_loss];
+    let mut work = Vec::new();
+    let critic_steps = critic_opt.steps(&critic_grads)?;
+    for ((step, g), target) in critic_steps.into_iter().zip(&critic_grads).zip(targets) {
+        if let (Some(step), Some(g)) = (step, g) {
+            work.push(VarWork::Step(step, g, target));
+        }
+    }
+    for (c, t) in nets.critics.iter().zip(&nets.targets) {
+        work.push(VarWork::Polyak(&c.scale, &t.scale));
+    }
+    for (step, g) in actor_opt
+        .steps(&policy_grads)?
+        .into_iter()
+        .zip(&policy_grads)
+    {
+        if let (Some(step), Some(g)) = (step, g) {
+            work.push(VarWork::Step(step, g, None));
+        }
+    }
+    if cfg.autotune_alpha {
+        for step in alpha_opt.steps(&[Some(&alpha_grad)])?.into_iter().flatten() {
+            work.push(VarWork::Step(step, &alpha_grad, None));
+        }
+    }
+    let tau = cfg.tau as f32;
+    let run = |part: Vec<VarWork<'_>>| part.into_iter().try_for_each(|w| w.run(tau));
+    let (x, y) = halves(work, VarWork::cost);
+    let (x, y) = join(pool, || run(x), || run(y));
+    x.and(y)
 }
 
-impl Grads {
-    /// Adds `other`'s weight and bias gradients into these (the same network's). O(weights).
-    pub(crate) fn add(&mut self, other: &Grads) {
-        let pairs = self
-            .w
-            .iter_mut()
-            .zip(&other.w)
-            .chain(self.b.iter_mut().zip(&other.b));
-        for (mine, theirs) in pairs {
-            mine.iter_mut().zip(theirs).for_each(|(m, t)| *m += t);
+/// One variable's share of the step phase ([`backward_and_step`]).
+enum VarWork<'a> {
+    /// Its Adam step with its gradient, then, for a critic's, the target's Polyak step
+    /// (critic, target).
+    Step(VarStep<'a>, &'a [f32], Option<(&'a Var, &'a Var)>),
+    /// A target's Polyak step alone (critic, target): the input scale, which no optimiser
+    /// steps.
+    Polyak(&'a Var, &'a Var),
+}
+
+impl VarWork<'_> {
+    /// Its cost in passes over a value: an Adam step reads and writes about twice what a
+    /// Polyak step does. O(1).
+    fn cost(&self) -> usize {
+        match self {
+            Self::Step(step, _, target) => 2 * step.len() + target.map_or(0, |_| step.len()),
+            Self::Polyak(..) => 1,
+        }
+    }
+
+    /// Does it, with Polyak rate `tau`. O(values).
+    fn run(self, tau: f32) -> Result<()> {
+        match self {
+            Self::Step(step, g, target) => {
+                step.apply(g)?;
+                match target {
+                    Some((critic, target)) => crate::sac::polyak_var(critic, target, tau),
+                    None => Ok(()),
+                }
+            }
+            Self::Polyak(critic, target) => crate::sac::polyak_var(critic, target, tau),
         }
     }
 }
+
+/// `items` in two lists of about equal total `cost`: the costliest first, each to the list
+/// with less so far (ties to the first). Deterministic. O(n log n).
+pub(crate) fn halves<T>(items: Vec<T>, cost: impl Fn(&T) -> usize) -> (Vec<T>, Vec<T>) {
+    let mut items: Vec<(usize, T)> = items.into_iter().map(|t| (cost(&t), t)).collect();
+    items.sort_by_key(|t| std::cmp::Reverse(t.0));
+    let (mut x, mut y) = (Vec::new(), Vec::new());
+    let (mut cx, mut cy) = (0, 0);
+    for (c, t) in items {
+        if cx <= cy {
+            cx += c;
+            x.push(t);
+        } else {
+            cy += c;
+            y.push(t);
+        }
+    }
+    (x, y)
+}
+
+/// Values per piece of the halves' addition ([`HalfGrads::pieces`]): small enough that the
+/// pieces share out evenly between two threads.
+const ADD_PIECE: usize = 8192;
 
 impl Net {
     /// ∂loss/∂x of the last [`Net::forward`]'s input x (before the input scale), from `d_out`
@@ -369,6 +451,24 @@ impl GradOrder {
             })
         };
         Self(adam.names().map(find).collect())
+    }
+
+    /// For each of the optimiser's variables, that variable in `from` and the same one in
+    /// `to` (networks of the same shapes, in the same order: the critics and their targets).
+    pub(crate) fn pairs<'a>(
+        &self,
+        from: &'a [Net],
+        to: &'a [Net],
+    ) -> Vec<Option<(&'a Var, &'a Var)>> {
+        self.0
+            .iter()
+            .map(|slot| {
+                slot.map(|(k, layer, bias)| {
+                    let (f, t) = (&from[k].layers[layer], &to[k].layers[layer]);
+                    if bias { (&f.b, &t.b) } else { (&f.w, &t.w) }
+                })
+            })
+            .collect()
     }
 
     /// The gradients in the optimiser's order.
@@ -551,15 +651,13 @@ pub(crate) struct FusedUpdate {
 /// What one fused update (discrete or continuous) changes and reads besides its own buffers.
 pub(crate) struct Step<'a> {
     pub(crate) cfg: &'a crate::SacConfig,
-    pub(crate) critic_vars: &'a VarMap,
-    pub(crate) target_vars: &'a VarMap,
     pub(crate) critic_opt: &'a mut Adam,
     pub(crate) actor_opt: &'a mut Adam,
     pub(crate) alpha_opt: &'a mut Adam,
     pub(crate) log_alpha: &'a Var,
     pub(crate) alpha: f32,
     pub(crate) target_entropy: f32,
-    pub(crate) pool: Option<&'a rayon::ThreadPool>,
+    pub(crate) pool: Option<&'a UpdateThreads>,
     /// The update's standard normal draws (continuous: `[rows, d]` for a′, then `[rows, d]`
     /// for ã; discrete: none).
     pub(crate) noise: &'a [f32],
@@ -761,7 +859,7 @@ fn cloning_loss(
 }
 
 /// `a` and `b`, side by side on `pool`'s two threads, or one after the other without it.
-pub(crate) fn join<A, B, RA, RB>(pool: Option<&rayon::ThreadPool>, a: A, b: B) -> (RA, RB)
+pub(crate) fn join<A, B, RA, RB>(pool: Option<&UpdateThreads>, a: A, b: B) -> (RA, RB)
 where
     A: FnOnce() -> RA + Send,
     B: FnOnce() -> RB + Send,
@@ -777,6 +875,29 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    impl Grads {
+        /// Adds `other`'s weight and bias gradients into these (the same network's). O(weights).
+        fn add(&mut self, other: &Grads) {
+            let pairs = self
+                .w
+                .iter_mut()
+                .zip(&other.w)
+                .chain(self.b.iter_mut().zip(&other.b));
+            for (mine, theirs) in pairs {
+                mine.iter_mut().zip(theirs).for_each(|(m, t)| *m += t);
+            }
+        }
+    }
+
+    #[test]
+    fn halves_gives_the_costliest_first_to_the_lighter_list() {
+        // 5 | 4, then 3 to the 4 (7), 3 to the 5 (8), 1 to the 7 (8).
+        let (x, y) = halves(vec![3, 1, 5, 3, 4], |&c| c);
+        assert_eq!((x, y), (vec![5, 3], vec![4, 3, 1]));
+        let (x, y) = halves(Vec::<usize>::new(), |&c| c);
+        assert!(x.is_empty() && y.is_empty());
+    }
 
     #[test]
     fn the_cloning_term_is_the_teachers_negative_log_likelihood_and_its_gradient_pi_minus_one_hot()

@@ -5,6 +5,7 @@
 pub mod continuous;
 pub mod discrete;
 pub mod fused;
+pub mod threads;
 
 use std::collections::HashMap;
 
@@ -339,7 +340,7 @@ pub struct Sac {
     target_entropy: f64,
     updates: u64,
     /// The second thread of an update (`threads` 2).
-    pool: Option<std::sync::Arc<rayon::ThreadPool>>,
+    pool: Option<std::sync::Arc<threads::UpdateThreads>>,
     /// What runs an update: the fused engine for the head, or candle's autograd.
     engine: Engine,
     /// The averaged policy (`policy_average`): its weights, under the policy's names.
@@ -393,11 +394,7 @@ impl Sac {
         });
         let pool = if cfg.threads >= 2 {
             Some(std::sync::Arc::new(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(2)
-                    .thread_name(|i| format!("sac-update-{i}"))
-                    .start_handler(|_| buoy_model::flush_denormals_to_zero())
-                    .build()
+                threads::UpdateThreads::new("sac-update", buoy_model::flush_denormals_to_zero)
                     .map_err(|e| candle_core::Error::Msg(format!("update threads: {e}")))?,
             ))
         } else {
@@ -475,6 +472,11 @@ impl Sac {
         &self.critic_vars
     }
 
+    /// The target critics' variables (each a Polyak average of its critic's).
+    pub fn target_vars(&self) -> &VarMap {
+        &self.target_vars
+    }
+
     /// The policy's variables (what actors receive).
     pub fn actor_vars(&self) -> &VarMap {
         &self.actor_vars
@@ -483,12 +485,6 @@ impl Sac {
     /// Updates done.
     pub fn updates(&self) -> u64 {
         self.updates
-    }
-
-    /// The pool of an update's two threads (`sac.threads` 2); none on one thread. A loop of
-    /// updates run on it ([`on_update_threads`]) starts each update on a worker of its own.
-    pub fn update_threads(&self) -> Option<std::sync::Arc<rayon::ThreadPool>> {
-        self.pool.clone()
     }
 
     /// The temperature α.
@@ -577,8 +573,6 @@ impl Sac {
                 host.teacher = teacher.to_vec();
                 let step = fused::Step {
                     cfg: &self.cfg,
-                    critic_vars: &self.critic_vars,
-                    target_vars: &self.target_vars,
                     critic_opt: &mut self.critic_opt,
                     actor_opt: &mut self.actor_opt,
                     alpha_opt: &mut self.alpha_opt,
@@ -588,38 +582,16 @@ impl Sac {
                     pool: self.pool.as_deref(),
                     noise: &noise,
                 };
-                let engine = &mut self.engine;
-                let run = move || match engine {
-                    Engine::Fused(e) => e.run(step, &host),
-                    Engine::FusedContinuous(e) => e.run(step, &host),
+                match &mut self.engine {
+                    Engine::Fused(e) => e.run(step, &host)?,
+                    Engine::FusedContinuous(e) => e.run(step, &host)?,
                     Engine::Autograd => unreachable!("matched above"),
-                };
-                // Inside the pool, the update's joins are a worker's own: the other thread
-                // steals each second half, with no wake-up of the pool from outside per join.
-                // Called from a worker of the pool already ([`on_update_threads`]), install
-                // runs it in place: no hand-off per update either.
-                match self.pool.as_deref() {
-                    Some(pool) => pool.install(run)?,
-                    None => run()?,
                 }
             }
         };
         self.updates += 1;
         self.average_policy()?;
         Ok(out)
-    }
-}
-
-/// Runs `f` on a worker of `pool` (an agent's [`Sac::update_threads`]), or here without one.
-/// A loop of updates inside it hands no update from thread to thread: each one's `install` runs
-/// in place, and its joins are the worker's own.
-pub fn on_update_threads<R: Send>(
-    pool: Option<std::sync::Arc<rayon::ThreadPool>>,
-    f: impl FnOnce() -> R + Send,
-) -> R {
-    match pool {
-        Some(pool) => pool.install(f),
-        None => f(),
     }
 }
 
@@ -904,20 +876,25 @@ pub(crate) fn polyak(
         let critic = critics
             .get(name)
             .ok_or_else(|| candle_core::Error::Msg(format!("no critic var {name}")))?;
-        if tau == 1.0 {
-            target.set(critic.as_tensor())?;
-            continue;
-        }
-        // The critic's values read where they lie, the target's rewritten where they lie.
-        crate::kernels::with_values(critic.as_tensor(), |c| {
-            crate::kernels::rewrite(target.as_tensor(), |t| {
-                for (t, c) in t.iter_mut().zip(c) {
-                    *t += tau * (c - *t);
-                }
-            })
-        })??;
+        polyak_var(critic, target, tau)?;
     }
     Ok(())
+}
+
+/// One target variable's Polyak step towards its critic's, t ← t + τ (c − t), in place; τ = 1
+/// copies the critic's. O(values).
+pub(crate) fn polyak_var(critic: &Var, target: &Var, tau: f32) -> candle_core::Result<()> {
+    if tau == 1.0 {
+        return target.set(critic.as_tensor());
+    }
+    // The critic's values read where they lie, the target's rewritten where they lie.
+    crate::kernels::with_values(critic.as_tensor(), |c| {
+        crate::kernels::rewrite(target.as_tensor(), |t| {
+            for (t, c) in t.iter_mut().zip(c) {
+                *t += tau * (c - *t);
+            }
+        })
+    })?
 }
 
 /// The trainable variables of `vars` with their names.
