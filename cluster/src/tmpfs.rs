@@ -2,7 +2,9 @@
 //! process (`unshare --mount`). The soak's learner runs inside that namespace (`nsenter`), so
 //! its checkpoints land on the tmpfs, and the nemesis fills it with a ballast file to make the
 //! disk full. The soak reads and writes it from outside through `/proc/<holder>/root`. The
-//! mount lives only as long as its holder: killing the holder leaves nothing on the host.
+//! mount lives only as long as its holder: killing the holder leaves nothing on the host, and
+//! the holder ends by itself once the process that mounted it is gone (even killed with
+//! SIGKILL), or after its bound.
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
@@ -29,11 +31,7 @@ impl Tmpfs {
         let at = at
             .canonicalize()
             .map_err(|e| format!("{}: {e}", at.display()))?;
-        let script = format!(
-            "mount -t tmpfs -o size={size_mib}m buoy-soak '{}' && echo mounted && exec sleep {}",
-            at.display(),
-            hold_for.as_secs().max(1)
-        );
+        let script = holder_script(&at, size_mib, hold_for);
         let mut holder = Command::new("unshare")
             .args(["--mount", "--propagation", "private", "sh", "-c", &script])
             .stdin(Stdio::null())
@@ -122,6 +120,20 @@ impl Tmpfs {
     }
 }
 
+/// The holder's shell: mount, say `mounted`, then wait (a second at a time) while its parent
+/// is the process that started it and the bound `hold_for` has not passed. A parent that dies
+/// leaves the shell to init, so its parent pid (`/proc/$$/stat`'s fourth field) changes.
+fn holder_script(at: &Path, size_mib: u64, hold_for: Duration) -> String {
+    format!(
+        "owner=$PPID; mount -t tmpfs -o size={size_mib}m buoy-soak '{}' && echo mounted && {{ \
+         end=$(( $(date +%s) + {} )); \
+         while [ \"$(cut -d' ' -f4 /proc/$$/stat)\" = \"$owner\" ] && [ \"$(date +%s)\" -lt \"$end\" ]; \
+         do sleep 1; done; }}",
+        at.display(),
+        hold_for.as_secs().max(1)
+    )
+}
+
 impl Drop for Tmpfs {
     fn drop(&mut self) {
         let _ = self.holder.kill();
@@ -169,6 +181,40 @@ mod tests {
         disk.heal().expect("heal");
         assert!(inside(&format!("echo more > '{at}/b'")).status.success());
         drop(disk);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn the_holder_ends_by_itself_once_the_process_that_mounted_it_is_gone() {
+        let dir = std::env::temp_dir().join(format!("buoy-tmpfs-owner-{}", std::process::id()));
+        let at = dir.join("disk");
+        std::fs::create_dir_all(&at).expect("dir");
+        let fifo = dir.join("mounted");
+        // A launcher that mounts through the holder's own script, reads its `mounted` and
+        // exits at once, as a soak killed with SIGKILL would.
+        let launcher = "mkfifo \"$FIFO\" && { unshare --mount --propagation private sh -c \"$HOLDER\" > \"$FIFO\" 2>/dev/null & pid=$!; read line < \"$FIFO\"; echo \"$line $pid\"; }";
+        let out = Command::new("sh")
+            .args(["-c", launcher])
+            .env("FIFO", &fifo)
+            .env("HOLDER", holder_script(&at, 1, Duration::from_secs(120)))
+            .output()
+            .expect("sh");
+        let said = String::from_utf8_lossy(&out.stdout).trim().to_string();
+        let Some(pid) = said.strip_prefix("mounted ") else {
+            eprintln!("skipped: this machine cannot mount a tmpfs in a namespace ({said:?})");
+            let _ = std::fs::remove_dir_all(&dir);
+            return;
+        };
+        let proc_dir = Path::new("/proc").join(pid);
+        let start = std::time::Instant::now();
+        while proc_dir.exists() && start.elapsed() < Duration::from_secs(30) {
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        assert!(
+            !proc_dir.exists(),
+            "the holder {pid} outlived its launcher by {:?}",
+            start.elapsed()
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
