@@ -302,13 +302,13 @@ pub fn run(
     seconds: f64,
 ) -> Result<LearnerBench, buoy_model::ModelError> {
     buoy_model::flush_denormals_to_zero();
-    let BenchSetup {
-        batch: b,
-        obs_dim: d,
-        threads,
-        engine,
-        actions: space,
-    } = setup;
+    let (b, d, threads, engine, space) = (
+        setup.batch,
+        setup.obs_dim,
+        setup.threads,
+        setup.engine,
+        setup.actions,
+    );
     let head = PolicyHead::for_space(space);
     let hidden = SacConfig::default().hidden;
     let (mut agent, data) = agent_and_batch(setup)?;
